@@ -1,0 +1,50 @@
+"""Shared fixtures. Tests that need ../shared (the real scenes) or an optional
+extra skip on a user's machine without them, but under CI=true a missing
+requirement is a failure, never a skip. GPU tests skip wherever there is no GPU."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+SCENES_DIR = SHARED / "scenes"
+SHARED_SCENES = ("aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb")
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+def require(condition: bool, reason: str) -> None:
+    """Skip the calling test when ``condition`` is false, except in CI, where it fails."""
+    if condition:
+        return
+    if IN_CI:
+        pytest.fail(f"required in CI: {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def scenes_dir() -> Path:
+    """../shared/scenes, or a skip (a failure in CI)."""
+    require(all((SCENES_DIR / n).is_file() for n in SHARED_SCENES), f"{SCENES_DIR} with the three shared scenes")
+    return SCENES_DIR
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    require(SHARED.is_dir(), f"{SHARED}")
+    return SHARED
+
+
+def pytest_collection_modifyitems(config, items):
+    try:
+        import torch
+        has_gpu = torch.cuda.is_available()
+    except Exception:
+        has_gpu = False
+    skip_gpu = pytest.mark.skip(reason="needs a CUDA GPU")
+    for item in items:
+        if "gpu" in item.keywords and not has_gpu:
+            item.add_marker(skip_gpu)
