@@ -1,0 +1,68 @@
+"""Time the pure-PyTorch scans of pixnav_models.mamba: the whole Mamba forward
+(B=8, L=64, d_model=384 by default) with the chunked vs the sequential scan,
+and the scans alone, in inference (no_grad) and training (forward+backward).
+
+    OMP_NUM_THREADS=1 python benchmarks/mamba_scan.py [--batch 8 --length 64 --d-model 384]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from pixnav_models.mamba import Mamba, selective_scan_chunked, selective_scan_sequential
+
+
+def best_ms(fn, repeats: int) -> float:
+    """Median wall time of fn() in milliseconds, after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * sorted(times)[len(times) // 2]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--batch", type=int, default=8, help="B (default 8)")
+    parser.add_argument("--length", type=int, default=64, help="L (default 64)")
+    parser.add_argument("--d-model", type=int, default=384, help="D (default 384)")
+    parser.add_argument("--repeats", type=int, default=10, help="timed calls per case (default 10)")
+    parser.add_argument("--chunk-sizes", type=int, nargs="+", default=[16, 32, 64], help="T values (default 16 32 64)")
+    args = parser.parse_args()
+
+    torch.manual_seed(0)
+    block = Mamba(args.d_model)
+    x = torch.randn(args.batch, args.length, args.d_model)
+    print(f"threads {torch.get_num_threads()}, B={args.batch} L={args.length} D={args.d_model}")
+
+    for scan in ("chunked", "sequential"):
+        block.scan = scan
+        with torch.no_grad():
+            fwd = best_ms(lambda: block(x), args.repeats)
+
+        def train_step():
+            block.zero_grad()
+            block(x).square().mean().backward()
+
+        print(f"Mamba.forward {scan:10s}  no_grad {fwd:8.2f} ms   forward+backward {best_ms(train_step, args.repeats):8.2f} ms")
+
+    e, n = block.d_inner, block.d_state
+    u, delta, z = (torch.randn(args.batch, e, args.length) for _ in range(3))
+    b, c = (torch.randn(args.batch, n, args.length) for _ in range(2))
+    a = -torch.exp(block.A_log.detach())
+    kw = dict(D=block.D.detach(), z=z, delta_bias=block.dt_proj.bias.detach(), delta_softplus=True)
+    with torch.no_grad():
+        for t in args.chunk_sizes:
+            ms = best_ms(lambda: selective_scan_chunked(u, delta, a, b, c, chunk_size=t, **kw), args.repeats)
+            print(f"scan only  chunked T={t:<3d}   no_grad {ms:8.2f} ms")
+        ms = best_ms(lambda: selective_scan_sequential(u, delta, a, b, c, **kw), args.repeats)
+        print(f"scan only  sequential    no_grad {ms:8.2f} ms")
+
+
+if __name__ == "__main__":
+    main()

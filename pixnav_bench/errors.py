@@ -1,0 +1,70 @@
+"""The one exception family of ``pixnav_bench``: every error a user can cause
+(a bad setting, a damaged result or benchmark file, a scene that no longer
+matches its benchmark) is a ``PixNavBenchError`` whose constructor formats a
+one-line message from the facts (file, field, episode, values)."""
+
+from __future__ import annotations
+
+
+class PixNavBenchError(Exception):
+    """Base of every error raised by pixnav_bench on user input."""
+
+
+class BenchConfigError(PixNavBenchError, ValueError):
+    """An impossible or inconsistent benchmark setting or option; names the field."""
+
+    def __init__(self, field: str, problem: str):
+        self.field = field
+        super().__init__(f"{field}: {problem}")
+
+
+class MetricError(PixNavBenchError, ValueError):
+    """A per-episode quantity that no metric is defined for (NaN, negative, l <= 0); names the field."""
+
+    def __init__(self, field: str, value: object, problem: str):
+        self.field, self.value = field, value
+        super().__init__(f"{field}: {problem}, got {value!r}")
+
+
+class ResultError(PixNavBenchError):
+    """A result file that is missing, damaged, edited or inconsistent; names the file."""
+
+    def __init__(self, path: object, problem: str):
+        self.path = str(path)
+        super().__init__(f"{path}: {problem}")
+
+
+class ReportedError(PixNavBenchError):
+    """A broken file of the paper's reported numbers (manifests/reported); names the file and entry."""
+
+    def __init__(self, path: object, problem: str, entry: str | None = None):
+        self.path, self.entry = str(path), entry
+        where = f"{path} entry {entry}" if entry is not None else str(path)
+        super().__init__(f"{where}: {problem}")
+
+
+class BenchmarkFileError(PixNavBenchError):
+    """A missing, edited or inconsistent benchmark file; names the file, and the episode when known."""
+
+    def __init__(self, path: object, problem: str, episode: str | None = None):
+        self.path, self.episode = str(path), episode
+        where = f"{path} episode {episode}" if episode is not None else str(path)
+        super().__init__(f"{where}: {problem}")
+
+
+class GeodesicMismatchError(BenchmarkFileError):
+    """An episode whose recomputed start-goal geodesic l differs from the stored one
+    by more than the tolerance: the scene or the simulator changed since the benchmark was made."""
+
+    def __init__(self, path: object, episode: str, scene: str, stored: float, recomputed: float, tol: float):
+        self.scene, self.stored, self.recomputed, self.tol = scene, stored, recomputed, tol
+        super().__init__(path, f"scene {scene}: recomputed l = {recomputed:.4f} m differs from the stored "
+                               f"{stored:.4f} m by more than {tol} m (scene or simulator changed)", episode)
+
+
+class CheckpointError(PixNavBenchError):
+    """A model file that cannot be read, hashed or loaded; names the file."""
+
+    def __init__(self, path: object, problem: str):
+        self.path = str(path)
+        super().__init__(f"{path}: {problem}")

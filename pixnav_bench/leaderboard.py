@@ -1,0 +1,233 @@
+"""The leaderboard: measured results ranked per benchmark, the paper's reported
+numbers beside them (never ranked), and its text, Markdown, CSV and JSON forms.
+
+Rules: one table per benchmark (id and content hash): results of different
+benchmarks, or of two versions of one, are never ranked together. Ranking is
+by overall SR, then overall SPL, both descending; exact ties share a rank.
+Reported rows (``manifests/reported``, entries marked ``leaderboard``) appear
+only when asked for, in their own section of every table, marked *reported*,
+with no rank: they were measured on HM3D/MP3D in Habitat, not on this benchmark.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TextIO
+
+from .errors import BenchConfigError
+from .metrics import GROUPS
+from .results import DEFAULT_OUT, DEFAULT_REPORTED, load_reported, load_results
+
+FORMATS = ("table", "md", "csv", "json")
+DIFFICULTIES = tuple(g for g in GROUPS if g != "overall")
+#: settings worth showing beside a row when they differ from the plain run
+_SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
+                   ("history", lambda v: f"K {v}" if v not in (None, 64) else None),
+                   ("require_stop", lambda v: "require-stop" if v else None),
+                   ("streaming", lambda v: "non-streaming" if v is False else None))
+
+
+def _settings_summary(settings: Mapping) -> str:
+    parts = [fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings]
+    return ", ".join(p for p in parts if p)
+
+
+def _measured_row(r: Mapping) -> dict:
+    m = r["metrics"]
+    o = m["overall"]
+    lat = r.get("step_latency")
+    row = {"section": "measured", "rank": None, "model": r["model"], "run_id": r["run_id"],
+           "source": None, "episodes": o["episodes"],
+           "sr": o["sr"]["mean"], "sr_ci95": o["sr"]["ci95"], "spl": o["spl"]["mean"],
+           "spl_ci95": o["spl"]["ci95"], "soft_spl": o["soft_spl"]["mean"], "dtg": o["dtg"]["mean"],
+           "dtg_infinite": o["dtg"]["infinite"], "parameters": r.get("parameters"),
+           "step_latency_ms": None if lat is None else 1000.0 * lat["mean_s"],
+           "latency_device": None if lat is None else lat["device"],
+           "settings": _settings_summary(r["settings"])}
+    for d in DIFFICULTIES:
+        g = m[d]
+        row[d] = {"episodes": g["episodes"], "sr": g["sr"]["mean"], "spl": g["spl"]["mean"],
+                  "sr_ci95": g["sr"]["ci95"]}
+    return row
+
+
+def _reported_row(e: Mapping) -> dict:
+    p = e.get("parameters_m")
+    # the paper marks the PixNav authors' released weights with "*"; so do we
+    authors = e.get("weights") == "cai2024"
+    row = {"section": "reported", "rank": None, "model": (e["model"] or e["label"]) + ("*" if authors else ""),
+           "run_id": None,
+           "source": f"Table {e['table']}, {e['dataset']} {e.get('split', '')}".rstrip()
+                     + (", *authors' weights (Cai et al. 2024)" if authors else ""),
+           "episodes": e.get("episodes"), "sr": None, "sr_ci95": None, "spl": None, "spl_ci95": None,
+           "soft_spl": None, "dtg": None, "dtg_infinite": None,
+           "parameters": None if p is None else int(round(p * 1e6)),
+           "step_latency_ms": None, "latency_device": None, "settings": ""}
+    for d in DIFFICULTIES:
+        row[d] = {"episodes": None, "sr": e["metrics"][d]["sr"], "spl": e["metrics"][d]["spl"], "sr_ci95": None}
+    return row
+
+
+def _rank(rows: list[dict]) -> list[dict]:
+    """Sort by SR then SPL descending (model and run as tie-breaks for a stable order); competition ranks."""
+    rows = sorted(rows, key=lambda r: (-r["sr"], -r["spl"], r["model"], r["run_id"]))
+    for i, r in enumerate(rows):
+        prev = rows[i - 1] if i else None
+        tied = prev is not None and (prev["sr"], prev["spl"]) == (r["sr"], r["spl"])
+        r["rank"] = prev["rank"] if tied else i + 1
+    return rows
+
+
+def build_leaderboard(results: Sequence[Mapping], benchmark: str | None = None,
+                      reported: Mapping | None = None) -> list[dict]:
+    """Loaded results -> one group per benchmark (id, content hash), in id order.
+
+    A group: {"benchmark_id", "benchmark_sha256", "title", "rows": ranked measured
+    rows, "reported": reported rows (empty unless ``reported``, the document of
+    ``results.load_reported``)}. With ``benchmark`` only that id's groups; an id
+    no result has raises BenchConfigError. With no results but ``reported``, one
+    group holds the reported rows alone.
+    """
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["benchmark_id"], r["benchmark_sha256"]), []).append(_measured_row(r))
+    if benchmark is not None:
+        known = sorted({k[0] for k in groups})
+        if benchmark not in known:
+            raise BenchConfigError("benchmark", f"no result on benchmark {benchmark!r} "
+                                                f"(results hold: {', '.join(known) or 'none'})")
+        groups = {k: v for k, v in groups.items() if k[0] == benchmark}
+    rep = [_reported_row(e) for e in reported["rollout"] if e["leaderboard"]] if reported else []
+    out = [{"benchmark_id": bid, "benchmark_sha256": sha, "title": f"benchmark {bid} (sha256 {sha[:12]})",
+            "rows": _rank(rows), "reported": [dict(x) for x in rep]}
+           for (bid, sha), rows in sorted(groups.items())]
+    if not out and rep:
+        out = [{"benchmark_id": None, "benchmark_sha256": None, "title": "no measured results",
+                "rows": [], "reported": rep}]
+    return out
+
+
+# ---- formatting ----------------------------------------------------------
+
+def _f(v: float | None, digits: int = 4) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _ci(ci: Sequence[float] | None) -> str:
+    return "-" if ci is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def _params(n: int | None) -> str:
+    return "-" if n is None else f"{n / 1e6:.3f} M"
+
+
+def _cells(row: Mapping) -> list[str]:
+    rank = "*reported*" if row["section"] == "reported" else str(row["rank"])
+    cells = [rank, row["model"], "-" if row["episodes"] is None else str(row["episodes"]),
+             _f(row["sr"]), _ci(row["sr_ci95"]), _f(row["spl"]), _f(row["soft_spl"]),
+             _f(row["dtg"], 2) + (f" ({row['dtg_infinite']} inf)" if row["dtg_infinite"] else "")]
+    for d in DIFFICULTIES:
+        cells.append(f"{_f(row[d]['sr'])} / {_f(row[d]['spl'])}")
+    latency = "-" if row["step_latency_ms"] is None else f"{row['step_latency_ms']:.2f} ({row['latency_device']})"
+    cells += [_params(row["parameters"]), latency, row["settings"] or "-",
+              row["run_id"] if row["section"] == "measured" else row["source"]]
+    return cells
+
+
+HEADER = (["rank", "model", "episodes", "SR", "SR 95% CI", "SPL", "Soft SPL", "DTG (m)"]
+          + [f"{d} SR / SPL" for d in DIFFICULTIES]
+          + ["params", "step ms (device)", "settings", "run / source"])
+
+
+def _text_table(rows: list[list[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in [HEADER] + rows) for i in range(len(HEADER))]
+    line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()  # noqa: E731
+    return [line(HEADER), line(["-" * w for w in widths])] + [line(r) for r in rows]
+
+
+def _md_table(rows: list[list[str]]) -> list[str]:
+    esc = lambda c: c.replace("|", "\\|")  # noqa: E731
+    return (["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+            + ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows])
+
+
+REPORTED_NOTE = "reported in the paper (Habitat-sim; not ranked, not measured on this benchmark)"
+
+
+def _csv(groups: Sequence[Mapping]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    head = ["benchmark_id", "benchmark_sha256", "section", "rank", "model", "run_id", "source", "episodes",
+            "sr", "sr_ci95_lo", "sr_ci95_hi", "spl", "spl_ci95_lo", "spl_ci95_hi", "soft_spl", "dtg",
+            "dtg_infinite"]
+    for d in DIFFICULTIES:
+        head += [f"{d}_episodes", f"{d}_sr", f"{d}_spl"]
+    head += ["parameters", "step_latency_ms", "latency_device", "settings"]
+    w.writerow(head)
+    blank = lambda v: "" if v is None else v  # noqa: E731
+    for g in groups:
+        for r in g["rows"] + g["reported"]:
+            ci = r["sr_ci95"] or [None, None]
+            sci = r["spl_ci95"] or [None, None]
+            cells = [g["benchmark_id"], g["benchmark_sha256"], r["section"], r["rank"], r["model"], r["run_id"],
+                     r["source"], r["episodes"], r["sr"], ci[0], ci[1], r["spl"], sci[0], sci[1],
+                     r["soft_spl"], r["dtg"], r["dtg_infinite"]]
+            for d in DIFFICULTIES:
+                cells += [r[d]["episodes"], r[d]["sr"], r[d]["spl"]]
+            cells += [r["parameters"], r["step_latency_ms"], r["latency_device"], r["settings"]]
+            w.writerow([blank(c) for c in cells])
+    return buf.getvalue()
+
+
+def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table") -> str:
+    """Groups of ``build_leaderboard`` as text: "table" (aligned columns), "md", "csv" or "json"."""
+    if fmt not in FORMATS:
+        raise BenchConfigError("format", f"{fmt!r} is not one of {', '.join(FORMATS)}")
+    if fmt == "json":
+        return json.dumps(list(groups), indent=1, allow_nan=False) + "\n"
+    if fmt == "csv":
+        return _csv(groups)
+    if not groups:
+        return "no results\n"
+    table = _md_table if fmt == "md" else _text_table
+    lines: list[str] = []
+    for g in groups:
+        lines += [f"## {g['title']}" if fmt == "md" else g["title"], ""]
+        if g["rows"]:
+            lines += table([_cells(r) for r in g["rows"]])
+        else:
+            lines.append("no measured results")
+        if g["reported"]:
+            lines += ["", f"### {REPORTED_NOTE}" if fmt == "md" else REPORTED_NOTE, ""]
+            lines += table([_cells(r) for r in g["reported"]])
+        lines.append("")
+    return "\n".join(lines)
+
+
+def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: str | None = None,
+                    fmt: str = "table", plot: str | os.PathLike | None = None, reported: bool = False,
+                    reported_path: str | os.PathLike = DEFAULT_REPORTED, out: TextIO | None = None,
+                    err: TextIO | None = None) -> int:
+    """The ``pixnav-bench leaderboard`` command: load, rank, print, optionally plot.
+
+    Damaged result files are named on ``err`` and skipped; the exit code is then
+    1 (the table is still printed), else 0.
+    """
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
+    results, problems = load_results(results_dir)
+    for p in problems:
+        print(f"skipped damaged result {p}", file=err)
+    groups = build_leaderboard(results, benchmark, load_reported(reported_path) if reported else None)
+    out.write(format_leaderboard(groups, fmt))
+    if plot is not None:
+        from .plots import plot_leaderboard
+        path = plot_leaderboard(groups, plot)
+        print(f"wrote {path}", file=err)
+    return 1 if problems else 0

@@ -1,0 +1,248 @@
+"""Rollout metrics (DESIGN §7, Habitat-lab's definitions) per episode, and their
+aggregation per difficulty and overall with 95 % percentile-bootstrap intervals.
+
+Per episode, with l the geodesic distance start -> navigable goal, p the path
+walked (sum of 3-D Euclidean steps) and d_T the geodesic distance to the goal
+when the episode ends:
+
+- success S = [d_T <= success_distance] (and, with ``require_stop``, the agent called stop)
+- SPL = S * l / max(l, p)
+- Soft SPL = max(0, 1 - d_T / l) * l / max(l, p)
+- DTG = d_T
+
+Edge cases, as Habitat-lab's ``Success``/``SPL``/``SoftSPL`` measures behave:
+
+- an end on another island (d_T = inf): S = 0, SPL = 0, Soft SPL = max(0, -inf) = 0,
+  DTG = inf. Aggregated DTG is the mean over the *finite* DTGs, with the number
+  of infinite ones reported beside it (``dtg.infinite``); never capped, so a
+  mean DTG is always a distance an agent really ended at.
+- l <= 0 or l infinite: Habitat-lab divides by l with no guard (0 / max(0, 0)
+  and d_T / 0 raise there), so neither metric is defined; benchmark episodes
+  all have l > 1 m (DESIGN §4). Raised as ``MetricError``, never papered over.
+- soft SPL does not need stop (Habitat computes it whatever ``is_stop_called``).
+
+Records are JSON-ready dicts (see ``RECORD_KEYS``); an infinite DTG is stored
+as ``None`` because strict JSON has no infinity.
+
+Symbols: N episodes in a group, R bootstrap resamples, K metrics resampled together.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from pixnav_data.config import Difficulty
+
+from .errors import MetricError
+
+#: aggregation groups, in report order
+GROUPS = ("overall",) + tuple(d.value for d in Difficulty)
+#: percentile bootstrap settings (fixed, so aggregation is deterministic)
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0
+CI_LEVEL = 0.95
+#: keys of one per-episode record, in the order they are written
+RECORD_KEYS = ("episode_id", "difficulty", "success", "spl", "soft_spl", "dtg", "l",
+               "path_length", "steps", "stop_called", "step_times_s")
+#: most resampled index entries held at once (bounds the bootstrap's memory)
+_CHUNK_ENTRIES = 2_000_000
+
+
+def walked_length(positions: np.ndarray) -> float:
+    """p: the sum of 3-D Euclidean steps along positions (T+1, 3), metres."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise MetricError("positions", pos.shape, "must have shape (T+1, 3)")
+    if not np.isfinite(pos).all():
+        raise MetricError("positions", "non-finite", "must be finite")
+    return float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
+
+
+def _number(field: str, v: object) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise MetricError(field, v, "must be a number")
+    return float(v)
+
+
+def episode_metrics(l: float, path_length: float, d_T: float, stop_called: bool,
+                    success_distance: float = 1.0, require_stop: bool = False) -> dict:
+    """Success, SPL, Soft SPL and DTG of one episode (DESIGN §7).
+
+    l: geodesic start -> goal (finite, > 0); path_length: p >= 0; d_T: final
+    geodesic distance (>= 0, inf for another island). Returns
+    {"success": bool, "spl": float, "soft_spl": float, "dtg": float (inf possible)}.
+    """
+    l = _number("l", l)
+    p = _number("path_length", path_length)
+    d = _number("d_T", d_T)
+    sd = _number("success_distance", success_distance)
+    if not isinstance(stop_called, (bool, np.bool_)):
+        raise MetricError("stop_called", stop_called, "must be a bool")
+    if not (math.isfinite(l) and l > 0):
+        raise MetricError("l", l, "must be finite and > 0 (SPL and Soft SPL divide by it)")
+    if not (math.isfinite(p) and p >= 0):
+        raise MetricError("path_length", p, "must be finite and >= 0")
+    if math.isnan(d) or d < 0:
+        raise MetricError("d_T", d, "must be >= 0 (inf for an end on another island)")
+    if not (math.isfinite(sd) and sd > 0):
+        raise MetricError("success_distance", sd, "must be finite and > 0")
+    # Habitat-lab's Success uses d_T < success_distance; DESIGN §7 and the paper
+    # (§5.1: "<= 1 m") say <=, which is what we follow.
+    success = d <= sd and (bool(stop_called) or not require_stop)
+    efficiency = l / max(l, p)
+    soft = max(0.0, 1.0 - d / l) if math.isfinite(d) else 0.0
+    return {"success": bool(success), "spl": float(success) * efficiency,
+            "soft_spl": soft * efficiency, "dtg": d}
+
+
+def episode_record(episode_id: str, l: float, path_length: float, d_T: float, stop_called: bool,
+                   steps: int, step_times_s: Sequence[float], *, success_distance: float = 1.0,
+                   require_stop: bool = False) -> dict:
+    """One JSON-ready per-episode record (keys ``RECORD_KEYS``) for the results store.
+
+    l should be the benchmark file's stored l (it defines the difficulty);
+    step_times_s: the policy's wall time for each of the episode's steps, seconds.
+    """
+    m = episode_metrics(l, path_length, d_T, stop_called, success_distance, require_stop)
+    diff = Difficulty.of(float(l))
+    times = [_number("step_times_s", t) for t in step_times_s]
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise MetricError("steps", steps, "must be an integer >= 0")
+    return {"episode_id": str(episode_id), "difficulty": diff.value if diff else None,
+            "success": m["success"], "spl": m["spl"], "soft_spl": m["soft_spl"],
+            "dtg": m["dtg"] if math.isfinite(m["dtg"]) else None, "l": float(l),
+            "path_length": float(path_length), "steps": int(steps), "stop_called": bool(stop_called),
+            "step_times_s": times}
+
+
+def _checked(i: int, r: object) -> tuple[str | None, float, float, float, float, bool, int, np.ndarray]:
+    """Validate record i; returns (group, success, spl, soft_spl, dtg, stop_called, steps, times)."""
+    where = f"episodes[{i}]"
+    if not isinstance(r, Mapping):
+        raise MetricError(where, type(r).__name__, "must be a mapping")
+    missing = [k for k in RECORD_KEYS if k not in r]
+    if missing:
+        raise MetricError(f"{where}.{missing[0]}", None, "missing")
+    for k in ("success", "stop_called"):
+        if not isinstance(r[k], bool):
+            raise MetricError(f"{where}.{k}", r[k], "must be a bool")
+    l = _number(f"{where}.l", r["l"])
+    if not (math.isfinite(l) and l > 0):
+        raise MetricError(f"{where}.l", l, "must be finite and > 0")
+    vals = {}
+    for k in ("spl", "soft_spl"):
+        vals[k] = _number(f"{where}.{k}", r[k])
+        if not 0.0 <= vals[k] <= 1.0:
+            raise MetricError(f"{where}.{k}", vals[k], "must be in [0, 1]")
+    dtg = math.inf if r["dtg"] is None else _number(f"{where}.dtg", r["dtg"])
+    if math.isnan(dtg) or dtg < 0:
+        raise MetricError(f"{where}.dtg", r["dtg"], "must be >= 0 or null (infinite)")
+    steps = r["steps"]
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise MetricError(f"{where}.steps", steps, "must be an integer >= 0")
+    times = r["step_times_s"]
+    if not isinstance(times, (list, tuple)):
+        raise MetricError(f"{where}.step_times_s", times, "must be a list of seconds")
+    if not all(type(t) in (float, int) for t in times):
+        raise MetricError(f"{where}.step_times_s", times, "must hold numbers only")
+    arr = np.asarray(times, dtype=np.float64)
+    if not (np.isfinite(arr).all() and (arr >= 0).all()):
+        raise MetricError(f"{where}.step_times_s", times, "must be finite and >= 0")
+    diff = Difficulty.of(l)
+    expected = diff.value if diff else None
+    if r["difficulty"] != expected:
+        raise MetricError(f"{where}.difficulty", r["difficulty"], f"l = {l} m is difficulty {expected!r}")
+    return (expected, float(r["success"]), vals["spl"], vals["soft_spl"], dtg,
+            r["stop_called"], steps, arr)
+
+
+def _bootstrap_means(x: np.ndarray, rng: np.random.Generator, resamples: int) -> np.ndarray:
+    """Means of ``resamples`` resamples (with replacement) of the rows of x (N, K) -> (R, K)."""
+    n = len(x)
+    out = np.empty((resamples, x.shape[1]))
+    block = max(1, _CHUNK_ENTRIES // n)
+    for s in range(0, resamples, block):
+        r = min(block, resamples - s)
+        idx = rng.integers(0, n, size=(r, n))  # (r, N)
+        # how often each episode was drawn, per resample: one bincount and a
+        # matrix product instead of gathering (r, N, K) values
+        counts = np.bincount((np.arange(r)[:, None] * n + idx).ravel(), minlength=r * n).reshape(r, n)
+        out[s:s + r] = counts @ x / n  # (r, K)
+    return out
+
+
+def _interval(means: np.ndarray) -> list[list[float]]:
+    """Percentile interval per column of means (R, K) -> K pairs [lo, hi]."""
+    a = (1.0 - CI_LEVEL) / 2.0
+    lo, hi = np.percentile(means, [100 * a, 100 * (1 - a)], axis=0)
+    return [[float(u), float(v)] for u, v in zip(np.atleast_1d(lo), np.atleast_1d(hi))]
+
+
+def _group(rows: list[tuple], key: int, resamples: int, seed: int) -> dict:
+    """Aggregate one group's checked rows; ``key`` fixes its random stream."""
+    n = len(rows)
+    if n == 0:
+        empty = {"mean": None, "ci95": None}
+        return {"episodes": 0, "sr": dict(empty), "spl": dict(empty), "soft_spl": dict(empty),
+                "dtg": {"mean": None, "ci95": None, "finite": 0, "infinite": 0},
+                "stop_rate": None, "steps_mean": None,
+                "step_time_s": {"mean": None, "p95": None, "steps": 0}}
+    # one stream per group, keyed by the group (not by computation order), and
+    # a second, independent one for the DTG resamples
+    main_rng, dtg_rng = (np.random.default_rng(s) for s in np.random.SeedSequence([seed, key]).spawn(2))
+    x = np.array([r[1:4] for r in rows], dtype=np.float64)  # (N, 3): success, spl, soft_spl
+    means = x.mean(axis=0)
+    ci = _interval(_bootstrap_means(x, main_rng, resamples))
+    dtg = np.array([r[4] for r in rows])
+    finite = dtg[np.isfinite(dtg)]
+    if len(finite):
+        dtg_ci = _interval(_bootstrap_means(finite[:, None], dtg_rng, resamples))[0]
+        dtg_mean = float(finite.mean())
+    else:
+        dtg_ci, dtg_mean = None, None
+    times = np.concatenate([r[7] for r in rows])  # every step's policy time
+    return {
+        "episodes": n,
+        "sr": {"mean": float(means[0]), "ci95": ci[0]},
+        "spl": {"mean": float(means[1]), "ci95": ci[1]},
+        "soft_spl": {"mean": float(means[2]), "ci95": ci[2]},
+        "dtg": {"mean": dtg_mean, "ci95": dtg_ci, "finite": int(len(finite)),
+                "infinite": int(n - len(finite))},
+        "stop_rate": float(np.mean([r[5] for r in rows])),
+        "steps_mean": float(np.mean([r[6] for r in rows])),
+        "step_time_s": {"mean": float(times.mean()) if len(times) else None,
+                        "p95": float(np.percentile(times, 95)) if len(times) else None,
+                        "steps": int(len(times))},
+    }
+
+
+def aggregate(records: Iterable[Mapping], *, resamples: int = BOOTSTRAP_RESAMPLES,
+              seed: int = BOOTSTRAP_SEED) -> dict:
+    """Per-episode records -> {"overall", "easy", "medium", "hard": group stats,
+    "unbinned": episodes whose l is in no difficulty (counted in overall only),
+    "bootstrap": the interval settings}.
+
+    A group holds "episodes", "sr"/"spl"/"soft_spl" {"mean", "ci95": [lo, hi]},
+    "dtg" {"mean" over finite, "ci95", "finite", "infinite"}, "stop_rate",
+    "steps_mean", "step_time_s" {"mean", "p95", "steps"} over every step's policy time.
+    Deterministic: the same records give the same numbers, bit for bit.
+    """
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise MetricError("resamples", resamples, "must be an integer >= 1")
+    records = list(records)
+    rows = [_checked(i, r) for i, r in enumerate(records)]
+    seen: set = set()
+    for i, r in enumerate(records):
+        if r["episode_id"] in seen:
+            raise MetricError(f"episodes[{i}].episode_id", r["episode_id"], "appears more than once")
+        seen.add(r["episode_id"])
+    out: dict = {}
+    for key, name in enumerate(GROUPS):
+        members = rows if name == "overall" else [r for r in rows if r[0] == name]
+        out[name] = _group(members, key, resamples, seed)
+    out["unbinned"] = sum(1 for r in rows if r[0] is None)
+    out["bootstrap"] = {"method": "percentile", "level": CI_LEVEL, "resamples": resamples, "seed": seed}
+    return out

@@ -1,0 +1,76 @@
+"""Figures of the benchmark, drawn with matplotlib's Agg canvas directly (no
+pyplot, so no global backend is set and nothing needs a display).
+
+``plot_leaderboard``: one panel per benchmark table; grouped bars of SR per
+difficulty (easy, medium, hard) per row, measured bars with their 95 %
+bootstrap intervals as error bars, reported bars hatched and without
+intervals (the paper gives none). A model keeps one colour across panels and
+between its measured and reported bars.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .errors import BenchConfigError
+from .leaderboard import DIFFICULTIES
+
+def _colours(groups: Sequence[Mapping]) -> dict[str, tuple]:
+    """One colour per model (its name without the authors'-weights "*"), the same in
+    every panel and for its measured and reported bars; models in name order."""
+    from matplotlib import colormaps
+
+    names = sorted({r["model"].rstrip("*") for g in groups for r in g["rows"] + g["reported"]})
+    cmap = colormaps["tab10" if len(names) <= 10 else "tab20"]
+    return {n: cmap(i % cmap.N) for i, n in enumerate(names)}
+
+
+def _bars(ax, rows: Sequence[Mapping], title: str, colours: Mapping[str, tuple]) -> None:
+    n = len(rows)
+    width = 0.8 / max(n, 1)
+    for i, r in enumerate(rows):
+        xs = [k + (i - (n - 1) / 2) * width for k in range(len(DIFFICULTIES))]
+        sr = [r[d]["sr"] if r[d]["sr"] is not None else 0.0 for d in DIFFICULTIES]
+        reported = r["section"] == "reported"
+        label = f"{r['model']} (reported, {r['source']})" if reported else f"#{r['rank']} {r['model']}"
+        colour = colours[r["model"].rstrip("*")]
+        if reported:
+            ax.bar(xs, sr, width, color="white", edgecolor=colour, hatch="///",
+                   linewidth=1.0, label=label)
+            continue
+        lo = [max(0.0, s - r[d]["sr_ci95"][0]) if r[d]["sr_ci95"] else 0.0 for s, d in zip(sr, DIFFICULTIES)]
+        hi = [max(0.0, r[d]["sr_ci95"][1] - s) if r[d]["sr_ci95"] else 0.0 for s, d in zip(sr, DIFFICULTIES)]
+        ax.bar(xs, sr, width, color=colour, yerr=[lo, hi], capsize=3,
+               error_kw={"elinewidth": 1.0}, label=label)
+    ax.set_xticks(range(len(DIFFICULTIES)))
+    ax.set_xticklabels(DIFFICULTIES)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_ylabel("success rate")
+    ax.set_title(title, fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+
+
+def plot_leaderboard(groups: Sequence[Mapping], path: str | os.PathLike) -> Path:
+    """Write groups of ``build_leaderboard`` as a PNG at path; returns the path."""
+    groups = [g for g in groups if g["rows"] or g["reported"]]
+    if not groups:
+        raise BenchConfigError("plot", "no rows to plot")
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise BenchConfigError("plot", f"{path}: must be a .png file")
+    fig = Figure(figsize=(11, 3.6 * len(groups)), dpi=100)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(groups), 1, squeeze=False)[:, 0]
+    colours = _colours(groups)
+    for ax, g in zip(axes, groups):
+        _bars(ax, g["rows"] + g["reported"], g["title"], colours)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path

@@ -1,0 +1,275 @@
+"""Episode sampling and recording (DESIGN §4): one pixel-goal episode from a
+random start, its goal image and mask, and the SPF oracle's trajectory with the
+tracked goal at every step.
+
+A ``SceneContext`` holds one scene loaded once (mesh, navmesh, renderer); a
+shard draws all its episodes from one context. Every random choice comes from
+the numpy Generator handed in, so an episode is a pure function of
+(scene, settings, seed key).
+
+Symbols: M candidate goal pixels, S recorded steps, H x W the image size.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import camera
+from .agent import AgentState, step as agent_step
+from .config import Action, Difficulty, SimConfig
+from .mesh import SceneMesh
+from .navmesh import NavMesh
+from .oracle import ShortestPathFollower
+from .records import CameraIntrinsics, EpisodeRecord, episode_id
+from .render import Renderer
+
+#: PixNav's candidate rule: goal surface between floor - 0.2 m and floor + 1.0 m ...
+GOAL_BELOW_FLOOR = 0.2
+GOAL_ABOVE_FLOOR = 1.0
+#: ... with a navigable point within this horizontal distance
+GOAL_SNAP_RADIUS = 1.0
+#: half-width of the goal mask: rows r-4 .. r+3, columns c-4 .. c+3 (8 x 8)
+MASK_HALF = 4
+#: a tracked goal is visible when the surface behind its pixel lies this close to the goal point
+TRACK_TOLERANCE = 0.05
+#: the oracle's distance field reaches this far beyond l (the agent rarely strays further)
+FIELD_MARGIN = 3.0
+
+
+class Rejection(str, enum.Enum):
+    """Why an attempt kept no episode (counted in the manifest)."""
+
+    NO_CANDIDATE = "no_candidate_pixel"
+    UNREACHABLE = "unreachable"
+    OUTSIDE_BINS = "outside_difficulty_bins"
+
+
+@dataclass
+class SceneContext:
+    """One scene loaded once: mesh, navmesh, renderer, and per-island point indexes."""
+
+    mesh: SceneMesh
+    cfg: SimConfig
+    navmesh: NavMesh
+    renderer: Renderer
+    _trees: dict = field(default_factory=dict)
+
+    @classmethod
+    def build(cls, mesh: SceneMesh, cfg: SimConfig, n_threads: int | None = None) -> "SceneContext":
+        return cls(mesh, cfg, NavMesh.build(mesh, cfg), Renderer(mesh, cfg, n_threads=n_threads))
+
+    def island_tree(self, island: int) -> tuple[cKDTree, np.ndarray]:
+        """A KD-tree over the walkable cell centres (x, y, z) of one island."""
+        if island not in self._trees:
+            pts = self.navmesh.island_points(island)
+            self._trees[island] = (cKDTree(pts), pts)
+        return self._trees[island]
+
+
+def goal_mask(r: int, c: int, height: int, width: int) -> np.ndarray:
+    """The (H, W) uint8 8 x 8 window at rows r-4 .. r+3, columns c-4 .. c+3, clipped at the border."""
+    m = np.zeros((height, width), dtype=np.uint8)
+    m[max(r - MASK_HALF, 0):max(r + MASK_HALF, 0), max(c - MASK_HALF, 0):max(c + MASK_HALF, 0)] = 1
+    return m
+
+
+def eye_of(position: np.ndarray, cfg: SimConfig) -> np.ndarray:
+    """Camera position of an agent standing at ``position`` (feet)."""
+    return np.asarray(position, dtype=np.float64) + np.array([0.0, cfg.camera_height, 0.0])
+
+
+def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int):
+    """Candidate goal pixels of a start view (DESIGN §4 step 3).
+
+    Returns pixels (M, 2) int (r, c), points (M, 3) surface points behind them and
+    nav_goals (M, 3) their nearest walkable points on ``island``.
+    """
+    cfg = ctx.cfg
+    rows, cols = np.nonzero(depth > 0)
+    if len(rows) == 0:
+        return np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 3))
+    rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
+    pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
+                           cfg.height, cfg.width, cfg.hfov)
+    floor = start[1]
+    keep = (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
+    rows, cols, pts = rows[keep], cols[keep], pts[keep]
+    if len(pts) == 0:
+        return np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 3))
+    tree, cells = ctx.island_tree(island)
+    # nearest cell in 3-D (so a point never snaps to a floor above or below it), then the horizontal rule
+    _, idx = tree.query(pts)
+    nav = cells[idx]
+    horiz = np.hypot(nav[:, 0] - pts[:, 0], nav[:, 2] - pts[:, 2])
+    ok = horiz <= GOAL_SNAP_RADIUS
+    return np.stack([rows[ok], cols[ok]], axis=1), pts[ok], nav[ok]
+
+
+def track_goal(ctx: SceneContext, goal_point: np.ndarray, positions: np.ndarray, yaws: np.ndarray,
+               pitches: np.ndarray, depth: np.ndarray):
+    """The goal point in each recorded camera (DESIGN §4 step 6).
+
+    positions (S, 3) feet, yaws/pitches (S,), depth (S, H, W) rendered frames.
+    Returns pixels (S, 2) int32 ((-1, -1) when not visible), visible (S,) bool and
+    masks (S, H, W) uint8. Visible: in front of the camera, inside the image, not
+    occluded (depth test) and the surface behind the pixel within TRACK_TOLERANCE
+    of the goal point.
+    """
+    cfg = ctx.cfg
+    S = len(positions)
+    pixels = np.full((S, 2), -1, dtype=np.int32)
+    visible = np.zeros(S, dtype=bool)
+    masks = np.zeros((S, cfg.height, cfg.width), dtype=np.uint8)
+    for t in range(S):
+        eye = eye_of(positions[t], cfg)
+        rc, z = camera.project(goal_point[None], eye, yaws[t], pitches[t], cfg.height, cfg.width, cfg.hfov)
+        if not (z[0] > 0 and 0 <= rc[0, 0] < cfg.height and 0 <= rc[0, 1] < cfg.width):
+            continue
+        r, c = int(rc[0, 0]), int(rc[0, 1])
+        d = float(depth[t, r, c])
+        if d <= 0:
+            continue
+        back = camera.unproject(np.array([[r + 0.5, c + 0.5]]), np.array([d]), eye, yaws[t], pitches[t],
+                                cfg.height, cfg.width, cfg.hfov)[0]
+        if np.linalg.norm(back - goal_point) > TRACK_TOLERANCE:
+            continue
+        pixels[t] = (r, c)
+        visible[t] = True
+        masks[t] = goal_mask(r, c, cfg.height, cfg.width)
+    return pixels, visible, masks
+
+
+@dataclass
+class Draft:
+    """A start and goal chosen for an episode, before the oracle runs."""
+
+    start: np.ndarray
+    yaw: float
+    island: int
+    goal_pixel: tuple[int, int]
+    goal_point: np.ndarray
+    nav_goal: np.ndarray
+    geodesic: float
+    difficulty: Difficulty
+    goal_rgb: np.ndarray
+    goal_depth: np.ndarray
+
+
+@dataclass
+class View:
+    """A random start, its rendered view and every goal candidate with its geodesic l."""
+
+    start: np.ndarray
+    yaw: float
+    island: int
+    rgb: np.ndarray
+    depth: np.ndarray
+    pixels: np.ndarray
+    points: np.ndarray
+    nav_goals: np.ndarray
+    l: np.ndarray
+
+    def in_bin(self, d: Difficulty) -> np.ndarray:
+        """Indices of the candidates whose l falls in difficulty d."""
+        return np.nonzero([math.isfinite(x) and d.contains(x) for x in self.l])[0]
+
+
+def sample_view(ctx: SceneContext, rng: np.random.Generator,
+                max_l: float) -> tuple[View | None, Rejection | None]:
+    """Sample a start and yaw, render the view, find its candidates and their l (up to ``max_l``).
+
+    One distance field from the start gives l for every candidate at once
+    (geodesics are symmetric).
+    """
+    cfg = ctx.cfg
+    nav = ctx.navmesh
+    start = nav.sample(rng)
+    island = nav.island_of(start)
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    rgb, depth = ctx.renderer.render_one(eye_of(start, cfg), yaw, 0.0)
+    pixels, points, goals = goal_candidates(ctx, start, yaw, depth, island)
+    if len(pixels) == 0:
+        return None, Rejection.NO_CANDIDATE
+    field = nav.distance_field(start, max_distance=max_l + cfg.cell_size)
+    l = np.asarray(field.distances(goals), dtype=np.float64)
+    if not np.isfinite(l).any():
+        return None, Rejection.UNREACHABLE
+    return View(start, yaw, island, rgb, depth, pixels, points, goals, l), None
+
+
+def draft_episode(ctx: SceneContext, rng: np.random.Generator,
+                  wanted: list[Difficulty]) -> tuple[Draft | None, Rejection | None]:
+    """Sample a start and pick a goal pixel whose l falls in one of ``wanted``.
+
+    The difficulty is drawn among the wanted ones that have candidates in this
+    view, then one candidate of it uniformly. (PixNav picks a candidate at random
+    and keeps it only when it falls in the bin asked for; drawing among the
+    candidates of the bin gives the same distribution without wasted renders.)
+    """
+    view, why = sample_view(ctx, rng, max(d.bounds[1] for d in wanted))
+    if view is None:
+        return None, why
+    bins = {d: view.in_bin(d) for d in wanted}
+    have = [d for d in wanted if len(bins[d])]
+    if not have:
+        return None, Rejection.OUTSIDE_BINS
+    diff = have[int(rng.integers(len(have)))]
+    k = int(bins[diff][int(rng.integers(len(bins[diff])))])
+    r, c = int(view.pixels[k, 0]), int(view.pixels[k, 1])
+    return Draft(start=view.start, yaw=view.yaw, island=view.island, goal_pixel=(r, c),
+                 goal_point=view.points[k], nav_goal=view.nav_goals[k], geodesic=float(view.l[k]),
+                 difficulty=diff, goal_rgb=view.rgb, goal_depth=view.depth), None
+
+
+
+
+
+def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, index: int,
+                   attempt: int) -> EpisodeRecord:
+    """Drive the SPF oracle from the draft's start for at most max_steps and record every step.
+
+    Step t records the observation before action t; the oracle's stop is the last
+    recorded action. Poses are known before rendering, so all frames are cast together.
+    """
+    cfg = ctx.cfg
+    field = ctx.navmesh.distance_field(draft.nav_goal, max_distance=draft.geodesic + FIELD_MARGIN)
+    follower = ShortestPathFollower(ctx.navmesh, cfg, draft.nav_goal, field=field)
+    state = AgentState(position=draft.start, yaw=draft.yaw, pitch=0.0)
+    positions, yaws, pitches, actions = [], [], [], []
+    path_length = 0.0
+    for _ in range(cfg.max_steps):
+        positions.append(np.array(state.position, dtype=np.float64))
+        yaws.append(state.yaw)
+        pitches.append(state.pitch)
+        action = follower.next_action(state)
+        actions.append(int(action))
+        if action == Action.STOP:
+            break
+        new_state, _ = agent_step(state, action, ctx.navmesh, cfg)
+        path_length += float(np.linalg.norm(np.asarray(new_state.position) - np.asarray(state.position)))
+        state = new_state
+    positions_a = np.array(positions)
+    yaws_a, pitches_a = np.array(yaws), np.array(pitches)
+    eyes = positions_a + np.array([0.0, cfg.camera_height, 0.0])
+    rgb, depth = ctx.renderer.render(eyes, yaws_a, pitches_a)
+    pixels, visible, masks = track_goal(ctx, draft.goal_point, positions_a, yaws_a, pitches_a, depth)
+    distance = field.distances(positions_a).astype(np.float32)
+    d_end = field.distance(np.asarray(state.position))
+    r, c = draft.goal_pixel
+    return EpisodeRecord(
+        episode_id=episode_id(split, shard, index), split=split, shard=shard, index_in_shard=index,
+        scene_id=ctx.mesh.id, scene_hash=ctx.mesh.content_hash, difficulty=draft.difficulty.value,
+        attempt=attempt, start_position=draft.start, start_yaw=draft.yaw, goal_pixel=(r, c),
+        goal_point=draft.goal_point, nav_goal=draft.nav_goal, geodesic=draft.geodesic,
+        goal_rgb=draft.goal_rgb, goal_depth=draft.goal_depth,
+        goal_mask=goal_mask(r, c, cfg.height, cfg.width),
+        rgb=rgb, depth=depth, action=np.array(actions), distance=distance,
+        position=positions_a, yaw=yaws_a, pitch=pitches_a,
+        tracked_pixel=pixels, tracked_visible=visible, tracked_mask=masks,
+        oracle_success=bool(np.isfinite(d_end) and d_end <= cfg.success_distance),
+        path_length=path_length, intrinsics=CameraIntrinsics.from_config(cfg))

@@ -1,0 +1,583 @@
+"""Scene loading and scene specs.
+
+Loading (``load_mesh``): glTF/GLB, OBJ(+MTL) and PLY through trimesh, flattened
+into one world-frame ``SceneMesh`` (node transforms applied, all geometries
+concatenated, textures deduplicated). Appearance comes from UV textures,
+vertex colours or flat material colours; a face's corner colour is its
+material colour factor times its vertex colour, and a textured face is drawn
+as texture x corner colour.
+
+Specs (``resolve_scenes``, DESIGN §2): a mesh file, a folder of meshes, a glob,
+``hm3d:ROOT[:SPLIT]`` (``ROOT/SPLIT/NNNNN-ID/ID.glb``), ``mp3d:ROOT[:LIST]``
+(``ROOT/ID/ID.glb``, Z-up; LIST a text file of ids) and
+``procedural:N[:SEED]``. Each resolves to ``SceneRef`` records carrying the
+scene id, up axis and content hash that manifests and benchmark files store.
+
+Symbols: V vertices, F faces, h x w texture size.
+"""
+
+from __future__ import annotations
+
+import glob as globlib
+import hashlib
+import json
+import re
+import struct
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pixnav_data import GENERATOR_VERSION
+from pixnav_data.errors import SceneError
+from pixnav_data.mesh import SceneMesh
+
+MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
+"""File name endings ``load_mesh`` reads (case-insensitive)."""
+UNTEXTURED_GREY = 0.7
+"""Corner colour of a face with no material, texture or vertex colour at all."""
+BASIS_HINT = (
+    "its textures are Basis-compressed, which trimesh cannot decode; download the "
+    "non-basis HM3D meshes (hm3d-<split>-glb-v0.2) instead, or pass "
+    "allow_untextured (--allow-untextured) to load the geometry only"
+)
+_BASIS_EXTENSIONS = ("KHR_texture_basisu", "GOOGLE_texture_basis")
+_Z_UP_TO_Y_UP = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float64)
+"""(x, y, z) Z-up -> (x, z, -y) Y-up: a -90 degree turn about X (what Habitat does to MP3D)."""
+_WARNED: set[str] = set()
+
+
+# ---------------------------------------------------------------------------
+# loading
+
+
+def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False) -> SceneMesh:
+    """Load one mesh file into a Y-up ``SceneMesh`` (id = file name, hash = SHA-256).
+
+    ``up="z"`` rotates a Z-up file so that its Z axis becomes Y. Raises
+    ``SceneError`` (one line, naming the file) for a missing, unreadable,
+    non-mesh or empty file, and for referenced textures that cannot be decoded
+    unless ``allow_untextured`` (then it warns once per file and loads what it can).
+    """
+    path = Path(path)
+    _check_up(up, path)
+    if not path.is_file():
+        raise SceneError(path, "no such file")
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise SceneError(path, f"unsupported mesh format {path.suffix!r} (expected one of {', '.join(MESH_SUFFIXES)})")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise SceneError(path, f"cannot read: {e.strerror or e}") from None
+    if not data:
+        raise SceneError(path, "empty file")
+    content_hash = hashlib.sha256(data).hexdigest()
+
+    referenced = None  # images or texture maps the file asks for, to check against what decoded
+    file_type = suffix[1:]
+    if suffix in (".glb", ".gltf"):
+        header, data = _gltf_header(path, data)
+        if _is_basis(path, header):
+            if not allow_untextured:
+                raise SceneError(path, BASIS_HINT)
+            _warn_once(path, "Basis-compressed textures skipped (allow_untextured): geometry and flat colours only")
+            data = _strip_gltf_textures(header, data, binary=suffix == ".glb")
+        else:
+            referenced = _gltf_texture_images(header)
+    elif suffix == ".obj":
+        referenced = _obj_texture_maps(path, data)
+
+    scene = _trimesh_load(path, data, file_type)
+    mesh = _flatten(scene, path, up, allow_untextured, referenced)
+    mesh.id, mesh.up, mesh.content_hash, mesh.source = path.name, up, content_hash, str(path)
+    return mesh
+
+
+def _check_up(up: str, where) -> None:
+    if up not in ("y", "z"):
+        raise SceneError(where, f"up must be 'y' or 'z', got {up!r}")
+
+
+def _trimesh_load(path: Path, data: bytes, file_type: str):
+    import io
+
+    import trimesh
+
+    resolver = trimesh.resolvers.FilePathResolver(str(path))
+    try:
+        return trimesh.load_scene(io.BytesIO(data), file_type=file_type, resolver=resolver, process=False)
+    except Exception as e:  # trimesh raises anything from KeyError to struct.error on bad input
+        raise SceneError(path, f"not a readable {file_type.upper()} mesh ({type(e).__name__}: {_one_line(e)})") from None
+
+
+def _one_line(e: Exception) -> str:
+    return " ".join(str(e).split())[:160]
+
+
+def _gltf_header(path: Path, data: bytes) -> tuple[dict, bytes]:
+    """The glTF JSON header of a .glb or .gltf file; SceneError when it is not glTF."""
+    try:
+        if path.suffix.lower() == ".gltf":
+            return json.loads(data.decode("utf-8")), data
+        if len(data) < 20 or data[:4] != b"glTF":
+            raise SceneError(path, "not a binary glTF file (bad magic)")
+        length, ctype = struct.unpack("<II", data[12:20])
+        if ctype != 0x4E4F534A:  # 'JSON'
+            raise SceneError(path, "not a binary glTF file (first chunk is not JSON)")
+        return json.loads(data[20 : 20 + length].decode("utf-8")), data
+    except (UnicodeDecodeError, json.JSONDecodeError, struct.error) as e:
+        raise SceneError(path, f"not a readable glTF file ({type(e).__name__})") from None
+
+
+def _is_basis(path: Path, header: dict) -> bool:
+    if path.name.lower().endswith(".basis.glb"):
+        return True
+    used = set(header.get("extensionsUsed", [])) | set(header.get("extensionsRequired", []))
+    if used & set(_BASIS_EXTENSIONS):
+        return True
+    return any("basis" in str(im.get("mimeType", "")) for im in header.get("images", []))
+
+
+def _gltf_texture_images(header: dict) -> set[int]:
+    """Indices of the images that the base colour of a used material refers to."""
+    materials, textures = header.get("materials", []), header.get("textures", [])
+    used = {p.get("material") for m in header.get("meshes", []) for p in m.get("primitives", [])}
+    images = set()
+    for mi in used:
+        if mi is None or not 0 <= mi < len(materials):
+            continue
+        ref = materials[mi].get("pbrMetallicRoughness", {}).get("baseColorTexture")
+        if ref is None or not 0 <= ref.get("index", -1) < len(textures):
+            continue
+        tex = textures[ref["index"]]
+        src = tex.get("source")
+        for ext in tex.get("extensions", {}).values():
+            if isinstance(ext, dict) and "source" in ext:
+                src = ext["source"]
+        if src is not None:
+            images.add(int(src))
+    return images
+
+
+def _strip_gltf_textures(header: dict, data: bytes, binary: bool) -> bytes:
+    """The same glTF without images, textures and texture references (geometry and colours kept)."""
+    header = json.loads(json.dumps(header))
+    for key in ("images", "textures", "samplers"):
+        header.pop(key, None)
+    for key in ("extensionsUsed", "extensionsRequired"):
+        if key in header:
+            header[key] = [e for e in header[key] if e not in _BASIS_EXTENSIONS]
+    for mat in header.get("materials", []):
+        for k in [k for k in mat if k.endswith("Texture")]:
+            del mat[k]
+        pbr = mat.get("pbrMetallicRoughness", {})
+        for k in [k for k in pbr if k.endswith("Texture")]:
+            del pbr[k]
+    text = json.dumps(header).encode("utf-8")
+    if not binary:
+        return text
+    text += b" " * (-len(text) % 4)
+    (json_len,) = struct.unpack("<I", data[12:16])
+    rest = data[20 + json_len :]  # the BIN chunk (if any), unchanged
+    body = struct.pack("<II", len(text), 0x4E4F534A) + text + rest
+    return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+
+
+def _obj_texture_maps(path: Path, data: bytes) -> set[str]:
+    """Names of the used OBJ materials whose MTL gives a ``map_Kd`` texture."""
+    used = {m.strip().decode("utf-8", "replace") for m in re.findall(rb"^usemtl[ \t]+([^\r\n]+)", data, re.M)}
+    maps = set()
+    for lib in re.findall(rb"^mtllib[ \t]+([^\r\n]+)", data, re.M):
+        mtl = path.parent / lib.strip().decode("utf-8", "replace")
+        if not mtl.is_file():
+            continue  # a missing MTL means no material at all: flat grey, like any viewer shows it
+        name = None
+        for line in mtl.read_text(errors="replace").splitlines():
+            parts = line.strip().split(None, 1)
+            if not parts:
+                continue
+            if parts[0] == "newmtl":
+                name = parts[1].strip() if len(parts) > 1 else ""
+            elif parts[0].lower() == "map_kd" and name is not None:
+                maps.add(name)
+    return maps & used if used else maps
+
+
+def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced) -> SceneMesh:
+    """Concatenate every geometry instance of a trimesh Scene in world coordinates."""
+    import trimesh
+
+    verts, faces, colors, face_tex, uvs = [], [], [], [], []
+    textures: list[np.ndarray] = []
+    by_image: dict[int, int] = {}  # id(PIL image) -> texture index
+    by_digest: dict[bytes, int] = {}
+    decoded_names: set[str] = set()
+    failed = 0
+    offset = 0
+    rot = _Z_UP_TO_Y_UP if up == "z" else None
+    for node in scene.graph.nodes_geometry:
+        transform, gname = scene.graph[node]
+        geom = scene.geometry.get(gname)
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue
+        v = np.asarray(geom.vertices, dtype=np.float64) @ transform[:3, :3].T + transform[:3, 3]
+        if rot is not None:
+            v = v @ rot.T
+        f = np.asarray(geom.faces, dtype=np.int64)
+        corner, image, uv, name = _appearance(geom, f)
+        tex_index = -1
+        if image is not None and uv is not None:
+            tex_index = by_image.get(id(image), -2)
+            if tex_index == -2:
+                arr = _decode_image(image)
+                if arr is None:
+                    failed += 1
+                    tex_index = -1
+                else:
+                    digest = hashlib.blake2b(arr.tobytes(), digest_size=16).digest() + bytes(str(arr.shape), "ascii")
+                    tex_index = by_digest.setdefault(digest, len(textures))
+                    if tex_index == len(textures):
+                        textures.append(arr)
+                by_image[id(image)] = tex_index
+            if tex_index >= 0:
+                decoded_names.add(name)
+        verts.append(v)
+        faces.append(f + offset)
+        colors.append(np.asarray(corner, dtype=np.float32))
+        face_tex.append(np.full(len(f), tex_index, dtype=np.int32))
+        uvs.append(uv[f].astype(np.float32) if tex_index >= 0 else np.zeros((len(f), 3, 2), np.float32))
+        offset += len(v)
+    if not faces:
+        raise SceneError(path, "the mesh has no faces")
+
+    missing = _missing_textures(referenced, by_image, textures, decoded_names, failed)
+    if missing:
+        if not allow_untextured:
+            raise SceneError(path, f"{missing} referenced texture(s) could not be decoded (is Pillow installed?); "
+                                   "pass allow_untextured to load without them")
+        _warn_once(path, f"{missing} texture(s) could not be decoded (allow_untextured): those parts are flat-coloured")
+    textured = any(t.size and (t >= 0).any() for t in face_tex)
+    return SceneMesh(
+        vertices=np.concatenate(verts).astype(np.float32),
+        faces=np.concatenate(faces).astype(np.int32),
+        corner_colors=np.concatenate(colors),
+        face_texture=np.concatenate(face_tex),
+        face_uv=np.concatenate(uvs) if textured else None,
+        textures=textures,
+    )
+
+
+def _missing_textures(referenced, by_image, textures, decoded_names, failed) -> int:
+    """How many of the textures the file refers to did not come back."""
+    if referenced is None:
+        return failed
+    if referenced and all(isinstance(r, int) for r in referenced):  # glTF image indices
+        decoded = sum(1 for i in by_image.values() if i >= 0)
+        return max(len(referenced) - decoded, failed)
+    return max(len(set(referenced) - decoded_names), failed)  # OBJ material names
+
+
+def _appearance(geom, f: np.ndarray):
+    """(corner colours (F, 3, 3), image or None, uv (V, 2) or None, material name) of one geometry."""
+    visual = geom.visual
+    kind = getattr(visual, "kind", None)
+    if kind == "texture":
+        mat = visual.material
+        image, factor = None, np.ones(3)
+        if hasattr(mat, "baseColorTexture"):  # PBRMaterial
+            image = mat.baseColorTexture
+            if mat.baseColorFactor is not None:
+                factor = _rgb(mat.baseColorFactor)
+        else:  # SimpleMaterial (OBJ): Kd is the colour factor
+            image = getattr(mat, "image", None)
+            if getattr(mat, "diffuse", None) is not None:
+                factor = _rgb(mat.diffuse)
+        vcol = visual.vertex_attributes.get("color") if hasattr(visual, "vertex_attributes") else None
+        corner = factor * _rgb(vcol)[f] if vcol is not None and len(vcol) == len(geom.vertices) else \
+            np.broadcast_to(factor, (len(f), 3, 3))
+        uv = None if visual.uv is None or len(visual.uv) != len(geom.vertices) else np.asarray(visual.uv)
+        return corner, image, uv, str(getattr(mat, "name", ""))
+    if kind == "vertex":
+        return _rgb(visual.vertex_colors)[f], None, None, ""
+    if kind == "face":
+        return np.repeat(_rgb(visual.face_colors)[:, None, :], 3, axis=1), None, None, ""
+    return np.full((len(f), 3, 3), UNTEXTURED_GREY), None, None, ""
+
+
+def _rgb(color) -> np.ndarray:
+    """uint8 or float RGB(A) -> float RGB in [0, 1]."""
+    c = np.asarray(color)
+    c = c[..., :3].astype(np.float64)
+    if np.asarray(color).dtype.kind in "ui" or c.max(initial=0) > 1.0:
+        c = c / 255.0
+    return np.clip(c, 0.0, 1.0)
+
+
+def _decode_image(image) -> np.ndarray | None:
+    """A PIL image (as trimesh leaves it, still undecoded) -> (h, w, 3) uint8 RGB, or None."""
+    fp = getattr(image, "fp", None)
+    blob = fp.getvalue() if hasattr(fp, "getvalue") else None
+    if blob is not None:  # OpenCV decodes PNG about twice as fast as Pillow (DESIGN §2: codecs via OpenCV)
+        import cv2
+
+        arr = cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_COLOR)
+        if arr is not None and arr.ndim == 3:
+            return np.ascontiguousarray(arr[:, :, ::-1])
+    try:
+        return np.ascontiguousarray(np.asarray(image.convert("RGB"), dtype=np.uint8))
+    except Exception:
+        return None
+
+
+def _warn_once(path, message: str) -> None:
+    key = f"{Path(path).resolve()}|{message}"
+    if key in _WARNED:
+        return
+    _WARNED.add(key)
+    warnings.warn(f"{path}: {message}", stacklevel=3)
+
+
+# ---------------------------------------------------------------------------
+# scene specs
+
+
+@dataclass(frozen=True)
+class SceneRef:
+    """One scene a spec resolved to: what manifests and benchmark files record."""
+
+    id: str
+    """path relative to the scenes root (POSIX), or ``procedural:1:SEED``"""
+    kind: str
+    """"file" or "procedural\""""
+    path: Path | None
+    """the mesh file (kind "file")"""
+    seed: int | None
+    """the apartment seed (kind "procedural")"""
+    up: str
+    """up axis of the file ("y" or "z"); procedural scenes are "y\""""
+    content_hash: str
+    """SHA-256 hex of the file, or of generator version + seed"""
+    split_hint: str | None = None
+    """the HM3D split folder the scene came from, when the spec named one"""
+    allow_untextured: bool = False
+    """load the geometry even when its textures cannot be decoded"""
+
+
+def procedural_hash(seed: int) -> str:
+    """Content hash of a procedural apartment: SHA-256 of generator version and seed."""
+    return hashlib.sha256(f"{GENERATOR_VERSION}|procedural|{int(seed)}".encode()).hexdigest()
+
+
+def procedural_id(seed: int) -> str:
+    """Scene id of the apartment with this seed; itself a spec that resolves to that one scene."""
+    return f"procedural:1:{int(seed)}"
+
+
+_HASH_CACHE: dict[tuple, str] = {}
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 hex of a file, streamed (cached per path, size and mtime)."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _HASH_CACHE:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+        _HASH_CACHE[key] = h.hexdigest()
+    return _HASH_CACHE[key]
+
+
+def resolve_scenes(specs: list[str], up: str = "y", allow_untextured: bool = False,
+                   root: str | Path | None = None) -> list[SceneRef]:
+    """Resolve scene specs (DESIGN §2) into SceneRefs: joined, deduplicated, in spec order.
+
+    ``up`` applies to plain files, folders and globs (HM3D is Y-up, MP3D Z-up).
+    ``root``, when given, is the scenes root every file id is relative to;
+    otherwise a folder spec, a glob's fixed prefix, a file's folder, or the
+    HM3D/MP3D ROOT. Raises SceneError when a spec matches nothing or two
+    different files would get the same id.
+    """
+    if isinstance(specs, (str, Path)):
+        specs = [str(specs)]
+    if not specs:
+        raise SceneError("<scenes>", "no scene spec given")
+    _check_up(up, "--up")
+    root = Path(root) if root is not None else None
+    out: list[SceneRef] = []
+    seen: dict[str, SceneRef] = {}
+    for spec in specs:
+        for ref in _resolve_one(str(spec), up, allow_untextured, root):
+            prev = seen.get(ref.id)
+            if prev is None:
+                seen[ref.id] = ref
+                out.append(ref)
+            elif (prev.path, prev.seed) != (ref.path, ref.seed) and prev.content_hash != ref.content_hash:
+                raise SceneError(spec, f"scene id {ref.id!r} names two different files ({prev.path}, {ref.path})")
+    return out
+
+
+def _resolve_one(spec: str, up: str, allow_untextured: bool, root: Path | None) -> list[SceneRef]:
+    if spec.startswith("procedural:"):
+        return _resolve_procedural(spec)
+    if spec.startswith("hm3d:"):
+        return _resolve_hm3d(spec, allow_untextured, root)
+    if spec.startswith("mp3d:"):
+        return _resolve_mp3d(spec, allow_untextured, root)
+    p = Path(spec)
+    if p.is_dir():
+        files = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in MESH_SUFFIXES)
+        if not files:
+            raise SceneError(spec, f"folder holds no mesh files ({', '.join(MESH_SUFFIXES)})")
+        return [_file_ref(f, root or p, up, allow_untextured, spec) for f in files]
+    if globlib.has_magic(spec):
+        files = sorted(Path(f) for f in globlib.glob(spec, recursive=True)
+                       if Path(f).is_file() and Path(f).suffix.lower() in MESH_SUFFIXES)
+        if not files:
+            raise SceneError(spec, "glob matches no mesh files")
+        base = root or _glob_base(spec)
+        return [_file_ref(f, base, up, allow_untextured, spec) for f in files]
+    if p.is_file():
+        if p.suffix.lower() not in MESH_SUFFIXES:
+            raise SceneError(spec, f"unsupported mesh format {p.suffix!r} (expected one of {', '.join(MESH_SUFFIXES)})")
+        return [_file_ref(p, root or p.parent, up, allow_untextured, spec)]
+    raise SceneError(spec, "no such file or folder, and not a hm3d:/mp3d:/procedural: spec")
+
+
+def _glob_base(spec: str) -> Path:
+    parts = Path(spec).parts
+    fixed = []
+    for part in parts:
+        if globlib.has_magic(part):
+            break
+        fixed.append(part)
+    return Path(*fixed) if fixed else Path(".")
+
+
+def _file_ref(path: Path, root: Path, up: str, allow_untextured: bool, spec: str,
+              split_hint: str | None = None) -> SceneRef:
+    try:
+        rel = path.resolve().relative_to(root.resolve())
+    except ValueError:
+        raise SceneError(spec, f"{path} is not under the scenes root {root}") from None
+    return SceneRef(id=rel.as_posix(), kind="file", path=path, seed=None, up=up,
+                    content_hash=file_sha256(path), split_hint=split_hint, allow_untextured=allow_untextured)
+
+
+def _resolve_procedural(spec: str) -> list[SceneRef]:
+    parts = spec.split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        n = int(parts[1])
+        seed0 = int(parts[2]) if len(parts) == 3 else 0
+    except ValueError:
+        raise SceneError(spec, "expected procedural:N[:SEED] with integers N >= 1, SEED >= 0") from None
+    if n < 1 or seed0 < 0:
+        raise SceneError(spec, "expected procedural:N[:SEED] with integers N >= 1, SEED >= 0")
+    return [SceneRef(id=procedural_id(s), kind="procedural", path=None, seed=s, up="y",
+                     content_hash=procedural_hash(s)) for s in range(seed0, seed0 + n)]
+
+
+def _split_root(spec: str, prefix: str) -> tuple[Path, str | None]:
+    rest = spec[len(prefix):]
+    if not rest:
+        raise SceneError(spec, f"expected {prefix}ROOT[:...]")
+    if ":" in rest and not Path(rest).exists():
+        root, opt = rest.rsplit(":", 1)
+        return Path(root), opt or None
+    return Path(rest), None
+
+
+_HM3D_DIR = re.compile(r"^\d{5}-(?P<id>[A-Za-z0-9_]+)$")
+
+
+def _resolve_hm3d(spec: str, allow_untextured: bool, root: Path | None) -> list[SceneRef]:
+    hroot, split = _split_root(spec, "hm3d:")
+    if not hroot.is_dir():
+        raise SceneError(spec, f"HM3D root {hroot} is not a folder")
+    split_dirs = [hroot / split] if split else sorted(d for d in hroot.iterdir() if d.is_dir())
+    if split and not split_dirs[0].is_dir():
+        raise SceneError(spec, f"no split folder {split_dirs[0]}")
+    refs = []
+    for sdir in split_dirs:
+        for sub in sorted(d for d in sdir.iterdir() if d.is_dir()):
+            m = _HM3D_DIR.match(sub.name)
+            if not m:
+                continue
+            sid = m.group("id")
+            f = sub / f"{sid}.glb"
+            if not f.is_file() and (sub / f"{sid}.basis.glb").is_file():
+                f = sub / f"{sid}.basis.glb"  # refused at load time with the download hint
+            if f.is_file():
+                refs.append(_file_ref(f, root or hroot, "y", allow_untextured, spec, split_hint=sdir.name))
+    if not refs:
+        raise SceneError(spec, "no ROOT/SPLIT/NNNNN-ID/ID.glb scenes found")
+    return refs
+
+
+def _resolve_mp3d(spec: str, allow_untextured: bool, root: Path | None) -> list[SceneRef]:
+    mroot, listfile = _split_root(spec, "mp3d:")
+    if not mroot.is_dir():
+        raise SceneError(spec, f"MP3D root {mroot} is not a folder")
+    if listfile:
+        lp = Path(listfile)
+        if not lp.is_file():
+            raise SceneError(spec, f"scene list {lp} does not exist")
+        ids = [ln.strip() for ln in lp.read_text().splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    else:
+        ids = sorted(d.name for d in mroot.iterdir() if (d / f"{d.name}.glb").is_file())
+    refs = []
+    for sid in ids:
+        f = mroot / sid / f"{sid}.glb"
+        if not f.is_file():
+            raise SceneError(spec, f"listed scene {sid!r} has no {f}")
+        refs.append(_file_ref(f, root or mroot, "z", allow_untextured, spec))
+    if not refs:
+        raise SceneError(spec, "no ROOT/ID/ID.glb scenes found")
+    return refs
+
+
+def load_scene(ref: SceneRef) -> SceneMesh:
+    """Load the scene a SceneRef names, with its id and hash; SceneError if the file changed."""
+    if ref.kind == "procedural":
+        from pixnav_data.procgen import generate_apartment
+
+        mesh = generate_apartment(ref.seed)
+    else:
+        mesh = load_mesh(ref.path, up=ref.up, allow_untextured=ref.allow_untextured)
+        if mesh.content_hash != ref.content_hash:
+            raise SceneError(ref.path, "file changed since its scene spec was resolved (content hash differs)")
+    mesh.id, mesh.up, mesh.content_hash = ref.id, ref.up, ref.content_hash
+    return mesh
+
+
+def find_scene(scene_id: str, content_hash: str, scenes_root: str | Path | None,
+               up: str = "y", allow_untextured: bool = False) -> SceneRef:
+    """The SceneRef for a recorded scene id and hash (benchmark files, manifests).
+
+    File ids are looked up under ``scenes_root`` (``--scenes-root``); SceneError
+    when the file is missing or its SHA-256 differs from the recorded one.
+    """
+    if scene_id.startswith("procedural:"):
+        refs = _resolve_procedural(scene_id)
+        if len(refs) != 1:
+            raise SceneError(scene_id, "a procedural scene id names exactly one apartment (procedural:1:SEED)")
+        ref = refs[0]
+        if ref.content_hash != content_hash:
+            raise SceneError(scene_id, f"content hash differs: recorded {content_hash[:12]}, this generator "
+                                       f"({GENERATOR_VERSION}) makes {ref.content_hash[:12]}")
+        return ref
+    if scenes_root is None:
+        raise SceneError(scene_id, "a file scene needs --scenes-root to be found")
+    path = Path(scenes_root) / scene_id
+    if not path.is_file():
+        raise SceneError(path, f"scene {scene_id!r} not found under --scenes-root {scenes_root}")
+    ref = _file_ref(path, Path(scenes_root), up, allow_untextured, str(path))
+    if ref.content_hash != content_hash:
+        raise SceneError(path, f"content hash differs: recorded {content_hash[:12]}, file has {ref.content_hash[:12]}")
+    return ref
+

@@ -1,0 +1,126 @@
+"""``pixnav-train``: train a registry model on a PixNav dataset.
+
+    pixnav-train --model causal-ssm-rgb-pixnav --data DATA --out RUN [--preset cpu-small] ...
+    pixnav-train --out RUN --resume
+    torchrun --nproc_per_node 2 -m pixnav_models.cli --model ... --data DATA --out RUN
+
+Exit codes: 0 done, 1 a failure (one line on stderr: missing data, a run folder that
+already holds a run, a state that does not match), 2 a usage error (argparse's).
+Progress goes to stderr (tqdm); the final summary is one JSON line on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from pixnav_data.errors import ConfigError, PixNavDataError
+from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
+                                 TrainError, TrainSettings, make_settings, resume_settings, train)
+
+#: options whose default comes from the preset (None on the command line = the preset's)
+_PRESET_OPTIONS = ("epochs", "batch_size", "lr", "weight_decay", "optimizer", "scheduler", "grad_clip")
+_DEFAULTS = TrainSettings(model="", data="", out="")
+
+
+def _presets_help() -> str:
+    rows = [f"  {name:32s} {h.optimizer:5s} {h.scheduler:7s} lr {h.lr:g} wd {h.weight_decay:g} "
+            f"epochs {h.epochs} batch {h.batch_size}" for name, h in PAPER_PRESETS.items()]
+    c = CPU_SMALL_PRESET
+    rows.append(f"  {'(any model) cpu-small':32s} {c.optimizer:5s} {c.scheduler:7s} lr {c.lr:g} "
+                f"wd {c.weight_decay:g} epochs {c.epochs} batch {c.batch_size} grad-clip {c.grad_clip:g}")
+    return "training setups of --preset paper (paper Table 7) and cpu-small:\n" + "\n".join(rows)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pixnav-train", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Train a PixNav policy (loss of paper eq. (6)) and write a run folder: model-last.pt, "
+                    "model-best.pt, state-last.pt, steps.csv, batches.csv, metrics.csv, loss.png. "
+                    "Under torchrun it trains with DDP (gloo on the CPU, nccl on CUDA).",
+        epilog=_presets_help())
+    p.add_argument("--model", help="registry name (pixnav_models.names()); required unless --resume")
+    p.add_argument("--data", help="dataset folder (manifest.json + shards/); required unless --resume")
+    p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")
+    p.add_argument("--preset", choices=PRESETS, default=None,
+                   help="model size and training setup (default: paper)")
+    p.add_argument("--epochs", type=_positive_int, help="passes over the train split (default: preset's)")
+    p.add_argument("--batch-size", type=_positive_int, help="episodes per process and step (default: preset's)")
+    p.add_argument("--lr", type=float, help="peak learning rate (default: preset's)")
+    p.add_argument("--weight-decay", type=float, help="weight decay (default: preset's)")
+    p.add_argument("--optimizer", choices=OPTIMIZERS, help="optimiser (default: preset's)")
+    p.add_argument("--scheduler", choices=SCHEDULERS,
+                   help="linear: decay to 0 per step; cosine: cosine annealing per step; plateau: "
+                        "ReduceLROnPlateau on the val loss per epoch (default: preset's)")
+    p.add_argument("--grad-clip", type=float, help="max gradient norm (default: preset's; paper: none)")
+    p.add_argument("--device", choices=DEVICES, default=None,
+                   help=f"where to train; under torchrun each process takes cuda:LOCAL_RANK "
+                        f"(default: {_DEFAULTS.device})")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"seed of weights, batch order and dropout (default: {_DEFAULTS.seed})")
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"DataLoader worker processes per training process (default: {_DEFAULTS.workers})")
+    p.add_argument("--val-split", default=None,
+                   help=f"split validated after every epoch, skipped if the dataset has none "
+                        f"(default: {_DEFAULTS.val_split})")
+    p.add_argument("--max-steps", type=_positive_int, default=None,
+                   help="stop after this many optimiser steps in all; the schedule still spans every "
+                        "epoch, so a later --resume with a larger value continues the same run "
+                        "(default: no limit)")
+    p.add_argument("--save-every", type=_positive_int, default=None,
+                   help=f"save the training state every N steps as well as at each epoch's end "
+                        f"(default: {_DEFAULTS.save_every})")
+    p.add_argument("--window", type=_positive_int, default=None,
+                   help="steps of each episode per training item (T); later steps are dropped "
+                        "(default: the model's max_len, 64)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out exactly where its last save left it (default: off)")
+    return p
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    keys = (*_PRESET_OPTIONS, "device", "seed", "workers", "val_split", "max_steps", "save_every", "window")
+    return {k: getattr(args, k) for k in keys}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.resume:
+            settings = resume_settings(args.out, model=args.model, data=args.data, preset=args.preset,
+                                       **_overrides(args))
+        else:
+            if not args.model or not args.data:
+                parser.error("--model and --data are required to start a run (only --out with --resume)")
+            import pixnav_models
+
+            if args.model not in pixnav_models.names():
+                parser.error(f"--model: unknown model {args.model!r}; choose from {', '.join(pixnav_models.names())}")
+            settings = make_settings(args.model, args.data, args.out, preset=args.preset or "paper",
+                                     **_overrides(args))
+    except ConfigError as exc:
+        parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
+    except TrainError as exc:
+        print(f"pixnav-train: error: {exc}", file=sys.stderr)
+        return 1
+    try:
+        summary = train(settings, resume=args.resume)
+    except (TrainError, PixNavDataError, OSError) as exc:
+        print(f"pixnav-train: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps({"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch,
+                      "best": summary.best, "train": summary.last_train, "val": summary.last_val}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
