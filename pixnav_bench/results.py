@@ -225,7 +225,8 @@ def validate_result(result: object, where: str = "<result>") -> None:
         raise ResultError(where, "episodes: a result needs at least one episode")
     metrics = _need(where, result, "metrics", (dict,))
     boot = metrics.get("bootstrap")
-    if not isinstance(boot, dict) or not isinstance(boot.get("resamples"), int) or not isinstance(boot.get("seed"), int):
+    if not (isinstance(boot, dict) and isinstance(boot.get("resamples"), int)
+            and isinstance(boot.get("seed"), int)):
         raise ResultError(where, "metrics.bootstrap: missing resamples/seed")
     try:
         fresh = aggregate(episodes, resamples=boot["resamples"], seed=boot["seed"])

@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 from . import camera
 from .agent import AgentState, step as agent_step
 from .config import Action, Difficulty, SimConfig
+from .errors import NavmeshError
 from .mesh import SceneMesh
 from .navmesh import NavMesh
 from .oracle import ShortestPathFollower
@@ -39,6 +40,9 @@ MASK_HALF = 4
 TRACK_TOLERANCE = 0.05
 #: the oracle's distance field reaches this far beyond l (the agent rarely strays further)
 FIELD_MARGIN = 3.0
+#: starts only on islands at least this "radius" sqrt(area / pi) (habitat-lab's ISLAND_RADIUS_LIMIT),
+#: so no episode starts on a table top or a bed
+ISLAND_RADIUS_LIMIT = 1.5
 
 
 class Rejection(str, enum.Enum):
@@ -63,12 +67,34 @@ class SceneContext:
     def build(cls, mesh: SceneMesh, cfg: SimConfig, n_threads: int | None = None) -> "SceneContext":
         return cls(mesh, cfg, NavMesh.build(mesh, cfg), Renderer(mesh, cfg, n_threads=n_threads))
 
+    def start_islands(self) -> tuple[np.ndarray, np.ndarray]:
+        """Islands a start may be drawn on and their probabilities (area-weighted)."""
+        if "_starts" not in self._trees:
+            self._trees["_starts"] = start_islands(self.navmesh)
+        return self._trees["_starts"]
+
+    def sample_start(self, rng: np.random.Generator) -> np.ndarray:
+        """A random start (3,), uniform over the area of the start islands."""
+        ids, p = self.start_islands()
+        island = int(ids[0]) if len(ids) == 1 else int(rng.choice(ids, p=p))
+        return self.navmesh.sample(rng, island=island)
+
     def island_tree(self, island: int) -> tuple[cKDTree, np.ndarray]:
         """A KD-tree over the walkable cell centres (x, y, z) of one island."""
         if island not in self._trees:
             pts = self.navmesh.island_points(island)
             self._trees[island] = (cKDTree(pts), pts)
         return self._trees[island]
+
+
+def start_islands(navmesh: NavMesh) -> tuple[np.ndarray, np.ndarray]:
+    """(ids, probabilities) of the islands whose radius sqrt(area / pi) reaches ISLAND_RADIUS_LIMIT."""
+    areas = np.asarray(navmesh.islands, dtype=np.float64)
+    ok = np.flatnonzero(np.sqrt(areas / math.pi) >= ISLAND_RADIUS_LIMIT)
+    if len(ok) == 0:
+        raise NavmeshError(navmesh.scene_id, f"no walkable island is large enough to start an episode "
+                                             f"(largest {areas.max():.2f} m², need radius {ISLAND_RADIUS_LIMIT} m)")
+    return ok, areas[ok] / areas[ok].sum()
 
 
 def goal_mask(r: int, c: int, height: int, width: int) -> np.ndarray:
@@ -188,7 +214,7 @@ def sample_view(ctx: SceneContext, rng: np.random.Generator,
     """
     cfg = ctx.cfg
     nav = ctx.navmesh
-    start = nav.sample(rng)
+    start = ctx.sample_start(rng)
     island = nav.island_of(start)
     yaw = float(rng.uniform(-math.pi, math.pi))
     rgb, depth = ctx.renderer.render_one(eye_of(start, cfg), yaw, 0.0)

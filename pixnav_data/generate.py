@@ -118,13 +118,7 @@ def set_threads(n: int) -> None:
     """Give this process ``n`` compute threads (Open3D through the renderer, numba, torch if loaded)."""
     n = max(1, int(n))
     os.environ["OMP_NUM_THREADS"] = str(n)
-    os.environ["PIXNAV_THREADS"] = str(n)
-    try:
-        import numba
-
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-    except Exception:  # numba threading layer not initialised in this process: nothing to cap
-        pass
+    os.environ["NUMBA_NUM_THREADS"] = str(n)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(n)
 
@@ -294,7 +288,8 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
     t_gen = time.perf_counter() - t0
     path = Path(out_dir) / "shards" / shard_file(settings.split, shard.index)
     info = write_shard(path, records, cfg, rgb_codec=settings.rgb_codec)
-    return {"index": shard.index, "info": info.to_dict(), "rejections": rejections, "attempts": attempt,
+    row = {**info.to_dict(), "entries": [e.to_dict() for e in info.entries]}
+    return {"index": shard.index, "info": row, "rejections": rejections, "attempts": attempt,
             "seconds": time.perf_counter() - t0, "load_seconds": t_load, "generate_seconds": t_gen}
 
 
@@ -314,7 +309,7 @@ def calibrate(plan: Plan, threads: int = 1) -> dict:
     import tempfile
 
     from .episodes import draft_episode, record_episode
-    from .shards import write_shard
+    from .shards import shard_file, write_shard
 
     cfg = SimConfig.from_dict(plan.config)
     settings = plan.settings
@@ -334,7 +329,7 @@ def calibrate(plan: Plan, threads: int = 1) -> dict:
         raise GenerationError(f"calibration: scene {ref.id} gave no episode in {attempt} attempts")
     seconds = (time.perf_counter() - t0) / len(records)
     with tempfile.TemporaryDirectory(prefix="pixnav-calibration-") as tmp:
-        nbytes = write_shard(Path(tmp) / "calibration-00000.mcap", records, cfg,
+        nbytes = write_shard(Path(tmp) / shard_file(settings["split"], 0), records, cfg,
                              rgb_codec=settings["rgb_codec"]).bytes / len(records)
     frames = sum(r.num_steps for r in records) / len(records)
     return {"bytes_per_episode": nbytes, "seconds_per_episode": seconds, "frames_per_episode": frames}

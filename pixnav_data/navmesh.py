@@ -56,6 +56,8 @@ _SAME_SURFACE = 1e-4
 ROOF_OPEN_SHARE = 0.9
 #: ... and this share lies over another floor at least agent_height below
 ROOF_STACKED_SHARE = 0.5
+#: height slack of the climb test (float32 heights: a 0.2 m step must pass a 0.2 m max climb)
+_CLIMB_SLACK = 1e-4
 #: radius (in cells) of exact Euclidean seeding around a goal
 _SEED_CELLS = 2.5
 
@@ -152,7 +154,7 @@ def _link(col_start, h, ceil, nx, nz, max_climb, agent_height):
                         continue
                     kk = ii * nz + jj
                     best = -1
-                    bd = max_climb
+                    bd = max_climb + _CLIMB_SLACK
                     for m in range(col_start[kk], col_start[kk + 1]):
                         dy = abs(h[m] - h[n])
                         gap = min(ceil[m], ceil[n]) - max(h[m], h[n])

@@ -21,7 +21,10 @@ takes the same path); rays have camera-frame z = -1, so the hit parameter *is*
 the z-depth; the rays of all the poses of a call are cast at once; and the
 shading is one compiled loop (``_shade``) that writes the RGB and depth
 outputs directly. ``shade_reference`` is the readable numpy version the tests
-hold it to.
+hold it to. The packed texel array is a second copy of the used textures
+(about 260 MB for the small house or the hospital). The triangles go to Open3D
+as a tensor mesh straight from the ``SceneMesh`` arrays (what converting a
+legacy ``TriangleMesh`` gives, without the legacy copy); face id = primitive id.
 
 Threads: Open3D's cast uses ``n_threads`` threads (0 = all cores). The
 default is ``OMP_NUM_THREADS`` when set, else 0; with W worker processes give

@@ -32,6 +32,7 @@ import numpy as np
 from pixnav_data import GENERATOR_VERSION
 from pixnav_data.errors import SceneError
 from pixnav_data.mesh import SceneMesh
+from pixnav_data.procgen import generate_apartment, procedural_hash, procedural_id
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 """File name endings ``load_mesh`` reads (case-insensitive)."""
@@ -365,16 +366,6 @@ class SceneRef:
     """load the geometry even when its textures cannot be decoded"""
 
 
-def procedural_hash(seed: int) -> str:
-    """Content hash of a procedural apartment: SHA-256 of generator version and seed."""
-    return hashlib.sha256(f"{GENERATOR_VERSION}|procedural|{int(seed)}".encode()).hexdigest()
-
-
-def procedural_id(seed: int) -> str:
-    """Scene id of the apartment with this seed; itself a spec that resolves to that one scene."""
-    return f"procedural:1:{int(seed)}"
-
-
 _HASH_CACHE: dict[tuple, str] = {}
 
 
@@ -544,8 +535,6 @@ def _resolve_mp3d(spec: str, allow_untextured: bool, root: Path | None) -> list[
 def load_scene(ref: SceneRef) -> SceneMesh:
     """Load the scene a SceneRef names, with its id and hash; SceneError if the file changed."""
     if ref.kind == "procedural":
-        from pixnav_data.procgen import generate_apartment
-
         mesh = generate_apartment(ref.seed)
     else:
         mesh = load_mesh(ref.path, up=ref.up, allow_untextured=ref.allow_untextured)

@@ -81,7 +81,9 @@ SHARDS_DIR = "shards"
 #: name of the MCAP metadata record holding the shard's own episode index
 INDEX_METADATA = "pixnav.index"
 SHARD_FORMAT_VERSION = 1
-PNG_LEVEL = 3
+#: zlib level of PNG frames: on 120 x 160 frames level 1 is within 3 % of level 3's size at
+#: about 60 % of its encode time, and encoding is most of the writer's cost
+PNG_LEVEL = 1
 JPEG_QUALITY = 95
 MAX_DEPTH_MM = 65535
 WORLD, BASE, CAMERA, OPTICAL = "world", "base_link", "camera", "camera_optical"

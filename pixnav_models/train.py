@@ -32,7 +32,6 @@ assumed; floating-point reductions depend on both).
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import math
 import os
@@ -392,14 +391,6 @@ def _read_state(path: Path) -> dict:
     return state
 
 
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 class _Csv:
     """A CSV file appended row by row (flushed, so a kill loses at most a partial line)."""
 
@@ -484,7 +475,8 @@ def plot_losses(run: Path) -> Path:
 
 def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | None, str]:
     """The train split, the validation split (None when the dataset has none) and the
-    SHA-256 of DATA/manifest.json, read at the model's image size and modalities."""
+    manifest's own SHA-256 (its ``sha256`` field, checked on load), read at the model's
+    image size and modalities."""
     from pixnav_data.dataset import PixNavDataset
 
     root = Path(settings.data)
@@ -497,18 +489,11 @@ def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | No
     if len(train_set) == 0:
         raise TrainError(f"{root}: the train split has no episodes")
     val_set = None
-    if settings.val_split and _has_split(train_set, settings.val_split):
+    if settings.val_split and settings.val_split in train_set.manifest["splits"]:
         val_set = PixNavDataset(root, settings.val_split, **kwargs)
-    return train_set, val_set, file_sha256(root / "manifest.json")
-
-
-def _has_split(dataset, split: str) -> bool:
-    """Whether the dataset's manifest lists episodes of ``split``."""
-    manifest = getattr(dataset, "manifest", {}) or {}
-    episodes = manifest.get("episodes", [])
-    if isinstance(episodes, dict):
-        return bool(episodes.get(split))
-    return any(e.get("split") == split or str(e.get("shard", "")).startswith(f"{split}-") for e in episodes)
+        if len(val_set) == 0:
+            val_set = None
+    return train_set, val_set, str(train_set.manifest["sha256"])
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
@@ -643,9 +628,7 @@ class _Run:
                  "step": self.step, "epoch_sums": self.epoch_sums.values.clone(), "best": self.best,
                  "elapsed": self.elapsed + time.monotonic() - t0, "rng": rngs, "world_size": self.env.world,
                  "sampler": self.sampler.state_dict(), "data_manifest_sha256": self.data_hash}
-        tmp = self.out / ".model-last.tmp.pt"
-        pixnav_models.save(self.model, tmp)
-        os.replace(tmp, self.out / "model-last.pt")
+        pixnav_models.save(self.model, self.out / "model-last.pt")  # atomic itself
         _atomic_torch_save(state, self.out / "state-last.pt")
 
     # -- steps
@@ -795,9 +778,7 @@ def _loop(run: _Run) -> TrainSummary:
         if improved and env.is_main:
             import pixnav_models
 
-            tmp = run.out / ".model-best.tmp.pt"
-            pixnav_models.save(run.model, tmp)
-            os.replace(tmp, run.out / "model-best.pt")
+            pixnav_models.save(run.model, run.out / "model-best.pt")
         if s.max_steps is not None and run.step >= s.max_steps:
             break
     if env.is_main and not (run.out / "model-best.pt").exists() and (run.out / "model-last.pt").exists():

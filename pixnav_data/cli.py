@@ -1,0 +1,373 @@
+"""``pixnav-gen``: generate balanced PixNav datasets, and inspect scenes and datasets.
+
+Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``scene-info``,
+``verify``, ``info``, ``show``. Exit codes: 0 success, 1 failure (one line on
+stderr naming the file or setting), 2 usage error. Machine output (``--json``)
+goes to stdout, progress and diagnostics to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from .config import Difficulty, SimConfig
+from .errors import PixNavDataError
+
+SUBCOMMANDS = ("generate", "scene-info", "verify", "info", "show")
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def _add_scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--up", choices=("y", "z"), default="y", help="up axis of plain mesh files (MP3D specs are z)")
+    p.add_argument("--allow-untextured", action="store_true",
+                   help="load meshes whose textures cannot be decoded (HM3D *.basis.glb) as geometry only")
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW such as 120x160, got {text!r}") from None
+    if h <= 0 or w <= 0:
+        raise argparse.ArgumentTypeError(f"resolution must be positive, got {text!r}")
+    return h, w
+
+
+def _difficulties(text: str) -> tuple[str, ...]:
+    return tuple(d.strip() for d in text.split(",") if d.strip())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="pixnav-gen", formatter_class=_Formatter,
+        description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
+                    "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    g = sub.add_parser("generate", formatter_class=_Formatter, help="generate one split of a dataset",
+                       description="Generate N kept episodes (N/3 per difficulty) of one split into DIR.")
+    g.add_argument("--episodes", type=int, required=True, help="episodes to keep (split evenly by difficulty)")
+    g.add_argument("--out", type=Path, required=True, help="dataset folder (a second split may be added)")
+    g.add_argument("--scenes", action="append", default=None, metavar="SPEC",
+                   help="scene spec (file, folder, glob, hm3d:ROOT[:SPLIT], mp3d:ROOT[:LIST], procedural:N[:SEED]); "
+                        "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
+    g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
+    g.add_argument("--seed", type=int, default=0, help="dataset seed")
+    g.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+    g.add_argument("--episodes-per-shard", type=int, default=100, help="episodes per MCAP shard")
+    g.add_argument("--difficulties", type=_difficulties, default=("easy", "medium", "hard"),
+                   help="comma-separated difficulties to generate")
+    g.add_argument("--resolution", type=_resolution, default=(120, 160), help="image size HxW")
+    g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
+    g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
+    g.add_argument("--max-steps", type=int, default=64, help="oracle steps per episode")
+    g.add_argument("--rgb-codec", choices=("png", "jpeg"), default="png", help="RGB compression (png is lossless)")
+    _add_scene_options(g)
+    g.add_argument("--resume", action="store_true", help="continue a stopped run from its saved plan")
+    g.add_argument("--dry-run", action="store_true", help="print the plan and projected disk and hours; write nothing")
+    g.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
+    g.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray runtime)")
+    g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
+    g.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    s = sub.add_parser("scene-info", formatter_class=_Formatter, help="scene QA: geometry, navmesh, oracle",
+                       description="Triangles, bounds, walkable area and islands of one scene; with "
+                                   "--oracle-trials N, the SPF oracle's success and SPL over N random pairs "
+                                   "(geodesic 1-8 m, 500 steps).")
+    s.add_argument("scene", help="a mesh file or procedural:1:SEED")
+    _add_scene_options(s)
+    s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    s.add_argument("--map", type=Path, default=None, metavar="FILE.png", help="write a top-down map")
+    s.add_argument("--views", type=Path, default=None, metavar="DIR", help="write first-person RGB and depth images")
+    s.add_argument("--oracle-trials", type=int, default=0, metavar="N", help="oracle trials to run")
+    s.add_argument("--seed", type=int, default=0, help="seed of the trial pairs and views")
+
+    v = sub.add_parser("verify", formatter_class=_Formatter, help="check every shard, episode and count",
+                       description="Recompute every checksum, decode every message, check counts, balance, "
+                                   "schemas and time ranges. Exit 0 only when all hold.")
+    v.add_argument("dir", type=Path, help="dataset folder")
+    v.add_argument("--json", action="store_true", help="print the problems as JSON on stdout")
+
+    i = sub.add_parser("info", formatter_class=_Formatter, help="dataset statistics",
+                       description="Counts per split and difficulty, oracle success, rejections, path lengths, "
+                                   "bytes per frame, scenes.")
+    i.add_argument("dir", type=Path, help="dataset folder")
+    i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    sh = sub.add_parser("show", formatter_class=_Formatter, help="contact sheet of one episode",
+                        description="Goal image with its mask, frames with the tracked goal, actions and a "
+                                    "top-down map of the path, as one PNG.")
+    sh.add_argument("dir", type=Path, help="dataset folder")
+    sh.add_argument("--episode", required=True, help="episode id, e.g. train-00000-0003")
+    sh.add_argument("--out", type=Path, required=True, metavar="FILE.png", help="PNG to write")
+    sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
+    sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
+    _add_scene_options(sh)
+    return ap
+
+
+# ---------------------------------------------------------------------------
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=1, sort_keys=True, default=_json_default))
+
+
+def _json_default(o):
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "__dataclass_fields__"):
+        from dataclasses import asdict
+
+        return asdict(o)
+    return str(o)
+
+
+def cmd_generate(args) -> int:
+    from .generate import GenSettings, generate, human_bytes
+    from .scenes import resolve_scenes
+
+    specs = args.scenes
+    split = args.split
+    if specs is None:
+        specs = ["procedural:64:0"] if (split or "train") == "train" else ["procedural:16:100000"]
+    refs = resolve_scenes(specs, up=args.up, allow_untextured=args.allow_untextured)
+    hints = {r.split_hint for r in refs if r.split_hint}
+    if split is None:
+        if len(hints) > 1:
+            raise PixNavDataError(f"--scenes: the specs name several splits ({', '.join(sorted(hints))}); "
+                                  f"give one split per run")
+        split = hints.pop() if hints else "train"
+    h, w = args.resolution
+    cfg = SimConfig(height=h, width=w, hfov_deg=args.hfov, camera_height=args.camera_height, max_steps=args.max_steps)
+    settings = GenSettings(episodes=args.episodes, split=split, seed=args.seed,
+                           episodes_per_shard=args.episodes_per_shard, difficulties=args.difficulties,
+                           rgb_codec=args.rgb_codec)
+    if args.workers < 1:
+        raise PixNavDataError(f"--workers must be at least 1, got {args.workers}")
+    t0 = time.perf_counter()
+    res = generate(args.out, refs, settings, cfg, workers=args.workers, executor=args.executor,
+                   ray_address=args.ray_address, resume=args.resume, dry_run=args.dry_run,
+                   progress=not args.quiet)
+    res["seconds"] = time.perf_counter() - t0
+    if args.dry_run:
+        plan = res.pop("plan_detail")
+        proj = res["projection"]
+        lines = [f"plan for split {split!r}: {proj['episodes']} episodes in {proj['shards']} shards over "
+                 f"{len(refs)} scenes; quotas {res['plan']['quotas']}",
+                 f"calibration: {human_bytes(proj['bytes_per_episode'])} and {proj['seconds_per_episode']:.2f} s "
+                 f"per episode ({proj['frames_per_episode']:.1f} frames) on one worker",
+                 f"projected: {human_bytes(proj['bytes'])} on disk ({human_bytes(res['free_bytes'])} free), "
+                 f"{proj['hours']:.2f} h on {args.workers} workers",
+                 "fits on disk" if proj["bytes"] <= res["free_bytes"] else
+                 "DOES NOT FIT on disk: the real run would refuse to start"]
+        cap = [f"  {sid}: " + ", ".join(f"{d} {v:.0%}" for d, v in c.items()) for sid, c in
+               list(plan.capacity.items())[:12]]
+        shard_lines = [f"  shard {s.index:05d}: {s.scene['id']} {s.quotas}" for s in plan.shards[:12]]
+        more = [f"  ... {len(plan.shards) - 12} more shards"] if len(plan.shards) > 12 else []
+        if args.json:
+            res["plan"]["shards_detail"] = [{"index": s.index, "scene": s.scene["id"], "quotas": s.quotas}
+                                            for s in plan.shards]
+            res["plan"]["capacity"] = plan.capacity
+            _print_json(res)
+        else:
+            print("\n".join(lines + ["capacity (share of probes with a candidate per difficulty):"] + cap
+                            + ["shards:"] + shard_lines + more))
+        return 0
+    if args.json:
+        _print_json(res)
+    else:
+        print(f"{args.out}: split {split!r} complete: {res['episodes']} episodes "
+              f"{res.get('difficulty_counts', '')} in {res['seconds']:.1f} s", file=sys.stderr)
+    return 0
+
+
+def cmd_scene_info(args) -> int:
+    import numpy as np
+
+    from .navmesh import NavMesh
+    from .scenes import load_scene, resolve_scenes
+    from .sceneqa import oracle_trials, scene_figures
+
+    refs = resolve_scenes([args.scene], up=args.up, allow_untextured=args.allow_untextured)
+    if len(refs) != 1:
+        raise PixNavDataError(f"{args.scene}: scene-info takes one scene, the spec names {len(refs)}")
+    if args.oracle_trials < 0:
+        raise PixNavDataError(f"--oracle-trials must be >= 0, got {args.oracle_trials}")
+    cfg = SimConfig()
+    mesh = load_scene(refs[0])
+    t0 = time.perf_counter()
+    nm = NavMesh.build(mesh, cfg)
+    out = scene_figures(mesh, nm)
+    out["navmesh_seconds"] = round(time.perf_counter() - t0, 3)
+    out["oracle_success"] = None
+    out["oracle_spl"] = None
+    trials = None
+    if args.oracle_trials:
+        trials = oracle_trials(nm, cfg, args.oracle_trials, seed=args.seed)
+        out["oracle_trials"] = len(trials.trajectories)
+        out["oracle_success"] = round(trials.success, 4)
+        out["oracle_spl"] = round(trials.spl, 4)
+    if args.map:
+        from .viz import save_map
+        from .sceneqa import sample_pair
+        from .agent import AgentState
+        from .oracle import run_oracle
+
+        if trials and trials.trajectories:
+            traj, goal = trials.trajectories[0], trials.goals[0]
+        else:
+            pair = sample_pair(nm, np.random.default_rng(args.seed))
+            traj = goal = None
+            if pair is not None:
+                goal = pair[1]
+                traj = run_oracle(nm, cfg, AgentState(pair[0], 0.0, 0.0), goal, 500)
+        paths = [("oracle", np.array([s.position for s in traj.states]))] if traj else []
+        save_map(args.map, nm, level_y=float(traj.states[0].position[1]) if traj else None, paths=paths,
+                 goals=[goal] if goal is not None else [], starts=[traj.states[0].position] if traj else [],
+                 title=f"{out['scene']}: {out['walkable_area_m2']:.1f} m² walkable, {len(out['islands'])} islands")
+        out["map"] = str(args.map)
+    if args.views:
+        from .render import Renderer
+        from .viz import save_views
+
+        rng = np.random.default_rng(args.seed)
+        pts = np.array([nm.sample(rng) for _ in range(4)])
+        eyes = pts + np.array([0.0, cfg.camera_height, 0.0])
+        yaws = rng.uniform(-math.pi, math.pi, len(pts))
+        rgb, depth = Renderer(mesh, cfg).render(eyes, yaws, np.zeros(len(pts)))
+        out["views"] = [str(p) for p in save_views(args.views, rgb, depth)]
+    if args.json:
+        _print_json(out)
+    else:
+        b = out["bounds"]
+        print(f"scene            {out['scene']}")
+        print(f"triangles        {out['triangles']:,} ({out['textured_triangles']:,} textured, "
+              f"{out['textures']} textures)")
+        print(f"bounds           {b['min']} .. {b['max']} m")
+        print(f"walkable area    {out['walkable_area_m2']:.2f} m² (navmesh {out['navmesh_seconds']:.2f} s)")
+        print(f"islands          {len(out['islands'])}: " + ", ".join(f"{a:.2f}" for a in out["islands"][:10])
+              + (" ..." if len(out["islands"]) > 10 else "") + " m²")
+        if args.oracle_trials:
+            print(f"oracle           success {out['oracle_success']:.3f}, SPL {out['oracle_spl']:.3f} "
+                  f"over {out['oracle_trials']} pairs (geodesic 1-8 m, 500 steps)")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .verify import verify_dataset
+
+    problems = verify_dataset(args.dir)
+    if args.json:
+        _print_json({"ok": not problems, "problems": problems})
+    for p in problems:
+        print(f"pixnav-gen verify: {p}", file=sys.stderr)
+    if not problems and not args.json:
+        print(f"{args.dir}: ok", file=sys.stderr)
+    return 0 if not problems else 1
+
+
+def dataset_info(root: Path) -> dict:
+    from .manifest import load_manifest
+
+    m = load_manifest(root)
+    frames = {}
+    for e in m["episodes"]:
+        frames[e["shard"]] = frames.get(e["shard"], 0) + e["length"]
+    splits = {}
+    for name, sp in m["splits"].items():
+        shards = [s for s in m["shards"] if s["split"] == name]
+        nbytes = sum(s["bytes"] for s in shards)
+        nframes = sum(frames.get(s["file"], 0) for s in shards)
+        st = sp["statistics"]
+        splits[name] = {"episodes": sp["episodes"], "shards": len(shards), "difficulty_counts": sp["difficulty_counts"],
+                        "oracle_success": {d: v["rate"] for d, v in st["oracle_success"].items()},
+                        "rejections": st["rejections"], "path_length_histogram": st["path_length_histogram"],
+                        "bytes": nbytes, "frames": nframes,
+                        "bytes_per_frame": nbytes / nframes if nframes else None,
+                        "scenes": [s["id"] for s in sp["scenes"]], "seed": sp["seed"]}
+    return {"root": str(root), "generator_version": m["generator_version"], "config": m["config"], "splits": splits}
+
+
+def cmd_info(args) -> int:
+    from .generate import human_bytes
+
+    info = dataset_info(args.dir)
+    if args.json:
+        _print_json(info)
+        return 0
+    print(f"dataset {info['root']} ({info['generator_version']})")
+    for name, sp in info["splits"].items():
+        dc = {d.value: sp["difficulty_counts"][d.value] for d in Difficulty}
+        print(f"split {name}: {sp['episodes']} episodes in {sp['shards']} shards, {len(sp['scenes'])} scenes, "
+              f"seed {sp['seed']}")
+        print("  difficulty     " + "  ".join(f"{d:>8}" for d in dc))
+        print("  episodes       " + "  ".join(f"{dc[d]:>8}" for d in dc))
+        print("  oracle success " + "  ".join(
+            f"{sp['oracle_success'][d]:>8.3f}" if sp["oracle_success"][d] is not None else f"{'-':>8}" for d in dc))
+        print("  rejections     " + ", ".join(f"{k} {v}" for k, v in sp["rejections"].items()))
+        h = sp["path_length_histogram"]
+        top = max(h["counts"]) or 1
+        print("  path length (m):")
+        for lo, n in zip(h["edges"][:-1], h["counts"]):
+            if n:
+                print(f"    {lo:5.1f}-{lo + h['bin_width']:<5.1f} {n:6d} {'#' * max(1, round(40 * n / top))}")
+        bpf = sp["bytes_per_frame"]
+        print(f"  bytes          {human_bytes(sp['bytes'])} total, {human_bytes(bpf) if bpf else '-'} per frame "
+              f"({sp['frames']} frames)")
+        print("  scenes         " + ", ".join(sp["scenes"][:8]) + (" ..." if len(sp["scenes"]) > 8 else ""))
+    return 0
+
+
+def cmd_show(args) -> int:
+    from .manifest import load_manifest, shard_path
+    from .navmesh import NavMesh
+    from .scenes import find_scene, load_scene
+    from .shards import read_episode
+    from .viz import episode_sheet
+
+    m = load_manifest(args.dir)
+    entry = next((e for e in m["episodes"] if e["id"] == args.episode), None)
+    if entry is None:
+        raise PixNavDataError(f"{args.dir}: no episode {args.episode!r} in the manifest")
+    rec = read_episode(shard_path(args.dir, entry["shard"]), entry)
+    nm = None
+    if not args.no_map:
+        ref = find_scene(rec.scene_id, rec.scene_hash, args.scenes_root, up=args.up,
+                         allow_untextured=args.allow_untextured)
+        nm = NavMesh.build(load_scene(ref), SimConfig.from_dict(m["config"]["sim"]))
+    episode_sheet(args.out, rec, navmesh=nm)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+COMMANDS = {"generate": cmd_generate, "scene-info": cmd_scene_info, "verify": cmd_verify, "info": cmd_info,
+            "show": cmd_show}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
+        argv = ["generate"] + argv
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except PixNavDataError as e:
+        print(f"pixnav-gen: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("pixnav-gen: interrupted; finished shards are kept (rerun with --resume)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
