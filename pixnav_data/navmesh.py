@@ -116,7 +116,10 @@ def _columns(splits, t_hit, ny, y_top, cos_slope, agent_height):
             if not ups[q]:
                 continue
             above = ys[q - 1] if q > 0 else np.inf
-            if above - ys[q] >= agent_height:
+            # an up-facing surface next above means the floor is inside a closed solid
+            # (a cabinet standing on it); a floor needs open space over it
+            inside = q > 0 and ups[q - 1]
+            if above - ys[q] >= agent_height and not inside:
                 col[count] = k
                 hh[count] = ys[q]
                 ceil[count] = above

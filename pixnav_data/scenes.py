@@ -400,13 +400,18 @@ def resolve_scenes(specs: list[str], up: str = "y", allow_untextured: bool = Fal
     root = Path(root) if root is not None else None
     out: list[SceneRef] = []
     seen: dict[str, SceneRef] = {}
+    files: set[Path] = set()
     for spec in specs:
         for ref in _resolve_one(str(spec), up, allow_untextured, root):
+            if ref.path is not None:
+                if ref.path.resolve() in files:
+                    continue  # the same file through another spec keeps its first id
+                files.add(ref.path.resolve())
             prev = seen.get(ref.id)
             if prev is None:
                 seen[ref.id] = ref
                 out.append(ref)
-            elif (prev.path, prev.seed) != (ref.path, ref.seed) and prev.content_hash != ref.content_hash:
+            elif (prev.path, prev.seed) != (ref.path, ref.seed):
                 raise SceneError(spec, f"scene id {ref.id!r} names two different files ({prev.path}, {ref.path})")
     return out
 

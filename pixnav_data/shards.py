@@ -656,6 +656,26 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
         oracle_success=meta["oracle_success"], path_length=meta["path_length"], intrinsics=intrinsics)
 
 
+def read_index(f, summary: ShardSummary, name: str) -> list[EpisodeEntry]:
+    """The shard's own episode index, from the ``pixnav.index`` metadata record."""
+    found = [m for m in summary.metadata_indexes if m.name == INDEX_METADATA]
+    if len(found) != 1:
+        raise ShardError(name, f"{len(found)} {INDEX_METADATA} metadata records, expected 1")
+    at = found[0].offset
+    f.seek(at)
+    raw = f.read(found[0].length)
+    try:
+        opcode, length = struct.unpack_from("<BQ", raw)
+        if opcode != Opcode.METADATA or length != len(raw) - 9:
+            raise ValueError("not a metadata record")
+        meta = Metadata.read(ReadDataStream(io.BytesIO(raw[9:]))).metadata
+        if meta.get("format_version") != str(SHARD_FORMAT_VERSION):
+            raise ValueError(f"shard format {meta.get('format_version')!r}, this reader reads {SHARD_FORMAT_VERSION}")
+        return [EpisodeEntry.from_dict(d) for d in json.loads(meta["episodes"])]
+    except DECODE_ERRORS as e:
+        raise ShardError(name, f"unreadable episode index ({e})", offset=at) from None
+
+
 class ShardReader:
     """Reads episodes out of one shard by their index entries.
 
@@ -710,23 +730,7 @@ class ShardReader:
 
     def index(self) -> list[EpisodeEntry]:
         """The shard's own episode index (its ``pixnav.index`` metadata record)."""
-        summary, f = self.summary, self._file()
-        found = [m for m in summary.metadata_indexes if m.name == INDEX_METADATA]
-        if len(found) != 1:
-            raise ShardError(self.name, f"{len(found)} {INDEX_METADATA} metadata records, expected 1")
-        at = found[0].offset
-        f.seek(at)
-        raw = f.read(found[0].length)
-        try:
-            opcode, length = struct.unpack_from("<BQ", raw)
-            if opcode != Opcode.METADATA or length != len(raw) - 9:
-                raise ValueError("not a metadata record")
-            meta = Metadata.read(ReadDataStream(io.BytesIO(raw[9:]))).metadata
-            if meta.get("format_version") != str(SHARD_FORMAT_VERSION):
-                raise ValueError(f"shard format {meta.get('format_version')!r}, this reader reads {SHARD_FORMAT_VERSION}")
-            return [EpisodeEntry.from_dict(d) for d in json.loads(meta["episodes"])]
-        except DECODE_ERRORS as e:
-            raise ShardError(self.name, f"unreadable episode index ({e})", offset=at) from None
+        return read_index(self._file(), self.summary, self.name)
 
     def episode_messages(self, entry: EpisodeEntry) -> list[tuple[str, int, bytes]]:
         """The raw messages of one episode, (topic, log_time, payload) in file order, read

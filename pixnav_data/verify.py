@@ -22,14 +22,14 @@ import struct
 import zlib
 from pathlib import Path
 
-from .errors import ManifestError, ShardError
-from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
-from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, SHARDS_DIR, EpisodeEntry, ShardReader,
-                     ShardSummary, assemble_episode, episode_checksum, parse_chunk, read_summary,
-                     schema_problems)
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata, Schema
+
+from .errors import ManifestError, ShardError
+from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
+from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, SHARDS_DIR, EpisodeEntry, ShardSummary,
+                     assemble_episode, episode_checksum, parse_chunk, read_index, read_summary, schema_problems)
 
 _HASH_BLOCK = 1 << 20
 
@@ -63,10 +63,10 @@ def _owner(entries: list[EpisodeEntry], t0: int, t1: int) -> str | None:
 
 
 def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry], report: _Report):
-    """Walk the data section record by record. Returns ([(offset, t0, t1, messages)] for the
-    chunks that decode, [offsets of all chunks seen], metadata records {name: (offset, dict)})."""
+    """Walk the data section record by record. Returns ([(offset, t0, t1, records)] for the
+    chunks that decode, [offsets of all chunks seen])."""
     index_at = {c.chunk_start_offset: c for c in summary.chunk_indexes} if summary else {}
-    chunks, seen, metadata = [], [], {}
+    chunks, seen = [], []
     crc = zlib.crc32(MAGIC)
     f.seek(len(MAGIC))
     pos = len(MAGIC)
@@ -75,7 +75,7 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
         head = f.read(9)
         if len(head) < 9:
             report("truncated: the data section ends without its DataEnd record", offset=pos)
-            return chunks, seen, metadata
+            return chunks, seen
         opcode, length = struct.unpack("<BQ", head)
         ci = index_at.get(pos)
         if ci is not None and (opcode != Opcode.CHUNK or length != ci.chunk_length - 9):
@@ -83,7 +83,7 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
             length = ci.chunk_length - 9
         if pos + 9 + length > size:
             report(f"truncated: record (opcode {opcode}) of {length} bytes runs past the end of the file", offset=pos)
-            return chunks, seen, metadata
+            return chunks, seen
         body = f.read(length)
         if first and opcode != Opcode.HEADER:
             report(f"first record has opcode {opcode}, not a header", offset=pos)
@@ -94,7 +94,7 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
             if summary is not None and summary.summary_start != pos + 9 + length:
                 report(f"summary starts at {summary.summary_start}, the data section ends at {pos + 9 + length}",
                        offset=pos)
-            return chunks, seen, metadata
+            return chunks, seen
         crc = zlib.crc32(body, zlib.crc32(head, crc))
         if ci is not None or opcode == Opcode.CHUNK:
             seen.append(pos)
@@ -109,8 +109,7 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
                 report.error(e)
         elif opcode == Opcode.METADATA:
             try:
-                md = Metadata.read(ReadDataStream(io.BytesIO(body)))
-                metadata[md.name] = (pos, md.metadata)
+                Metadata.read(ReadDataStream(io.BytesIO(body)))
             except DECODE_ERRORS as e:
                 report(f"unreadable metadata record ({type(e).__name__})", offset=pos)
         elif opcode not in (Opcode.HEADER, Opcode.MESSAGE_INDEX):
@@ -141,9 +140,10 @@ def _check_episode(entry: EpisodeEntry, messages: list, report: _Report, at: int
 
 
 def verify_shard(path: str | Path, entries: list[EpisodeEntry] | None = None, size: int | None = None,
-                 sha256: str | None = None) -> list[str]:
+                 sha256: str | None = None, deep: bool = True) -> list[str]:
     """Problems of one shard (empty if none). ``entries``, ``size`` and ``sha256`` are what
-    the manifest says; without ``entries`` the shard's own index is checked against itself."""
+    the manifest says; without ``entries`` the shard's own index is checked against itself.
+    ``deep=False`` stops after size, SHA-256, summary, schemas and index (no chunk is read)."""
     path = Path(path)
     report = _Report(path.name)
     if not path.is_file():
@@ -162,30 +162,28 @@ def verify_shard(path: str | Path, entries: list[EpisodeEntry] | None = None, si
                 report(p, offset=summary.summary_start)
         except ShardError as e:
             report.error(e)
-        own = _own_index(path, report) if summary is not None else None
+        own = None
+        if summary is not None:
+            try:
+                own = read_index(f, summary, path.name)
+            except ShardError as e:
+                report.error(e)
         if entries is None:
             if own is None:
                 return report.lines
             entries = own
         elif own is not None and [e.to_dict() for e in own] != [e.to_dict() for e in entries]:
             report(f"the shard's own {INDEX_METADATA} disagrees with the manifest's episode index")
+        if not deep:
+            return report.lines
         entries = sorted(entries, key=lambda e: e.index)
-        chunks, seen, _ = _walk(f, actual, summary, entries, report)
+        chunks, seen = _walk(f, actual, summary, entries, report)
     if summary is not None:
         missing = sorted({c.chunk_start_offset for c in summary.chunk_indexes} - set(seen))
         for off in missing:
             report("the chunk index points at no chunk", offset=off)
     _check_messages(chunks, summary, entries, report)
     return report.lines
-
-
-def _own_index(path: Path, report: _Report) -> list[EpisodeEntry] | None:
-    try:
-        with ShardReader(path) as reader:
-            return reader.index()
-    except ShardError as e:
-        report.error(e)
-        return None
 
 
 def _check_messages(chunks: list, summary: ShardSummary | None, entries: list[EpisodeEntry], report: _Report) -> None:
@@ -261,8 +259,9 @@ def _lenient_manifest(path: Path) -> dict | None:
     return m if isinstance(m, dict) and set(m) == set(TOP_KEYS) else None
 
 
-def verify_dataset(root: str | Path) -> list[str]:
-    """Every problem of the dataset at ``root`` (empty if it is whole)."""
+def verify_dataset(root: str | Path, deep: bool = True) -> list[str]:
+    """Every problem of the dataset at ``root`` (empty if it is whole); ``deep=False``
+    skips reading the chunks (see ``verify_shard``)."""
     root = Path(root)
     mpath = manifest_path(root)
     problems: list[str] = []
@@ -283,7 +282,7 @@ def verify_dataset(root: str | Path) -> list[str]:
         problems.append(str(ManifestError(str(mpath), f"malformed ({type(e).__name__}: {e})")))
         return problems
     for file, row in sorted(rows.items()):
-        problems += verify_shard(shard_path(root, file), entries.get(file, []), row["bytes"], row["sha256"])
+        problems += verify_shard(shard_path(root, file), entries.get(file, []), row["bytes"], row["sha256"], deep)
     shards_dir = root / SHARDS_DIR
     if shards_dir.is_dir():
         for p in sorted(shards_dir.glob("*.mcap")):

@@ -150,8 +150,14 @@ def selective_scan_ref(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta
     u, delta: (B, E, L); A: (E, N); B, C: (B, N, L); D, delta_bias: (E,); z: (B, E, L).
     Returns y (B, E, L) [, h_L (B, E, N)]. Pass float64 tensors for a float64 oracle.
     """
+    # Written out on its own (no helper shared with the fast scans), so that it stays an oracle.
     out_dtype = u.dtype
-    u, delta, A, B, C, D, z = _prepare(u, delta, A, B, C, D, z, delta_bias, delta_softplus)
+    dtype = torch.promote_types(u.dtype, torch.float32)
+    u, delta, A, B, C = (t.to(dtype) for t in (u, delta, A, B, C))
+    if delta_bias is not None:
+        delta = delta + delta_bias.to(dtype)[None, :, None]
+    if delta_softplus:
+        delta = F.softplus(delta)
     batch, e, length = u.shape
     delta_a = torch.exp(torch.einsum("bel,en->beln", delta, A))  # (B, E, L, N)
     delta_b_u = torch.einsum("bel,bnl,bel->beln", delta, B, u)  # (B, E, L, N)
@@ -161,8 +167,12 @@ def selective_scan_ref(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta
         h = delta_a[:, :, t] * h + delta_b_u[:, :, t]
         ys.append(torch.einsum("ben,bn->be", h, C[:, :, t]))  # (B, E)
     y = torch.stack(ys, dim=2)  # (B, E, L)
-    out = _finish(y, u, D, z, out_dtype)
-    return (out, h.to(out_dtype)) if return_last_state else out
+    if D is not None:
+        y = y + u * D.to(dtype)[None, :, None]
+    if z is not None:
+        z = z.to(dtype)
+        y = y * z * torch.sigmoid(z)
+    return (y.to(out_dtype), h.to(out_dtype)) if return_last_state else y.to(out_dtype)
 
 
 def ssm_step(h, u_t, delta_t, A, B_t, C_t):
@@ -340,7 +350,7 @@ class Mamba(nn.Module):
         x_in, z = xz.chunk(2, dim=1)  # (B, E, L) each
         conv_state = F.pad(x_in, (self.d_conv - length, 0)) if return_state else None  # (B, E, K), last K inputs
         if kernels is not None and kernels["causal_conv1d_fn"] is not None:
-            x_c = kernels["causal_conv1d_fn"](x_in, self.conv1d.weight.squeeze(1), self.conv1d.bias,
+            x_c = kernels["causal_conv1d_fn"](x_in.contiguous(), self.conv1d.weight.squeeze(1), self.conv1d.bias,
                                               activation="silu")  # (B, E, L)
         else:
             x_c = self.act(self.conv1d(x_in)[..., :length])  # (B, E, L), causal: keep the first L outputs
@@ -362,9 +372,9 @@ class Mamba(nn.Module):
 
     def _torch_scan(self, length):
         """The pure-PyTorch scan of this call: chunked for training and for long L, else sequential."""
-        # Measured on a 1-thread CPU (benchmarks/mamba_scan.py) the sequential scan is faster even
-        # in training; the chunked one is the parallel path for many cores or a GPU without
-        # mamba_ssm. scan="sequential" forces the sequential scan everywhere.
+        # Chunked is the parallel path (many cores, a GPU without mamba_ssm) and the issue's choice
+        # for training. On a 1-thread CPU the sequential scan measured 2-4x faster, training
+        # included (benchmarks/mamba_scan.py): CPU-only training may set scan="sequential".
         if self.scan == "sequential":
             return selective_scan_sequential
         if self.scan == "auto" and not torch.is_grad_enabled() and length <= CHUNK_SIZE:

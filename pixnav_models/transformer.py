@@ -121,7 +121,7 @@ class PixNavTransformer(Policy):
         tokens = torch.cat([feats, goal["concat"][:, None].expand(b, n, -1)], dim=-1)  # (B, n, D)
         tokens = tokens + self.po_embedding(torch.arange(n, device=feats.device))[None]
         mask = nn.Transformer.generate_square_subsequent_mask(n, device=feats.device, dtype=tokens.dtype)
-        h = self.dt_policy(tgt=tokens, memory=goal["memory"], tgt_mask=None)  # (B, n, D)
+        h = self.dt_policy(tgt=tokens, memory=goal["memory"], tgt_mask=mask, tgt_is_causal=True)  # (B, n, D)
         out = self.heads(h)
         out["extras"] = {}
         return out

@@ -24,8 +24,14 @@ OUT_KEYS = ("action_logits", "distance", "goal_pixel")
 
 
 def small(name: str, seed: int = 0, **overrides):
+    """A cpu-small model in eval mode, its weights moved off their init (zero biases, unit norms)
+    so that a leak through a zero-initialised path still shows."""
     torch.manual_seed(seed)
-    return pixnav_models.build(name, "cpu-small", **overrides).eval()
+    model = pixnav_models.build(name, "cpu-small", **overrides)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    return model.eval()
 
 
 def make_batch(model, lengths: list[int], t: int, seed: int = 1) -> dict[str, torch.Tensor]:

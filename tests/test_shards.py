@@ -25,7 +25,7 @@ from pixnav_data.errors import ConfigError, ShardError
 from pixnav_data.records import EpisodeRecord
 from pixnav_data.shards import ShardReader, iter_shard, read_episode, shard_file, write_shard
 from pixnav_data.verify import verify_shard
-from synthetic_episodes import SMALL, make_record, shard_records
+from synthetic_episodes import SMALL, shard_records
 
 FOXGLOVE = {"/camera/calibration": CameraCalibration, "/tf": FrameTransform, "/goal/rgb": CompressedImage,
             "/camera/rgb": CompressedImage, "/goal/depth": RawImage, "/goal/mask": RawImage,

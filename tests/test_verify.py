@@ -113,6 +113,9 @@ def test_payload_rewritten_with_valid_compression_and_crcs(dataset):
     assert f"{SHARD} episode {VICTIM} offset {chunk_of(root, VICTIM)[1].chunk_start_offset}: " \
            "episode checksum mismatch (content changed)" in problems
     assert not any("train-00001-0000" in p or "train-00001-0002" in p for p in problems)
+    shallow = verify_dataset(root, deep=False)  # file-level only: no episode named
+    assert f"{SHARD}: file SHA-256 differs from the manifest's" in shallow
+    assert all(p.startswith(f"{SHARD}: ") for p in shallow)
     assert_only_victim_fails(root, "checksum mismatch")
 
 

@@ -1,0 +1,338 @@
+"""pixnav-train: presets, sampler, run folder, exact resume (also after SIGKILL),
+DDP over gloo with two processes, and the command line's exit codes.
+
+Every run trains the cpu-small causal SSM-RGB model on a tiny synthetic dataset
+written through pixnav_data's shard and manifest writers, with 4-step windows and
+batches of 2, so a step costs tens of milliseconds."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import pixnav_models
+from pixnav_data.config import SimConfig
+from pixnav_data.errors import ConfigError
+from pixnav_data.manifest import add_split, load_manifest, new_manifest, write_manifest
+from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
+from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard
+from pixnav_models.train import (PAPER_PRESETS, ResumableSampler, TrainError, TrainSettings, make_settings,
+                                 read_steps, resume_settings, train)
+
+REPO = Path(__file__).resolve().parents[1]
+PY = str(REPO / ".venv" / "bin" / "python") if (REPO / ".venv" / "bin" / "python").exists() else sys.executable
+MODEL = "causal-ssm-rgb-pixnav"
+TINY = SimConfig(height=24, width=32, max_steps=8)
+#: options of every tiny run: cpu-small model, 4-step windows, batches of 2
+RUN_ARGS = ["--model", MODEL, "--preset", "cpu-small", "--window", "4", "--batch-size", "2", "--lr", "3e-3"]
+LOSS_COLUMNS = ("step", "epoch", "batch", "total", "action", "distance", "tracking", "accuracy", "lr")
+
+
+# ---------------------------------------------------------------- a tiny dataset
+
+
+def _record(split: str, shard: int, index: int, seed: int) -> EpisodeRecord:
+    rng = np.random.default_rng(seed)
+    H, W = TINY.height, TINY.width
+    S = int(rng.integers(2, TINY.max_steps + 1))
+    vis = rng.random(S) < 0.7
+    pix = np.stack([rng.integers(0, H, S), rng.integers(0, W, S)], -1).astype(np.int32)
+    pix[~vis] = -1
+    masks = np.zeros((S, H, W), np.uint8)
+    for s in np.flatnonzero(vis):
+        masks[s, max(0, pix[s, 0] - 4): pix[s, 0] + 4, max(0, pix[s, 1] - 4): pix[s, 1] + 4] = 1
+    goal_mask = np.zeros((H, W), np.uint8)
+    goal_mask[8:16, 12:20] = 1
+    return EpisodeRecord(
+        episode_id=episode_id(split, shard, index), split=split, shard=shard, index_in_shard=index,
+        scene_id=f"procedural:1:{split}", scene_hash="sha256:" + "cd" * 32, difficulty="easy", attempt=index,
+        start_position=np.zeros(3), start_yaw=0.0, goal_pixel=(12, 16), goal_point=np.ones(3),
+        nav_goal=np.ones(3), geodesic=2.0, goal_rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+        goal_depth=rng.uniform(0.5, 5, (H, W)).astype(np.float32), goal_mask=goal_mask,
+        rgb=rng.integers(0, 256, (S, H, W, 3), dtype=np.uint8),
+        depth=rng.uniform(0.5, 5, (S, H, W)).astype(np.float32),
+        action=rng.integers(0, 6, S), distance=np.linspace(2.0, 0.5, S).astype(np.float32),
+        position=np.zeros((S, 3)), yaw=np.zeros(S), pitch=np.zeros(S), tracked_pixel=pix,
+        tracked_visible=vis, tracked_mask=masks, oracle_success=True, path_length=2.0,
+        intrinsics=CameraIntrinsics.from_config(TINY))
+
+
+def write_tiny_dataset(root: Path, n_train: int = 16, n_val: int = 4, seed: int = 0) -> Path:
+    """A dataset folder with a train split (two shards) and, if n_val, a val split."""
+    (root / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
+    m = new_manifest(TINY)
+    for split, n, shards in (("train", n_train, 2), ("val", n_val, 1)):
+        if n == 0:
+            continue
+        per = -(-n // shards)
+        infos = []
+        for k in range(shards):
+            recs = [_record(split, k, i, seed * 10_000 + (split == "val") * 1000 + k * 50 + i)
+                    for i in range(min(per, n - k * per))]
+            infos.append(write_shard(root / SHARDS_DIR / shard_file(split, k), recs, TINY))
+        m = add_split(m, split, cfg=TINY, seed=seed,
+                      scenes=[{"id": f"procedural:1:{split}", "content_hash": "sha256:" + "cd" * 32, "up": "y"}],
+                      shards=infos, difficulties=["easy"], generation={"episodes": n}, rejections={})
+    write_manifest(root, m)
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    return write_tiny_dataset(tmp_path_factory.mktemp("data"))
+
+
+def _env() -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONHASHSEED="0")
+    env.pop("WORLD_SIZE", None)
+    return env
+
+
+def _cli(*args, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "pixnav_models.cli", *map(str, args)], cwd=REPO, env=_env(),
+                          capture_output=True, text=True, timeout=240, **kw)
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _losses(run: Path) -> list[tuple]:
+    return [tuple(r[c] for c in LOSS_COLUMNS) for r in read_steps(run)]
+
+
+# ---------------------------------------------------------------- presets and settings
+
+
+def test_paper_presets_follow_table7_for_every_registry_name():
+    assert set(PAPER_PRESETS) == set(pixnav_models.names())
+    row = {k: (h.optimizer, h.scheduler, h.lr, h.weight_decay) for k, h in PAPER_PRESETS.items()}
+    assert row["rgb-pixnav"] == row["rgbd-pixnav"] == ("adam", "linear", 1e-5, 1e-4)
+    assert row["ssm-rgb-pixnav"] == ("adam", "cosine", 1e-4, 3e-4)
+    assert row["causal-ssm-rgb-pixnav"] == ("adamw", "plateau", 1e-4, 1e-4)
+    for name in ("ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate"):
+        assert row[name] == ("adamw", "cosine", 7e-5, 1e-4)
+    for name in ("causal-ssm-rgb-pixnav-nomamba", "causal-lstm-rgb-pixnav"):  # no row: causal SSM-RGB's
+        assert PAPER_PRESETS[name] == PAPER_PRESETS["causal-ssm-rgb-pixnav"]
+    assert {h.epochs for h in PAPER_PRESETS.values()} == {30}
+
+
+def test_settings_take_the_preset_then_overrides_and_validate_fields():
+    s = make_settings("ssm-rgb-pixnav", "d", "o", preset="paper", lr=None, epochs=3)
+    assert (s.optimizer, s.scheduler, s.lr, s.weight_decay, s.epochs) == ("adam", "cosine", 1e-4, 3e-4, 3)
+    small = make_settings("ssm-rgb-pixnav", "d", "o", preset="cpu-small")
+    assert small.batch_size == 8 and small.optimizer == "adamw"
+    for field, value in (("lr", 0.0), ("epochs", 0), ("batch_size", -1), ("grad_clip", float("nan")),
+                         ("optimizer", "sgd"), ("scheduler", "step"), ("weight_decay", -1.0)):
+        with pytest.raises(ConfigError, match=field):
+            make_settings("ssm-rgb-pixnav", "d", "o", **{field: value})
+
+
+# ---------------------------------------------------------------- sampler
+
+
+def test_sampler_is_seeded_disjoint_over_ranks_and_resumable():
+    a = [ResumableSampler(11, seed=5, rank=r, world=2) for r in range(2)]
+    for s in a:
+        s.set_epoch(3)
+    r0, r1 = list(a[0]), list(a[1])
+    assert len(r0) == len(r1) == 5 and not set(r0) & set(r1)  # tail cut: even, disjoint
+    again = ResumableSampler(11, seed=5, rank=0, world=2)
+    again.set_epoch(3, start=2)
+    assert list(again) == r0[2:]
+    again.set_epoch(4)
+    assert list(again) != r0  # a new order each epoch
+    single = ResumableSampler(11, seed=5)
+    single.set_epoch(0)
+    assert sorted(single) == list(range(11))
+    val = ResumableSampler(5, seed=0, shuffle=False, rank=1, world=2, even=False)
+    assert list(val) == [1, 3]
+
+
+# ---------------------------------------------------------------- in-process runs
+
+
+def test_run_folder_contents(data, tmp_path):
+    out = tmp_path / "run"
+    settings = make_settings(MODEL, data, out, preset="cpu-small", window=4, batch_size=4, epochs=2,
+                             lr=3e-3, save_every=3)
+    summary = train(settings)
+    assert summary.step == 8 and summary.epoch == 2  # 16 episodes / 4 per step, 2 epochs
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["model-last.pt", "model-best.pt", "state-last.pt", "steps.csv", "batches.csv", "metrics.csv", "loss.png"])
+    model = pixnav_models.load(out / "model-last.pt")
+    assert model.name == MODEL and model.config.image_size == (60, 80)
+    state = torch.load(out / "state-last.pt", weights_only=True)
+    assert (state["epoch"], state["batch"], state["step"]) == (2, 0, 8)
+    assert state["data_manifest_sha256"] == load_manifest(data)["sha256"]
+    assert state["settings"]["lr"] == 3e-3 and set(state["rng"][0]) >= {"torch", "numpy", "python"}
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, state["model_state"][k])
+    metrics = _rows(out / "metrics.csv")
+    assert [int(r["epoch"]) for r in metrics] == [0, 1] and [int(r["step"]) for r in metrics] == [4, 8]
+    for r in metrics:
+        assert float(r["train_total"]) > 0 and float(r["val_total"]) > 0 and 0 <= float(r["val_accuracy"]) <= 1
+        assert float(r["val_mask_tracking"]) >= 0 and float(r["lr"]) >= 0 and r["time_s"]
+        # total is eq. (6) of the pooled parts
+        t = float(r["val_action"]) + 0.1 * float(r["val_distance"]) + float(r["val_tracking"])
+        assert float(r["val_total"]) == pytest.approx(t, rel=1e-12)
+    steps = _rows(out / "steps.csv")
+    assert [int(r["step"]) for r in steps] == list(range(1, 9))
+    # the epoch's train loss pools its steps: equal only if steps pool exactly
+    assert float(steps[0]["lr"]) < 3e-3  # cosine, stepped per optimiser step
+    batches = _rows(out / "batches.csv")
+    epoch0 = [int(i) for r in batches[:4] for i in r["indices"].split()]
+    assert sorted(epoch0) == list(range(16))  # each episode once per epoch
+    assert (out / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    best = min(float(r["val_total"]) for r in metrics)
+    assert summary.best == pytest.approx(best)
+
+
+def test_resume_after_max_steps_equals_an_uninterrupted_run(data, tmp_path):
+    common = dict(preset="cpu-small", window=4, batch_size=3, epochs=2, lr=3e-3, save_every=2,
+                  scheduler="linear")
+    full = tmp_path / "full"
+    train(make_settings(MODEL, data, full, **common))
+    part = tmp_path / "part"
+    train(make_settings(MODEL, data, part, max_steps=4, **common))  # stops mid-epoch 0 (5 steps/epoch)
+    assert len(read_steps(part)) == 4
+    assert len(_rows(part / "metrics.csv")) == 1  # the partial epoch's row ...
+    train(resume_settings(part, max_steps=None), resume=True)
+    assert _losses(part) == _losses(full)
+    assert _rows(part / "batches.csv") == _rows(full / "batches.csv")
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
+    assert strip(_rows(part / "metrics.csv")) == strip(_rows(full / "metrics.csv"))  # ... replaced
+
+
+def test_resume_refuses_a_changed_dataset_or_setting_and_start_refuses_an_existing_run(data, tmp_path):
+    out = tmp_path / "run"
+    settings = make_settings(MODEL, data, out, preset="cpu-small", window=4, batch_size=8, epochs=1, max_steps=1)
+    train(settings)
+    with pytest.raises(TrainError, match="already holds a run"):
+        train(settings)
+    with pytest.raises(TrainError, match="lr"):
+        resume_settings(out, lr=1.0)
+    assert resume_settings(out, workers=2).workers == 2  # loss-neutral changes are allowed
+    other = write_tiny_dataset(tmp_path / "other", seed=1)
+    with pytest.raises(TrainError, match="manifest hash"):
+        train(resume_settings(out, data=str(other)), resume=True)
+    with pytest.raises(TrainError, match="no training state"):
+        train(make_settings(MODEL, data, tmp_path / "empty", preset="cpu-small"), resume=True)
+
+
+# ---------------------------------------------------------------- the command line
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not path.exists():
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended (rc {proc.returncode}) before {path.name} appeared: "
+                                 f"{proc.stderr.read()[-2000:]}")
+        if time.monotonic() - t0 > timeout:
+            proc.kill()
+            raise AssertionError(f"no {path.name} after {timeout} s")
+        time.sleep(0.01)
+
+
+def test_resume_after_sigkill_replays_the_same_loss_curve(data, tmp_path):
+    args = [*RUN_ARGS, "--data", data, "--epochs", "3", "--save-every", "3", "--seed", "7"]
+    full = tmp_path / "full"
+    done = _cli(*args, "--out", full)
+    assert done.returncode == 0, done.stderr[-2000:]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([PY, "-m", "pixnav_models.cli", *map(str, args), "--out", str(killed)], cwd=REPO,
+                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(killed / "state-last.pt", proc)  # the first save (step 3 of 24)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    before = read_steps(killed)
+    assert 3 <= len(before) < 24  # killed mid-run, after the first save
+    resumed = _cli("--out", killed, "--resume", "--workers", "1")  # workers do not change the curve
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert _losses(killed) == _losses(full)
+    assert len(_losses(full)) == 24  # 16 episodes / 2 per step, 3 epochs
+
+
+def test_usage_errors_exit_2(data, tmp_path, capsys):
+    from pixnav_models.cli import main
+
+    cases = [["--model", MODEL, "--data", str(data)],                                  # no --out
+             [*RUN_ARGS, "--data", str(data), "--out", str(tmp_path / "r"), "--epochs", "0"],
+             [*RUN_ARGS, "--data", str(data), "--out", str(tmp_path / "r"), "--optimizer", "sgd"],
+             [*RUN_ARGS, "--data", str(data), "--out", str(tmp_path / "r"), "--bogus"],
+             ["--model", "no-such-model", "--data", str(data), "--out", str(tmp_path / "r")],
+             ["--data", str(data), "--out", str(tmp_path / "r")],                          # no --model
+             [*RUN_ARGS, "--data", str(data), "--out", str(tmp_path / "r"), "--lr", "-1"]]
+    for argv in cases:
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2, argv
+        assert "usage: pixnav-train" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_help_documents_every_option_with_its_default():
+    from pixnav_models.cli import build_parser
+
+    parser = build_parser()
+    text = parser.format_help()
+    for action in parser._actions:
+        if action.dest in ("help", "out", "model", "data"):
+            continue
+        assert action.help and "default" in action.help, action.dest
+        assert action.option_strings[0] in text
+    for opt in ("--preset", "--epochs", "--batch-size", "--lr", "--weight-decay", "--optimizer", "--scheduler",
+                "--device", "--resume", "--max-steps", "--seed", "--workers", "--val-split", "--grad-clip",
+                "--save-every", "--window"):
+        assert opt in text
+    assert "causal-ssm-rgb-pixnav" in text and "ReduceLROnPlateau" in text  # the Table 7 setups
+
+
+def test_missing_data_dir_exits_1_with_one_line(tmp_path):
+    res = _cli(*RUN_ARGS, "--data", tmp_path / "nowhere", "--out", tmp_path / "r")
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nowhere" in lines[0] and "does not exist" in lines[0], res.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_torchrun_two_processes_gloo_train_on_disjoint_data(data, tmp_path):
+    out = tmp_path / "ddp"
+    cmd = [PY, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "pixnav_models.cli", *RUN_ARGS, "--data", str(data), "--out", str(out),
+           "--epochs", "2", "--save-every", "2"]
+    res = subprocess.run(cmd, cwd=REPO, env=_env(), capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-3000:]
+    for name in ("model-last.pt", "model-best.pt", "state-last.pt", "metrics.csv", "steps.csv", "loss.png"):
+        assert (out / name).exists(), name
+    batches = _rows(out / "batches.csv")
+    steps = _rows(out / "steps.csv")
+    assert len(steps) == 8  # 16 episodes / 2 ranks / 2 per step = 4 steps per epoch
+    assert {r["rank"] for r in batches} == {"0", "1"}
+    for epoch in range(2):
+        seen = {r: [int(i) for b in batches if b["rank"] == str(r) and 4 * epoch < int(b["step"]) <= 4 * (epoch + 1)
+                    for i in b["indices"].split()] for r in (0, 1)}
+        assert len(seen[0]) == len(seen[1]) == 8
+        assert not set(seen[0]) & set(seen[1])  # disjoint shards
+        assert sorted(seen[0] + seen[1]) == list(range(16))
+    state = torch.load(out / "state-last.pt", weights_only=True)
+    assert state["world_size"] == 2 and len(state["rng"]) == 2
+    assert not torch.equal(state["rng"][0]["torch"], state["rng"][1]["torch"])  # own dropout draws per rank
+    assert pixnav_models.load(out / "model-last.pt").name == MODEL
