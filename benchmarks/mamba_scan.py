@@ -16,14 +16,15 @@ from pixnav_models.mamba import Mamba, selective_scan_chunked, selective_scan_se
 
 
 def best_ms(fn, repeats: int) -> float:
-    """Median wall time of fn() in milliseconds, after one warm-up call."""
+    """Best wall time of fn() in milliseconds over `repeats` calls after a warm-up (least disturbed
+    by other processes on a shared machine)."""
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return 1e3 * sorted(times)[len(times) // 2]
+    return 1e3 * min(times)
 
 
 def main() -> None:

@@ -34,9 +34,10 @@ def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AgentState:
-    """Agent pose: feet ``position`` (3,) on the floor, ``yaw`` and ``pitch`` in radians."""
+    """Agent pose: feet ``position`` (3,) on the floor, ``yaw`` and ``pitch`` in radians.
+    Immutable (the position array is read-only); equal when all three are equal."""
 
     position: np.ndarray
     yaw: float = 0.0
@@ -53,6 +54,13 @@ class AgentState:
             if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
                 raise ConfigError(name, f"must be a finite angle in radians, got {v!r}")
             object.__setattr__(self, name, float(v))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, AgentState):
+            return NotImplemented
+        return bool(np.array_equal(self.position, other.position)) and self.yaw == other.yaw and self.pitch == other.pitch
+
+    __hash__ = None
 
     @property
     def heading(self) -> np.ndarray:

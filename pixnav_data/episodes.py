@@ -202,7 +202,17 @@ class View:
 
     def in_bin(self, d: Difficulty) -> np.ndarray:
         """Indices of the candidates whose l falls in difficulty d."""
-        return np.nonzero([math.isfinite(x) and d.contains(x) for x in self.l])[0]
+        return np.flatnonzero(bin_mask(d, self.l))
+
+
+def bin_mask(d: Difficulty, l: np.ndarray) -> np.ndarray:
+    """(M,) bool: which geodesics ``l`` (M,) fall in difficulty ``d``; vectorised ``Difficulty.contains``
+    (easy 1 < l < 3, medium 3 <= l < 5, hard 5 <= l <= 8; inf falls in none)."""
+    lo, hi = d.bounds
+    l = np.asarray(l, dtype=np.float64)
+    above = l > lo if d is Difficulty.EASY else l >= lo
+    below = l <= hi if d is Difficulty.HARD else l < hi
+    return above & below
 
 
 def sample_view(ctx: SceneContext, rng: np.random.Generator,

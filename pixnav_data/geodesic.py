@@ -118,7 +118,7 @@ def _upwind(n, nbr, T, state, c, second_order):
 @njit(cache=True)
 def fast_march(nbr, seeds, seed_values, c, max_distance, targets, second_order):
     """Distances from the seeds over the node graph, (N,) float64; inf where
-    not reached. Stops once the front passes ``max_distance`` or once every
+    not reached. Seed values are exact and never revised. Stops once the front passes ``max_distance`` or once every
     node in ``targets`` (may be empty) is accepted; only accepted nodes keep a
     value, so the result is exact inside the band and inf outside."""
     N = nbr.shape[0]
@@ -128,11 +128,13 @@ def fast_march(nbr, seeds, seed_values, c, max_distance, targets, second_order):
     hk = np.empty(cap)
     hv = np.empty(cap, np.int32)
     size = 0
+    fixed = np.zeros(N, np.bool_)
     for k in range(seeds.shape[0]):
         s = seeds[k]
         if seed_values[k] < T[s]:
             T[s] = seed_values[k]
             state[s] = _BAND
+            fixed[s] = True
             size = _push(hk, hv, size, T[s], s)
     is_target = np.zeros(N, np.bool_)
     remaining = 0
@@ -154,7 +156,7 @@ def fast_march(nbr, seeds, seed_values, c, max_distance, targets, second_order):
                 break
         for d in range(4):
             m = nbr[n, d]
-            if m < 0 or state[m] == _DONE:
+            if m < 0 or state[m] == _DONE or fixed[m]:
                 continue
             tm = _upwind(m, nbr, T, state, c, second_order)
             if tm < T[m]:
@@ -165,34 +167,6 @@ def fast_march(nbr, seeds, seed_values, c, max_distance, targets, second_order):
         if state[n] != _DONE:
             T[n] = INF
     return T
-
-
-@njit(cache=True)
-def disk_seeds(nbr, ix, iz, x0, z0, c, start, gx, gz, radius):
-    """Nodes graph-connected to ``start`` whose centres lie within ``radius``
-    (horizontal) of the goal (gx, gz), with their exact Euclidean distances:
-    the sub-cell initialisation that keeps fast marching unbiased near the goal."""
-    out = [start]
-    seen = {start: True}
-    k = 0
-    while k < len(out):
-        n = out[k]
-        k += 1
-        for d in range(4):
-            m = nbr[n, d]
-            if m < 0 or m in seen:
-                continue
-            mx = x0 + (ix[m] + 0.5) * c
-            mz = z0 + (iz[m] + 0.5) * c
-            if (mx - gx) ** 2 + (mz - gz) ** 2 <= radius * radius:
-                seen[m] = True
-                out.append(m)
-    nodes = np.array(out, np.int64)
-    vals = np.empty(nodes.shape[0])
-    for k in range(nodes.shape[0]):
-        n = nodes[k]
-        vals[k] = math.hypot(x0 + (ix[n] + 0.5) * c - gx, z0 + (iz[n] + 0.5) * c - gz)
-    return nodes, vals
 
 
 # ---------------------------------------------------------------- distance transform
@@ -432,3 +406,34 @@ def descend(T, n, nbr, stop_value, max_len):
         n = best
         out.append(n)
     return np.array(out, np.int64)
+
+
+@njit(cache=True)
+def disk_seeds(nbr, ix, iz, x0, z0, c, start, gx, gz, radius):
+    """Nodes graph-connected to ``start`` whose centres lie within ``radius``
+    (horizontal) of the goal (gx, gz) and in straight view of it, with their
+    exact Euclidean distances:
+    the sub-cell initialisation that keeps fast marching unbiased near the goal."""
+    out = [start]
+    seen = {start: True}
+    k = 0
+    while k < len(out):
+        n = out[k]
+        k += 1
+        for d in range(4):
+            m = nbr[n, d]
+            if m < 0 or m in seen:
+                continue
+            mx = x0 + (ix[m] + 0.5) * c
+            mz = z0 + (iz[m] + 0.5) * c
+            if (mx - gx) ** 2 + (mz - gz) ** 2 <= radius * radius:
+                seen[m] = True
+                # in straight view of the goal, so the Euclidean value is the geodesic
+                if line_clear(start, gx, gz, mx, mz, x0, z0, c, nbr, ix, iz) == m:
+                    out.append(m)
+    nodes = np.array(out, np.int64)
+    vals = np.empty(nodes.shape[0])
+    for k in range(nodes.shape[0]):
+        n = nodes[k]
+        vals[k] = math.hypot(x0 + (ix[n] + 0.5) * c - gx, z0 + (iz[n] + 0.5) * c - gz)
+    return nodes, vals

@@ -12,6 +12,8 @@ On-disk layout of a dataset::
         train-00001.mcap
         val-00000.mcap          a second run adds a split to the same folder
         .train-00002.mcap.tmp   only while a shard is being written (renamed when complete)
+      .work/                    the generator's own bookkeeping (plans, finished-shard notes);
+                                not part of the dataset, ignored by the loader and by verify
 
 ``manifest.json`` is pretty-printed for people; its ``sha256`` field is the SHA-256
 of its canonical JSON (sorted keys, no whitespace, without that field), so any edit

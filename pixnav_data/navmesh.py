@@ -59,7 +59,7 @@ ROOF_STACKED_SHARE = 0.5
 #: height slack of the climb test (float32 heights: a 0.2 m step must pass a 0.2 m max climb)
 _CLIMB_SLACK = 1e-4
 #: radius (in cells) of exact Euclidean seeding around a goal
-_SEED_CELLS = 2.5
+_SEED_CELLS = 6.0
 
 
 class TopDownMap(NamedTuple):

@@ -690,14 +690,14 @@ def _try_place(rng, item: _Item, interior):
     ix0, iz0, ix1, iz1 = interior
     gap = 0.02
     if item.place == "center":
-        rot = int(rng.integers(2)) * 1  # 0 or 1 (quarter turn)
+        rot = int(rng.integers(2))  # 0, or 1: a quarter turn
         w, d = (item.w, item.d) if rot == 0 else (item.d, item.w)
         m = ITEM_GAP + 0.1
         if ix1 - ix0 - 2 * m < w + 1e-6 or iz1 - iz0 - 2 * m < d + 1e-6:
             return None, 0
         x0 = rng.uniform(ix0 + m, ix1 - m - w)
         z0 = rng.uniform(iz0 + m, iz1 - m - d)
-        return (x0, z0, x0 + w, z0 + d), (0 if rot == 0 else 1)
+        return (x0, z0, x0 + w, z0 + d), rot
     rot = int(rng.integers(4))
     w, d = (item.w, item.d) if rot in (0, 2) else (item.d, item.w)
     if ix1 - ix0 < w + 2 * gap + 1e-6 or iz1 - iz0 < d + 2 * gap + 1e-6:
@@ -732,13 +732,13 @@ def _emit(b: MeshBuilder, item: _Item, rect, rot: int, fy: float) -> None:
     x0, z0, x1, z1 = rect
     for u0, y0, v0, u1, y1, v1, mat in item.parts:
         if rot == 0:  # back on the -z wall: u -> +x, v -> +z
-            bx = (x0 + u0, x0 + u1); bz = (z0 + v0, z0 + v1)  # noqa: E702
+            bx, bz = (x0 + u0, x0 + u1), (z0 + v0, z0 + v1)
         elif rot == 2:  # back on the +z wall: u -> -x, v -> -z
-            bx = (x1 - u1, x1 - u0); bz = (z1 - v1, z1 - v0)  # noqa: E702
+            bx, bz = (x1 - u1, x1 - u0), (z1 - v1, z1 - v0)
         elif rot == 1:  # back on the +x wall: u -> +z, v -> -x
-            bx = (x1 - v1, x1 - v0); bz = (z0 + u0, z0 + u1)  # noqa: E702
+            bx, bz = (x1 - v1, x1 - v0), (z0 + u0, z0 + u1)
         else:  # back on the -x wall: u -> -z, v -> +x
-            bx = (x0 + v0, x0 + v1); bz = (z1 - u1, z1 - u0)  # noqa: E702
+            bx, bz = (x0 + v0, x0 + v1), (z1 - u1, z1 - u0)
         b.add_box((bx[0], fy + y0, bz[0]), (bx[1], fy + y1, bz[1]), mat, f"furniture:{item.kind}")
 
 

@@ -237,10 +237,7 @@ def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced) -> 
                     failed += 1
                     tex_index = -1
                 else:
-                    digest = hashlib.blake2b(arr.tobytes(), digest_size=16).digest() + bytes(str(arr.shape), "ascii")
-                    tex_index = by_digest.setdefault(digest, len(textures))
-                    if tex_index == len(textures):
-                        textures.append(arr)
+                    tex_index = _dedup(arr, textures, by_digest)
                 by_image[id(image)] = tex_index
             if tex_index >= 0:
                 decoded_names.add(name)
@@ -268,6 +265,29 @@ def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced) -> 
         face_uv=np.concatenate(uvs) if textured else None,
         textures=textures,
     )
+
+
+def _dedup(arr: np.ndarray, textures: list, by_digest: dict) -> int:
+    """Index of ``arr`` in ``textures``, appending it unless an identical image is there already.
+
+    Images are hashed only when another of the same shape exists (hashing every
+    texture of a 150 MB scene would cost more than the duplicates it finds)."""
+    same_shape = [i for i, t in enumerate(textures) if t.shape == arr.shape]
+    if not same_shape:
+        textures.append(arr)
+        return len(textures) - 1
+    for i in same_shape:
+        if i not in by_digest.values():
+            by_digest[_digest(textures[i])] = i
+    key = _digest(arr)
+    if key not in by_digest:
+        by_digest[key] = len(textures)
+        textures.append(arr)
+    return by_digest[key]
+
+
+def _digest(arr: np.ndarray) -> bytes:
+    return hashlib.blake2b(arr.tobytes(), digest_size=16).digest() + repr(arr.shape).encode()
 
 
 def _missing_textures(referenced, by_image, textures, decoded_names, failed) -> int:

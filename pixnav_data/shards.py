@@ -45,7 +45,7 @@ import math
 import os
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from enum import Enum
@@ -253,28 +253,42 @@ class _HashingFile:
         return self._hash.hexdigest()
 
 
-@contextmanager
-def atomic_output(path: Path) -> Iterator[_HashingFile]:
-    """Write ``path`` through ``.<name>.tmp`` in the same folder: fsync, then rename, so a
-    file with the final name is always complete. The stream yielded hashes what it writes."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    f = open(tmp, "wb")
-    try:
-        out = _HashingFile(f)
-        yield out
-        f.flush()
-        os.fsync(f.fileno())
-        f.close()
-        os.replace(tmp, path)
-        dfd = os.open(path.parent, os.O_RDONLY)
+class AtomicFile:
+    """A file written under ``.<name>.tmp`` in the same folder and renamed to ``path`` by
+    ``commit`` (after fsync), so a file with the final name is always complete; ``abort``
+    removes the temporary. ``out`` hashes and counts what is written."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self._f = open(self.tmp, "wb")
+        self.out = _HashingFile(self._f)
+
+    def commit(self) -> None:
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        os.replace(self.tmp, self.path)
+        dfd = os.open(self.path.parent, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:
             os.close(dfd)
+
+    def abort(self) -> None:
+        self._f.close()
+        self.tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def atomic_output(path: str | Path) -> Iterator[_HashingFile]:
+    """``with atomic_output(path) as out: out.write(...)``: see AtomicFile."""
+    f = AtomicFile(path)
+    try:
+        yield f.out
+        f.commit()
     except BaseException:
-        f.close()
-        tmp.unlink(missing_ok=True)
+        f.abort()
         raise
 
 
@@ -345,7 +359,8 @@ def _floats(a) -> list[float]:
     return [float(v) for v in a]
 
 
-def episode_messages(rec: EpisodeRecord, codec: RgbCodec, t0: int, camera_height: float) -> list[tuple[str, int, bytes]]:
+def episode_messages(rec: EpisodeRecord, codec: RgbCodec, t0: int,
+                     camera_height: float) -> list[tuple[str, int, bytes]]:
     """The episode's MCAP messages, in file order: (topic, log_time, payload)."""
     meta = {
         "episode_id": rec.episode_id, "split": rec.split, "shard": rec.shard, "index_in_shard": rec.index_in_shard,
@@ -388,66 +403,107 @@ def episode_checksum(messages) -> str:
     return h.hexdigest()
 
 
-def _check_records(name: str, records: list[EpisodeRecord], cfg: SimConfig) -> None:
-    if not records:
-        raise ShardError(name, "no episodes to write")
-    first = records[0]
-    if name != shard_file(first.split, first.shard):
-        raise ShardError(name, f"episodes of {first.split} shard {first.shard} belong in "
-                               f"{shard_file(first.split, first.shard)}")
-    want = CameraIntrinsics.from_config(cfg)
-    for i, rec in enumerate(records):
-        if (rec.split, rec.shard, rec.index_in_shard) != (first.split, first.shard, i):
-            raise ShardError(name, f"is record {i} of the shard but says split {rec.split!r} shard "
-                                   f"{rec.shard} index {rec.index_in_shard}", rec.episode_id)
-        problems = rec.check(cfg)
-        k = rec.intrinsics
+class ShardWriter:
+    """Streams one shard's episodes, in order, into ``path`` (atomically: nothing has the
+    final name until ``close``). Use as a context manager; an exception aborts the shard.
+
+    The same records, config and codec always give the same bytes. ``add`` raises
+    ShardError (naming the episode) for a record that does not fit ``cfg`` or its place."""
+
+    def __init__(self, path: str | Path, cfg: SimConfig, rgb_codec: str | RgbCodec = "png"):
+        self.path, self.cfg = Path(path), cfg
+        self.codec = RgbCodec.parse(rgb_codec)
+        self.entries: list[EpisodeEntry] = []
+        self.info: ShardInfo | None = None
+        self._intrinsics = CameraIntrinsics.from_config(cfg)
+        self._t0 = 0
+        self._split, self._shard = "", -1
+        self._file = AtomicFile(self.path)
+        self._w = Writer(self._file.out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+                         enable_crcs=True, enable_data_crcs=True)
+        self._w.start(profile="", library=f"{GENERATOR_VERSION} {LIBRARY_IDENTIFIER}")
+        schema_ids: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        for topic, schema_name in CHANNELS.items():
+            encoding, data, msg_encoding = expected_schema(schema_name)
+            if schema_name not in schema_ids:
+                schema_ids[schema_name] = self._w.register_schema(schema_name, encoding, data)
+            self._channels[topic] = self._w.register_channel(topic, msg_encoding, schema_ids[schema_name])
+
+    def _check(self, rec: EpisodeRecord) -> None:
+        name = self.path.name
+        if not self.entries:
+            self._split, self._shard = rec.split, rec.shard
+            if name != shard_file(rec.split, rec.shard):
+                raise ShardError(name, f"episodes of {rec.split} shard {rec.shard} belong in "
+                                       f"{shard_file(rec.split, rec.shard)}", rec.episode_id)
+        if (rec.split, rec.shard, rec.index_in_shard) != (self._split, self._shard, len(self.entries)):
+            raise ShardError(name, f"is record {len(self.entries)} of the shard but says split {rec.split!r} "
+                                   f"shard {rec.shard} index {rec.index_in_shard}", rec.episode_id)
+        problems = rec.check(self.cfg)
+        k, want = rec.intrinsics, self._intrinsics
         if not all(math.isclose(getattr(k, f), getattr(want, f), rel_tol=1e-9) for f in ("fx", "fy", "cx", "cy")):
             problems.append(f"intrinsics {k} differ from the configuration's {want}")
         if problems:
             raise ShardError(name, "; ".join(problems), rec.episode_id)
 
+    def add(self, rec: EpisodeRecord) -> EpisodeEntry:
+        """Append one episode (its own chunks, the next time range); returns its index entry."""
+        if self.info is not None:
+            raise ShardError(self.path.name, "already closed")
+        self._check(rec)
+        msgs = episode_messages(rec, self.codec, self._t0, self.cfg.camera_height)
+        for seq, (topic, t, data) in enumerate(msgs):
+            self._w.add_message(self._channels[topic], log_time=t, data=data, publish_time=t, sequence=seq)
+        self._w.flush()  # closes the chunk: a chunk never holds two episodes
+        t_end = msgs[-1][1]
+        entry = EpisodeEntry(
+            id=rec.episode_id, split=rec.split, shard=self.path.name, index=rec.index_in_shard,
+            log_time_start=self._t0, log_time_end=t_end, scene=rec.scene_id, difficulty=rec.difficulty,
+            geodesic=rec.geodesic, length=rec.num_steps, oracle_success=rec.oracle_success,
+            path_length=rec.path_length, messages=len(msgs), checksum=episode_checksum(msgs))
+        self.entries.append(entry)
+        self._t0 = t_end + STEP_NS
+        return entry
 
-def write_shard(path: str | Path, records: list[EpisodeRecord], cfg: SimConfig,
+    def close(self) -> ShardInfo:
+        """Write the index and summary, fsync, and give the file its final name."""
+        if self.info is not None:
+            return self.info
+        if not self.entries:
+            self.abort()
+            raise ShardError(self.path.name, "no episodes to write")
+        self._w.add_metadata(INDEX_METADATA, {"format_version": str(SHARD_FORMAT_VERSION),
+                                              "episodes": _canonical([e.to_dict() for e in self.entries]).decode()})
+        self._w.finish()
+        self._file.commit()
+        self.info = ShardInfo(file=self.path.name, split=self._split, index=self._shard,
+                              bytes=self._file.out.size, sha256=self._file.out.hexdigest(), episodes=len(self.entries),
+                              difficulty_counts=difficulty_counts(e.difficulty for e in self.entries),
+                              entries=list(self.entries))
+        return self.info
+
+    def abort(self) -> None:
+        """Drop the partial shard (only its temporary file existed)."""
+        self._file.abort()
+
+    def __enter__(self) -> "ShardWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        elif self.info is None:
+            self.abort()
+
+
+def write_shard(path: str | Path, records: Iterable[EpisodeRecord], cfg: SimConfig,
                 rgb_codec: str | RgbCodec = "png") -> ShardInfo:
-    """Write ``records`` (one shard's episodes, in order) to ``path`` atomically.
-
-    The same records, config and codec always give the same bytes. Raises ShardError
-    (naming the episode) for a record that does not fit ``cfg``."""
-    path = Path(path)
-    codec = RgbCodec.parse(rgb_codec)
-    _check_records(path.name, records, cfg)
-    entries: list[EpisodeEntry] = []
-    with atomic_output(path) as out:
-        w = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
-                   enable_crcs=True, enable_data_crcs=True)
-        w.start(profile="", library=f"{GENERATOR_VERSION} {LIBRARY_IDENTIFIER}")
-        channel_ids = {}
-        schema_ids = {}
-        for topic, schema_name in CHANNELS.items():
-            if schema_name not in schema_ids:
-                encoding, data, _ = expected_schema(schema_name)
-                schema_ids[schema_name] = w.register_schema(schema_name, encoding, data)
-            channel_ids[topic] = w.register_channel(topic, expected_schema(schema_name)[2], schema_ids[schema_name])
-        t0 = 0
+    """Write one shard's episodes, in order, to ``path`` atomically (see ShardWriter)."""
+    with ShardWriter(path, cfg, rgb_codec) as w:
         for rec in records:
-            msgs = episode_messages(rec, codec, t0, cfg.camera_height)
-            for seq, (topic, t, data) in enumerate(msgs):
-                w.add_message(channel_ids[topic], log_time=t, data=data, publish_time=t, sequence=seq)
-            w.flush()  # closes the chunk: a chunk never holds two episodes
-            t_end = msgs[-1][1]
-            entries.append(EpisodeEntry(
-                id=rec.episode_id, split=rec.split, shard=path.name, index=rec.index_in_shard,
-                log_time_start=t0, log_time_end=t_end, scene=rec.scene_id, difficulty=rec.difficulty,
-                geodesic=rec.geodesic, length=rec.num_steps, oracle_success=rec.oracle_success,
-                path_length=rec.path_length, messages=len(msgs), checksum=episode_checksum(msgs)))
-            t0 = t_end + STEP_NS
-        w.add_metadata(INDEX_METADATA, {"format_version": str(SHARD_FORMAT_VERSION),
-                                        "episodes": _canonical([e.to_dict() for e in entries]).decode()})
-        w.finish()
-    return ShardInfo(file=path.name, split=records[0].split, index=records[0].shard, bytes=out.size,
-                     sha256=out.hexdigest(), episodes=len(entries),
-                     difficulty_counts=difficulty_counts(e.difficulty for e in entries), entries=entries)
+            w.add(rec)
+    return w.info
 
 
 # ---------------------------------------------------------------- reading

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import torch
@@ -133,8 +133,6 @@ class PolicyState:
     """steps taken so far"""
     carry: Any = None
     """recurrent carry of a causal model, valid while t < K (then the window is re-run)"""
-    extra: dict[str, Any] = field(default_factory=dict)
-    """family-specific additions"""
 
 
 class Policy(nn.Module):
@@ -188,22 +186,27 @@ class Policy(nn.Module):
         return {"action_logits": self.action_head(h), "distance": self.distance_head(h).squeeze(-1),
                 "goal_pixel": self.goal_head(h)}
 
-    # -- family hooks ----------------------------------------------------------------------------
+    # -- family hooks (abstract; see the module docstring) -------------------------------------
 
     def encode_goal(self, goal: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        raise NotImplementedError
+        """Goal keys (B, C, H, W) -> the family's goal encoding, (B, ...) tensors."""
+        raise NotImplementedError(f"{type(self).__name__} must implement encode_goal")
 
     def encode_frames(self, rgb: torch.Tensor, depth: torch.Tensor | None) -> torch.Tensor:
-        raise NotImplementedError
+        """rgb (N, 3, H, W), depth (N, 1, H, W) or None -> position-free features (N, F)."""
+        raise NotImplementedError(f"{type(self).__name__} must implement encode_frames")
 
     def decode(self, goal: dict[str, torch.Tensor], feats: torch.Tensor, valid: torch.Tensor) -> dict[str, Any]:
-        raise NotImplementedError
+        """feats (B, n, F), valid (B, n) -> outputs (B, n, ...) with "extras", positions 0..n-1."""
+        raise NotImplementedError(f"{type(self).__name__} must implement decode")
 
     def init_carry(self, goal: dict[str, torch.Tensor], batch_size: int) -> Any:
-        raise NotImplementedError
+        """Recurrent families: the carry before the first frame (never None)."""
+        raise NotImplementedError(f"{type(self).__name__} is not recurrent")
 
     def decode_step(self, goal: dict[str, torch.Tensor], feat: torch.Tensor, pos: int, carry: Any):
-        raise NotImplementedError
+        """Recurrent families: feat (B, F) at position ``pos`` -> (new carry, outputs (B, ...))."""
+        raise NotImplementedError(f"{type(self).__name__} is not recurrent")
 
     # -- training --------------------------------------------------------------------------------
 
@@ -219,6 +222,8 @@ class Policy(nn.Module):
         t = valid.shape[1]
         if not 1 <= t <= self.config.max_len:
             raise ConfigError("batch.valid", f"T must be in 1..max_len={self.config.max_len}, got {t}")
+        if not bool(valid[:, 0].any()):
+            raise ConfigError("batch.valid", "no episode has a valid step")
         if bool((valid[:, 1:] & ~valid[:, :-1]).any()):
             raise ConfigError("batch.valid", "must be left-aligned (no valid step after an invalid one)")
         rgb = self._check_image(batch, "obs_rgb", 3, (b, t))

@@ -40,8 +40,8 @@ from .policy import Policy, PolicyConfig, check_positive
 class SSMConfig(PolicyConfig):
     """The SSM-PixNav family.
 
-    Choices where the paper leaves the architecture open (each keeps every variant
-    within 1 % of the paper's parameter count; see docs/models.md):
+    Choices where the paper leaves the architecture open, made so that every
+    variant lands within 1 % of the paper's parameter count:
 
     - Width: per-modality tokens P = 384 and a goal token of 768 "to match the
       Mamba layer dimension", so the Mamba is d_model 768 (mamba_ssm defaults:

@@ -263,10 +263,6 @@ class ResumableSampler(Sampler[int]):
             order = order[: (self.n // self.world) * self.world]
         self._order = order[self.rank:: self.world]
 
-    def indices(self) -> list[int]:
-        """This rank's indices for the whole epoch (including the skipped ones)."""
-        return list(self._order)
-
     def __iter__(self) -> Iterator[int]:
         return iter(self._order[self.start:])
 
@@ -435,10 +431,9 @@ METRIC_COLUMNS = (["epoch", "step", "batches"] + [f"train_{t}" for t in _TERMS]
 
 def plot_losses(run: Path) -> Path:
     """Draw RUN/loss.png from steps.csv and metrics.csv."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # the object-oriented API with the Agg canvas: no pyplot, no global backend switch
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     def read(name):
         p = run / name
@@ -448,7 +443,9 @@ def plot_losses(run: Path) -> Path:
             return list(csv.DictReader(f))
 
     steps, epochs = read("steps.csv"), read("metrics.csv")
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
     if steps:
         ax.plot([int(r["step"]) for r in steps], [float(r["total"]) for r in steps],
                 lw=0.6, alpha=0.5, label="train (step)")
@@ -465,7 +462,6 @@ def plot_losses(run: Path) -> Path:
     fig.tight_layout()
     tmp = run / ".loss.tmp.png"
     fig.savefig(tmp, dpi=100)
-    plt.close(fig)
     os.replace(tmp, run / "loss.png")
     return run / "loss.png"
 
@@ -494,6 +490,24 @@ def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | No
         if len(val_set) == 0:
             val_set = None
     return train_set, val_set, str(train_set.manifest["sha256"])
+
+
+class _Indexed(Dataset):
+    """A dataset whose items carry their index, so the log records what was loaded."""
+
+    def __init__(self, dataset: Dataset):
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i: int) -> tuple[int, dict]:
+        return i, self.dataset[i]
+
+
+def _collate_indexed(items: list[tuple[int, dict]]) -> tuple[list[int], dict[str, torch.Tensor]]:
+    """(indices, batch of the DESIGN §6 contract)."""
+    return [i for i, _ in items], collate([item for _, item in items])
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
@@ -666,7 +680,7 @@ class _Run:
         sampler = ResumableSampler(len(self.val_set), 0, False, self.env.rank, self.env.world, even=False)
         loader = self._loader(self.val_set, sampler, torch.Generator().manual_seed(0))
         self.model.eval()
-        for batch in loader:
+        for _, batch in loader:
             batch = _to_device(batch, self.device)
             out = self.model(batch)  # not the DDP wrapper: ranks may have unequal batch counts
             terms = pixnav_loss(out, batch)
@@ -677,8 +691,9 @@ class _Run:
 
     def _loader(self, dataset, sampler, generator) -> DataLoader:
         # a generator of our own, so creating an iterator draws nothing from the global RNG
-        return DataLoader(dataset, batch_size=self.s.batch_size, sampler=sampler, num_workers=self.s.workers,
-                          collate_fn=collate, pin_memory=self.device.type == "cuda", generator=generator)
+        return DataLoader(_Indexed(dataset), batch_size=self.s.batch_size, sampler=sampler,
+                          num_workers=self.s.workers, collate_fn=_collate_indexed,
+                          pin_memory=self.device.type == "cuda", generator=generator)
 
     def end_epoch(self, t0: float) -> tuple[dict, dict, float]:
         train = self.epoch_sums.means()
@@ -748,15 +763,15 @@ def _loop(run: _Run) -> TrainSummary:
     train_means, val_means = {}, {}
     stopped = False
     while run.epoch < s.epochs and not stopped:
+        if s.max_steps is not None and run.step >= s.max_steps:
+            break  # a resumed run that had already reached its limit
         run.sampler.set_epoch(run.epoch, start=run.batch * s.batch_size)
-        order = run.sampler.indices()
         loader = run._loader(run.train_set, run.sampler,
                              torch.Generator().manual_seed(s.seed * 1_000_003 + run.epoch))
         bar = tqdm(total=run.steps_per_epoch, initial=run.batch, desc=f"epoch {run.epoch + 1}/{s.epochs}",
                    file=sys.stderr, disable=not env.is_main, dynamic_ncols=True, leave=False)
-        for batch in loader:
-            lo = run.batch * s.batch_size
-            sums = run.train_step(batch, order[lo: lo + s.batch_size])
+        for indices, batch in loader:
+            sums = run.train_step(batch, indices)
             bar.update(1)
             bar.set_postfix(loss=f"{sums.means()['total']:.4f}", lr=f"{run.lr:.2e}")
             if s.max_steps is not None and run.step >= s.max_steps:
@@ -779,8 +794,6 @@ def _loop(run: _Run) -> TrainSummary:
             import pixnav_models
 
             pixnav_models.save(run.model, run.out / "model-best.pt")
-        if s.max_steps is not None and run.step >= s.max_steps:
-            break
     if env.is_main and not (run.out / "model-best.pt").exists() and (run.out / "model-last.pt").exists():
         # stopped before any epoch ended: the last model is the best there is
         import shutil

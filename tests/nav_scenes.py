@@ -45,7 +45,8 @@ def mesh_violations(scene, positions: np.ndarray, cfg: SimConfig) -> list[str]:
     """Problems of a trajectory (K, 3) judged by the mesh: a position with no
     floor within max climb of its feet, or a straight segment between
     consecutive positions that crosses geometry 0.1 m or 0.5 m above the
-    higher of its two floors."""
+    higher of its two floors (the mesh's floors under the two ends: on a stair
+    the navmesh height is the cell centre's, up to one riser off)."""
     P = np.asarray(positions, np.float64)
     bad = []
     down = np.tile([0.0, -1.0, 0.0], (len(P), 1))
@@ -54,13 +55,14 @@ def mesh_violations(scene, positions: np.ndarray, cfg: SimConfig) -> list[str]:
     floor_y = top[:, 1] - t
     for k in np.flatnonzero(~(np.abs(floor_y - P[:, 1]) <= cfg.max_climb + 1e-3)):
         bad.append(f"position {k} {P[k].round(3).tolist()}: floor at {floor_y[k]:.3f}")
+    floor_y = np.where(np.isfinite(floor_y), floor_y, P[:, 1])
     a, b = P[:-1], P[1:]
     seg = b - a
     seg[:, 1] = 0.0
     L = np.linalg.norm(seg, axis=1)
     moved = L > 1e-6
+    base = np.maximum(floor_y[:-1], floor_y[1:])[moved]
     a, b, seg, L = a[moved], b[moved], seg[moved], L[moved]
-    base = np.maximum(a[:, 1], b[:, 1])
     for lift in (0.1, 0.5):
         o = a.copy()
         o[:, 1] = base + lift

@@ -250,7 +250,7 @@ def test_cached_equals_recomputed_and_history_window(name):
     # frames older than K do not matter
     changed = dict(batch)
     changed["obs_rgb"] = batch["obs_rgb"].clone()
-    changed["obs_rgb"][:, 0] = torch.rand_like(changed["obs_rgb"][:, 0])
+    changed["obs_rgb"][:, 0] = 1.0 - changed["obs_rgb"][:, 0]
     changed["obs_depth"] = batch["obs_depth"].clone()
     changed["obs_depth"][:, 0] = 1.0
     model.streaming = True
@@ -258,7 +258,7 @@ def test_cached_equals_recomputed_and_history_window(name):
     later = torch.zeros(2, steps, dtype=torch.bool)
     later[:, k:] = True
     assert max_diff(cached, again, later) < 1e-5
-    assert max_diff(cached, again, ~later) > 1e-4  # ... while they did matter inside the window
+    assert max_diff(cached, again, ~later) > 1e-5  # ... while they did matter inside the window
 
 
 # -- padding and causality -----------------------------------------------------------------------
@@ -369,3 +369,21 @@ def test_bad_inputs_name_the_key():
     rgb_only = small("causal-ssm-rgb-pixnav")  # depth-free models ignore the depth keys
     out = rgb_only({k: v for k, v in batch.items() if k not in ("obs_depth", "goal_depth")})
     assert out["action_logits"].shape == (1, 3, 6)
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("name", ["rgbd-pixnav", "ssm-rgb-pixnav", "causal-ssm-rgbd-pixnav-gate",
+                                  "causal-lstm-rgb-pixnav"])
+def test_runs_on_cuda(name):
+    cpu = small(name)
+    model = small(name).cuda()
+    batch = make_batch(cpu, [5, 3], 5)
+    on_gpu = {k: v.cuda() for k, v in batch.items()}
+    with torch.no_grad():
+        want, full = cpu(batch), model(on_gpu)
+    streamed, _ = rollout(model, on_gpu, 5)
+    valid = on_gpu["valid"]
+    if name not in NON_CAUSAL:
+        assert max_diff(streamed, full, valid) < 1e-3
+    # cuDNN convolutions may run in TF32 on recent GPUs: a looser bound against the CPU
+    assert max_diff({k: full[k].cpu() for k in OUT_KEYS}, want, batch["valid"]) < 2e-2

@@ -7,12 +7,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import open3d as o3d
 import pytest
 
-from nav_scenes import SHARED_AREAS, raycaster, shared_scene
+from nav_scenes import SHARED_AREAS, cast, raycaster, shared_scene
 from pixnav_data.config import SimConfig
 from pixnav_data.errors import NavmeshError
+from pixnav_data.mesh import SceneMesh
 from pixnav_data.navmesh import NavMesh
 from pixnav_data.procgen import MeshBuilder, box_room, build_apartment, generate_apartment, room_with_wall, step_scene
 
@@ -90,13 +90,13 @@ def test_fast_marching_matches_scikit_fmm(door_room):
     mask[nm.ix, nm.iz] = False
     X = nm.x0 + (np.arange(nm.nx)[:, None] + 0.5) * nm.cell_size
     Z = nm.z0 + (np.arange(nm.nz)[None, :] + 0.5) * nm.cell_size
-    r0 = 0.1
+    r0 = 0.2
     phi = np.ma.MaskedArray(np.hypot(X - goal[0], Z - goal[2]) - r0, mask)
     ref = skfmm.distance(phi, dx=nm.cell_size, order=2)[nm.ix, nm.iz] + r0
     far = ours > 1.0
     assert far.sum() > 1000
     rel = np.abs(ours[far] - ref[far]) / ref[far]
-    assert np.percentile(rel, 99) < 0.01 and rel.max() < 0.02
+    assert np.percentile(rel, 99) < 0.005 and rel.max() < 0.01
 
 
 def test_islands_are_infinitely_far():
@@ -139,13 +139,15 @@ def test_two_storey_floors_joined_by_the_stair(two_storey):
 
 
 def _wall_distance(mesh, nm: NavMesh) -> np.ndarray:
-    """Mesh distance from every walkable cell centre at three heights between max climb and agent height."""
+    """Horizontal distance from every walkable cell centre to the mesh, by rays
+    in 32 directions at three heights between max climb and agent height."""
     scene = raycaster(mesh)
     P = nm.node_position(np.arange(nm.num_nodes))
     out = np.full(len(P), np.inf)
-    for lift in (CFG.max_climb + 0.05, 0.5, CFG.agent_height - 0.05):
-        q = (P + [0.0, lift, 0.0]).astype(np.float32)
-        out = np.minimum(out, scene.compute_distance(o3d.core.Tensor(q)).numpy())
+    for a in np.linspace(0, 2 * np.pi, 32, endpoint=False):
+        d = np.tile([math.cos(a), 0.0, math.sin(a)], (len(P), 1))
+        for lift in (CFG.max_climb + 0.02, 0.5, CFG.agent_height - 0.02):
+            out = np.minimum(out, cast(scene, P + [0.0, lift, 0.0], d))
     return out
 
 
@@ -219,6 +221,23 @@ def test_hole_in_the_floor_is_not_walkable():
     assert len(nm.islands) == 1
     a, c = np.array([-1.5, 0.0, 0.0]), np.array([1.5, 0.0, 0.0])
     assert nm.geodesic(a, c) > 3.0  # round the hole over the bridge, not across it
+
+
+def test_thin_wall_no_vertical_ray_sees_cuts_the_floor():
+    """A zero-thickness wall (one vertical quad) is invisible to vertical rays;
+    the horizontal link test must still split the floor and erode along it."""
+    floor = MeshBuilder()
+    floor.add_box((-3.0, -0.1, -2.0), (3.0, 0.0, 2.0))
+    m = floor.build(id="thin-wall")
+    quad_v = np.array([[-3.0, 0.0, 0.013], [3.0, 0.0, 0.013], [3.0, 2.0, 0.013], [-3.0, 2.0, 0.013]], np.float32)
+    V = np.concatenate([m.vertices, quad_v])
+    F = np.concatenate([m.faces, len(m.vertices) + np.array([[0, 1, 2], [0, 2, 3]])])
+    mesh = SceneMesh(V, F, np.zeros((len(F), 3, 3), np.float32), np.full(len(F), -1, np.int32), id="thin-wall")
+    nm = NavMesh.build(mesh, CFG)
+    a, b = np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 1.0])
+    assert nm.is_navigable(a) and nm.is_navigable(b) and nm.island_of(a) != nm.island_of(b)
+    near = [z for z in np.arange(-0.5, 0.5, 0.01) if nm.is_navigable(np.array([0.0, 0.0, z]))]
+    assert min(abs(z - 0.013) for z in near) >= CFG.agent_radius
 
 
 def test_no_floor_raises_naming_the_scene():

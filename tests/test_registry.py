@@ -145,15 +145,15 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
         with torch.no_grad():
             want = model(batch)
         path = pixnav_models.save(model, tmp_path / f"{name}.pt")
-        torch.save(batch, tmp_path / f"{name}.batch")
+        torch.save(batch, tmp_path / f"{name}.batch")  # the child writes its outputs to <name>.batch.out
         cases.append((name, kw, path, want))
-    argv = [a for _, _, p, _ in cases for a in (str(p), str(p.with_suffix(".batch")))]
+    argv = [a for name, _, p, _ in cases for a in (str(p), str(tmp_path / f"{name}.batch"))]
     proc = subprocess.run([sys.executable, "-c", ROUND_TRIP, *argv], capture_output=True, text=True, timeout=120,
                           env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     info = json.loads(proc.stdout.strip().splitlines()[-1])
     for name, kw, path, want in cases:
-        got = torch.load(path.with_suffix(".batch").with_name(path.with_suffix(".batch").name + ".out"))
+        got = torch.load(tmp_path / f"{name}.batch.out")
         for k in got:
             assert torch.equal(got[k], want[k]), f"{name} {k}"
         meta = info[str(path)]
@@ -162,13 +162,13 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
         assert meta["paper_params"] == MODELS[name].paper_params
         payload = torch.load(path, weights_only=True)
         assert set(payload) == FILE_KEYS  # weights, config, name: no optimiser or scheduler state
-        assert not any("optim" in str(k) or "state" == k for k in payload)
         assert set(payload["state_dict"]) == set(pixnav_models.build(name, "cpu-small").state_dict())
 
 
 def make_batch(h: int, w: int) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(5)
-    return {"goal_rgb": torch.rand(2, 3, h, w, generator=g), "goal_mask": (torch.rand(2, 1, h, w, generator=g) > 0.9).float(),
+    return {"goal_rgb": torch.rand(2, 3, h, w, generator=g),
+            "goal_mask": (torch.rand(2, 1, h, w, generator=g) > 0.9).float(),
             "goal_depth": torch.rand(2, 1, h, w, generator=g), "obs_rgb": torch.rand(2, 4, 3, h, w, generator=g),
             "obs_depth": torch.rand(2, 4, 1, h, w, generator=g),
             "valid": torch.tensor([[True] * 4, [True, True, False, False]])}

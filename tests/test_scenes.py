@@ -103,6 +103,15 @@ def test_obj_mtl_texture_and_kd_factor(tmp_path):
     np.testing.assert_allclose(sorted(map(tuple, m.face_uv[0])), [(0, 0), (0, 1), (1, 0)], atol=1e-6)
 
 
+def test_identical_images_are_stored_once(tmp_path):
+    obj = write_obj_mtl(tmp_path / "obj")
+    (tmp_path / "obj" / "room.mtl").write_text("newmtl mat0\nmap_Kd tex.png\nnewmtl mat1\nKd 0.2 0.2 0.2\nmap_Kd tex.png\n")
+    obj.write_text(obj.read_text() + "v 0 0 1\nusemtl mat1\nf 1/1 2/2 4/3\n")
+    m = load_mesh(obj)
+    assert m.num_faces == 2 and len(m.textures) == 1 and (m.face_texture == 0).all()
+    assert not np.allclose(m.corner_colors[0], m.corner_colors[1])  # the Kd factors stay per face
+
+
 def test_obj_missing_texture_is_an_error_unless_allowed(tmp_path):
     obj = write_obj_mtl(tmp_path / "obj")
     (tmp_path / "obj" / "tex.png").unlink()
@@ -204,7 +213,8 @@ def test_bad_inputs_raise_one_line_scene_errors(tmp_path, case):
 
 def test_file_folder_glob_specs_ids_hashes_and_dedup(tmp_path):
     root = tmp_path / "scenes"
-    a = write_glb((root / "a").mkdir(parents=True) or root / "a" / "one.glb")
+    (root / "a").mkdir(parents=True)
+    a = write_glb(root / "a" / "one.glb")
     b = write_ply(root / "two.ply")
     write_obj_mtl(root / "c", name="three")
     (root / "notes.txt").write_text("not a mesh")
@@ -279,7 +289,8 @@ def test_bad_specs(tmp_path):
 
 
 def test_find_scene_checks_presence_and_hash(tmp_path):
-    p = write_glb(tmp_path / "sub" / "s.glb") if (tmp_path / "sub").mkdir() is None else None
+    (tmp_path / "sub").mkdir()
+    p = write_glb(tmp_path / "sub" / "s.glb")
     ref = resolve_scenes([str(tmp_path)])[0]
     found = find_scene(ref.id, ref.content_hash, tmp_path)
     assert found.path.resolve() == p.resolve() and found.content_hash == ref.content_hash

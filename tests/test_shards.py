@@ -226,3 +226,18 @@ def test_sigkill_mid_write_never_leaves_an_incomplete_final_file(tmp_path):
     if "train-00001.mcap" not in finals:
         assert tmp.exists(), "the kill landed mid-write: only the temporary name holds the partial shard"
         assert verify_shard(tmp) != []
+
+
+def test_streaming_writer_and_abort(tmp_path):
+    recs = shard_records(SMALL, "train", 0, 3)
+    path = tmp_path / shard_file("train", 0)
+    with shards.ShardWriter(path, SMALL) as w:
+        for rec in recs[:2]:
+            assert w.add(rec).id == rec.episode_id
+            assert not path.exists(), "the final name appears only when the shard is complete"
+    assert w.info.episodes == 2 and verify_shard(path, w.info.entries) == []
+    with pytest.raises(RuntimeError):
+        with shards.ShardWriter(tmp_path / shard_file("train", 1), SMALL) as w:
+            w.add(shard_records(SMALL, "train", 1, 1)[0])
+            raise RuntimeError("generator failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["train-00000.mcap"]

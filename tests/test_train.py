@@ -1,9 +1,11 @@
 """pixnav-train: presets, sampler, run folder, exact resume (also after SIGKILL),
 DDP over gloo with two processes, and the command line's exit codes.
 
-Every run trains the cpu-small causal SSM-RGB model on a tiny synthetic dataset
-written through pixnav_data's shard and manifest writers, with 4-step windows and
-batches of 2, so a step costs tens of milliseconds."""
+Runs train the cpu-small causal SSM-RGB model on a tiny synthetic dataset (8 train,
+2 val episodes) written through pixnav_data's shard and manifest writers, with 4-step
+windows and batches of 2. One uninterrupted reference run, trained in-process once,
+is what the resumed runs (in-process and command line) must reproduce exactly; the
+refusal test uses an even smaller build (16 x 20 input), since it checks no numbers."""
 
 from __future__ import annotations
 
@@ -32,8 +34,10 @@ REPO = Path(__file__).resolve().parents[1]
 PY = str(REPO / ".venv" / "bin" / "python") if (REPO / ".venv" / "bin" / "python").exists() else sys.executable
 MODEL = "causal-ssm-rgb-pixnav"
 TINY = SimConfig(height=24, width=32, max_steps=8)
-#: options of every tiny run: cpu-small model, 4-step windows, batches of 2
-RUN_ARGS = ["--model", MODEL, "--preset", "cpu-small", "--window", "4", "--batch-size", "2", "--lr", "3e-3"]
+#: the reference run: cpu-small model, 4-step windows, batches of 2, 2 epochs (8 steps), saves every 2 steps
+RUN_SETTINGS = dict(preset="cpu-small", window=4, batch_size=2, epochs=2, lr=3e-3, save_every=2, seed=7)
+RUN_ARGS = ["--model", MODEL, "--preset", "cpu-small", "--window", "4", "--batch-size", "2", "--epochs", "2",
+            "--lr", "3e-3", "--save-every", "2", "--seed", "7"]
 LOSS_COLUMNS = ("step", "epoch", "batch", "total", "action", "distance", "tracking", "accuracy", "lr")
 
 
@@ -66,7 +70,7 @@ def _record(split: str, shard: int, index: int, seed: int) -> EpisodeRecord:
         intrinsics=CameraIntrinsics.from_config(TINY))
 
 
-def write_tiny_dataset(root: Path, n_train: int = 16, n_val: int = 4, seed: int = 0) -> Path:
+def write_tiny_dataset(root: Path, n_train: int = 8, n_val: int = 2, seed: int = 0) -> Path:
     """A dataset folder with a train split (two shards) and, if n_val, a val split."""
     (root / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
     m = new_manifest(TINY)
@@ -89,6 +93,12 @@ def write_tiny_dataset(root: Path, n_train: int = 16, n_val: int = 4, seed: int 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory) -> Path:
     return write_tiny_dataset(tmp_path_factory.mktemp("data"))
+
+
+def _small(seed: int = 0):
+    """The registry model at its smallest: cpu-small, 16 x 20 input, ResNet widths / 8."""
+    torch.manual_seed(seed)
+    return pixnav_models.build(MODEL, preset="cpu-small", image_size=(16, 20), resnet_width_mult=0.125)
 
 
 def _env() -> dict:
@@ -162,12 +172,29 @@ def test_sampler_is_seeded_disjoint_over_ranks_and_resumable():
 # ---------------------------------------------------------------- in-process runs
 
 
-def test_run_folder_contents(data, tmp_path):
-    out = tmp_path / "run"
-    settings = make_settings(MODEL, data, out, preset="cpu-small", window=4, batch_size=4, epochs=2,
-                             lr=3e-3, save_every=3)
-    summary = train(settings)
-    assert summary.step == 8 and summary.epoch == 2  # 16 episodes / 4 per step, 2 epochs
+@pytest.fixture(scope="module")
+def one_thread():
+    """One torch thread, as the command-line runs get (OMP_NUM_THREADS=1), so that the
+    in-process reference run and the subprocess runs reduce floats in the same order."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OMP_NUM_THREADS", "1")
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        yield
+        torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def full_run(data, one_thread, tmp_path_factory):
+    """The uninterrupted reference run (RUN_SETTINGS), trained once for the module."""
+    out = tmp_path_factory.mktemp("full") / "run"
+    summary = train(make_settings(MODEL, data, out, **RUN_SETTINGS))
+    return out, summary
+
+
+def test_run_folder_contents(data, full_run):
+    out, summary = full_run
+    assert summary.step == 8 and summary.epoch == 2  # 8 episodes / 2 per step, 2 epochs
     assert sorted(p.name for p in out.iterdir()) == sorted(
         ["model-last.pt", "model-best.pt", "state-last.pt", "steps.csv", "batches.csv", "metrics.csv", "loss.png"])
     model = pixnav_models.load(out / "model-last.pt")
@@ -176,6 +203,7 @@ def test_run_folder_contents(data, tmp_path):
     assert (state["epoch"], state["batch"], state["step"]) == (2, 0, 8)
     assert state["data_manifest_sha256"] == load_manifest(data)["sha256"]
     assert state["settings"]["lr"] == 3e-3 and set(state["rng"][0]) >= {"torch", "numpy", "python"}
+    assert set(state) >= {"optimizer", "scheduler", "sampler", "epoch_sums", "best", "world_size"}
     for k, v in model.state_dict().items():
         assert torch.equal(v, state["model_state"][k])
     metrics = _rows(out / "metrics.csv")
@@ -183,51 +211,50 @@ def test_run_folder_contents(data, tmp_path):
     for r in metrics:
         assert float(r["train_total"]) > 0 and float(r["val_total"]) > 0 and 0 <= float(r["val_accuracy"]) <= 1
         assert float(r["val_mask_tracking"]) >= 0 and float(r["lr"]) >= 0 and r["time_s"]
-        # total is eq. (6) of the pooled parts
         t = float(r["val_action"]) + 0.1 * float(r["val_distance"]) + float(r["val_tracking"])
-        assert float(r["val_total"]) == pytest.approx(t, rel=1e-12)
+        assert float(r["val_total"]) == pytest.approx(t, rel=1e-12)  # eq. (6) of the pooled parts
     steps = _rows(out / "steps.csv")
     assert [int(r["step"]) for r in steps] == list(range(1, 9))
-    # the epoch's train loss pools its steps: equal only if steps pool exactly
-    assert float(steps[0]["lr"]) < 3e-3  # cosine, stepped per optimiser step
+    assert 0 < float(steps[0]["lr"]) < 3e-3 and float(steps[-1]["lr"]) == 0.0  # cosine per step, to 0
     batches = _rows(out / "batches.csv")
-    epoch0 = [int(i) for r in batches[:4] for i in r["indices"].split()]
-    assert sorted(epoch0) == list(range(16))  # each episode once per epoch
+    for epoch in range(2):
+        seen = [int(i) for r in batches[4 * epoch: 4 * epoch + 4] for i in r["indices"].split()]
+        assert sorted(seen) == list(range(8))  # each episode once per epoch
+    assert [r["indices"] for r in batches[:4]] != [r["indices"] for r in batches[4:]]  # reshuffled
     assert (out / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    best = min(float(r["val_total"]) for r in metrics)
-    assert summary.best == pytest.approx(best)
+    assert summary.best == pytest.approx(min(float(r["val_total"]) for r in metrics))
 
 
-def test_resume_after_max_steps_equals_an_uninterrupted_run(data, tmp_path):
-    common = dict(preset="cpu-small", window=4, batch_size=3, epochs=2, lr=3e-3, save_every=2,
-                  scheduler="linear")
-    full = tmp_path / "full"
-    train(make_settings(MODEL, data, full, **common))
+def test_resume_after_max_steps_equals_an_uninterrupted_run(data, full_run, tmp_path):
+    full, _ = full_run
     part = tmp_path / "part"
-    train(make_settings(MODEL, data, part, max_steps=4, **common))  # stops mid-epoch 0 (5 steps/epoch)
-    assert len(read_steps(part)) == 4
-    assert len(_rows(part / "metrics.csv")) == 1  # the partial epoch's row ...
-    train(resume_settings(part, max_steps=None), resume=True)
+    train(make_settings(MODEL, data, part, max_steps=3, **RUN_SETTINGS))  # mid-epoch 0 of 4 steps
+    assert len(read_steps(part)) == 3
+    assert [r["batches"] for r in _rows(part / "metrics.csv")] == ["3"]  # the partial epoch's row ...
+    train(resume_settings(part, max_steps=100), resume=True)
     assert _losses(part) == _losses(full)
     assert _rows(part / "batches.csv") == _rows(full / "batches.csv")
     strip = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
     assert strip(_rows(part / "metrics.csv")) == strip(_rows(full / "metrics.csv"))  # ... replaced
+    a = torch.load(part / "state-last.pt", weights_only=True)["model_state"]
+    b = torch.load(full / "state-last.pt", weights_only=True)["model_state"]
+    assert all(torch.equal(a[k], b[k]) for k in b)
 
 
 def test_resume_refuses_a_changed_dataset_or_setting_and_start_refuses_an_existing_run(data, tmp_path):
     out = tmp_path / "run"
     settings = make_settings(MODEL, data, out, preset="cpu-small", window=4, batch_size=8, epochs=1, max_steps=1)
-    train(settings)
+    train(settings, model=_small())
     with pytest.raises(TrainError, match="already holds a run"):
-        train(settings)
+        train(settings, model=_small())
     with pytest.raises(TrainError, match="lr"):
         resume_settings(out, lr=1.0)
     assert resume_settings(out, workers=2).workers == 2  # loss-neutral changes are allowed
-    other = write_tiny_dataset(tmp_path / "other", seed=1)
+    other = write_tiny_dataset(tmp_path / "other", n_train=2, n_val=0, seed=1)
     with pytest.raises(TrainError, match="manifest hash"):
-        train(resume_settings(out, data=str(other)), resume=True)
+        train(resume_settings(out, data=str(other)), resume=True, model=_small())
     with pytest.raises(TrainError, match="no training state"):
-        train(make_settings(MODEL, data, tmp_path / "empty", preset="cpu-small"), resume=True)
+        train(make_settings(MODEL, data, tmp_path / "empty", preset="cpu-small"), resume=True, model=_small())
 
 
 # ---------------------------------------------------------------- the command line
@@ -245,16 +272,13 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> Non
         time.sleep(0.01)
 
 
-def test_resume_after_sigkill_replays_the_same_loss_curve(data, tmp_path):
-    args = [*RUN_ARGS, "--data", data, "--epochs", "3", "--save-every", "3", "--seed", "7"]
-    full = tmp_path / "full"
-    done = _cli(*args, "--out", full)
-    assert done.returncode == 0, done.stderr[-2000:]
+def test_resume_after_sigkill_replays_the_same_loss_curve(data, full_run, tmp_path):
+    full, _ = full_run
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([PY, "-m", "pixnav_models.cli", *map(str, args), "--out", str(killed)], cwd=REPO,
-                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([PY, "-m", "pixnav_models.cli", *RUN_ARGS, "--data", str(data), "--out", str(killed)],
+                            cwd=REPO, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_for(killed / "state-last.pt", proc)  # the first save (step 3 of 24)
+        _wait_for(killed / "state-last.pt", proc)  # the first save (step 2 of 8)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
     finally:
@@ -262,12 +286,11 @@ def test_resume_after_sigkill_replays_the_same_loss_curve(data, tmp_path):
             proc.kill()
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
-    before = read_steps(killed)
-    assert 3 <= len(before) < 24  # killed mid-run, after the first save
+    assert 2 <= len(read_steps(killed)) < 8  # killed mid-run, after the first save
     resumed = _cli("--out", killed, "--resume", "--workers", "1")  # workers do not change the curve
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert _losses(killed) == _losses(full)
-    assert len(_losses(full)) == 24  # 16 episodes / 2 per step, 3 epochs
+    assert _losses(killed) == _losses(full)  # the in-process reference: same settings, same thread count
+    assert _rows(killed / "batches.csv") == _rows(full / "batches.csv")
 
 
 def test_usage_errors_exit_2(data, tmp_path, capsys):
@@ -305,33 +328,32 @@ def test_help_documents_every_option_with_its_default():
     assert "causal-ssm-rgb-pixnav" in text and "ReduceLROnPlateau" in text  # the Table 7 setups
 
 
-def test_missing_data_dir_exits_1_with_one_line(tmp_path):
-    res = _cli(*RUN_ARGS, "--data", tmp_path / "nowhere", "--out", tmp_path / "r")
-    assert res.returncode == 1
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "nowhere" in lines[0] and "does not exist" in lines[0], res.stderr
+def test_missing_data_dir_exits_1_with_one_line(tmp_path, capsys):
+    from pixnav_models.cli import main
+
+    assert main([*RUN_ARGS, "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "nowhere" in lines[0] and "does not exist" in lines[0], lines
     assert not (tmp_path / "r").exists()
 
 
 def test_torchrun_two_processes_gloo_train_on_disjoint_data(data, tmp_path):
     out = tmp_path / "ddp"
     cmd = [PY, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "pixnav_models.cli", *RUN_ARGS, "--data", str(data), "--out", str(out),
-           "--epochs", "2", "--save-every", "2"]
+           "-m", "pixnav_models.cli", *RUN_ARGS, "--data", str(data), "--out", str(out)]
     res = subprocess.run(cmd, cwd=REPO, env=_env(), capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr[-3000:]
     for name in ("model-last.pt", "model-best.pt", "state-last.pt", "metrics.csv", "steps.csv", "loss.png"):
         assert (out / name).exists(), name
     batches = _rows(out / "batches.csv")
-    steps = _rows(out / "steps.csv")
-    assert len(steps) == 8  # 16 episodes / 2 ranks / 2 per step = 4 steps per epoch
+    assert len(_rows(out / "steps.csv")) == 4  # 8 episodes / 2 ranks / 2 per step = 2 steps per epoch
     assert {r["rank"] for r in batches} == {"0", "1"}
     for epoch in range(2):
-        seen = {r: [int(i) for b in batches if b["rank"] == str(r) and 4 * epoch < int(b["step"]) <= 4 * (epoch + 1)
+        seen = {r: [int(i) for b in batches if b["rank"] == str(r) and 2 * epoch < int(b["step"]) <= 2 * epoch + 2
                     for i in b["indices"].split()] for r in (0, 1)}
-        assert len(seen[0]) == len(seen[1]) == 8
+        assert len(seen[0]) == len(seen[1]) == 4
         assert not set(seen[0]) & set(seen[1])  # disjoint shards
-        assert sorted(seen[0] + seen[1]) == list(range(16))
+        assert sorted(seen[0] + seen[1]) == list(range(8))
     state = torch.load(out / "state-last.pt", weights_only=True)
     assert state["world_size"] == 2 and len(state["rng"]) == 2
     assert not torch.equal(state["rng"][0]["torch"], state["rng"][1]["torch"])  # own dropout draws per rank

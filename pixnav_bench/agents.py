@@ -1,0 +1,276 @@
+"""The agents the benchmark drives: the built-in ones (``oracle``, ``random``,
+``forward``, ``stop``, ``forward-stop``) and the adapter that runs a registry model.
+
+Every agent acts on a fixed batch of B episodes through one streaming interface:
+``state = agent.start(sims)`` once per batch, then per step
+``state, actions, outputs = agent.step(state, obs, sims)`` with ``actions`` (B,) int
+(ignored for episodes that have ended) and ``outputs`` a dict of (B, ...) numpy arrays
+the harness may save (a model's ``goal_pixel`` (B, 2), ``distance`` (B,), extras such
+as ``depth_gate`` (B,)).
+
+What an agent may read of ``sims`` (the harness's per-episode simulator views):
+a model reads only ``goal_rgb`` (H0, W0, 3), ``goal_mask`` (H0, W0) and ``goal_depth``
+(H0, W0) at start and the rendered observation ``obs`` {"rgb" (B, H0, W0, 3) uint8,
+"depth" (B, H0, W0) float32 metres} per step, through the one preprocessing of
+``pixnav_data.batch`` (resized to the model's ``config.image_size``) — what a robot
+sees. The oracle is privileged by definition (it reads the navmesh, the navigable
+goal and the agent's pose); the other built-ins read nothing but the step count
+(``random`` its own per-episode stream).
+
+Symbols: B episodes of a batch, H0 x W0 the simulator's image, H x W the model's input.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from pixnav_data.config import NUM_ACTIONS, Action
+from pixnav_data.errors import PixNavDataError
+
+from .errors import BenchConfigError, CheckpointError
+
+BUILTIN = ("oracle", "random", "forward", "stop", "forward-stop")
+#: seed-key tags of the per-episode and per-batch random streams
+RANDOM_TAG, NOISE_TAG, WEIGHTS_TAG = 0x72616E64, 0x6E6F6973, 0x77656967
+#: the oracle's distance field reaches this far beyond l (as the generator's)
+ORACLE_FIELD_MARGIN = 3.0
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """What to build, in a form a worker process can rebuild identically (hashable, picklable)."""
+
+    name: str
+    """built-in agent or registry model name"""
+    checkpoint: str | None = None
+    """model file (registry models)"""
+    preset: str | None = None
+    """untrained weights of this preset when no checkpoint is given"""
+    history: int | None = None
+    """K for a registry model (None: the model's own)"""
+    streaming: bool = True
+    """registry model's streaming setting"""
+    k: int | None = None
+    """forward-stop: forward steps before stopping (None: best k on the benchmark)"""
+    weights_seed: int = 0
+    """torch seed of untrained weights, so every worker builds the same model"""
+    device: str = "cpu"
+
+    @property
+    def builtin(self) -> bool:
+        return self.name in BUILTIN
+
+    def describe(self) -> dict:
+        """Settings a result records for this agent."""
+        d = {"agent": self.name}
+        if self.name == "forward-stop":
+            d["k"] = self.k
+        if not self.builtin:
+            d.update(checkpoint=self.checkpoint, preset=self.preset, history=self.history,
+                     streaming=self.streaming,
+                     weights=("checkpoint" if self.checkpoint else f"untrained {self.preset} (torch seed "
+                                                                     f"{self.weights_seed})"))
+        return d
+
+
+def check_spec(spec: AgentSpec, max_steps: int) -> None:
+    """BenchConfigError for an agent spec that cannot run (unknown name, missing weights, bad k)."""
+    if spec.builtin:
+        if spec.checkpoint or spec.preset:
+            raise BenchConfigError("--checkpoint/--preset", f"built-in agent {spec.name!r} has no weights")
+        if spec.k is not None and spec.name != "forward-stop":
+            raise BenchConfigError("--k", f"only forward-stop takes --k, not {spec.name!r}")
+        if spec.k is not None and not 0 <= spec.k < max_steps:
+            raise BenchConfigError("--k", f"must be in 0..{max_steps - 1} (max steps {max_steps}), got {spec.k}")
+        return
+    import pixnav_models
+
+    if spec.name not in pixnav_models.names():
+        raise BenchConfigError("--model", f"unknown agent {spec.name!r}; built-in: {', '.join(BUILTIN)}; "
+                                          f"registry: {', '.join(pixnav_models.names())}")
+    if (spec.checkpoint is None) == (spec.preset is None):
+        raise BenchConfigError("--checkpoint/--preset", f"registry model {spec.name!r} needs exactly one of "
+                                                        "--checkpoint PATH or --preset paper|cpu-small")
+    if spec.k is not None:
+        raise BenchConfigError("--k", "only forward-stop takes --k")
+
+
+def stream_seed(seed: int, tag: int, index: int) -> np.random.SeedSequence:
+    """The SeedSequence of one (tag, index) stream: never keyed by worker or completion order."""
+    return np.random.SeedSequence(seed, spawn_key=(tag, index))
+
+
+# ---------------------------------------------------------------------------
+# built-in agents
+
+
+class OracleAgent:
+    """Habitat's greedy shortest-path follower towards each episode's navigable goal (privileged)."""
+
+    needs_observations = False
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+
+    def start(self, sims):
+        from pixnav_data.oracle import ShortestPathFollower
+
+        out = []
+        for s in sims:
+            nav = s.ctx.navmesh
+            goal = np.asarray(s.ep.nav_goal)
+            field = nav.distance_field(goal, max_distance=s.ep.l + ORACLE_FIELD_MARGIN)
+            out.append(ShortestPathFollower(nav, self.cfg, goal, field=field))
+        return out
+
+    def step(self, state, obs, sims):
+        actions = np.array([int(f.next_action(s.state)) if not s.done else 0 for f, s in zip(state, sims)])
+        return state, actions, {}
+
+
+class RandomAgent:
+    """Uniform over the six actions, one stream per episode keyed by (seed, episode index)."""
+
+    needs_observations = False
+
+    def __init__(self, seed: int):
+        self.seed = seed
+
+    def start(self, sims):
+        return [np.random.default_rng(stream_seed(self.seed, RANDOM_TAG, s.index)) for s in sims]
+
+    def step(self, state, obs, sims):
+        return state, np.array([int(rng.integers(NUM_ACTIONS)) for rng in state]), {}
+
+
+class ForwardStopAgent:
+    """k forward steps, then stop (k None: forward only; k 0: the ``stop`` agent). Ignores the goal."""
+
+    needs_observations = False
+
+    def __init__(self, k: int | None):
+        self.k = k
+
+    def start(self, sims):
+        return 0
+
+    def step(self, t, obs, sims):
+        a = Action.MOVE_FORWARD if self.k is None or t < self.k else Action.STOP
+        return t + 1, np.full(len(sims), int(a)), {}
+
+
+# ---------------------------------------------------------------------------
+# registry models
+
+
+def build_model(spec: AgentSpec):
+    """The registry model of a spec, in eval mode on its device; untrained weights are seeded."""
+    import pixnav_models
+
+    try:
+        if spec.checkpoint is not None:
+            try:
+                model = pixnav_models.load(spec.checkpoint, map_location=spec.device)
+            except PixNavDataError as exc:
+                raise CheckpointError(spec.checkpoint, str(exc).removeprefix(f"{spec.checkpoint}: ")) from None
+            if model.name != spec.name:
+                raise CheckpointError(spec.checkpoint, f"holds {model.name!r}, not --model {spec.name!r}")
+            if spec.history is not None:
+                model.history = spec.history
+            model.streaming = spec.streaming
+        else:
+            overrides = {"streaming": spec.streaming}
+            if spec.history is not None:
+                overrides["history"] = spec.history
+            seed = int(stream_seed(spec.weights_seed, WEIGHTS_TAG, 0).generate_state(1)[0])
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                model = pixnav_models.build(spec.name, preset=spec.preset, **overrides)
+            model = model.to(spec.device)
+    except CheckpointError:
+        raise
+    except PixNavDataError as exc:
+        raise BenchConfigError("--model", f"{spec.name}: {exc}") from None
+    return model.eval()
+
+
+class ModelAgent:
+    """Drives a registry model through ``start``/``step`` with ``pixnav_data.batch`` preprocessing,
+    Gaussian observation noise of std ``noise_std`` drawn from a per-batch generator, arg-max actions."""
+
+    needs_observations = True
+
+    def __init__(self, model, noise_std: float = 0.0, seed: int = 0, device: str = "cpu"):
+        self.model = model
+        self.noise_std = float(noise_std)
+        self.seed = seed
+        self.device = device
+        self.image_size = tuple(model.config.image_size)
+        self.uses_depth = "depth" in model.config.modalities
+
+    def goal_tensors(self, sims) -> dict[str, torch.Tensor]:
+        """Goal keys for the batch: goal_rgb (B, 3, H, W), goal_mask (B, 1, H, W), goal_depth (B, 1, H, W)."""
+        from pixnav_data.batch import goal_inputs
+
+        rgb = np.stack([s.goal_rgb for s in sims])
+        mask = np.stack([s.goal_mask for s in sims])
+        depth = np.stack([s.goal_depth for s in sims]) if self.uses_depth else None
+        return {k: v.to(self.device) for k, v in goal_inputs(rgb, mask, depth, self.image_size).items()}
+
+    def obs_tensors(self, obs: dict, gen: torch.Generator | None) -> dict[str, torch.Tensor]:
+        """One step's obs_rgb (B, 3, H, W), obs_depth (B, 1, H, W), noise added on the [0, 1] inputs."""
+        from pixnav_data.batch import observation_inputs
+
+        t = observation_inputs(obs["rgb"], obs["depth"] if self.uses_depth else None, self.image_size,
+                               noise_std=self.noise_std, generator=gen)
+        return {k: v.to(self.device) for k, v in t.items()}
+
+    def start(self, sims, batch_index: int = 0):
+        gen = None
+        if self.noise_std > 0:
+            gen = torch.Generator().manual_seed(int(stream_seed(self.seed, NOISE_TAG, batch_index)
+                                                    .generate_state(1)[0]))
+        return {"policy": self.model.start(self.goal_tensors(sims)), "gen": gen}
+
+    def step(self, state, obs, sims):
+        with torch.no_grad():
+            pstate, out = self.model.step(state["policy"], self.obs_tensors(obs, state["gen"]))
+        actions = out["action_logits"].argmax(-1).cpu().numpy()
+        outputs = {"goal_pixel": out["goal_pixel"].float().cpu().numpy(),
+                   "distance": out["distance"].float().cpu().numpy()}
+        for k, v in out.get("extras", {}).items():
+            outputs[k] = v.float().cpu().numpy()
+        return {"policy": pstate, "gen": state["gen"]}, actions, outputs
+
+
+def make_agent(spec: AgentSpec, cfg, *, seed: int, noise_std: float = 0.0, model=None):
+    """The agent of a spec. ``model`` reuses an already built registry model."""
+    if spec.name == "oracle":
+        return OracleAgent(cfg)
+    if spec.name == "random":
+        return RandomAgent(seed)
+    if spec.name == "forward":
+        return ForwardStopAgent(None)
+    if spec.name == "stop":
+        return ForwardStopAgent(0)
+    if spec.name == "forward-stop":
+        return ForwardStopAgent(spec.k)
+    if noise_std < 0 or not math.isfinite(noise_std):
+        raise BenchConfigError("--noise-std", f"must be >= 0, got {noise_std}")
+    return ModelAgent(model if model is not None else build_model(spec), noise_std, seed, spec.device)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run with torch limited to n intra-op threads, restoring the previous setting."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

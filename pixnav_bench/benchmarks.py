@@ -1,0 +1,442 @@
+"""Benchmark files (DESIGN §6): fixed episode sets for rollout evaluation, made
+with the generator's sampler, written atomically with a SHA-256 of their own
+canonical JSON, and checked on load and again against the simulator at evaluation.
+
+One file (``BENCHMARK_FORMAT``; ``manifests/benchmarks/<id>.json``)::
+
+    format             "pixnav-benchmark/1"
+    id, version        the benchmark's name and version (results record both and the hash)
+    generator_version  pixnav_data.GENERATOR_VERSION of the sampler
+    sim_config         SimConfig.to_dict(): camera, agent, action and navmesh settings
+    sampler            {"specs", "seed", "episodes", "difficulties": {name: count}}
+    scenes             [{"id", "content_hash", "kind", "up", "allow_untextured"}]
+    notes              free text (e.g. which scene supplies no hard episode)
+    episodes           [{"id", "scene", "scene_hash", "start_position" [x, y, z], "start_yaw",
+                         "goal_pixel" [r, c], "goal_point" [x, y, z], "nav_goal" [x, y, z],
+                         "difficulty", "l"}]   grouped by scene, in sampling order
+    sha256             SHA-256 of the canonical JSON without this field
+
+The goal image is not stored: it is re-rendered from the start pose at evaluation
+(``check_episode``), which also recomputes l (within ``Tol.GEODESIC_MATCH``) and checks
+that the stored goal pixel still shows the stored goal point.
+
+Sampling (``sample_episodes``) is the generator's: ``draft_episode`` on one
+``SceneContext`` per scene, attempt ``a`` of scene ``s`` seeded by
+``SeedSequence(seed, spawn_key=(key(s), a))``, so the set depends only on (scenes, N,
+seed). Balance: N/3 per difficulty overall, spread over the scenes; a scene that fails
+``GIVE_UP`` attempts in a row drops the difficulties still asked of it, and their
+shortfall goes to the scenes that can supply them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pixnav_data import GENERATOR_VERSION
+from pixnav_data import camera
+from pixnav_data.config import Difficulty, SimConfig, Tol
+from pixnav_data.errors import PixNavDataError
+from pixnav_data.scenes import SceneRef, find_scene
+
+from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
+from .results import canonical_json, self_hash
+
+BENCHMARK_FORMAT = "pixnav-benchmark/1"
+BENCHMARKS_DIR = Path(__file__).resolve().parents[1] / "manifests" / "benchmarks"
+DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
+#: consecutive failed attempts after which a scene gives up the difficulties still asked of it
+GIVE_UP = 30
+#: seed-key tag of the sampler's attempt streams
+_SAMPLER_TAG = 0x62656E63
+FILE_KEYS = ("format", "id", "version", "generator_version", "sim_config", "sampler", "scenes", "notes",
+             "episodes", "sha256")
+EPISODE_KEYS = ("id", "scene", "scene_hash", "start_position", "start_yaw", "goal_pixel", "goal_point",
+                "nav_goal", "difficulty", "l")
+DIFFICULTIES = tuple(d.value for d in Difficulty)
+
+
+@dataclass(frozen=True)
+class BenchEpisode:
+    """One benchmark episode; positions (3,) float64 metres, yaw radians, goal pixel (row, col)."""
+
+    id: str
+    scene: str
+    scene_hash: str
+    start_position: tuple[float, float, float]
+    start_yaw: float
+    goal_pixel: tuple[int, int]
+    goal_point: tuple[float, float, float]
+    nav_goal: tuple[float, float, float]
+    difficulty: str
+    l: float
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "scene": self.scene, "scene_hash": self.scene_hash,
+                "start_position": list(self.start_position), "start_yaw": self.start_yaw,
+                "goal_pixel": list(self.goal_pixel), "goal_point": list(self.goal_point),
+                "nav_goal": list(self.nav_goal), "difficulty": self.difficulty, "l": self.l}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BenchEpisode":
+        return cls(id=d["id"], scene=d["scene"], scene_hash=d["scene_hash"],
+                   start_position=tuple(float(v) for v in d["start_position"]), start_yaw=float(d["start_yaw"]),
+                   goal_pixel=tuple(int(v) for v in d["goal_pixel"]),
+                   goal_point=tuple(float(v) for v in d["goal_point"]),
+                   nav_goal=tuple(float(v) for v in d["nav_goal"]), difficulty=d["difficulty"], l=float(d["l"]))
+
+
+@dataclass
+class Benchmark:
+    """A benchmark in memory: a loaded file, or episodes sampled on the fly (``path`` None)."""
+
+    id: str
+    version: int
+    sim_config: SimConfig
+    episodes: list[BenchEpisode]
+    scenes: list[dict]
+    sampler: dict
+    notes: str = ""
+    generator_version: str = GENERATOR_VERSION
+    sha256: str = ""
+    path: Path | None = None
+    refs: dict[str, SceneRef] = field(default_factory=dict)
+    """scene id -> SceneRef, known when sampled on the fly (``resolve_refs`` fills it for a file)"""
+
+    @property
+    def source(self) -> str:
+        return str(self.path) if self.path is not None else "<sampled: " + " ".join(self.sampler["specs"]) + ">"
+
+    def to_doc(self) -> dict:
+        """The file's JSON object without its self-hash."""
+        return {"format": BENCHMARK_FORMAT, "id": self.id, "version": self.version,
+                "generator_version": self.generator_version, "sim_config": self.sim_config.to_dict(),
+                "sampler": self.sampler, "scenes": self.scenes, "notes": self.notes,
+                "episodes": [e.to_dict() for e in self.episodes]}
+
+    def subset(self, n: int | None) -> "Benchmark":
+        """The first n episodes (the whole benchmark for None); the id says so when it is a subset."""
+        if n is None or n >= len(self.episodes):
+            return self
+        if n < 1:
+            raise BenchConfigError("--episodes", f"must be at least 1, got {n}")
+        sub = Benchmark(**{**self.__dict__, "episodes": self.episodes[:n], "id": f"{self.id}:first-{n}"})
+        return sub
+
+
+def scene_entry(ref: SceneRef) -> dict:
+    return {"id": ref.id, "content_hash": ref.content_hash, "kind": ref.kind, "up": ref.up,
+            "allow_untextured": ref.allow_untextured}
+
+
+def _scene_key(scene_id: str) -> int:
+    return int.from_bytes(hashlib.sha256(scene_id.encode()).digest()[:4], "little")
+
+
+def attempt_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
+    """The random stream of one sampling attempt, keyed by (seed, scene, attempt)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_SAMPLER_TAG, _scene_key(scene_id),
+                                                                          attempt)))
+
+
+def _spread(totals: dict[str, int], n_scenes: int) -> list[dict[str, int]]:
+    """Each difficulty's total over the scenes, remainders rotating so scene totals stay even."""
+    quotas = [{d: 0 for d in totals} for _ in range(n_scenes)]
+    offset = 0
+    for d, total in totals.items():
+        base, rem = divmod(total, n_scenes)
+        for s in range(n_scenes):
+            quotas[s][d] = base
+        for j in range(rem):
+            quotas[(offset + j) % n_scenes][d] += 1
+        offset = (offset + rem) % n_scenes
+    return quotas
+
+
+class _SceneSampler:
+    """One scene's attempt stream: drafts episodes of the difficulties asked of it until it gives up."""
+
+    def __init__(self, ref: SceneRef, ctx, seed: int):
+        self.ref, self.ctx, self.seed = ref, ctx, seed
+        self.attempt = 0
+        self.gave_up: set[str] = set()
+        self.found: list[tuple[int, object]] = []
+
+    def fill(self, need: dict[str, int]) -> dict[str, int]:
+        """Draft until ``need`` is met or the scene gives up; returns what is still missing."""
+        from pixnav_data.episodes import draft_episode
+
+        need = {d: n for d, n in need.items() if n > 0 and d not in self.gave_up}
+        fails = 0
+        while need:
+            rng = attempt_rng(self.seed, self.ref.id, self.attempt)
+            draft, _ = draft_episode(self.ctx, rng, [Difficulty(d) for d in DIFFICULTIES if d in need])
+            self.attempt += 1
+            if draft is None:
+                fails += 1
+                if fails >= GIVE_UP:
+                    self.gave_up.update(need)
+                    break
+                continue
+            fails = 0
+            self.found.append((self.attempt - 1, draft))
+            d = draft.difficulty.value
+            need[d] -= 1
+            if need[d] == 0:
+                del need[d]
+        return need
+
+
+def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, threads: int = 1,
+                    progress: bool = False) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
+    """N balanced episodes over the scenes with the generator's sampler.
+
+    Returns (episodes grouped by scene in sampling order, {scene id: difficulties it gave up}).
+    Raises BenchConfigError when no scene can supply a difficulty's share.
+    """
+    from pixnav_data.episodes import SceneContext
+    from pixnav_data.generate import difficulty_totals
+    from pixnav_data.scenes import load_scene
+
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
+    totals = difficulty_totals(n, DIFFICULTIES)
+    quotas = _spread(totals, len(refs))
+    samplers: list[_SceneSampler] = []
+    short = {d: 0 for d in DIFFICULTIES}
+    for ref, q in zip(refs, quotas):
+        if progress:
+            print(f"sampling {sum(q.values())} episodes in {ref.id}", file=sys.stderr, flush=True)
+        s = _SceneSampler(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed)
+        for d, missing in s.fill(q).items():
+            short[d] += missing
+        samplers.append(s)
+    # second round: a difficulty's shortfall goes, one episode at a time, to the scenes still able to give it
+    for d in DIFFICULTIES:
+        while short[d] > 0:
+            able = [s for s in samplers if d not in s.gave_up]
+            if not able:
+                raise BenchConfigError("--scenes", f"no scene can supply {d} episodes "
+                                                   f"(l in {Difficulty(d).bounds} m); {short[d]} missing")
+            for s in able:
+                if short[d] == 0:
+                    break
+                short[d] -= 1 - s.fill({d: 1}).get(d, 0)
+    episodes = []
+    for s in samplers:
+        for _, draft in sorted(s.found, key=lambda x: x[0]):
+            episodes.append(BenchEpisode(
+                id=f"ep-{len(episodes):04d}", scene=s.ref.id, scene_hash=s.ref.content_hash,
+                start_position=tuple(float(v) for v in draft.start), start_yaw=float(draft.yaw),
+                goal_pixel=(int(draft.goal_pixel[0]), int(draft.goal_pixel[1])),
+                goal_point=tuple(float(v) for v in draft.goal_point),
+                nav_goal=tuple(float(v) for v in draft.nav_goal),
+                difficulty=draft.difficulty.value, l=float(draft.geodesic)))
+    return episodes, {s.ref.id: sorted(s.gave_up) for s in samplers if s.gave_up}
+
+
+def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, bench_id: str,
+                   version: int = 1, notes: str = "", specs: list[str] | None = None, threads: int = 1,
+                   progress: bool = False) -> Benchmark:
+    """Sample a benchmark; the notes get a line per scene that could not supply a difficulty."""
+    episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress)
+    lines = [notes] if notes else []
+    for sid, diffs in gave_up.items():
+        lines.append(f"scene {sid} supplies no {', '.join(diffs)} episodes ({GIVE_UP} attempts in a row failed); "
+                     f"the other scenes make up the share.")
+    counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
+    sampler = {"specs": list(specs or [r.id for r in refs]), "seed": seed, "episodes": n, "difficulties": counts}
+    bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
+                      scenes=[scene_entry(r) for r in refs], sampler=sampler, notes=" ".join(lines),
+                      refs={r.id: r for r in refs})
+    bench.sha256 = self_hash(bench.to_doc())
+    return bench
+
+
+def write_benchmark(path: str | os.PathLike, bench: Benchmark) -> Path:
+    """Write a benchmark file atomically (temporary name, then rename) with its self-hash."""
+    path = Path(path)
+    doc = bench.to_doc()
+    _check_doc(path, doc)
+    doc["sha256"] = self_hash(doc)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(doc, f, sort_keys=True, indent=1, allow_nan=False)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    bench.sha256, bench.path = doc["sha256"], path
+    return path
+
+
+def _num(path, where: str, v, episode=None) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise BenchmarkFileError(path, f"{where}: must be a finite number, got {v!r:.60}", episode)
+    return float(v)
+
+
+def _vec(path, where: str, v, n: int, episode=None) -> None:
+    if not isinstance(v, list) or len(v) != n:
+        raise BenchmarkFileError(path, f"{where}: must be a list of {n} numbers, got {v!r:.60}", episode)
+    for x in v:
+        _num(path, where, x, episode)
+
+
+def _check_doc(path, doc: object) -> None:
+    """Schema and consistency of a benchmark document (everything but the self-hash)."""
+    if not isinstance(doc, dict):
+        raise BenchmarkFileError(path, f"expected a JSON object, got {type(doc).__name__}")
+    missing = [k for k in FILE_KEYS if k not in doc and k != "sha256"]
+    if missing:
+        raise BenchmarkFileError(path, f"missing field {missing[0]!r}")
+    unknown = sorted(set(doc) - set(FILE_KEYS))
+    if unknown:
+        raise BenchmarkFileError(path, f"unknown field {unknown[0]!r}")
+    if doc["format"] != BENCHMARK_FORMAT:
+        raise BenchmarkFileError(path, f"format {doc['format']!r} is not {BENCHMARK_FORMAT!r}")
+    if not isinstance(doc["id"], str) or not doc["id"]:
+        raise BenchmarkFileError(path, "id: must be a non-empty string")
+    if isinstance(doc["version"], bool) or not isinstance(doc["version"], int) or doc["version"] < 1:
+        raise BenchmarkFileError(path, f"version: must be an integer >= 1, got {doc['version']!r}")
+    if not isinstance(doc["sim_config"], dict):
+        raise BenchmarkFileError(path, "sim_config: must be an object")
+    try:
+        SimConfig.from_dict(doc["sim_config"])
+    except (PixNavDataError, TypeError) as exc:
+        raise BenchmarkFileError(path, f"sim_config: {exc}") from None
+    scenes = doc["scenes"]
+    if not isinstance(scenes, list) or not scenes:
+        raise BenchmarkFileError(path, "scenes: must be a non-empty list")
+    hashes = {}
+    for s in scenes:
+        if not (isinstance(s, dict) and isinstance(s.get("id"), str) and isinstance(s.get("content_hash"), str)
+                and s.get("up") in ("y", "z") and isinstance(s.get("allow_untextured"), bool)):
+            raise BenchmarkFileError(path, f"scenes: bad entry {s!r:.80}")
+        hashes[s["id"]] = s["content_hash"]
+    eps = doc["episodes"]
+    if not isinstance(eps, list) or not eps:
+        raise BenchmarkFileError(path, "episodes: must be a non-empty list")
+    seen = set()
+    for i, e in enumerate(eps):
+        if not isinstance(e, dict):
+            raise BenchmarkFileError(path, f"episodes[{i}]: must be an object")
+        eid = e.get("id")
+        if not isinstance(eid, str) or not eid or eid in seen:
+            raise BenchmarkFileError(path, f"episodes[{i}].id: missing or repeated ({eid!r})")
+        seen.add(eid)
+        bad = sorted(set(EPISODE_KEYS) ^ set(e))
+        if bad:
+            raise BenchmarkFileError(path, f"field {bad[0]!r} missing or unknown", eid)
+        if hashes.get(e["scene"]) != e["scene_hash"]:
+            raise BenchmarkFileError(path, f"scene {e['scene']!r} with hash {str(e['scene_hash'])[:12]} "
+                                           "is not in the file's scene list", eid)
+        for k in ("start_position", "goal_point", "nav_goal"):
+            _vec(path, k, e[k], 3, eid)
+        _num(path, "start_yaw", e["start_yaw"], eid)
+        gp = e["goal_pixel"]
+        cfg = doc["sim_config"]
+        if not (isinstance(gp, list) and len(gp) == 2 and all(isinstance(v, int) and not isinstance(v, bool)
+                                                              for v in gp)
+                and 0 <= gp[0] < cfg["height"] and 0 <= gp[1] < cfg["width"]):
+            raise BenchmarkFileError(path, f"goal_pixel: must be [row, col] inside the image, got {gp!r}", eid)
+        l = _num(path, "l", e["l"], eid)
+        d = Difficulty.of(l)
+        if d is None or d.value != e["difficulty"]:
+            raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m", eid)
+
+
+def load_benchmark(path: str | os.PathLike) -> Benchmark:
+    """Read and check a benchmark file: self-hash, schema, difficulties; BenchmarkFileError naming the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise BenchmarkFileError(path, "no such benchmark file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BenchmarkFileError(path, f"unreadable: {exc}") from None
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise BenchmarkFileError(path, f"not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("sha256"), str):
+        raise BenchmarkFileError(path, "missing its sha256 field")
+    actual = hashlib.sha256(canonical_json({k: v for k, v in doc.items() if k != "sha256"})).hexdigest()
+    if actual != doc["sha256"]:
+        raise BenchmarkFileError(path, f"sha256 mismatch (stored {doc['sha256'][:12]}..., content {actual[:12]}...): "
+                                       "the file was damaged or edited")
+    _check_doc(path, doc)
+    return Benchmark(id=doc["id"], version=doc["version"], sim_config=SimConfig.from_dict(doc["sim_config"]),
+                     episodes=[BenchEpisode.from_dict(e) for e in doc["episodes"]], scenes=doc["scenes"],
+                     sampler=doc["sampler"], notes=doc["notes"], generator_version=doc["generator_version"],
+                     sha256=doc["sha256"], path=path)
+
+
+def resolve_refs(bench: Benchmark, scenes_root: str | os.PathLike | None,
+                 allow_untextured: bool = False) -> dict[str, SceneRef]:
+    """The SceneRef of every scene of a benchmark file, found under ``scenes_root`` and checked
+    by content hash; BenchmarkFileError (one line) for a missing or changed scene."""
+    if bench.refs:
+        return bench.refs
+    used = {e.scene for e in bench.episodes}
+    refs = {}
+    for s in bench.scenes:
+        if s["id"] not in used:
+            continue
+        try:
+            refs[s["id"]] = find_scene(s["id"], s["content_hash"], scenes_root, up=s["up"],
+                                       allow_untextured=s["allow_untextured"] or allow_untextured)
+        except PixNavDataError as exc:
+            raise BenchmarkFileError(bench.source, f"scene {s['id']}: {exc}") from None
+    bench.refs = refs
+    return refs
+
+
+def recompute_l(navmesh, ep: BenchEpisode) -> float:
+    """l as the sampler computes it: the distance field from the start, read at the navigable goal."""
+    field = navmesh.distance_field(np.asarray(ep.start_position), max_distance=ep.l + 1.0)
+    return float(field.distance(np.asarray(ep.nav_goal)))
+
+
+def check_episode(ctx, ep: BenchEpisode, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """Hold one episode to the simulator and re-render its goal image.
+
+    Raises GeodesicMismatchError when the recomputed l differs from the stored one by more
+    than Tol.GEODESIC_MATCH, and BenchmarkFileError when the goal pixel of the re-rendered
+    goal view no longer shows the stored goal point (within the same tolerance).
+    Returns the goal view: rgb (H, W, 3) uint8, depth (H, W) float32.
+    """
+    from pixnav_data.episodes import eye_of
+
+    cfg = ctx.cfg
+    l = recompute_l(ctx.navmesh, ep)
+    if not (math.isfinite(l) and abs(l - ep.l) <= Tol.GEODESIC_MATCH):
+        raise GeodesicMismatchError(source, ep.id, ep.scene, ep.l, l, Tol.GEODESIC_MATCH)
+    eye = eye_of(np.asarray(ep.start_position), cfg)
+    rgb, depth = ctx.renderer.render_one(eye, ep.start_yaw, 0.0)
+    r, c = ep.goal_pixel
+    d = float(depth[r, c])
+    off = math.inf
+    if d > 0:
+        point = camera.unproject(np.array([[r + 0.5, c + 0.5]]), np.array([d]), eye, ep.start_yaw, 0.0,
+                                 cfg.height, cfg.width, cfg.hfov)[0]
+        off = float(np.linalg.norm(point - np.asarray(ep.goal_point)))
+    if not off <= Tol.GEODESIC_MATCH:
+        raise BenchmarkFileError(source, f"scene {ep.scene}: the goal view re-rendered from the stored start no longer "
+                                         f"shows the stored goal point at pixel ({r}, {c}) (off by {off:.4f} m; "
+                                         "scene or renderer changed)", ep.id)
+    return rgb, depth

@@ -1,0 +1,421 @@
+"""The rollout harness: runs an agent on a benchmark's episodes in the simulator
+and turns what happened into the per-episode records of ``metrics`` (DESIGN §7).
+
+Work units are fixed batches: episodes ``[b * B, (b + 1) * B)`` of the benchmark
+(B = ``batch_size``), whatever the number of workers; a worker takes whole
+batches, runs all B episodes of one batch in lock-step (one batched policy call per
+step) and keeps stepping until each has stopped or reached ``max_steps``. Episodes
+that have ended get zero frames and their outputs are ignored, so a batch's
+composition, and with it every number, is fixed by the benchmark order. Every
+random choice (random agent, observation noise, goal shuffling, untrained weights)
+comes from a stream keyed by (seed, episode or batch index), so the metrics and the
+trajectories are the same for 1 or W workers.
+
+Episodes of a batch may span scenes: a worker holds the ``SceneContext`` of every
+scene its batch needs (its own episodes' and, with ``shuffle_goals``, the goal
+donors') and keeps up to ``KEEP_SCENES`` more, least recently used dropped first. Benchmark files are
+grouped by scene, so a batch rarely needs more than two.
+
+Each episode, before its first step: l is recomputed and the goal view re-rendered
+from the stored start (``benchmarks.check_episode``); a mismatch stops the run.
+Per step, the policy's wall time is the batched call's time divided by the
+episodes it served (amortised; ``latency`` measures batch 1).
+
+Threads: each worker gets cores / W threads for torch and Open3D.
+
+Symbols: B episodes of a batch, S steps of an episode, H0 x W0 the simulator's image.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from pixnav_data.agent import AgentState, step as agent_step
+from pixnav_data.config import Action, SimConfig
+
+from .agents import AgentSpec, ModelAgent, build_model, check_spec, make_agent, stream_seed, torch_threads
+from .benchmarks import BenchEpisode, Benchmark, check_episode, resolve_refs
+from .errors import BenchConfigError, PixNavBenchError
+from .metrics import episode_metrics, episode_record, walked_length
+
+#: seed-key tag of the goal derangement
+SHUFFLE_TAG = 0x73687566
+#: scene contexts a worker keeps beyond the ones its current batch needs
+KEEP_SCENES = 3
+
+
+@dataclass(frozen=True)
+class RolloutSettings:
+    """Settings of one rollout run (recorded in the result)."""
+
+    max_steps: int = 64
+    """an episode ends on stop or after this many steps"""
+    batch_size: int = 8
+    """episodes per policy batch (fixed groups in benchmark order)"""
+    seed: int = 0
+    """seed of every random stream of the run"""
+    noise_std: float = 0.0
+    """std of Gaussian noise on the [0, 1]-scaled RGB and depth inputs"""
+    shuffle_goals: bool = False
+    """give each episode another episode's goal image and mask (seeded derangement)"""
+    require_stop: bool = False
+    """success needs the agent to have called stop (Habitat's rule)"""
+    save_trajectories: bool = False
+    """keep per-episode positions, actions and model outputs"""
+
+    def __post_init__(self):
+        for name in ("max_steps", "batch_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise BenchConfigError(f"--{name.replace('_', '-')}", f"must be an integer >= 1, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise BenchConfigError("--seed", f"must be an integer >= 0, got {self.seed!r}")
+        if not (isinstance(self.noise_std, (int, float)) and math.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise BenchConfigError("--noise-std", f"must be a number >= 0, got {self.noise_std!r}")
+
+
+@dataclass
+class EpisodeSim:
+    """One episode being simulated: what the harness tracks, and what agents may read (see ``agents``)."""
+
+    ep: BenchEpisode
+    index: int
+    """position in the benchmark"""
+    ctx: object
+    """the scene's SceneContext"""
+    state: AgentState
+    goal_rgb: np.ndarray
+    """(H0, W0, 3) uint8 goal image shown to the agent"""
+    goal_depth: np.ndarray
+    """(H0, W0) float32 metres"""
+    goal_mask: np.ndarray
+    """(H0, W0) uint8 0/1"""
+    goal_from: int
+    """index of the episode whose goal is shown (== index unless goals are shuffled)"""
+    done: bool = False
+    stop_called: bool = False
+    positions: list = field(default_factory=list)
+    yaws: list = field(default_factory=list)
+    pitches: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    step_times: list = field(default_factory=list)
+    outputs: dict = field(default_factory=dict)
+
+
+@dataclass
+class RolloutRun:
+    """What one run produced: records (metrics.RECORD_KEYS) and trajectories in benchmark order."""
+
+    spec: AgentSpec
+    settings: RolloutSettings
+    records: list[dict]
+    trajectories: list[dict]
+    timing: dict
+    parameters: int | None = None
+    k: int | None = None
+    """forward-stop: the k used (the best one when none was given)"""
+
+
+def derangement(n: int, seed: int) -> list[int]:
+    """A seeded permutation of range(n) without fixed points (n >= 2): donor of each episode."""
+    if n < 2:
+        raise BenchConfigError("--shuffle-goals", f"needs at least 2 episodes, got {n}")
+    rng = np.random.default_rng(stream_seed(seed, SHUFFLE_TAG, n))
+    while True:
+        p = rng.permutation(n)
+        if not np.any(p == np.arange(n)):
+            return [int(v) for v in p]
+
+
+# ---------------------------------------------------------------------------
+# worker side (one batch)
+
+_CONTEXTS: dict = {}
+_MODELS: dict = {}
+
+
+def _contexts(refs: dict, needed: list[str], cfg: SimConfig, threads: int) -> dict:
+    """The SceneContext of each needed scene; contexts of other scenes are dropped."""
+    from pixnav_data.episodes import SceneContext
+    from pixnav_data.generate import ref_from_dict
+    from pixnav_data.scenes import load_scene
+
+    keys = {sid: (sid, refs[sid]["content_hash"], cfg, threads) for sid in needed}
+    for key in keys.values():  # most recently used last
+        if key in _CONTEXTS:
+            _CONTEXTS[key] = _CONTEXTS.pop(key)
+    for key in [k for k in _CONTEXTS if k not in keys.values()][:max(0, len(_CONTEXTS) - KEEP_SCENES)]:
+        del _CONTEXTS[key]
+    for sid, key in keys.items():
+        if key not in _CONTEXTS:
+            _CONTEXTS[key] = SceneContext.build(load_scene(ref_from_dict(refs[sid])), cfg, n_threads=threads)
+    return {sid: _CONTEXTS[key] for sid, key in keys.items()}
+
+
+def _model(spec: AgentSpec):
+    if spec not in _MODELS:
+        _MODELS.clear()
+        _MODELS[spec] = build_model(spec)
+    return _MODELS[spec]
+
+
+def _render(sims: list[EpisodeSim], cfg: SimConfig) -> dict[str, np.ndarray]:
+    """Observations of the active episodes: rgb (B, H0, W0, 3) uint8, depth (B, H0, W0); zeros for ended ones."""
+    from pixnav_data.episodes import eye_of
+
+    rgb = np.zeros((len(sims), cfg.height, cfg.width, 3), np.uint8)
+    depth = np.zeros((len(sims), cfg.height, cfg.width), np.float32)
+    groups: dict[int, list[int]] = {}
+    for i, s in enumerate(sims):
+        if not s.done:
+            groups.setdefault(id(s.ctx), []).append(i)
+    for idx in groups.values():
+        ctx = sims[idx[0]].ctx
+        eyes = np.stack([eye_of(sims[i].state.position, cfg) for i in idx])
+        r, d = ctx.renderer.render(eyes, np.array([sims[i].state.yaw for i in idx]),
+                                   np.array([sims[i].state.pitch for i in idx]))
+        rgb[idx], depth[idx] = r, d
+    return {"rgb": rgb, "depth": depth}
+
+
+def _error_payload(exc: BaseException) -> dict:
+    return {"module": type(exc).__module__, "qualname": type(exc).__qualname__, "message": str(exc),
+            "attrs": dict(getattr(exc, "__dict__", {}))}
+
+
+def _reraise(payload: dict):
+    """Raise, in the parent, the error a worker met (same class, message and attributes)."""
+    import importlib
+
+    cls = getattr(importlib.import_module(payload["module"]), payload["qualname"], None)
+    if not (isinstance(cls, type) and issubclass(cls, Exception)):
+        raise PixNavBenchError(payload["message"])
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, payload["message"])
+    exc.__dict__.update(payload["attrs"])
+    raise exc
+
+
+def run_batch(job: dict, threads: int = 1) -> dict:
+    """Run one batch in this process; returns its records and trajectories, or the error met."""
+    try:
+        with torch_threads(threads):
+            return _run_batch(job, threads)
+    except Exception as exc:  # carried to the parent whole: custom exceptions do not unpickle
+        if job.get("in_process"):
+            raise
+        return {"error": _error_payload(exc)}
+
+
+def _run_batch(job: dict, threads: int) -> dict:
+    from pixnav_data.episodes import goal_mask
+
+    t_start = time.perf_counter()
+    cfg: SimConfig = job["cfg"]
+    spec: AgentSpec = job["spec"]
+    st: RolloutSettings = job["settings"]
+    eps = [BenchEpisode.from_dict(e) for e in job["episodes"]]
+    donors = [BenchEpisode.from_dict(e) for e in job["donors"]] if job["donors"] else eps
+    needed = list(dict.fromkeys([e.scene for e in eps] + [e.scene for e in donors]))
+    ctxs = _contexts(job["refs"], needed, cfg, threads)
+    t_loaded = time.perf_counter()
+    best_k = spec.name == "forward-stop" and spec.k is None
+    model = None if spec.builtin else _model(spec)
+    agent = make_agent(replace(spec, k=None) if best_k else spec, cfg, seed=st.seed, noise_std=st.noise_std,
+                       model=model)
+    sims = []
+    for ep, donor, idx, didx in zip(eps, donors, job["indices"], job["donor_indices"]):
+        g_rgb, g_depth = check_episode(ctxs[ep.scene], ep, job["source"])
+        if donor is not ep:
+            check_episode(ctxs[donor.scene], donor, job["source"])
+            from pixnav_data.episodes import eye_of
+
+            g_rgb, g_depth = ctxs[donor.scene].renderer.render_one(
+                eye_of(np.asarray(donor.start_position), cfg), donor.start_yaw, 0.0)
+        sim = EpisodeSim(ep=ep, index=idx, ctx=ctxs[ep.scene],
+                         state=AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0),
+                         goal_rgb=g_rgb, goal_depth=g_depth,
+                         goal_mask=goal_mask(donor.goal_pixel[0], donor.goal_pixel[1], cfg.height, cfg.width),
+                         goal_from=didx)
+        sim.positions.append(sim.state.position.tolist())
+        sim.yaws.append(sim.state.yaw)
+        sim.pitches.append(sim.state.pitch)
+        sims.append(sim)
+    t_render = t_policy = 0.0
+    state = agent.start(sims, job["batch"]) if isinstance(agent, ModelAgent) else agent.start(sims)
+    for t in range(st.max_steps):
+        active = [s for s in sims if not s.done]
+        if not active:
+            break
+        obs = None
+        if agent.needs_observations:
+            t0 = time.perf_counter()
+            obs = _render(sims, cfg)
+            t_render += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        state, actions, outputs = agent.step(state, obs, sims)
+        dt = time.perf_counter() - t0
+        t_policy += dt
+        for i, s in enumerate(sims):
+            if s.done:
+                continue
+            a = int(actions[i])
+            s.actions.append(a)
+            s.step_times.append(dt / len(active))
+            if st.save_trajectories:
+                for k, v in outputs.items():
+                    s.outputs.setdefault(k, []).append(np.asarray(v[i]).tolist())
+            if a == Action.STOP:
+                s.done = s.stop_called = True
+                continue
+            s.state, _ = agent_step(s.state, a, s.ctx.navmesh, cfg)
+            s.positions.append(s.state.position.tolist())
+            s.yaws.append(s.state.yaw)
+            s.pitches.append(s.state.pitch)
+            if len(s.actions) >= st.max_steps:
+                s.done = True
+    records, trajs, k_tables = [], [], []
+    for s in sims:
+        nav_goal = np.asarray(s.ep.nav_goal)
+        if best_k:
+            field_ = s.ctx.navmesh.distance_field(nav_goal)
+            pos = np.asarray(s.positions)
+            steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+            k_tables.append({"dtg": field_.distances(pos[:-1]).tolist(),
+                             "path": np.concatenate([[0.0], np.cumsum(steps)[:-1]]).tolist(),
+                             "times": s.step_times})
+        else:
+            d_T = s.ctx.navmesh.geodesic(np.asarray(s.positions[-1]), nav_goal)
+            records.append(episode_record(s.ep.id, s.ep.l, walked_length(np.asarray(s.positions)), d_T,
+                                          s.stop_called, len(s.actions), s.step_times,
+                                          success_distance=cfg.success_distance, require_stop=st.require_stop))
+        trajs.append(_trajectory(s) if st.save_trajectories else None)
+    t_end = time.perf_counter()
+    params = None if model is None else int(sum(p.numel() for p in model.parameters()))
+    return {"batch": job["batch"], "run": job["run"], "records": records, "trajectories": trajs,
+            "k_tables": k_tables, "parameters": params,
+            "timing": {"load_s": t_loaded - t_start, "render_s": t_render, "policy_s": t_policy,
+                       "harness_s": (t_end - t_loaded) - t_render - t_policy,
+                       "steps": sum(len(s.actions) for s in sims)}}
+
+
+def _trajectory(s: EpisodeSim) -> dict:
+    return {"episode_id": s.ep.id, "index": s.index, "scene": s.ep.scene, "goal_from": s.goal_from,
+            "positions": s.positions, "yaws": s.yaws, "pitches": s.pitches, "actions": s.actions,
+            "stop_called": s.stop_called, "outputs": s.outputs}
+
+
+# ---------------------------------------------------------------------------
+# parent side
+
+
+def _best_k(run_items: list[dict], eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
+    """forward-stop without k: the k in 0 .. max_steps-1 with the best overall SR, then SPL (ties: smaller k)."""
+    tables = [t for item in run_items for t in item["k_tables"]]
+    best, best_key = 0, None
+    for k in range(st.max_steps):
+        sr = spl = 0.0
+        for ep, t in zip(eps, tables):
+            if k >= len(t["dtg"]):
+                continue
+            m = episode_metrics(ep.l, t["path"][k], t["dtg"][k], True, cfg.success_distance, st.require_stop)
+            sr += m["success"]
+            spl += m["spl"]
+        key = (sr, spl)
+        if best_key is None or key > best_key:
+            best, best_key = k, key
+    records = [episode_record(ep.id, ep.l, t["path"][best], t["dtg"][best], True, best + 1,
+                              t["times"][:best + 1], success_distance=cfg.success_distance,
+                              require_stop=st.require_stop) for ep, t in zip(eps, tables)]
+    return best, records
+
+
+def _cut_trajectory(traj: dict, k: int) -> dict:
+    return {**traj, "positions": traj["positions"][:k + 1], "yaws": traj["yaws"][:k + 1],
+            "pitches": traj["pitches"][:k + 1], "actions": [int(Action.MOVE_FORWARD)] * k + [int(Action.STOP)],
+            "stop_called": True}
+
+
+def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *,
+             scenes_root=None, allow_untextured: bool = False, workers: int = 1, executor: str = "local",
+             progress: bool = False) -> list[RolloutRun]:
+    """Run several (agent, settings) pairs on one benchmark, sharing one pool of workers.
+
+    Raises GeodesicMismatchError / BenchmarkFileError when the benchmark no longer
+    matches the simulator or its scenes, BenchConfigError for impossible settings.
+    """
+    from pixnav_data.generate import _Executor, ref_to_dict
+
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise BenchConfigError("--workers", f"must be an integer >= 1, got {workers!r}")
+    for spec, st in items:
+        check_spec(spec, st.max_steps)
+    refs = {sid: ref_to_dict(r) for sid, r in resolve_refs(bench, scenes_root, allow_untextured).items()}
+    eps = bench.episodes
+    jobs = []
+    for run, (spec, st) in enumerate(items):
+        donors = derangement(len(eps), st.seed) if st.shuffle_goals else None
+        for b, lo in enumerate(range(0, len(eps), st.batch_size)):
+            idx = list(range(lo, min(lo + st.batch_size, len(eps))))
+            jobs.append({"run": run, "batch": b, "cfg": bench.sim_config, "spec": spec, "settings": st,
+                         "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
+                         "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
+                         "donor_indices": [donors[i] for i in idx] if donors else idx,
+                         "refs": refs, "source": bench.source, "in_process": workers == 1 and executor == "local"})
+    ex = _Executor(executor, workers)
+    out: dict[tuple[int, int], dict] = {}
+    t0 = time.perf_counter()
+    try:
+        for _, res in ex.map(run_batch, [(j,) for j in jobs]):
+            if "error" in res:
+                _reraise(res["error"])
+            out[(res["run"], res["batch"])] = res
+            if progress:
+                print(f"batch {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,
+                      flush=True)
+    finally:
+        ex.close()
+    wall = time.perf_counter() - t0
+    runs = []
+    for run, (spec, st) in enumerate(items):
+        parts = [out[k] for k in sorted(k for k in out if k[0] == run)]
+        records = [r for p in parts for r in p["records"]]
+        trajs = [t for p in parts for t in p["trajectories"]] if st.save_trajectories else []
+        k = spec.k
+        if spec.name == "forward-stop" and spec.k is None:
+            k, records = _best_k(parts, eps, bench.sim_config, st)
+            trajs = [_cut_trajectory(t, k) for t in trajs]
+        timing = {key: float(sum(p["timing"][key] for p in parts))
+                  for key in ("load_s", "render_s", "policy_s", "harness_s")}
+        timing.update(steps=int(sum(p["timing"]["steps"] for p in parts)), episodes=len(records),
+                      wall_s=wall, workers=workers)
+        runs.append(RolloutRun(spec=spec, settings=st, records=records, trajectories=trajs, timing=timing,
+                               parameters=parts[0]["parameters"], k=k))
+    return runs
+
+
+def rollout(bench: Benchmark, spec: AgentSpec, settings: RolloutSettings | None = None, **kw) -> RolloutRun:
+    """One agent on one benchmark (see ``run_many``)."""
+    return run_many(bench, [(spec, settings or RolloutSettings())], **kw)[0]
+
+
+def result_settings(run: RolloutRun, bench: Benchmark, *, workers: int, executor: str,
+                    scenes_root=None) -> dict:
+    """Every setting of a run, as the result file records it."""
+    st = run.settings
+    d = {**run.spec.describe(), **asdict(st), "success_distance": bench.sim_config.success_distance,
+         "device": run.spec.device, "workers": workers, "executor": executor,
+         "benchmark_source": bench.source, "benchmark_version": bench.version,
+         "scenes_root": None if scenes_root is None else str(scenes_root),
+         "sim_config": bench.sim_config.to_dict(), "timing": run.timing}
+    if run.spec.name == "forward-stop":
+        d["k"] = run.k
+        d["k_selected"] = "given" if run.spec.k is not None else "best on this benchmark (upper bound)"
+    if not run.spec.builtin and d.get("history") is None:
+        d["history"] = 64
+    return d

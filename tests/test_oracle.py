@@ -1,0 +1,125 @@
+"""The SPF oracle: its rules (stop, error, tie-breaking, thrashing), its fast
+primitive simulation held to the agent's own step, and its success/SPL on
+procedural and shared scenes, with every trajectory checked against the mesh."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nav_scenes import mesh_violations, random_pairs, raycaster, shared_scene
+from pixnav_data.agent import AgentState, heading_vector, step
+from pixnav_data.config import Action, SimConfig
+from pixnav_data.navmesh import NavMesh
+from pixnav_data.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, run_oracle
+from pixnav_data.procgen import box_room, generate_apartment, room_with_wall
+
+CFG = SimConfig()
+PAIRS = 200
+
+
+@pytest.fixture(scope="module")
+def room():
+    return NavMesh.build(box_room(8.0, 8.0), CFG)
+
+
+def test_fast_primitives_match_the_agent_step():
+    """The reference: each primitive replayed action by action with agent.step."""
+    nm = NavMesh.build(generate_apartment(4), CFG)
+    rng = np.random.default_rng(3)
+    goal = nm.sample(rng, 0)
+    field = nm.distance_field(goal)
+    f = ShortestPathFollower(nm, CFG, goal, field=field)
+    for _ in range(40):
+        s = AgentState(nm.sample(rng, 0), float(rng.uniform(-math.pi, math.pi)))
+        p = s.position
+        d, hit, clr = _simulate(nm.node_of(p), p[0], p[1], p[2], s.yaw, CFG.turn, f.n_turns, CFG.forward_step,
+                                field.values, nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz,
+                                nm.h, CFG.sliding, 1e-5)
+        for k in range(2 * f.n_turns):
+            t = s
+            for _ in range(k // 2):
+                t, _ = step(t, Action.TURN_LEFT if k % 2 == 0 else Action.TURN_RIGHT, nm, CFG)
+            t, h = step(t, Action.MOVE_FORWARD, nm, CFG)
+            assert h == hit[k]
+            assert d[k] == pytest.approx(field.distance(t.position), abs=1e-9) or d[k] == field.distance(t.position)
+            assert clr[k] == pytest.approx(nm.clearance(t.position))
+
+
+def test_stops_at_the_goal_and_errors_when_unreachable(room):
+    goal = np.array([1.0, 0.0, 1.0])
+    f = ShortestPathFollower(room, CFG, goal)
+    assert f.n_turns == 6  # n * 30 degrees < 180 degrees
+    assert f.next_action(AgentState(goal + [0.3, 0.0, 0.0])) == Action.STOP and not f.error
+    split = NavMesh.build(room_with_wall(0.0), CFG)
+    g = ShortestPathFollower(split, CFG, np.array([0.0, 0.0, 1.0]))
+    assert g.next_action(AgentState(np.array([0.0, 0.0, -1.0]))) == Action.STOP and g.error
+
+
+@pytest.mark.parametrize("where,first", [((0.0, -2.0), Action.MOVE_FORWARD), ((-2.0, 0.0), Action.TURN_LEFT),
+                                         ((2.0, 0.0), Action.TURN_RIGHT)])
+def test_first_action_points_at_the_goal(room, where, first):
+    f = ShortestPathFollower(room, CFG, np.array([where[0], 0.0, where[1]]))
+    assert f.next_action(AgentState(np.zeros(3), yaw=0.0)) == first
+
+
+def test_thrashing_commits_to_the_whole_primitive(room):
+    f = ShortestPathFollower(room, CFG, np.array([-2.0, 0.0, 0.0]))  # 90 degrees left: left, left, left, forward
+    f.history = [Action.TURN_LEFT, Action.TURN_RIGHT] * (THRASH_WINDOW // 2)
+    s = AgentState(np.zeros(3), yaw=0.0)
+    assert f.next_action(s) == Action.TURN_LEFT
+    # committed: even from a pose facing the goal (where replanning says forward) the queue plays out
+    facing = AgentState(np.zeros(3), yaw=math.pi / 2)
+    assert [f.next_action(facing) for _ in range(3)] == [Action.TURN_LEFT, Action.TURN_LEFT, Action.MOVE_FORWARD]
+    assert f.next_action(facing) == Action.MOVE_FORWARD  # replanning again
+
+
+def test_run_oracle_trajectory_bookkeeping(room):
+    start = AgentState(np.array([-3.0, 0.0, 3.0]), yaw=1.0)
+    goal = np.array([2.5, 0.0, -2.5])
+    tr = run_oracle(room, CFG, start, goal, 500)
+    assert tr.success and tr.actions[-1] == Action.STOP
+    assert len(tr.states) == len(tr.actions) + 1 == len(tr.distances)
+    steps = [np.linalg.norm(b.position - a.position) for a, b in zip(tr.states, tr.states[1:])]
+    assert tr.path_length == pytest.approx(sum(steps))
+    assert tr.geodesic == pytest.approx(np.linalg.norm(goal - start.position), rel=0.02)
+    assert tr.spl == pytest.approx(tr.geodesic / max(tr.geodesic, tr.path_length))
+    assert tr.final_distance < CFG.goal_radius
+    short = run_oracle(room, CFG, start, goal, 5)
+    assert not short.success and len(short.actions) == 5
+
+
+def _evaluate(mesh, nm: NavMesh, seed: int):
+    rng = np.random.default_rng(seed)
+    scene = raycaster(mesh)
+    results, problems = [], []
+    for start, goal, field in random_pairs(nm, rng, PAIRS):
+        tr = run_oracle(nm, CFG, start, goal, 500, field=field)
+        assert 1.0 <= tr.geodesic <= 8.0 + 0.05
+        assert set(tr.actions) <= {Action.STOP, Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT}
+        assert all(s.pitch == 0.0 for s in tr.states)
+        results.append((tr.success, tr.spl))
+        problems += mesh_violations(scene, np.array([s.position for s in tr.states]), CFG)
+    r = np.array(results, float)
+    return r[:, 0].mean(), r[:, 1].mean(), problems
+
+
+@pytest.mark.parametrize("make", [lambda: room_with_wall(0.8), lambda: generate_apartment(5),
+                                  lambda: generate_apartment(6, two_storey=True)],
+                         ids=["doorway", "apartment", "two-storey"])
+def test_oracle_on_procedural_scenes(make):
+    mesh = make()
+    nm = NavMesh.build(mesh, CFG)
+    sr, spl, problems = _evaluate(mesh, nm, 11)
+    assert sr >= 0.98 and spl >= 0.95, (sr, spl)
+    assert not problems, problems[:5]
+
+
+@pytest.mark.parametrize("name", ["aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb"])
+def test_oracle_on_shared_scenes(scenes_dir, name):
+    mesh, nm = shared_scene(scenes_dir, name)
+    sr, spl, problems = _evaluate(mesh, nm, 12)
+    assert sr >= 0.98 and spl >= 0.95, (sr, spl)
+    assert not problems, problems[:5]
