@@ -21,7 +21,7 @@ from the stored start (``benchmarks.check_episode``); a mismatch stops the run.
 Per step, the policy's wall time is the batched call's time divided by the
 episodes it served (amortised; ``latency`` measures batch 1).
 
-Threads: each worker gets cores / W threads for torch and Open3D.
+Threads: each worker gets cores / W threads for torch and Open3D (or ``threads``).
 
 Symbols: B episodes of a batch, S steps of an episode, H0 x W0 the simulator's image.
 """
@@ -202,7 +202,9 @@ def _reraise(payload: dict):
 
 
 def run_batch(job: dict, threads: int = 1) -> dict:
-    """Run one batch in this process; returns its records and trajectories, or the error met."""
+    """Run one batch in this process with ``threads`` threads (``job["threads"]`` when set);
+    returns its records and trajectories, or the error met."""
+    threads = job.get("threads") or threads
     try:
         with torch_threads(threads):
             return _run_batch(job, threads)
@@ -314,6 +316,62 @@ def _trajectory(s: EpisodeSim) -> dict:
 # parent side
 
 
+def _init_worker(threads: int) -> None:
+    """Worker-process start: cores / W compute threads before torch, Open3D or numba start theirs."""
+    import os
+
+    os.environ["OMP_NUM_THREADS"] = os.environ["NUMBA_NUM_THREADS"] = str(threads)
+
+
+class _Pool:
+    """Runs batch jobs in this process (1 local worker), on spawned processes, or on Ray;
+    yields each job's result as it finishes (the caller orders them by batch)."""
+
+    def __init__(self, kind: str, workers: int, threads: int):
+        self.kind, self.workers, self.threads = kind, workers, threads
+        self._pool = None
+        if kind == "ray":
+            try:
+                import ray
+            except ImportError:
+                raise BenchConfigError("--executor", "ray needs Ray: pip install '.[ray]'") from None
+            if not ray.is_initialized():
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+            self._ray = ray
+        elif kind != "local":
+            raise BenchConfigError("--executor", f"must be local or ray, got {kind!r}")
+
+    def map(self, fn, jobs: list[dict]):
+        if self.kind == "ray":
+            remote = self._ray.remote(num_cpus=1)(fn)
+            pending = [remote.remote(j, self.threads) for j in jobs]
+            while pending:
+                done, pending = self._ray.wait(pending, num_returns=1)
+                yield self._ray.get(done[0])
+            return
+        if self.workers == 1:
+            for j in jobs:
+                yield fn(j, self.threads)
+            return
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                            initializer=_init_worker, initargs=(self.threads,))
+        futs = [self._pool.submit(fn, j, self.threads) for j in jobs]
+        try:
+            for f in cf.as_completed(futs):
+                yield f.result()
+        finally:
+            for f in futs:
+                f.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
 def _best_k(run_items: list[dict], eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
     """forward-stop without k: the k in 0 .. max_steps-1 with the best overall SR, then SPL (ties: smaller k)."""
     tables = [t for item in run_items for t in item["k_tables"]]
@@ -343,16 +401,25 @@ def _cut_trajectory(traj: dict, k: int) -> dict:
 
 def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *,
              scenes_root=None, allow_untextured: bool = False, workers: int = 1, executor: str = "local",
-             progress: bool = False) -> list[RolloutRun]:
+             threads: int | None = None, progress: bool = False) -> list[RolloutRun]:
     """Run several (agent, settings) pairs on one benchmark, sharing one pool of workers.
+
+    ``threads``: torch and Open3D threads per worker (default cores / W). torch's CPU
+    matrix products split their sums by thread count, so a model's predicted floats can
+    differ in the last bits between thread counts (actions, poses and metrics did not in
+    our tests); give the same ``threads`` to get bit-identical predictions for any W.
 
     Raises GeodesicMismatchError / BenchmarkFileError when the benchmark no longer
     matches the simulator or its scenes, BenchConfigError for impossible settings.
     """
-    from pixnav_data.generate import _Executor, ref_to_dict
+    import os
+
+    from pixnav_data.generate import ref_to_dict
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise BenchConfigError("--workers", f"must be an integer >= 1, got {workers!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise BenchConfigError("--threads", f"must be an integer >= 1, got {threads!r}")
     for spec, st in items:
         check_spec(spec, st.max_steps)
     refs = {sid: ref_to_dict(r) for sid, r in resolve_refs(bench, scenes_root, allow_untextured).items()}
@@ -366,12 +433,13 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
                          "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
                          "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
                          "donor_indices": [donors[i] for i in idx] if donors else idx,
-                         "refs": refs, "source": bench.source, "in_process": workers == 1 and executor == "local"})
-    ex = _Executor(executor, workers)
+                         "refs": refs, "source": bench.source, "threads": threads,
+                         "in_process": workers == 1 and executor == "local"})
+    ex = _Pool(executor, workers, threads or max(1, (os.cpu_count() or 1) // workers))
     out: dict[tuple[int, int], dict] = {}
     t0 = time.perf_counter()
     try:
-        for _, res in ex.map(run_batch, [(j,) for j in jobs]):
+        for res in ex.map(run_batch, jobs):
             if "error" in res:
                 _reraise(res["error"])
             out[(res["run"], res["batch"])] = res

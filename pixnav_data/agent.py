@@ -58,7 +58,8 @@ class AgentState:
     def __eq__(self, other) -> bool:
         if not isinstance(other, AgentState):
             return NotImplemented
-        return bool(np.array_equal(self.position, other.position)) and self.yaw == other.yaw and self.pitch == other.pitch
+        same_place = bool(np.array_equal(self.position, other.position))
+        return same_place and self.yaw == other.yaw and self.pitch == other.pitch
 
     __hash__ = None
 

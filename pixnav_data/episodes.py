@@ -43,6 +43,8 @@ FIELD_MARGIN = 3.0
 #: starts only on islands at least this "radius" sqrt(area / pi) (habitat-lab's ISLAND_RADIUS_LIMIT),
 #: so no episode starts on a table top or a bed
 ISLAND_RADIUS_LIMIT = 1.5
+#: goal pixels tested per start view (a uniform random subset beyond this; see goal_candidates)
+MAX_CANDIDATE_PIXELS = 2048
 
 
 class Rejection(str, enum.Enum):
@@ -109,28 +111,45 @@ def eye_of(position: np.ndarray, cfg: SimConfig) -> np.ndarray:
     return np.asarray(position, dtype=np.float64) + np.array([0.0, cfg.camera_height, 0.0])
 
 
-def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int):
+def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int,
+                    rng: np.random.Generator | None = None, max_l: float = math.inf):
     """Candidate goal pixels of a start view (DESIGN §4 step 3).
 
-    Returns pixels (M, 2) int (r, c), points (M, 3) surface points behind them and
-    nav_goals (M, 3) their nearest walkable points on ``island``.
+    depth (H, W) of the start view. Returns pixels (M, 2) int (r, c), points (M, 3)
+    surface points behind them and nav_goals (M, 3) their nearest walkable points on
+    ``island``, in row-major pixel order. Pixels whose point is more than ``max_l`` +
+    GOAL_SNAP_RADIUS away horizontally are left out (their l exceeds ``max_l``). With
+    ``rng``, at most MAX_CANDIDATE_PIXELS pixels, drawn uniformly, are tested.
     """
     cfg = ctx.cfg
+    none = np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 3))
     rows, cols = np.nonzero(depth > 0)
     if len(rows) == 0:
-        return np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 3))
+        return none
     rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
     pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
                            cfg.height, cfg.width, cfg.hfov)
     floor = start[1]
     keep = (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
-    rows, cols, pts = rows[keep], cols[keep], pts[keep]
+    if math.isfinite(max_l):
+        # l >= |nav - start| >= |p - start|_xz - GOAL_SNAP_RADIUS (two cells of slack for the field's error)
+        reach = max_l + GOAL_SNAP_RADIUS + 2 * cfg.cell_size
+        keep &= np.hypot(pts[:, 0] - start[0], pts[:, 2] - start[2]) <= reach
+    idx = np.flatnonzero(keep)
+    if rng is not None and len(idx) > MAX_CANDIDATE_PIXELS:
+        # Why a subset: the 3-D nearest-cell query costs ~4 us a pixel (10k pixels, 40 ms on the
+        # hospital's 440k cells, several renders' worth). PixNav itself draws one pixel at random
+        # and tests it; a uniform random subset draws from the same distribution of candidates
+        # and only thins bins that hold a handful of pixels in this view.
+        idx = np.sort(rng.choice(len(idx), MAX_CANDIDATE_PIXELS, replace=False))
+        idx = np.flatnonzero(keep)[idx]
+    rows, cols, pts = rows[idx], cols[idx], pts[idx]
     if len(pts) == 0:
-        return np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 3))
+        return none
     tree, cells = ctx.island_tree(island)
     # nearest cell in 3-D (so a point never snaps to a floor above or below it), then the horizontal rule
-    _, idx = tree.query(pts)
-    nav = cells[idx]
+    _, near = tree.query(pts)
+    nav = cells[near]
     horiz = np.hypot(nav[:, 0] - pts[:, 0], nav[:, 2] - pts[:, 2])
     ok = horiz <= GOAL_SNAP_RADIUS
     return np.stack([rows[ok], cols[ok]], axis=1), pts[ok], nav[ok]
@@ -228,7 +247,7 @@ def sample_view(ctx: SceneContext, rng: np.random.Generator,
     island = nav.island_of(start)
     yaw = float(rng.uniform(-math.pi, math.pi))
     rgb, depth = ctx.renderer.render_one(eye_of(start, cfg), yaw, 0.0)
-    pixels, points, goals = goal_candidates(ctx, start, yaw, depth, island)
+    pixels, points, goals = goal_candidates(ctx, start, yaw, depth, island, rng=rng, max_l=max_l)
     if len(pixels) == 0:
         return None, Rejection.NO_CANDIDATE
     field = nav.distance_field(start, max_distance=max_l + cfg.cell_size)

@@ -5,6 +5,7 @@ A run writes one split of a dataset folder::
     DIR/
       manifest.json                 written last, when every shard of the run is done
       shards/<split>-NNNNN.mcap     one scene each, renamed into place when complete
+      shards/.<split>-NNNNN.mcap.tmp  a shard being written (removed by the next run)
       .work/<split>/plan.json       the plan, fixed when the run starts (resume reuses it)
       .work/<split>/NNNNN.json      a finished shard's index and rejection counts
       .work/<split>/probes/*.json   capacity probes per scene (cached for resume)
@@ -15,7 +16,11 @@ dataset is exactly the manifest plus its shards.
 Determinism: every random choice flows from ``numpy.random.SeedSequence(seed,
 spawn_key=(split key, shard, attempt))`` (and ``("probe", scene hash)`` for the
 capacity probes), never from worker identity or completion order, so the same
-seed gives the same bytes whatever the executor or number of workers.
+seed gives the same bytes whatever the executor or number of workers. Progress
+(episodes, from every worker, through a queue) goes to stderr only.
+
+Threads: with W workers on C cores each worker gives Open3D, numba and torch
+max(1, C // W) threads (DESIGN §10: processes times threads must not exceed cores).
 """
 
 from __future__ import annotations
@@ -34,10 +39,10 @@ import numpy as np
 
 from . import GENERATOR_VERSION
 from .config import Difficulty, SimConfig
-from .errors import GenerationError, PixNavDataError
+from .errors import GenerationError
 from .scenes import SceneRef, load_scene
 
-#: start/goal pairs drawn per scene to measure its capacity per difficulty
+#: start views drawn per scene to measure its capacity per difficulty
 PROBE_ATTEMPTS = 64
 #: a difficulty accepted in under this share of the probes gets no quota in that scene
 MIN_CAPACITY = 0.01
@@ -47,6 +52,8 @@ ATTEMPT_CAP = 50
 CALIBRATION_EPISODES = 3
 #: head-room on the disk projection
 DISK_MARGIN = 1.05
+#: seconds between progress polls while waiting on workers
+POLL_SECONDS = 0.2
 
 
 @dataclass
@@ -54,15 +61,21 @@ class GenSettings:
     """What a generation run was asked for; recorded in the plan and the manifest."""
 
     episodes: int
+    """episodes to keep, N/k per difficulty"""
     split: str = "train"
+    """split name (letters, digits, _)"""
     seed: int = 0
+    """dataset seed, root of every random choice"""
     episodes_per_shard: int = 100
+    """shard size; the plan has ceil(episodes / episodes_per_shard) shards"""
     difficulties: tuple[str, ...] = ("easy", "medium", "hard")
+    """difficulties to generate, stored in easy/medium/hard order"""
     rgb_codec: str = "png"
+    """png (lossless) or jpeg"""
 
     def __post_init__(self):
-        if self.episodes < 1:
-            raise GenerationError(f"--episodes must be at least 1, got {self.episodes}")
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
+            raise GenerationError(f"--episodes must be an integer >= 1, got {self.episodes!r}")
         if self.episodes_per_shard < 1:
             raise GenerationError(f"--episodes-per-shard must be at least 1, got {self.episodes_per_shard}")
         if self.seed < 0:
@@ -78,6 +91,10 @@ class GenSettings:
         if self.rgb_codec not in ("png", "jpeg"):
             raise GenerationError(f"--rgb-codec must be png or jpeg, got {self.rgb_codec!r}")
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "GenSettings":
+        return cls(**{**d, "difficulties": tuple(d["difficulties"])})
+
 
 def split_key(split: str) -> int:
     """A stable 32-bit integer for a split name, for seed keys."""
@@ -85,16 +102,18 @@ def split_key(split: str) -> int:
 
 
 def attempt_rng(seed: int, split: str, shard: int, attempt: int) -> np.random.Generator:
+    """The random stream of one attempt of one shard."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(split_key(split), shard, attempt)))
 
 
 def probe_rng(seed: int, scene_hash: str) -> np.random.Generator:
+    """The random stream of a scene's capacity probe."""
     key = int.from_bytes(bytes.fromhex(scene_hash[:8]), "little") if scene_hash else 0
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x70726F62, key)))
 
 
 # ---------------------------------------------------------------------------
-# scene references on the wire (plan files, Ray tasks)
+# scene references on the wire (plan files, worker tasks)
 
 
 def ref_to_dict(ref: SceneRef) -> dict:
@@ -108,26 +127,45 @@ def ref_from_dict(d: dict) -> SceneRef:
 
 
 # ---------------------------------------------------------------------------
-# per-process scene cache and threads
+# threads and the per-process scene cache
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity, else os.cpu_count())."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def threads_per_worker(workers: int, cores: int | None = None) -> int:
+    """max(1, cores // workers): the threads each of ``workers`` processes may use."""
+    return max(1, (cores or available_cores()) // max(1, workers))
+
+
+def set_threads(n: int, env: bool = True) -> None:
+    """Give this process ``n`` compute threads: torch at once (when loaded); with ``env`` also
+    OMP_NUM_THREADS and NUMBA_NUM_THREADS for what loads later (worker processes only: the
+    caller's environment is left alone in-process). Open3D takes its count per Renderer
+    (``scene_context``); the package's numba kernels are serial, and asking numba for a thread
+    count would start its threading layer for nothing."""
+    n = max(1, int(n))
+    if env:
+        os.environ["OMP_NUM_THREADS"] = str(n)
+        os.environ["NUMBA_NUM_THREADS"] = str(n)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
 
 
 _CONTEXTS: dict = {}
 
 
-def set_threads(n: int) -> None:
-    """Give this process ``n`` compute threads (Open3D through the renderer, numba, torch if loaded)."""
-    n = max(1, int(n))
-    os.environ["OMP_NUM_THREADS"] = str(n)
-    os.environ["NUMBA_NUM_THREADS"] = str(n)
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(n)
-
-
 def scene_context(ref: SceneRef, cfg: SimConfig, threads: int):
-    """The SceneContext of one scene, loaded once per process and reused by the shards of that scene."""
+    """The SceneContext of one scene, loaded once per process and reused by the shards of that
+    scene (the plan keeps a scene's shards together, so a worker rarely loads a scene twice)."""
     from .episodes import SceneContext
 
-    key = (ref.id, ref.content_hash, cfg)
+    key = (ref.id, ref.content_hash, cfg, threads)
     if key not in _CONTEXTS:
         _CONTEXTS.clear()  # one scene at a time per process keeps memory bounded
         _CONTEXTS[key] = SceneContext.build(load_scene(ref), cfg, n_threads=threads)
@@ -138,12 +176,21 @@ def scene_context(ref: SceneRef, cfg: SimConfig, threads: int):
 # capacity probes
 
 
-def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ...], threads: int = 1) -> dict:
-    """Measure a scene's capacity: how many of PROBE_ATTEMPTS random starts have a goal candidate
-    in each difficulty bin. Returns {"scene", "content_hash", "attempts", "accepted": {d: n}, "seconds"}."""
+def probe_key(ref: SceneRef, cfg: SimConfig, seed: int, difficulties) -> str:
+    """Cache key of a probe: everything its result depends on."""
+    text = json.dumps([ref.id, ref.content_hash, cfg.to_dict(), seed, list(difficulties), PROBE_ATTEMPTS],
+                      sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ...], threads: int = 1,
+                progress=None) -> dict:
+    """Measure a scene's capacity: in how many of PROBE_ATTEMPTS random start views a goal
+    candidate falls in each difficulty bin. Returns {"scene", "content_hash", "attempts",
+    "accepted": {difficulty: count}, "seconds"}. ``progress`` is unused (executor symmetry)."""
     from .episodes import sample_view
 
-    set_threads(threads)
+    set_threads(threads, env=False)
     t0 = time.perf_counter()
     ref, cfg = ref_from_dict(ref_d), SimConfig.from_dict(cfg_d)
     ctx = scene_context(ref, cfg, threads)
@@ -165,7 +212,7 @@ def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ..
 
 @dataclass
 class ShardPlan:
-    """One unit of work: one scene, fixed quotas per difficulty, its own seed key."""
+    """One unit of work: one scene, fixed quotas per difficulty, its own seed key (its index)."""
 
     index: int
     scene: dict
@@ -178,11 +225,18 @@ class ShardPlan:
 
 @dataclass
 class Plan:
+    """Every shard of a run, fixed before the first episode; saved so --resume continues it."""
+
     settings: dict
     config: dict
     scenes: list
     capacity: dict
+    """{scene id: {difficulty: share of probes with a candidate}}"""
     shards: list = field(default_factory=list)
+
+    @property
+    def episodes(self) -> int:
+        return sum(s.total for s in self.shards)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), sort_keys=True, indent=1)
@@ -200,44 +254,47 @@ def difficulty_totals(n: int, difficulties: tuple[str, ...]) -> dict[str, int]:
     return {d: n // k + (1 if i < n % k else 0) for i, d in enumerate(difficulties)}
 
 
+def capacities(refs: list[SceneRef], probes: dict[str, dict], difficulties) -> dict[str, dict[str, float]]:
+    """{scene id: {difficulty: accepted / attempts}} from the probes."""
+    return {r.id: {d: probes[r.id]["accepted"][d] / probes[r.id]["attempts"] for d in difficulties} for r in refs}
+
+
 def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probes: dict[str, dict]) -> Plan:
-    """Shards round-robin over the scenes; each difficulty's total spread evenly over the shards
-    whose scene can supply it. Raises GenerationError when no scene can supply a difficulty."""
+    """ceil(N / episodes_per_shard) shards dealt over the scenes as evenly as possible, a
+    scene's shards consecutive (so a worker loads each scene about once); each difficulty's
+    total spread over the shards whose scene can supply it (capacity >= MIN_CAPACITY), the
+    remainders to the shards with the fewest episodes so far. Raises GenerationError, naming
+    the scenes and the difficulty, when no scene can supply a difficulty asked for."""
     totals = difficulty_totals(settings.episodes, settings.difficulties)
-    capacity = {}
-    for ref in refs:
-        p = probes[ref.id]
-        capacity[ref.id] = {d: p["accepted"][d] / p["attempts"] for d in settings.difficulties}
+    capacity = capacities(refs, probes, settings.difficulties)
     for d in settings.difficulties:
         if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in refs):
             names = ", ".join(r.id for r in refs[:5]) + (" …" if len(refs) > 5 else "")
+            lo, hi = Difficulty(d).bounds
             raise GenerationError(
-                f"no scene of split {settings.split!r} can supply {d} episodes "
-                f"({d}: l in {Difficulty(d).bounds} m was found in 0 of {PROBE_ATTEMPTS} probes of {names}); "
-                f"add larger scenes or drop {d} from --difficulties")
+                f"scene{'s' if len(refs) > 1 else ''} {names} of split {settings.split!r} cannot supply {d} "
+                f"episodes (geodesic {lo:g}-{hi:g} m found in under {MIN_CAPACITY:.0%} of {PROBE_ATTEMPTS} "
+                f"probe views); add larger scenes or drop {d} from --difficulties")
     n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
-    shards = [ShardPlan(index=i, scene=ref_to_dict(refs[i % len(refs)]), quotas={d: 0 for d in settings.difficulties})
-              for i in range(n_shards)]
+    per_scene = [n_shards // len(refs) + (1 if i < n_shards % len(refs) else 0) for i in range(len(refs))]
+    shards = [ShardPlan(index=0, scene=ref_to_dict(r), quotas={d: 0 for d in settings.difficulties})
+              for r, k in zip(refs, per_scene) for _ in range(k)]
     for d in settings.difficulties:
         able = [s for s in shards if capacity[s.scene["id"]][d] >= MIN_CAPACITY]
-        if not able:  # fewer shards than scenes and none of the chosen scenes supplies d
-            able = _extra_shards(shards, refs, capacity, d, settings)
+        if not able:  # fewer shards than scenes, and none of the scenes that got one supplies d
+            ref = next(r for r in refs if capacity[r.id][d] >= MIN_CAPACITY)
+            able = [ShardPlan(index=0, scene=ref_to_dict(ref), quotas={x: 0 for x in settings.difficulties})]
+            shards.append(able[0])
         q, rem = divmod(totals[d], len(able))
+        extra = set(sorted(range(len(able)), key=lambda i: (able[i].total, i))[:rem])
         for i, s in enumerate(able):
-            s.quotas[d] += q + (1 if i < rem else 0)
-    shards = [s for s in shards if s.total > 0]
+            s.quotas[d] += q + (1 if i in extra else 0)
+    order = {r.id: i for i, r in enumerate(refs)}
+    shards = sorted((s for s in shards if s.total > 0), key=lambda s: order[s.scene["id"]])
     for i, s in enumerate(shards):
         s.index = i
     return Plan(settings=asdict(settings), config=cfg.to_dict(), scenes=[ref_to_dict(r) for r in refs],
                 capacity=capacity, shards=shards)
-
-
-def _extra_shards(shards, refs, capacity, d, settings) -> list[ShardPlan]:
-    """Add one shard of the first scene able to supply ``d`` (when the round-robin missed it)."""
-    ref = next(r for r in refs if capacity[r.id][d] >= MIN_CAPACITY)
-    s = ShardPlan(index=len(shards), scene=ref_to_dict(ref), quotas={x: 0 for x in settings.difficulties})
-    shards.append(s)
-    return [s]
 
 
 # ---------------------------------------------------------------------------
@@ -246,16 +303,18 @@ def _extra_shards(shards, refs, capacity, d, settings) -> list[ShardPlan]:
 
 def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, threads: int = 1,
               progress=None) -> dict:
-    """Generate one shard and write it atomically; returns its info and rejection counts.
+    """Generate one shard and stream it to ``out_dir/shards`` (renamed into place when
+    complete); returns its index row, rejection counts, attempts and seconds.
 
-    ``progress``, when given, is a queue that receives 1 per kept episode.
+    ``progress``, when given, has ``put(n)`` and receives 1 per kept episode.
+    Raises GenerationError when ATTEMPT_CAP x quota attempts leave a quota unmet.
     """
     from .episodes import Rejection, draft_episode, record_episode
-    from .shards import shard_file, write_shard
+    from .shards import ShardWriter, shard_file
 
-    set_threads(threads)
+    set_threads(threads, env=False)
     shard = ShardPlan(**shard_d)
-    settings = GenSettings(**{**plan_settings, "difficulties": tuple(plan_settings["difficulties"])})
+    settings = GenSettings.from_dict(plan_settings)
     cfg = SimConfig.from_dict(cfg_d)
     ref = ref_from_dict(shard.scene)
     t0 = time.perf_counter()
@@ -263,34 +322,33 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
     t_load = time.perf_counter() - t0
     need = {d: q for d, q in shard.quotas.items() if q > 0}
     rejections = {r.value: 0 for r in Rejection}
-    records = []
     cap = ATTEMPT_CAP * shard.total
-    attempt = 0
-    while need:
-        if attempt >= cap:
-            missing = ", ".join(f"{d} ({n} of {shard.quotas[d]} missing)" for d, n in need.items())
-            raise GenerationError(f"shard {shard.index} of split {settings.split!r}: scene {ref.id} gave too few "
-                                  f"episodes after {attempt} attempts (cap {ATTEMPT_CAP} x quota): {missing}")
-        rng = attempt_rng(settings.seed, settings.split, shard.index, attempt)
-        draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need])
-        if draft is None:
-            rejections[why.value] += 1
-        else:
-            rec = record_episode(ctx, draft, split=settings.split, shard=shard.index, index=len(records),
-                                 attempt=attempt)
-            records.append(rec)
-            need[draft.difficulty.value] -= 1
-            if need[draft.difficulty.value] == 0:
-                del need[draft.difficulty.value]
-            if progress is not None:
-                progress.put(1)
-        attempt += 1
-    t_gen = time.perf_counter() - t0
+    attempt = kept = 0
     path = Path(out_dir) / "shards" / shard_file(settings.split, shard.index)
-    info = write_shard(path, records, cfg, rgb_codec=settings.rgb_codec)
+    with ShardWriter(path, cfg, settings.rgb_codec) as writer:
+        while need:
+            if attempt >= cap:
+                missing = ", ".join(f"{d} ({n} of {shard.quotas[d]} missing)" for d, n in need.items())
+                raise GenerationError(f"shard {shard.index} of split {settings.split!r}: scene {ref.id} gave too "
+                                      f"few episodes after {attempt} attempts (cap {ATTEMPT_CAP} x quota): {missing}")
+            rng = attempt_rng(settings.seed, settings.split, shard.index, attempt)
+            draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need])
+            if draft is None:
+                rejections[why.value] += 1
+            else:
+                writer.add(record_episode(ctx, draft, split=settings.split, shard=shard.index, index=kept,
+                                          attempt=attempt))
+                kept += 1
+                need[draft.difficulty.value] -= 1
+                if need[draft.difficulty.value] == 0:
+                    del need[draft.difficulty.value]
+                if progress is not None:
+                    progress.put(1)
+            attempt += 1
+    info = writer.info
     row = {**info.to_dict(), "entries": [e.to_dict() for e in info.entries]}
     return {"index": shard.index, "info": row, "rejections": rejections, "attempts": attempt,
-            "seconds": time.perf_counter() - t0, "load_seconds": t_load, "generate_seconds": t_gen}
+            "seconds": time.perf_counter() - t0, "load_seconds": t_load}
 
 
 # ---------------------------------------------------------------------------
@@ -298,57 +356,208 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
 
 
 def free_bytes(path: Path) -> int:
-    p = path
+    """Free bytes on the file system that holds ``path`` (or its nearest existing parent)."""
+    p = Path(path).absolute()
     while not p.exists():
         p = p.parent
     return shutil.disk_usage(p).free
 
 
-def calibrate(plan: Plan, threads: int = 1) -> dict:
-    """Generate a few episodes of the first shard's scene in memory and measure bytes and seconds per episode."""
+def calibrate(shard_d: dict, plan_settings: dict, cfg_d: dict, threads: int = 1, progress=None) -> dict:
+    """Generate CALIBRATION_EPISODES episodes of a shard's scene from a stream of their own
+    (not the dataset's) and measure bytes, seconds and frames per episode, in memory."""
     import tempfile
 
     from .episodes import draft_episode, record_episode
     from .shards import shard_file, write_shard
 
-    cfg = SimConfig.from_dict(plan.config)
-    settings = plan.settings
-    shard = plan.shards[0]
+    set_threads(threads, env=False)
+    cfg = SimConfig.from_dict(cfg_d)
+    settings = GenSettings.from_dict(plan_settings)
+    shard = ShardPlan(**shard_d)
     ref = ref_from_dict(shard.scene)
+    t_load = time.perf_counter()
     ctx = scene_context(ref, cfg, threads)
+    t0 = time.perf_counter()
+    t_load = t0 - t_load
     wanted = [Difficulty(d) for d, q in shard.quotas.items() if q > 0]
-    records, t0, attempt = [], time.perf_counter(), 0
+    records, attempt = [], 0
     while len(records) < CALIBRATION_EPISODES and attempt < ATTEMPT_CAP * CALIBRATION_EPISODES:
-        rng = np.random.default_rng(np.random.SeedSequence(settings["seed"], spawn_key=(0xCA1B, attempt)))
+        rng = np.random.default_rng(np.random.SeedSequence(settings.seed, spawn_key=(0xCA1B, attempt)))
         draft, _ = draft_episode(ctx, rng, wanted)
         if draft is not None:
-            records.append(record_episode(ctx, draft, split=settings["split"], shard=0, index=len(records),
+            records.append(record_episode(ctx, draft, split=settings.split, shard=0, index=len(records),
                                           attempt=attempt))
         attempt += 1
     if not records:
         raise GenerationError(f"calibration: scene {ref.id} gave no episode in {attempt} attempts")
-    seconds = (time.perf_counter() - t0) / len(records)
     with tempfile.TemporaryDirectory(prefix="pixnav-calibration-") as tmp:
-        nbytes = write_shard(Path(tmp) / shard_file(settings["split"], 0), records, cfg,
-                             rgb_codec=settings["rgb_codec"]).bytes / len(records)
+        nbytes = write_shard(Path(tmp) / shard_file(settings.split, 0), records, cfg,
+                             rgb_codec=settings.rgb_codec).bytes / len(records)
+    seconds = (time.perf_counter() - t0) / len(records)
     frames = sum(r.num_steps for r in records) / len(records)
-    return {"bytes_per_episode": nbytes, "seconds_per_episode": seconds, "frames_per_episode": frames}
+    return {"bytes_per_episode": nbytes, "seconds_per_episode": seconds, "frames_per_episode": frames,
+            "load_seconds": t_load}
 
 
-def projection(plan: Plan, calib: dict, workers: int) -> dict:
-    n = sum(s.total for s in plan.shards)
-    return {"episodes": n, "shards": len(plan.shards),
-            "bytes": int(n * calib["bytes_per_episode"] * DISK_MARGIN),
-            "hours": n * calib["seconds_per_episode"] / max(1, workers) / 3600.0,
-            "frames": int(n * calib["frames_per_episode"]), **calib}
+def projection(episodes: int, shards: int, calib: dict, workers: int) -> dict:
+    """Projected bytes (with DISK_MARGIN), frames and hours of ``episodes`` on ``workers`` workers."""
+    return {"episodes": episodes, "shards": shards,
+            "bytes": int(episodes * calib["bytes_per_episode"] * DISK_MARGIN),
+            "hours": episodes * calib["seconds_per_episode"] / max(1, workers) / 3600.0,
+            "frames": int(episodes * calib["frames_per_episode"]), **calib}
 
 
 def human_bytes(n: float) -> str:
+    """1234567 -> '1.2 MB' (decimal units)."""
     for unit in ("B", "KB", "MB", "GB", "TB"):
         if abs(n) < 1000 or unit == "TB":
             return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
         n /= 1000.0
     return f"{n:.1f} TB"
+
+
+# ---------------------------------------------------------------------------
+# executors
+
+
+class _Callback:
+    """A queue stand-in for in-process work: ``put(n)`` calls ``fn(n)`` at once."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def put(self, n) -> None:
+        self.fn(n)
+
+
+_WORKER_QUEUE = None
+
+
+def _init_worker(threads: int, queue) -> None:
+    """Pool initializer: thread counts before any heavy import, and the progress queue."""
+    global _WORKER_QUEUE
+    set_threads(threads, env=True)
+    _WORKER_QUEUE = queue
+
+
+def _pool_task(fn, args: tuple, threads: int):
+    return fn(*args, threads, progress=_WORKER_QUEUE)
+
+
+class _Executor:
+    """Runs probes and shards in-process, on local processes, or on Ray (one task per unit),
+    yielding results as they finish and reporting each kept episode to ``on_progress``."""
+
+    def __init__(self, kind: str, workers: int, ray_address: str | None = None):
+        if kind not in ("local", "ray"):
+            raise GenerationError(f"--executor must be local or ray, got {kind!r}")
+        self.kind, self.workers = kind, max(1, workers)
+        self.threads = threads_per_worker(self.workers)
+        self._pool = self._queue = None
+        self._ray = None
+        self._started_ray = False
+        if kind == "ray":
+            try:
+                import ray
+            except ImportError:
+                raise GenerationError("--executor ray needs Ray: pip install '.[ray]'") from None
+            if ray_address:
+                self.threads = 1  # a cluster schedules one task per CPU it has
+            if not ray.is_initialized():
+                kw = {"address": ray_address} if ray_address else {"num_cpus": self.workers * self.threads}
+                try:
+                    ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
+                except (ConnectionError, RuntimeError, ValueError) as e:
+                    raise GenerationError(f"--ray-address {ray_address}: cannot connect to Ray ({e})") from None
+                self._started_ray = True
+            self._ray = ray
+
+    def map(self, fn, arglists: list[tuple], on_progress=None):
+        """Yield (position, fn(*args, threads, progress=...)) for each args, in completion order."""
+        if not arglists:
+            return
+        if self.kind == "ray":
+            yield from self._map_ray(fn, arglists, on_progress)
+        elif self.workers == 1:
+            sink = _Callback(on_progress) if on_progress else None
+            for i, a in enumerate(arglists):
+                yield i, fn(*a, self.threads, progress=sink)
+        else:
+            yield from self._map_pool(fn, arglists, on_progress)
+
+    def _drain(self, on_progress) -> None:
+        import queue as queue_mod
+
+        while True:
+            try:
+                n = self._queue.get_nowait()
+            except queue_mod.Empty:
+                return
+            if on_progress:
+                on_progress(n)
+
+    def _map_pool(self, fn, arglists, on_progress):
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        if self._pool is None:
+            ctx = mp.get_context("spawn")  # fork would copy Open3D / numba thread pools
+            self._queue = ctx.Queue()
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
+                                                initargs=(self.threads, self._queue))
+        futs = {self._pool.submit(_pool_task, fn, a, self.threads): i for i, a in enumerate(arglists)}
+        pending = set(futs)
+        try:
+            while pending:
+                done, pending = cf.wait(pending, timeout=POLL_SECONDS, return_when=cf.FIRST_COMPLETED)
+                self._drain(on_progress)
+                for f in sorted(done, key=futs.get):
+                    yield futs[f], f.result()
+        finally:
+            for f in pending:
+                f.cancel()
+
+    def _map_ray(self, fn, arglists, on_progress):
+        ray = self._ray
+        q = None
+        if on_progress:
+            from ray.util.queue import Queue
+
+            q = Queue()
+        remote = ray.remote(num_cpus=self.threads)(fn)
+        refs = {remote.remote(*a, self.threads, progress=q): i for i, a in enumerate(arglists)}
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1, timeout=POLL_SECONDS)
+                if q is not None:
+                    while not q.empty():
+                        on_progress(q.get_nowait())
+                for r in done:
+                    try:
+                        res = ray.get(r)
+                    except ray.exceptions.RayTaskError as e:
+                        cause = e.as_instanceof_cause()
+                        raise (cause if isinstance(cause, GenerationError) else
+                               GenerationError(f"a Ray task failed: {str(cause).splitlines()[-1]}")) from None
+                    yield refs[r], res
+        finally:
+            for r in pending:
+                ray.cancel(r)
+            if q is not None:
+                q.shutdown()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        if self._queue is not None:
+            self._queue.close()
+            self._queue = None
+        if self._started_ray:
+            self._ray.shutdown()
+            self._started_ray = False
 
 
 # ---------------------------------------------------------------------------
@@ -385,63 +594,34 @@ def _shard_done(out: Path, split: str, shard: ShardPlan) -> dict | None:
     return done
 
 
-class _Executor:
-    """Runs probes and shards on local processes or on Ray, always yielding results as they finish."""
-
-    def __init__(self, kind: str, workers: int, ray_address: str | None = None):
-        self.kind, self.workers = kind, max(1, workers)
-        self.threads = max(1, (os.cpu_count() or 1) // self.workers)
-        self._pool = None
-        if kind == "ray":
-            try:
-                import ray
-            except ImportError:
-                raise GenerationError("--executor ray needs Ray: pip install '.[ray]'") from None
-            if not ray.is_initialized():
-                kw = {"address": ray_address} if ray_address else {"num_cpus": self.workers}
-                ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
-            self._ray = ray
-        elif kind != "local":
-            raise GenerationError(f"--executor must be local or ray, got {kind!r}")
-
-    def map(self, fn, arglists: list[tuple], progress_queue: bool = False):
-        """Yield fn(*args) for each args, in completion order, as (position, result)."""
-        if self.kind == "ray":
-            remote = self._ray.remote(num_cpus=1)(fn)
-            refs = {remote.remote(*a, self.threads): i for i, a in enumerate(arglists)}
-            pending = list(refs)
-            while pending:
-                done, pending = self._ray.wait(pending, num_returns=1)
-                for r in done:
-                    yield refs[r], self._ray.get(r)
-            return
-        if self.workers == 1:
-            for i, a in enumerate(arglists):
-                yield i, fn(*a, self.threads)
-            return
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                                initializer=set_threads, initargs=(self.threads,))
-        futs = {self._pool.submit(fn, *a, self.threads): i for i, a in enumerate(arglists)}
-        try:
-            for f in cf.as_completed(futs):
-                yield futs[f], f.result()
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
-
-    def close(self):
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-
-
 def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def _check_dataset(out: Path, settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], resume: bool):
+    """The manifest already in ``out`` (or None) after checking that this split may join it."""
+    from .manifest import load_manifest, manifest_path
+
+    if not manifest_path(out).is_file():
+        return None
+    manifest = load_manifest(out)
+    where = manifest_path(out)
+    if settings.split in manifest["splits"]:
+        if resume:
+            return manifest
+        raise GenerationError(f"{out}: split {settings.split!r} already exists; choose another --split or --out")
+    if manifest["config"]["sim"] != cfg.to_dict():
+        raise GenerationError(f"{where}: the dataset was made with other camera/agent settings; "
+                              f"use the same --resolution/--hfov/--camera-height/--max-steps or another --out")
+    if manifest["config"]["rgb_codec"] != settings.rgb_codec:
+        raise GenerationError(f"{where}: the dataset stores RGB as {manifest['config']['rgb_codec']}, "
+                              f"not {settings.rgb_codec}; use the same --rgb-codec")
+    taken = {s["id"]: n for n, sp in manifest["splits"].items() for s in sp["scenes"]}
+    for r in refs:
+        if r.id in taken:
+            raise GenerationError(f"{out}: scene {r.id} of split {settings.split!r} is already in split "
+                                  f"{taken[r.id]!r}; a scene may be in one split of a dataset only")
+    return manifest
 
 
 def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: SimConfig, *,
@@ -449,34 +629,24 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
              resume: bool = False, dry_run: bool = False, progress: bool = True) -> dict:
     """Plan and run one split of a dataset into ``out``; returns a summary dict.
 
-    Raises GenerationError (plan impossible, no disk, shard failed) and the
-    package's other errors for bad scenes or manifests. Finished shards survive any
-    failure; ``resume=True`` continues a stopped run from its saved plan.
+    ``dry_run`` probes and calibrates (nothing is written to ``out``) and returns the plan
+    as ``plan_detail``. Raises GenerationError (plan impossible, not enough disk, a shard
+    failed) and the package's other errors for bad scenes or manifests. Finished shards
+    survive any failure; ``resume=True`` continues a stopped run from its saved plan.
     """
     from tqdm import tqdm
 
-    from .manifest import add_split, load_manifest, manifest_path, new_manifest, write_manifest
-    from .shards import EpisodeEntry, ShardInfo
-
     out = Path(out)
-    workers = workers or os.cpu_count() or 1
+    workers = workers or available_cores()
     if not refs:
         raise GenerationError("no scenes to generate from")
+    manifest = _check_dataset(out, settings, cfg, refs, resume)
+    if manifest is not None and settings.split in manifest["splits"]:
+        _say(f"{out}: split {settings.split!r} is already complete")
+        return {"complete": True, "episodes": manifest["splits"][settings.split]["episodes"],
+                "difficulty_counts": manifest["splits"][settings.split]["difficulty_counts"]}
     wdir = work_dir(out, settings.split)
     plan_file = wdir / "plan.json"
-    have_manifest = manifest_path(out).is_file()
-    manifest = load_manifest(out) if have_manifest else None
-    if manifest is not None and settings.split in manifest["splits"]:
-        if resume:
-            _say(f"{out}: split {settings.split!r} is already complete")
-            return {"complete": True, "episodes": manifest["splits"][settings.split]["episodes"]}
-        raise GenerationError(f"{out}: split {settings.split!r} already exists; choose another --split or --out")
-    if manifest is not None:
-        taken = {s["id"]: n for n, sp in manifest["splits"].items() for s in sp["scenes"]}
-        for r in refs:
-            if r.id in taken:
-                raise GenerationError(f"{out}: scene {r.id} of split {settings.split!r} is already in split "
-                                      f"{taken[r.id]}; a scene may be in one split of a dataset only")
     if plan_file.is_file() and not resume and not dry_run:
         raise GenerationError(f"{out}: an unfinished run of split {settings.split!r} is there; "
                               f"pass --resume to continue it, or remove {wdir}")
@@ -484,59 +654,77 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     try:
         if resume and plan_file.is_file():
             plan = Plan.from_json(plan_file.read_text())
-            asked = {"settings": asdict(settings), "config": cfg.to_dict(), "scenes": [ref_to_dict(r) for r in refs]}
-            if (plan.settings, plan.config, plan.scenes) != (asked["settings"], asked["config"], asked["scenes"]):
-                raise GenerationError(f"{plan_file}: --resume with different settings or scenes than the run it "
+            asked = (asdict(settings), cfg.to_dict(), [ref_to_dict(r) for r in refs])
+            if (plan.settings, plan.config, plan.scenes) != asked:
+                raise GenerationError(f"{plan_file}: --resume with other settings or scenes than the run it "
                                       f"continues; repeat the original command with --resume")
         else:
             probes = _probe_all(ex, refs, cfg, settings, None if dry_run else wdir / "probes", progress)
             plan = make_plan(settings, cfg, refs, probes)
-        calib = calibrate(plan, ex.threads)
-        proj = projection(plan, calib, ex.workers)
+        results = {}
+        if resume:
+            for s in plan.shards:
+                done = _shard_done(out, settings.split, s)
+                if done is not None:
+                    results[s.index] = done
+        todo = [s for s in plan.shards if s.index not in results]
+        args_of = lambda s: (asdict(s), asdict(settings), cfg.to_dict())  # noqa: E731
+        calib = [r for _, r in ex.map(calibrate, [args_of(todo[0] if todo else plan.shards[0])])][0]
+        left = sum(s.total for s in todo)
+        proj = projection(plan.episodes, len(plan.shards), calib, ex.workers)
+        need = int(left * calib["bytes_per_episode"] * DISK_MARGIN)
         free = free_bytes(out)
-        summary = {"plan": {"shards": len(plan.shards), "episodes": proj["episodes"], "scenes": len(refs),
+        summary = {"plan": {"shards": len(plan.shards), "episodes": plan.episodes, "scenes": len(refs),
                             "quotas": difficulty_totals(settings.episodes, settings.difficulties)},
-                   "projection": proj, "free_bytes": free}
+                   "projection": proj, "free_bytes": free, "workers": ex.workers, "threads": ex.threads}
         if dry_run:
             return {"dry_run": True, **summary, "plan_detail": plan}
-        if proj["bytes"] > free:
-            raise GenerationError(f"{out}: the run needs about {human_bytes(proj['bytes'])} "
-                                  f"({proj['episodes']} episodes x {human_bytes(calib['bytes_per_episode'])}) "
-                                  f"but only {human_bytes(free)} is free; free space or use a smaller --episodes")
+        if need > free:
+            raise GenerationError(f"{out}: the run needs about {human_bytes(need)} ({left} episodes x "
+                                  f"{human_bytes(calib['bytes_per_episode'])}) but only {human_bytes(free)} is "
+                                  f"free; free space or ask for fewer --episodes")
         (out / "shards").mkdir(parents=True, exist_ok=True)
         if not plan_file.is_file():
             _write_json(plan_file, json.loads(plan.to_json()))
         for stale in (out / "shards").glob(f".{settings.split}-*.tmp"):
             stale.unlink()
-        results = {}
-        todo = []
-        for s in plan.shards:
-            done = _shard_done(out, settings.split, s) if resume else None
-            if done is not None:
-                results[s.index] = done
-            else:
-                todo.append(s)
-        bar = tqdm(total=proj["episodes"], desc=f"pixnav-gen {settings.split}", unit="ep",
-                   disable=not progress, file=sys.stderr, dynamic_ncols=True)
-        bar.update(sum(sum(s.quotas.values()) for s in plan.shards if s.index in results))
+        bar = tqdm(total=plan.episodes, initial=plan.episodes - left, desc=f"pixnav-gen {settings.split}",
+                   unit="ep", disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
         written = sum(r["info"]["bytes"] for r in results.values())
-        args = [(asdict(s), asdict(settings), cfg.to_dict(), str(out)) for s in todo]
-        for pos, res in ex.map(run_shard, args):
-            shard = todo[pos]
-            _write_json(wdir / f"{shard.index:05d}.json", res)
-            results[shard.index] = res
-            written += res["info"]["bytes"]
-            bar.update(shard.total)
-            remaining = sum(s.total for s in plan.shards if s.index not in results)
-            need = int(remaining * (written / max(1, sum(plan.shards[i].total for i in results))) * DISK_MARGIN)
-            if need > free_bytes(out):
-                raise GenerationError(f"{out}: stopping cleanly: the {remaining} episodes left need about "
-                                      f"{human_bytes(need)}, more than the {human_bytes(free_bytes(out))} free; "
-                                      f"{len(results)} of {len(plan.shards)} shards are done — free space and "
-                                      f"rerun with --resume")
-        bar.close()
+        try:
+            for pos, res in ex.map(run_shard, [(*args_of(s), str(out)) for s in todo], on_progress=bar.update):
+                shard = todo[pos]
+                _write_json(wdir / f"{shard.index:05d}.json", res)
+                results[shard.index] = res
+                written += res["info"]["bytes"]
+                left -= shard.total
+                done_eps = plan.episodes - left
+                need = int(left * written / max(1, done_eps) * DISK_MARGIN)
+                free = free_bytes(out)
+                if need > free:
+                    raise GenerationError(
+                        f"{out}: stopping cleanly: the {left} episodes left need about {human_bytes(need)}, "
+                        f"more than the {human_bytes(free)} free; {len(results)} of {len(plan.shards)} shards are "
+                        f"done — free space and rerun with --resume")
+        finally:
+            bar.close()
     finally:
         ex.close()
+    m = _finish_split(out, plan, results, settings, cfg, refs, manifest)
+    shutil.rmtree(wdir, ignore_errors=True)
+    if (out / ".work").is_dir() and not any((out / ".work").iterdir()):
+        (out / ".work").rmdir()
+    sp = m["splits"][settings.split]
+    return {"complete": True, "episodes": sp["episodes"], "difficulty_counts": sp["difficulty_counts"],
+            "attempts": sp["generation"]["attempts"], **summary}
+
+
+def _finish_split(out: Path, plan: Plan, results: dict, settings: GenSettings, cfg: SimConfig,
+                  refs: list[SceneRef], manifest: dict | None) -> dict:
+    """Add the split made of ``results`` (every shard of ``plan``) to the manifest and write it."""
+    from .manifest import add_split, manifest_path, new_manifest, write_manifest
+    from .shards import EpisodeEntry, ShardInfo
+
     infos, rejections = [], {}
     for idx in sorted(results):
         res = results[idx]
@@ -548,18 +736,15 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     generation = {"episodes": settings.episodes, "episodes_per_shard": settings.episodes_per_shard,
                   "difficulties": list(settings.difficulties), "rgb_codec": settings.rgb_codec,
                   "attempts": sum(r["attempts"] for r in results.values()),
-                  "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS}
+                  "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS,
+                  "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards}}
     base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec)
     m = add_split(base, settings.split, cfg=cfg, seed=settings.seed,
                   scenes=[{"id": r.id, "content_hash": r.content_hash, "up": r.up} for r in refs],
                   shards=infos, difficulties=settings.difficulties, generation=generation,
                   rejections=rejections, where=manifest_path(out))
     write_manifest(out, m)
-    shutil.rmtree(wdir, ignore_errors=True)
-    if (out / ".work").is_dir() and not any((out / ".work").iterdir()):
-        (out / ".work").rmdir()
-    return {"complete": True, "episodes": m["splits"][settings.split]["episodes"],
-            "difficulty_counts": m["splits"][settings.split]["difficulty_counts"], **summary}
+    return m
 
 
 def _probe_all(ex: _Executor, refs, cfg: SimConfig, settings: GenSettings, cache: Path | None, progress: bool) -> dict:
@@ -568,7 +753,7 @@ def _probe_all(ex: _Executor, refs, cfg: SimConfig, settings: GenSettings, cache
 
     probes, todo = {}, []
     for r in refs:
-        f = cache / f"{r.content_hash[:16]}.json" if cache else None
+        f = cache / f"{probe_key(r, cfg, settings.seed, settings.difficulties)}.json" if cache else None
         if f is not None and f.is_file():
             probes[r.id] = json.loads(f.read_text())
         else:
@@ -576,10 +761,13 @@ def _probe_all(ex: _Executor, refs, cfg: SimConfig, settings: GenSettings, cache
     bar = tqdm(total=len(refs), initial=len(probes), desc="capacity probes", unit="scene",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
     args = [(ref_to_dict(r), cfg.to_dict(), settings.seed, settings.difficulties) for r in todo]
-    for pos, res in ex.map(probe_scene, args):
-        probes[todo[pos].id] = res
-        if cache is not None:
-            _write_json(cache / f"{todo[pos].content_hash[:16]}.json", res)
-        bar.update(1)
-    bar.close()
+    try:
+        for pos, res in ex.map(probe_scene, args):
+            r = todo[pos]
+            probes[r.id] = res
+            if cache is not None:
+                _write_json(cache / f"{probe_key(r, cfg, settings.seed, settings.difficulties)}.json", res)
+            bar.update(1)
+    finally:
+        bar.close()
     return probes

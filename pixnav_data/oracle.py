@@ -15,7 +15,7 @@ Shapes: positions (3,) float64; a trajectory of K actions has K + 1 states.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 from numba import njit
@@ -23,6 +23,7 @@ from numba import njit
 from . import geodesic as G
 from .agent import AgentState, step
 from .config import Action, SimConfig, Tol
+from .errors import NavmeshError
 from .navmesh import DistanceField, NavMesh
 
 TURN_PENALTY = 0.0125
@@ -66,6 +67,10 @@ class ShortestPathFollower:
     def __init__(self, navmesh: NavMesh, cfg: SimConfig, goal, field: DistanceField | None = None,
                  max_distance: float | None = None):
         self.navmesh, self.cfg = navmesh, cfg
+        goal = np.asarray(goal, dtype=np.float64)
+        if field is not None and (field.navmesh is not navmesh or not np.allclose(field.goal, goal, atol=1e-6)):
+            raise NavmeshError(navmesh.scene_id, f"distance field is for goal {np.round(field.goal, 3).tolist()} "
+                               f"on {field.navmesh.scene_id}, not goal {np.round(goal, 3).tolist()} here")
         self.field = field if field is not None else navmesh.distance_field(goal, max_distance)
         self.goal = self.field.goal
         self.n_turns = 0
@@ -148,7 +153,7 @@ class OracleTrajectory:
     final_distance: float
     """geodesic distance to the goal at the end, metres"""
     errors: int = 0
-    distances: list[float] = field(default_factory=list)
+    distances: list[float] = dc_field(default_factory=list)
     """geodesic distance to the goal at each state (K + 1)"""
 
 

@@ -37,7 +37,8 @@ class AblationConfig(SSMConfig):
     model's 24.14 M is exactly that plus one LSTM(384, 384) (1,182,720
     parameters), wrapped like the Mamba layer (pre-norm residual) and carried
     step by step at rollout ((h, c) per layer, O(1) per step). The no-Mamba model
-    keeps the temporal embedding, its only source of the step index.
+    keeps the temporal embedding, its only source of the step index. Having no
+    Mamba, they accept only the default ``scan``.
     """
 
     mixer: str = "lstm"
@@ -59,6 +60,8 @@ class AblationConfig(SSMConfig):
             raise ConfigError("n_layers", f'must be at least 1 with mixer "lstm", got {self.n_layers}')
         if not self.causal:
             raise ConfigError("causal", "the ablations are of the causal model")
+        if self.scan != "auto":
+            raise ConfigError("scan", f"the ablations have no Mamba to scan with, got {self.scan!r}")
 
 
 class LSTMLayer(nn.Module):

@@ -69,8 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None,
                    help=f"DataLoader worker processes per training process (default: {_DEFAULTS.workers})")
     p.add_argument("--val-split", default=None,
-                   help=f"split validated after every epoch, skipped if the dataset has none "
-                        f"(default: {_DEFAULTS.val_split})")
+                   help=f"split validated after every epoch; the default is skipped if the dataset has none, "
+                        f"another missing split is an error (default: {_DEFAULTS.val_split})")
     p.add_argument("--max-steps", type=_positive_int, default=None,
                    help="stop after this many optimiser steps in all; the schedule still spans every "
                         "epoch, so a later --resume with a larger value continues the same run "
@@ -117,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     except (TrainError, PixNavDataError, OSError) as exc:
         print(f"pixnav-train: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"pixnav-train: interrupted; continue with: pixnav-train --out {settings.out} --resume", file=sys.stderr)
+        return 130
     print(json.dumps({"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch,
                       "best": summary.best, "train": summary.last_train, "val": summary.last_val}))
     return 0

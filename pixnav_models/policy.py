@@ -21,7 +21,8 @@ The base class turns these into the contract: ``forward`` encodes only the
 valid frames (padding gets zero features, and batch-norm statistics in training
 never see padding), and ``step`` caches frame features (``streaming=True``) or
 re-encodes the whole window every step like the original PixNav
-(``streaming=False``).
+(``streaming=False``): the frames seen so far zero-padded to K, so every step
+encodes and decodes K frames, the original's constant per-step cost.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ class PolicyConfig:
     history: int = 64
     """K: step() sees only the last K frames, positions counted from the window start"""
     streaming: bool = True
-    """step(): cache per-frame work (True) or re-run the whole window every step (False, original PixNav)"""
+    """step(): cache per-frame work (True) or re-encode the window, zero-padded to K, every step (False, original)"""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"paper": {}}
 
@@ -265,11 +266,7 @@ class Policy(nn.Module):
         with self._grad():
             if not state.streaming:
                 frames = (state.frames + ((rgb, depth),))[-k:]
-                n = len(frames)
-                feats = self.encode_frames(torch.cat([f[0] for f in frames]),
-                                           None if depth is None else torch.cat([f[1] for f in frames]))
-                feats = feats.reshape(n, b, -1).transpose(0, 1)  # (B, n, F)
-                out = self._last(self.decode(state.goal, feats, _ones(b, n, rgb.device)))
+                out = self._rerun_padded(state.goal, frames, k)
                 carry = None
             else:
                 feat = self.encode_frames(rgb, depth)  # (B, F)
@@ -284,6 +281,30 @@ class Policy(nn.Module):
                     carry = None
         new = dataclasses.replace(state, frames=frames, t=state.t + 1, carry=carry)
         return new, out
+
+    def _rerun_padded(self, goal: dict[str, torch.Tensor], frames: tuple, k: int) -> dict[str, Any]:
+        """The original PixNav's rollout step: the n <= K frames seen, zero-padded to K, all encoded
+        in one call and decoded over K positions; outputs (B, ...) at position n - 1.
+
+        Every step costs K frames whatever n is, as in the original, which fills a fixed 64-frame
+        buffer. The padding cannot change the outputs: it comes after position n - 1 (causal models
+        never look ahead; the non-causal ones mask it out by ``valid``), and in eval mode batch norm
+        normalises each image with its running statistics, so the zero images leave the real ones
+        alone. (In training mode batch statistics would include them, as they would in the original.)
+        """
+        n, b = len(frames), frames[0][0].shape[0]
+        rgb = torch.cat([f[0] for f in frames])  # (n B, 3, H, W), frame-major
+        rgb = torch.cat([rgb, rgb.new_zeros((k - n) * b, *rgb.shape[1:])])  # (K B, 3, H, W)
+        depth = None
+        if frames[0][1] is not None:
+            depth = torch.cat([f[1] for f in frames])  # (n B, 1, H, W)
+            depth = torch.cat([depth, depth.new_zeros((k - n) * b, *depth.shape[1:])])  # (K B, 1, H, W)
+        feats = self.encode_frames(rgb, depth).reshape(k, b, -1).transpose(0, 1)  # (B, K, F)
+        valid = (torch.arange(k, device=rgb.device) < n)[None].expand(b, k)  # (B, K), left-aligned
+        out = self.decode(goal, feats, valid)
+        res = {key: out[key][:, n - 1] for key in OUTPUT_KEYS}
+        res["extras"] = {key: v[:, n - 1] for key, v in out["extras"].items()}
+        return res
 
     @staticmethod
     def _last(out: dict[str, Any]) -> dict[str, Any]:

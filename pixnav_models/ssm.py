@@ -32,7 +32,7 @@ import torch.nn as nn
 from pixnav_data.errors import ConfigError
 
 from .encoders import ResNet18, feature_dim
-from .mamba import Mamba
+from .mamba import SCANS, Mamba
 from .policy import Policy, PolicyConfig, check_positive
 
 
@@ -68,6 +68,13 @@ class SSMConfig(PolicyConfig):
       report it averaged over features as ``depth_gate``.
     - The goal encoder reads goal image + mask (4 channels) in every variant,
       as §3.3.2 says ("Goal image and goal mask, as in 3.2.1").
+    - ``scan`` picks the Mamba scan of training and window re-runs
+      (``pixnav_models.mamba``): "auto" uses mamba_ssm's CUDA kernels on a GPU
+      where installed, else the chunked parallel scan (the sequential one for
+      no-grad calls of at most 16 steps); "sequential" is faster for CPU-only
+      training on few threads (benchmarks/mamba_scan.py); "cuda" requires the
+      kernels. All give the same outputs within float tolerance; streaming
+      steps use Mamba's O(1) ``step`` whatever the choice.
     """
 
     causal: bool = True
@@ -90,6 +97,8 @@ class SSMConfig(PolicyConfig):
     """S, width of the head trunk's output"""
     dropout: float = 0.1
     """head trunk dropout"""
+    scan: str = "auto"
+    """Mamba scan: auto (CUDA kernels, else chunked; sequential in short no-grad calls), chunked, sequential, cuda"""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         "paper": {},
@@ -110,6 +119,8 @@ class SSMConfig(PolicyConfig):
             raise ConfigError("depth_gate", 'needs modalities ("rgb", "depth")')
         if not 0 <= self.dropout < 1:
             raise ConfigError("dropout", f"must be in [0, 1), got {self.dropout}")
+        if self.scan not in SCANS:
+            raise ConfigError("scan", f"must be one of {', '.join(SCANS)}, got {self.scan!r}")
         self.check_mixer()
 
     def check_mixer(self) -> None:
@@ -144,10 +155,10 @@ def flip_valid(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
 class MambaLayer(nn.Module):
     """Pre-norm residual Mamba (mamba_ssm's Block): x + Mamba(LayerNorm(x)); names keep Mamba's."""
 
-    def __init__(self, d_model: int, d_state: int, d_conv: int, expand: int):
+    def __init__(self, d_model: int, d_state: int, d_conv: int, expand: int, scan: str = "auto"):
         super().__init__()
         self.norm = nn.LayerNorm(d_model)
-        self.mamba = Mamba(d_model, d_state=d_state, d_conv=d_conv, expand=expand)
+        self.mamba = Mamba(d_model, d_state=d_state, d_conv=d_conv, expand=expand, scan=scan)
 
 
 class MambaMixer(nn.Module):
@@ -156,7 +167,7 @@ class MambaMixer(nn.Module):
     def __init__(self, cfg: SSMConfig):
         super().__init__()
         self.bidirectional = not cfg.causal
-        self.layers = nn.ModuleList(MambaLayer(cfg.d_model, cfg.d_state, cfg.d_conv, cfg.expand)
+        self.layers = nn.ModuleList(MambaLayer(cfg.d_model, cfg.d_state, cfg.d_conv, cfg.expand, cfg.scan)
                                     for _ in range(cfg.n_layers))
 
     def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:

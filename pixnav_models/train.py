@@ -32,7 +32,6 @@ assumed; floating-point reductions depend on both).
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import random
@@ -142,7 +141,7 @@ class TrainSettings:
     workers: int = 0
     """DataLoader worker processes per training process"""
     val_split: str = "val"
-    """split validated after each epoch (skipped when the dataset has none)"""
+    """split validated after each epoch; the default "val" is skipped when the dataset has none"""
     device: str = "cpu"
     """cpu or cuda (each process takes cuda:LOCAL_RANK)"""
     max_steps: int | None = None
@@ -178,6 +177,7 @@ class TrainSettings:
             raise ConfigError("workers", f"must be >= 0, got {self.workers}")
 
 
+DEFAULT_VAL_SPLIT = "val"
 #: settings a resumed run may change: they do not alter the loss curve
 RESUMABLE_CHANGES = ("workers", "max_steps", "device", "data")
 
@@ -485,10 +485,11 @@ def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | No
     if len(train_set) == 0:
         raise TrainError(f"{root}: the train split has no episodes")
     val_set = None
-    if settings.val_split and settings.val_split in train_set.manifest["splits"]:
+    splits = train_set.manifest["splits"]
+    if settings.val_split in splits:
         val_set = PixNavDataset(root, settings.val_split, **kwargs)
-        if len(val_set) == 0:
-            val_set = None
+    elif settings.val_split != DEFAULT_VAL_SPLIT:  # only the default may be absent
+        raise TrainError(f"{root}: no split {settings.val_split!r} to validate on (has {', '.join(sorted(splits))})")
     return train_set, val_set, str(train_set.manifest["sha256"])
 
 
@@ -553,16 +554,17 @@ class _Sums:
 class _Run:
     """One process's view of a run: model, optimiser, loaders, position, files."""
 
-    def __init__(self, settings: TrainSettings, env: DistEnv, model, train_set, val_set, data_hash: str,
-                 resume: bool):
+    def __init__(self, settings: TrainSettings, env: DistEnv, device: torch.device, model, train_set, val_set,
+                 data_hash: str, resume: bool):
         self.s, self.env = settings, env
         self.out = Path(settings.out)
-        self.device = _device(settings, env)
+        self.device = device
         self.model = model.to(self.device)
         self.train_set, self.val_set, self.data_hash = train_set, val_set, data_hash
         self.sampler = ResumableSampler(len(train_set), settings.seed, True, env.rank, env.world, even=True)
         if len(self.sampler) == 0:
-            raise TrainError(f"{settings.data}: {len(train_set)} train episodes cannot be shared by {env.world} processes")
+            raise TrainError(f"{settings.data}: {len(train_set)} train episodes cannot be shared "
+                             f"by {env.world} processes")
         self.steps_per_epoch = math.ceil(len(self.sampler) / settings.batch_size)
         self.total_steps = self.steps_per_epoch * settings.epochs
         self.optimizer = self._optimizer()
@@ -572,6 +574,7 @@ class _Run:
         self.best: float | None = None
         self.elapsed = 0.0
         self.ddp = None
+        self._rng_on_resume: dict | None = None
         self.steps_csv = _Csv(self.out / "steps.csv", STEP_COLUMNS)
         self.batches_csv = _Csv(self.out / "batches.csv", BATCH_COLUMNS)
         self.metrics_csv = _Csv(self.out / "metrics.csv", METRIC_COLUMNS)
@@ -581,6 +584,7 @@ class _Run:
             from torch.nn.parallel import DistributedDataParallel
 
             ids = [self.device.index] if self.device.type == "cuda" else None
+            # every registry model uses all its parameters in forward: no unused-parameter search
             self.ddp = DistributedDataParallel(self.model, device_ids=ids)
         self.forward = self.ddp if self.ddp is not None else self.model
 
@@ -626,7 +630,7 @@ class _Run:
 
     def restore_rng(self) -> None:
         """Last thing before the loop: model building and loading drew random numbers."""
-        if hasattr(self, "_rng_on_resume"):
+        if self._rng_on_resume is not None:
             _set_rng_state(self._rng_on_resume)
 
     def save(self, t0: float) -> None:
@@ -730,6 +734,7 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
         if not resume and (out / "state-last.pt").exists():
             raise TrainError(f"{out}: already holds a run (state-last.pt); pass --resume to continue it")
         out.mkdir(parents=True, exist_ok=True)
+    device = _device(settings, env)  # before the process group: nccl wants the device set
     started_group = False
     if env.distributed and not dist.is_initialized():
         backend = "nccl" if settings.device == "cuda" else "gloo"
@@ -745,7 +750,7 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
             train_set, val_set, data_hash = open_datasets(settings, model)
         if data_hash is None:
             raise TrainError("train(): data_hash is required with an in-memory train_set")
-        run = _Run(settings, env, model, train_set, val_set, data_hash, resume)
+        run = _Run(settings, env, device, model, train_set, val_set, data_hash, resume)
         return _loop(run)
     finally:
         if started_group:
@@ -807,8 +812,3 @@ def read_steps(run: str | Path) -> list[dict[str, str]]:
     """The rows of RUN/steps.csv (strings, as written)."""
     with open(Path(run) / "steps.csv", newline="") as f:
         return list(csv.DictReader(f))
-
-
-def describe(settings: TrainSettings) -> str:
-    """One JSON line of the settings, for logs."""
-    return json.dumps(asdict(settings), sort_keys=True)

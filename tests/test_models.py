@@ -261,6 +261,50 @@ def test_cached_equals_recomputed_and_history_window(name):
     assert max_diff(cached, again, ~later) > 1e-5  # ... while they did matter inside the window
 
 
+def encoder_frame_counter(model) -> list[int]:
+    """Frames each call of the model's observation encoder(s) receives, via forward hooks."""
+    counts: list[int] = []
+    encoders = [getattr(model, n) for n in ("history_backbone", "rgb_encoder", "depth_encoder") if hasattr(model, n)]
+    for enc in encoders:
+        enc.register_forward_hook(lambda mod, args, out: counts.append(args[0].shape[0]))
+    return counts
+
+
+@pytest.mark.parametrize("name", ["rgb-pixnav", "ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate",
+                                  "causal-lstm-rgb-pixnav"])
+def test_non_streaming_reencodes_k_padded_frames_every_step(name):
+    """streaming=False is the original's rollout: every step encodes the full K-frame window (the
+    frames so far, zero-padded), a constant cost, and its outputs equal the cached path's."""
+    k, steps, b = 8, 5, 2
+    model = small(name, history=k)
+    batch = make_batch(model, [steps, steps], steps)
+    counts = encoder_frame_counter(model)
+    cached, _ = rollout(model, batch, steps)
+    per_call = len(counts) // steps
+    assert counts == [b] * (steps * per_call)  # streaming: one new frame per episode and step
+    del counts[:]
+    model.streaming = False
+    recomputed, _ = rollout(model, batch, steps)
+    assert counts == [k * b] * (steps * per_call)  # K frames per episode at every step, from the first
+    assert max_diff(cached, recomputed) < 1e-4
+    for key, v in cached["extras"].items():
+        assert torch.allclose(recomputed["extras"][key], v, atol=1e-4)
+
+
+def test_scan_is_a_validated_ssm_setting():
+    chunked = small("causal-ssm-rgb-pixnav", scan="chunked")
+    sequential = small("causal-ssm-rgb-pixnav", scan="sequential")
+    assert [layer.mamba.scan for layer in sequential.mixer.layers] == ["sequential"]
+    assert pixnav_models.build("ssm-rgb-pixnav", "cpu-small").config.scan == "auto"
+    batch = make_batch(chunked, [20, 7], 20)  # longer than one chunk, so the chunked scan carries state
+    with torch.no_grad():
+        assert max_diff(chunked(batch), sequential(batch), batch["valid"]) < 1e-4
+    with pytest.raises(ConfigError, match="scan"):
+        pixnav_models.build("causal-ssm-rgb-pixnav", "cpu-small", scan="fast")
+    with pytest.raises(ConfigError, match="scan"):
+        pixnav_models.build("causal-lstm-rgb-pixnav", "cpu-small", scan="sequential")
+
+
 # -- padding and causality -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ALL)

@@ -92,7 +92,7 @@ def test_fast_marching_matches_scikit_fmm(door_room):
     Z = nm.z0 + (np.arange(nm.nz)[None, :] + 0.5) * nm.cell_size
     r0 = 0.2
     phi = np.ma.MaskedArray(np.hypot(X - goal[0], Z - goal[2]) - r0, mask)
-    ref = skfmm.distance(phi, dx=nm.cell_size, order=2)[nm.ix, nm.iz] + r0
+    ref = np.ma.filled(skfmm.distance(phi, dx=nm.cell_size, order=2), np.inf)[nm.ix, nm.iz] + r0
     far = ours > 1.0
     assert far.sum() > 1000
     rel = np.abs(ours[far] - ref[far]) / ref[far]
@@ -118,7 +118,8 @@ def test_two_storey_floors_joined_by_the_stair(two_storey):
     assert lower[1] == pytest.approx(0.0, abs=1e-3) and upper[1] == pytest.approx(apt.floor_y[1], abs=1e-3)
     assert nm.island_of(lower) == nm.island_of(upper) == 0
     # the stair cells carry the intermediate heights
-    on_stair = (nm.node_position(np.arange(nm.num_nodes))[:, 0] > s.x0) & (nm.node_position(np.arange(nm.num_nodes))[:, 0] < s.x1)
+    x = nm.node_position(np.arange(nm.num_nodes))[:, 0]
+    on_stair = (x > s.x0) & (x < s.x1)
     mid = on_stair & (nm.h > 0.5) & (nm.h < apt.floor_y[1] - 0.5)
     assert mid.sum() > 50
     g = nm.geodesic(lower, upper)

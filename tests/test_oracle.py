@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from nav_scenes import mesh_violations, random_pairs, raycaster, shared_scene
-from pixnav_data.agent import AgentState, heading_vector, step
+from pixnav_data.agent import AgentState, step
 from pixnav_data.config import Action, SimConfig
+from pixnav_data.errors import NavmeshError
 from pixnav_data.navmesh import NavMesh
 from pixnav_data.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, run_oracle
 from pixnav_data.procgen import box_room, generate_apartment, room_with_wall
@@ -53,6 +54,8 @@ def test_stops_at_the_goal_and_errors_when_unreachable(room):
     f = ShortestPathFollower(room, CFG, goal)
     assert f.n_turns == 6  # n * 30 degrees < 180 degrees
     assert f.next_action(AgentState(goal + [0.3, 0.0, 0.0])) == Action.STOP and not f.error
+    with pytest.raises(NavmeshError, match="distance field"):
+        ShortestPathFollower(room, CFG, goal + 1.0, field=f.field)
     split = NavMesh.build(room_with_wall(0.0), CFG)
     g = ShortestPathFollower(split, CFG, np.array([0.0, 0.0, 1.0]))
     assert g.next_action(AgentState(np.array([0.0, 0.0, -1.0]))) == Action.STOP and g.error
@@ -117,7 +120,8 @@ def test_oracle_on_procedural_scenes(make):
     assert not problems, problems[:5]
 
 
-@pytest.mark.parametrize("name", ["aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb"])
+@pytest.mark.parametrize("name", ["aws_small_house_nodoors.glb", "aws_hospital_partial.glb",
+                                  "rendu_fireplace_room.glb"])
 def test_oracle_on_shared_scenes(scenes_dir, name):
     mesh, nm = shared_scene(scenes_dir, name)
     sr, spl, problems = _evaluate(mesh, nm, 12)

@@ -27,8 +27,8 @@ from pixnav_data.errors import ConfigError
 from pixnav_data.manifest import add_split, load_manifest, new_manifest, write_manifest
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard
-from pixnav_models.train import (PAPER_PRESETS, ResumableSampler, TrainError, TrainSettings, make_settings,
-                                 read_steps, resume_settings, train)
+from pixnav_models.train import (PAPER_PRESETS, ResumableSampler, TrainError, make_settings, read_steps,
+                                 resume_settings, train)
 
 REPO = Path(__file__).resolve().parents[1]
 PY = str(REPO / ".venv" / "bin" / "python") if (REPO / ".venv" / "bin" / "python").exists() else sys.executable

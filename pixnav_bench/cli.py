@@ -1,0 +1,467 @@
+"""``pixnav-bench``: rollout evaluation and sweeps, benchmark files, offline
+validation, latency, the model table, episode figures and the leaderboard.
+
+    pixnav-bench eval --model NAME [--checkpoint PATH | --preset paper|cpu-small] ...
+    pixnav-bench make-benchmark --scenes SPEC ... --episodes N --seed S --out FILE
+    pixnav-bench validate --model NAME --checkpoint PATH --data DIR [--split val]
+    pixnav-bench latency --model NAME [--checkpoint PATH | --preset P] [--history 64] [--device cpu|cuda]
+    pixnav-bench models [--json]
+    pixnav-bench show RESULT --episode I --out FILE.png
+    pixnav-bench leaderboard [--results DIR] [--benchmark ID] [--format table|md|csv|json] [--plot FILE]
+
+Exit codes: 0 success, 1 a failure (one line on stderr), 2 a usage error.
+Machine output (``--json``) on stdout, progress on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from .errors import BenchConfigError, PixNavBenchError
+
+PROG = "pixnav-bench"
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not vals or any(not (v >= 0) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected numbers >= 0, got {text!r}")
+    return vals
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        vals = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not vals or any(v < 1 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected integers >= 1, got {text!r}")
+    return vals
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _nonneg(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _add_weights(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--checkpoint", metavar="PATH", help="model file of a registry model (default: none)")
+    g.add_argument("--preset", choices=("paper", "cpu-small"),
+                   help="untrained weights of this preset of a registry model, seeded by --seed (default: none)")
+
+
+def _add_scene_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are found under "
+                                                        "(default: none; needed for file scenes)")
+    p.add_argument("--up", choices=("y", "z"), default=None,
+                   help="up axis of mesh files of --scenes (default: y; a benchmark file records its own)")
+    p.add_argument("--allow-untextured", action="store_true",
+                   help="load meshes whose textures cannot be decoded, grey (default: off)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .leaderboard import FORMATS
+
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+
+    p = sub.add_parser("eval", formatter_class=fmt, help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
+    p.add_argument("--model", required=True, metavar="NAME",
+                   help="registry model or built-in agent (oracle, random, forward, stop, forward-stop)")
+    _add_weights(p)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--scenes", action="append", metavar="SPEC",
+                     help="sample episodes on the fly from these scene specs (repeatable)")
+    src.add_argument("--benchmark", metavar="FILE",
+                     help="benchmark file (default: manifests/benchmarks/procedural-val-90.json)")
+    _add_scene_flags(p)
+    p.add_argument("--episodes", type=_positive, default=None,
+                   help="first N episodes of the benchmark, or N sampled with --scenes (default: all / 90)")
+    p.add_argument("--seed", type=_nonneg, default=0, help="seed of every random stream of the run")
+    p.add_argument("--noise-std", type=_floats, default=[0.0], metavar="LIST",
+                   help="std of Gaussian noise on the [0, 1] RGB and depth inputs; a list runs Table 5's sweep")
+    p.add_argument("--history", type=_ints, default=None, metavar="LIST",
+                   help="K history frames of a registry model; a list runs Table 6's sweep (default: the model's)")
+    p.add_argument("--shuffle-goals", action="store_true",
+                   help="show each episode another episode's goal image and mask (seeded derangement)")
+    p.add_argument("--require-stop", action="store_true", help="success needs stop to be called (Habitat's rule)")
+    p.add_argument("--max-steps", type=_positive, default=64, help="steps per episode")
+    p.add_argument("--batch-size", type=_positive, default=8, help="episodes per policy batch (fixed groups)")
+    p.add_argument("--workers", type=_positive, default=1, help="worker processes (whole batches each)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="where workers run")
+    p.add_argument("--threads", type=_positive, default=None,
+                   help="torch/Open3D threads per worker (default: cores / workers)")
+    p.add_argument("--k", type=_nonneg, default=None,
+                   help="forward-stop: forward steps before stop (default: the best k on the benchmark)")
+    p.add_argument("--out", default="results", metavar="DIR", help="results folder")
+    p.add_argument("--json", action="store_true", help="metrics as JSON on stdout")
+    p.add_argument("--save-trajectories", action="store_true",
+                   help="save positions, actions and model outputs beside the result, for show")
+
+    p = sub.add_parser("make-benchmark", formatter_class=fmt, help="sample a benchmark file")
+    p.add_argument("--scenes", action="append", required=True, metavar="SPEC", help="scene specs (repeatable)")
+    _add_scene_flags(p)
+    p.add_argument("--episodes", type=_positive, required=True, help="episodes, balanced by difficulty")
+    p.add_argument("--seed", type=_nonneg, default=0, help="sampler seed")
+    p.add_argument("--out", required=True, metavar="FILE", help="benchmark file to write")
+    p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
+    p.add_argument("--version", type=_positive, default=1, help="benchmark version")
+    p.add_argument("--notes", default="", help="notes stored in the file")
+
+    p = sub.add_parser("validate", formatter_class=fmt, help="losses and accuracy over a dataset split (Table 1)")
+    p.add_argument("--model", required=True, metavar="NAME", help="registry model name")
+    p.add_argument("--checkpoint", required=True, metavar="PATH", help="model file")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (pixnav-gen output)")
+    p.add_argument("--split", default="val", help="split to validate on")
+    p.add_argument("--batch-size", type=_positive, default=8, help="episodes per batch")
+    p.add_argument("--loader-workers", type=_nonneg, default=0, help="DataLoader worker processes")
+    p.add_argument("--device", default="cpu", help="torch device")
+    p.add_argument("--json", action="store_true", help="JSON on stdout")
+
+    p = sub.add_parser("latency", formatter_class=fmt, help="per-step inference time along real rollouts (Table 11)")
+    p.add_argument("--model", required=True, metavar="NAME", help="registry model name")
+    _add_weights(p)
+    p.add_argument("--history", type=_positive, default=64, help="K history frames")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device")
+    p.add_argument("--steps", type=_positive, default=64, help="max steps of each timed rollout")
+    p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
+    p.add_argument("--benchmark", metavar="FILE", help="benchmark file (default: the shipped procedural one)")
+    p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")
+    p.add_argument("--seed", type=_nonneg, default=0, help="seed of untrained weights")
+    p.add_argument("--threads", type=_positive, default=None, help="torch/Open3D threads (default: all)")
+    p.add_argument("--out", default="results", metavar="DIR", help="results folder")
+    p.add_argument("--json", action="store_true", help="JSON on stdout")
+
+    p = sub.add_parser("models", formatter_class=fmt, help="the registry with measured and paper parameter counts")
+    p.add_argument("--json", action="store_true", help="JSON on stdout")
+
+    p = sub.add_parser("show", formatter_class=fmt, help="draw a saved episode (map, frames, goal pixels, gate)")
+    p.add_argument("result", metavar="RESULT", help="result file written with --save-trajectories")
+    p.add_argument("--episode", required=True, metavar="I", help="episode position in the result, or its id")
+    p.add_argument("--out", required=True, metavar="FILE.png", help="image to write")
+    p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
+    p.add_argument("--max-frames", type=_positive, default=12, help="frames drawn")
+
+    p = sub.add_parser("leaderboard", formatter_class=fmt, help="rank the results per benchmark")
+    p.add_argument("--results", default="results", metavar="DIR", help="results folder")
+    p.add_argument("--benchmark", default=None, metavar="ID", help="only this benchmark id")
+    p.add_argument("--format", choices=FORMATS, default="table", help="output form")
+    p.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the leaderboard")
+    p.add_argument("--reported", action="store_true", help="show the paper's reported numbers beside (unranked)")
+    return parser
+
+
+# ---------------------------------------------------------------------------
+# eval
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _benchmark_for(args):
+    """The benchmark of an eval: a file (subset with --episodes) or episodes sampled from --scenes."""
+    from pixnav_data.config import SimConfig
+    from pixnav_data.scenes import resolve_scenes
+
+    from .benchmarks import DEFAULT_BENCHMARK, load_benchmark, make_benchmark
+    from .results import self_hash
+
+    if args.scenes:
+        refs = resolve_scenes(args.scenes, up=args.up or "y", allow_untextured=args.allow_untextured,
+                              root=args.scenes_root)
+        n = args.episodes or 90
+        bench = make_benchmark(refs, SimConfig(), n, args.seed, bench_id="sampled", specs=args.scenes,
+                               progress=True)
+        bench.id = f"sampled-{self_hash(bench.to_doc())[:12]}"
+        bench.sha256 = self_hash(bench.to_doc())
+        return bench
+    bench = load_benchmark(args.benchmark or DEFAULT_BENCHMARK)
+    if args.up is not None:
+        differ = [s["id"] for s in bench.scenes if s["kind"] == "file" and s["up"] != args.up]
+        if differ:
+            raise BenchConfigError("--up", f"{bench.source} records up {'z' if args.up == 'y' else 'y'} for "
+                                           f"{differ[0]}; a benchmark file fixes its scenes' up axis")
+    return bench.subset(args.episodes)
+
+
+def _items(args, spec, base):
+    """(spec, settings) pairs of the run or sweep, and the swept setting (None for one run)."""
+    from dataclasses import replace
+
+    noise, hist = args.noise_std, args.history
+    if len(noise) > 1 and hist and len(hist) > 1:
+        raise BenchConfigError("--noise-std/--history", "give a list to one of them at a time")
+    if hist and spec.builtin:
+        raise BenchConfigError("--history", f"built-in agent {spec.name!r} has no history")
+    if any(v > 0 for v in noise) and spec.builtin:
+        raise BenchConfigError("--noise-std", f"built-in agent {spec.name!r} sees no observations")
+    hist = hist or [None]
+    items = [(replace(spec, history=k), replace(base, noise_std=s)) for s in noise for k in hist]
+    sweep = "noise_std" if len(noise) > 1 else "history" if len(hist) > 1 else None
+    return items, sweep
+
+
+def _ci(g: dict, key: str) -> str:
+    v = g[key]
+    if v["mean"] is None:
+        return "-"
+    return f"{v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]"
+
+
+def format_run(model: str, bench, metrics: dict, settings: dict, path: Path) -> str:
+    """The per-difficulty and overall table of one run."""
+    head = (f"{'group':8s} {'n':>4s}  {'SR [95% CI]':22s} {'SPL [95% CI]':22s} {'SoftSPL':>7s} {'DTG m':>6s} "
+            f"{'stop':>5s} {'steps':>5s} {'policy ms/step mean':>19s} {'p95':>6s}")
+    k = f", k = {settings['k']}" if "k" in settings else ""
+    lines = [f"{model}{k} on {bench.id} (sha256 {bench.sha256[:12]}), seed {settings['seed']}, "
+             f"max steps {settings['max_steps']}, noise std {settings['noise_std']:g}"
+             + (", goals shuffled" if settings["shuffle_goals"] else "")
+             + (", stop required" if settings["require_stop"] else ""), head]
+    for grp in ("easy", "medium", "hard", "overall"):
+        g = metrics[grp]
+        if g["episodes"] == 0:
+            lines.append(f"{grp:8s} {0:4d}  (no episodes)")
+            continue
+        dtg = "-" if g["dtg"]["mean"] is None else f"{g['dtg']['mean']:.2f}"
+        st = g["step_time_s"]
+        lines.append(f"{grp:8s} {g['episodes']:4d}  {_ci(g, 'sr'):22s} {_ci(g, 'spl'):22s} "
+                     f"{g['soft_spl']['mean']:7.3f} {dtg:>6s} {g['stop_rate']:5.2f} {g['steps_mean']:5.1f} "
+                     f"{1000 * st['mean']:19.3f} {1000 * st['p95']:6.3f}")
+    lines.append(f"result: {path}")
+    return "\n".join(lines) + "\n"
+
+
+def format_sweep(model: str, sweep: str, rows: list[tuple[object, dict]]) -> str:
+    """Tables 5 (noise std) and 6 (K) of the paper: SR and SPL per difficulty for each value."""
+    label = "Standard Deviation" if sweep == "noise_std" else "K"
+    title = ("Table 5: robustness to Gaussian observation noise of mean zero" if sweep == "noise_std"
+             else "Table 6: sensitivity to K, the number of history frames")
+    head = f"{'Model':28s} {label:>18s}" + "".join(f" {d + ' SR':>10s} {d + ' SPL':>11s}"
+                                                    for d in ("Easy", "Medium", "Hard", "Overall"))
+    lines = [title, head]
+    for i, (value, m) in enumerate(rows):
+        cells = ""
+        for grp in ("easy", "medium", "hard", "overall"):
+            g = m[grp]
+            sr = "-" if g["sr"]["mean"] is None else f"{g['sr']['mean']:.4f}"
+            spl = "-" if g["spl"]["mean"] is None else f"{g['spl']['mean']:.4f}"
+            cells += f" {sr:>10s} {spl:>11s}"
+        lines.append(f"{model if i == 0 else '':28s} {value:>18}{cells}")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_eval(args) -> int:
+    from .agents import AgentSpec
+    from .results import new_result, write_result
+    from .rollout import RolloutSettings, result_settings, run_many
+    from .show import write_trajectories
+
+    spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, k=args.k,
+                     weights_seed=args.seed)
+    base = RolloutSettings(max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed,
+                           shuffle_goals=args.shuffle_goals, require_stop=args.require_stop,
+                           save_trajectories=args.save_trajectories)
+    items, sweep = _items(args, spec, base)
+    bench = _benchmark_for(args)
+    _say(f"{args.model}: {len(bench.episodes)} episodes of {bench.id}, {len(items)} run(s), "
+         f"{args.workers} worker(s)")
+    runs = run_many(bench, items, scenes_root=args.scenes_root, allow_untextured=args.allow_untextured,
+                    workers=args.workers, executor=args.executor, threads=args.threads, progress=True)
+    outputs = []
+    for run in runs:
+        settings = result_settings(run, bench, workers=args.workers, executor=args.executor,
+                                   scenes_root=args.scenes_root)
+        result = new_result(args.model, bench.id, bench.sha256, settings, run.records,
+                            checkpoint=args.checkpoint, parameters=run.parameters)
+        path = write_result(args.out, result)
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if args.save_trajectories:
+            tp = write_trajectories(path, doc, bench, run.trajectories)
+            _say(f"wrote {tp}")
+        outputs.append((run, doc, path))
+    if sweep is None:
+        run, doc, path = outputs[0]
+        if args.json:
+            print(json.dumps({"model": args.model, "benchmark_id": bench.id, "benchmark_sha256": bench.sha256,
+                              "run_id": doc["run_id"], "result_file": str(path), "settings": doc["settings"],
+                              "parameters": doc["parameters"], **doc["metrics"]}, indent=1, allow_nan=False))
+        else:
+            sys.stdout.write(format_run(args.model, bench, doc["metrics"], doc["settings"], path))
+        return 0
+    rows = [(doc["settings"][sweep], doc["metrics"]) for _, doc, _ in outputs]
+    if args.json:
+        print(json.dumps({"model": args.model, "benchmark_id": bench.id, "sweep": sweep,
+                          "runs": [{"value": v, "run_id": doc["run_id"], "result_file": str(path), **doc["metrics"]}
+                                   for (v, _), (_, doc, path) in zip(rows, outputs)]}, indent=1, allow_nan=False))
+    else:
+        sys.stdout.write(format_sweep(args.model, sweep, rows))
+        for _, _, path in outputs:
+            sys.stdout.write(f"result: {path}\n")
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# the other commands
+
+
+def cmd_make_benchmark(args) -> int:
+    from pixnav_data.config import SimConfig
+    from pixnav_data.scenes import resolve_scenes
+
+    from .benchmarks import make_benchmark, write_benchmark
+
+    refs = resolve_scenes(args.scenes, up=args.up or "y", allow_untextured=args.allow_untextured,
+                          root=args.scenes_root)
+    out = Path(args.out)
+    bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
+                           version=args.version, notes=args.notes, specs=args.scenes, progress=True)
+    path = write_benchmark(out, bench)
+    counts = bench.sampler["difficulties"]
+    _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "
+         f"over {len(refs)} scene(s), sha256 {bench.sha256[:12]}")
+    if bench.notes:
+        _say(f"notes: {bench.notes}")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .validate import format_table1, load_for_validation, validate_model
+
+    model = load_for_validation(args.model, args.checkpoint, args.device)
+    res = validate_model(model, args.data, args.split, batch_size=args.batch_size, num_workers=args.loader_workers,
+                         device=args.device)
+    if args.json:
+        print(json.dumps({"model": args.model, "checkpoint": args.checkpoint, "split": args.split, **res}, indent=1))
+    else:
+        sys.stdout.write(format_table1(args.model, res))
+    return 0
+
+
+def cmd_latency(args) -> int:
+    from .agents import AgentSpec, check_spec
+    from .benchmarks import DEFAULT_BENCHMARK, load_benchmark
+    from .latency import format_latency, measure_latency
+    from .results import new_result, write_result
+    from .rollout import result_settings
+
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise BenchConfigError("--device", "cuda asked for, but torch sees no CUDA device")
+    spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, history=args.history,
+                     weights_seed=args.seed, device=args.device)
+    check_spec(spec, args.steps)
+    bench = load_benchmark(args.benchmark or DEFAULT_BENCHMARK)
+    lat, run = measure_latency(bench, spec, steps=args.steps, episodes=args.episodes, scenes_root=args.scenes_root,
+                               threads=args.threads)
+    sub = bench.subset(args.episodes)
+    settings = {**result_settings(run, sub, workers=1, executor="local", scenes_root=args.scenes_root),
+                "latency": lat}
+    step_latency = {"mean_s": lat["streaming"]["mean_s"], "p95_s": lat["streaming"]["p95_s"],
+                    "median_s": lat["streaming"]["median_s"], "device": args.device, "source": "latency",
+                    "non_streaming_mean_s": lat["non_streaming"]["mean_s"],
+                    "baseline_mean_s": lat["baseline"]["mean_s"], "speed_up": lat["speed_up"]["streaming"]}
+    result = new_result(args.model, f"latency:{sub.id}", bench.sha256, settings, run.records,
+                        checkpoint=args.checkpoint, parameters=run.parameters, step_latency=step_latency)
+    path = write_result(args.out, result)
+    if args.json:
+        print(json.dumps({"model": args.model, "result_file": str(path), **lat}, indent=1))
+    else:
+        sys.stdout.write(format_latency(args.model, lat) + f"result: {path}\n")
+    return 0
+
+
+def model_table() -> list[dict]:
+    """Every registry model with its measured parameter count (paper preset) beside the paper's."""
+    import torch
+
+    import pixnav_models
+    from pixnav_models.registry import MODELS
+
+    rows = []
+    for name in pixnav_models.names():
+        with torch.device("meta"):  # counts without allocating 50 M parameters per model
+            model = pixnav_models.build(name, preset="paper")
+        n = int(sum(p.numel() for p in model.parameters()))
+        v = MODELS[name]
+        rows.append({"name": name, "title": v.title, "parameters": n, "paper_parameters": v.paper_params,
+                     "difference": n - v.paper_params, "modalities": list(model.config.modalities),
+                     "presets": pixnav_models.registry.presets(name)})
+    return rows
+
+
+def cmd_models(args) -> int:
+    rows = model_table()
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    print(f"{'name':32s} {'params (paper preset)':>22s} {'paper':>12s} {'diff':>10s}  modalities  title")
+    for r in rows:
+        print(f"{r['name']:32s} {r['parameters']:22,d} {r['paper_parameters']:12,d} {r['difference']:+10,d}  "
+              f"{'+'.join(r['modalities']):10s}  {r['title']}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    from .show import show_episode
+
+    path = show_episode(args.result, args.episode, args.out, scenes_root=args.scenes_root, max_frames=args.max_frames)
+    _say(f"wrote {path}")
+    return 0
+
+
+def cmd_leaderboard(args) -> int:
+    from .leaderboard import run_leaderboard
+
+    return run_leaderboard(args.results, benchmark=args.benchmark, fmt=args.format, plot=args.plot,
+                           reported=args.reported)
+
+
+COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": cmd_validate,
+            "latency": cmd_latency, "models": cmd_models, "show": cmd_show, "leaderboard": cmd_leaderboard}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``pixnav-bench``; returns the exit code."""
+    from pixnav_data.errors import PixNavDataError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (PixNavBenchError, PixNavDataError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

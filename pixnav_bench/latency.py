@@ -1,0 +1,149 @@
+"""Per-step inference latency (the paper's Table 11 and equation (16)) along real rollouts.
+
+The model first drives real episodes of a benchmark in the simulator (batch 1, its
+own arg-max actions, up to ``steps`` steps); the frames it saw are re-rendered from
+the saved poses, and then the same goal and frame sequences are replayed through
+three policies, each timed per step (preprocessing, ``step`` and arg-max, with a
+CUDA synchronise on a GPU):
+
+- the model with ``streaming=True`` (caches per-frame work; O(1) per step for a
+  causal SSM while the window is not full),
+- the model with ``streaming=False`` (re-runs its whole window every step, as the
+  original PixNav does),
+- ``rgb-pixnav`` of the same preset with ``streaming=False``: the baseline t_b.
+
+Speed-up = (t_b - t_p) / t_b (equation (16)) with the mean step times. All three
+are timed in the same process, on the same device and frames, one after another.
+
+Symbols: S steps of an episode, H0 x W0 the simulator's image.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from .agents import AgentSpec, ModelAgent, build_model, torch_threads
+from .benchmarks import Benchmark, check_episode, resolve_refs
+from .errors import BenchConfigError
+from .rollout import RolloutSettings, _contexts, rollout
+
+BASELINE = "rgb-pixnav"
+#: steps replayed before timing starts (allocator and kernel warm-up)
+WARMUP_STEPS = 3
+
+
+def _stats(times: list[float]) -> dict:
+    a = np.asarray(times)
+    return {"mean_s": float(a.mean()), "median_s": float(np.median(a)), "p95_s": float(np.percentile(a, 95)),
+            "steps": int(len(a))}
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def _replay(model, episodes: list[dict], device: str) -> list[float]:
+    """Time every step of the recorded episodes through ``model`` (batch 1)."""
+    agent = ModelAgent(model, device=device)
+    times = []
+    warm = 0
+    for e in episodes:
+        sims = [e["sim"]]
+        state = agent.start(sims)
+        for t in range(len(e["rgb"])):
+            obs = {"rgb": e["rgb"][t:t + 1], "depth": e["depth"][t:t + 1]}
+            _sync(device)
+            t0 = time.perf_counter()
+            state, _, _ = agent.step(state, obs, sims)
+            _sync(device)
+            dt = time.perf_counter() - t0
+            if warm < WARMUP_STEPS:
+                warm += 1
+            else:
+                times.append(dt)
+    if not times:
+        raise BenchConfigError("--steps", f"too few steps to time (warm-up takes {WARMUP_STEPS})")
+    return times
+
+
+def _baseline_preset(model, preset: str | None) -> str:
+    """The preset whose image size the model has (models from a checkpoint carry no preset name)."""
+    if preset is not None:
+        return preset
+    import pixnav_models
+
+    for p in pixnav_models.registry.presets(BASELINE):
+        if tuple(pixnav_models.build(BASELINE, preset=p).config.image_size) == tuple(model.config.image_size):
+            return p
+    return "paper"
+
+
+class _Frames:
+    """What the replay needs of one episode: the goal (as the harness shows it) and the frames seen."""
+
+    def __init__(self, ep, ctx, traj):
+        from pixnav_data.episodes import goal_mask
+
+        cfg = ctx.cfg
+        self.ep, self.ctx = ep, ctx
+        self.goal_rgb, self.goal_depth = check_episode(ctx, ep, "latency")
+        self.goal_mask = goal_mask(ep.goal_pixel[0], ep.goal_pixel[1], cfg.height, cfg.width)
+        n = len(traj["actions"])
+        pos = np.asarray(traj["positions"][:n])
+        self.rgb, self.depth = ctx.renderer.render(pos + np.array([0.0, cfg.camera_height, 0.0]),
+                                                   np.asarray(traj["yaws"][:n]), np.asarray(traj["pitches"][:n]))
+
+
+def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episodes: int = 2,
+                    scenes_root=None, threads: int | None = None) -> tuple[dict, object]:
+    """Latency of a registry model: returns ({"streaming", "non_streaming", "baseline": stats,
+    "speed_up": {"streaming", "non_streaming"}, ...}, the rollout run of the real episodes)."""
+    if spec.builtin:
+        raise BenchConfigError("--model", f"latency needs a registry model, not the built-in {spec.name!r}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= WARMUP_STEPS:
+        raise BenchConfigError("--steps", f"must be an integer > {WARMUP_STEPS}, got {steps!r}")
+    sub = bench.subset(episodes)
+    run = rollout(sub, spec, RolloutSettings(max_steps=steps, batch_size=1, seed=spec.weights_seed,
+                                             save_trajectories=True),
+                  scenes_root=scenes_root, threads=threads)
+    from pixnav_data.generate import ref_to_dict
+
+    refs = {sid: ref_to_dict(r) for sid, r in resolve_refs(sub, scenes_root).items()}
+    n_threads = threads or 1
+    ctxs = _contexts(refs, list(dict.fromkeys(e.scene for e in sub.episodes)), sub.sim_config, n_threads)
+    recorded = []
+    for ep, traj in zip(sub.episodes, run.trajectories):
+        f = _Frames(ep, ctxs[ep.scene], traj)
+        recorded.append({"sim": f, "rgb": f.rgb, "depth": f.depth})
+    model = build_model(spec)
+    base_spec = AgentSpec(BASELINE, preset=_baseline_preset(model, spec.preset), history=model.history,
+                          streaming=False, weights_seed=spec.weights_seed, device=spec.device)
+    with torch_threads(threads or torch.get_num_threads()):
+        t_stream = _replay(model, recorded, spec.device)
+        t_full = _replay(build_model(replace(spec, streaming=False)), recorded, spec.device)
+        t_base = _replay(build_model(base_spec), recorded, spec.device)
+    out = {"streaming": _stats(t_stream), "non_streaming": _stats(t_full), "baseline": _stats(t_base),
+           "baseline_model": f"{BASELINE} ({base_spec.preset}, streaming=False)", "history": model.history,
+           "device": spec.device, "episodes": len(recorded)}
+    tb = out["baseline"]["mean_s"]
+    out["speed_up"] = {k: (tb - out[k]["mean_s"]) / tb for k in ("streaming", "non_streaming")}
+    return out, run
+
+
+def format_latency(name: str, lat: dict) -> str:
+    """Table 11's layout: mean step time and speed-up, plus median and p95."""
+    rows = [("Baseline " + lat["baseline_model"], lat["baseline"], None),
+            (f"{name} (streaming)", lat["streaming"], lat["speed_up"]["streaming"]),
+            (f"{name} (streaming=False)", lat["non_streaming"], lat["speed_up"]["non_streaming"])]
+    head = f"{'Model':52s} {'mean (s)':>10s} {'median (s)':>11s} {'p95 (s)':>10s} {'steps':>6s} {'Speed-up':>9s}"
+    lines = [f"per-step inference time on {lat['device']}, K = {lat['history']}, batch 1, "
+             f"{lat['episodes']} real rollout episodes", head]
+    for label, s, up in rows:
+        lines.append(f"{label:52s} {s['mean_s']:10.4f} {s['median_s']:11.4f} {s['p95_s']:10.4f} {s['steps']:6d} "
+                     f"{'-' if up is None else f'{up:.4f}':>9s}")
+    return "\n".join(lines) + "\n"

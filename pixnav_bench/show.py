@@ -1,0 +1,187 @@
+"""Saved trajectories and the episode figure of ``pixnav-bench show`` (paper Figures 6 and 11).
+
+``eval --save-trajectories`` writes, beside the result file, a sidecar::
+
+    results/<run_id>.json                     the result (results.write_result)
+    results/<run_id>.trajectories.json.gz     gzip JSON, TRAJ_FORMAT:
+        format, run_id, result_sha256 (ties it to the result), model, benchmark_id,
+        sim_config, scenes {id: scene ref}, episodes [benchmark episodes, result order],
+        trajectories [{"episode_id", "index", "scene", "goal_from", "positions" (S'+1, 3),
+                       "yaws", "pitches", "actions" (S,), "stop_called",
+                       "outputs" {"goal_pixel" (S, 2) normalised, "distance" (S,), "depth_gate" (S,)}}]
+
+(The suffix is not ``.json``, so the results store never reads it as a result.)
+Frames are not stored: ``show`` re-renders them from the saved poses, runs the
+oracle from the same start for the comparison path, and re-projects the goal point
+into every frame (``pixnav_data.episodes.track_goal``).
+
+Symbols: S actions of an episode, S' <= S moves, H x W the image.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .benchmarks import BenchEpisode, Benchmark
+from .errors import ResultError
+from .results import load_result
+
+TRAJ_FORMAT = "pixnav-bench-trajectories/1"
+TRAJ_SUFFIX = ".trajectories.json.gz"
+
+
+def trajectories_path(result_path: str | os.PathLike) -> Path:
+    p = Path(result_path)
+    return p.with_name(p.name.removesuffix(".json") + TRAJ_SUFFIX)
+
+
+def write_trajectories(result_path: Path, result: dict, bench: Benchmark, trajectories: list[dict]) -> Path:
+    """Write the sidecar of a written result (atomically)."""
+    from pixnav_data.generate import ref_to_dict
+
+    by_id = {e.id: e for e in bench.episodes}
+    doc = {"format": TRAJ_FORMAT, "run_id": result["run_id"], "result_sha256": result["sha256"],
+           "model": result["model"], "benchmark_id": result["benchmark_id"],
+           "sim_config": bench.sim_config.to_dict(),
+           "scenes": {sid: ref_to_dict(r) for sid, r in bench.refs.items()},
+           "episodes": [by_id[t["episode_id"]].to_dict() for t in trajectories],
+           "trajectories": trajectories}
+    path = trajectories_path(result_path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with gzip.open(tmp, "wt", encoding="utf-8") as f:
+            json.dump(doc, f, allow_nan=False)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def load_trajectories(result_path: str | os.PathLike) -> tuple[dict, dict]:
+    """(result, sidecar) of a result file; ResultError when the sidecar is missing or not this run's."""
+    result = load_result(result_path)
+    path = trajectories_path(result_path)
+    if not path.is_file():
+        raise ResultError(path, "no saved trajectories for this result (rerun eval with --save-trajectories)")
+    try:
+        with gzip.open(path, "rt", encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError, EOFError) as exc:
+        raise ResultError(path, f"unreadable trajectories file ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != TRAJ_FORMAT:
+        raise ResultError(path, f"not a {TRAJ_FORMAT} file")
+    if doc.get("result_sha256") != result["sha256"]:
+        raise ResultError(path, f"belongs to another result (result sha256 {str(doc.get('result_sha256'))[:12]}, "
+                                f"{result_path} has {result['sha256'][:12]})")
+    return result, doc
+
+
+def _episode_index(doc: dict, episode: str | int) -> int:
+    ids = [t["episode_id"] for t in doc["trajectories"]]
+    if isinstance(episode, str) and not episode.isdigit():
+        if episode not in ids:
+            raise ResultError(doc["run_id"], f"no episode {episode!r} in the saved trajectories")
+        return ids.index(episode)
+    i = int(episode)
+    if not 0 <= i < len(ids):
+        raise ResultError(doc["run_id"], f"--episode {i} is out of range (0..{len(ids) - 1})")
+    return i
+
+
+def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | os.PathLike, *,
+                 scenes_root: str | os.PathLike | None = None, max_frames: int = 12) -> Path:
+    """Draw one saved episode: top-down map with the agent's and the oracle's paths, frames with
+    the true (re-projected) and the predicted goal pixel, and the model's per-step outputs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pixnav_data.agent import AgentState
+    from pixnav_data.config import SimConfig
+    from pixnav_data.episodes import SceneContext, goal_mask, track_goal
+    from pixnav_data.generate import ref_from_dict
+    from pixnav_data.oracle import run_oracle
+    from pixnav_data.scenes import find_scene, load_scene
+    from pixnav_data.viz import ACTION_NAMES, draw_map
+
+    result, doc = load_trajectories(result_path)
+    i = _episode_index(doc, episode)
+    traj = doc["trajectories"][i]
+    ep = BenchEpisode.from_dict(doc["episodes"][i])
+    cfg = SimConfig.from_dict(doc["sim_config"])
+    ref_d = doc["scenes"][ep.scene]
+    ref = (find_scene(ep.scene, ep.scene_hash, scenes_root, ref_d["up"], ref_d["allow_untextured"])
+           if scenes_root is not None or ref_d["kind"] == "procedural" else ref_from_dict(ref_d))
+    ctx = SceneContext.build(load_scene(ref), cfg)
+    nav_goal = np.asarray(ep.nav_goal)
+    start = AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0)
+    oracle = run_oracle(ctx.navmesh, cfg, start, nav_goal, cfg.max_steps,
+                        field=ctx.navmesh.distance_field(nav_goal, ep.l + 3.0))
+    opath = np.array([s.position for s in oracle.states])
+    n = len(traj["actions"])
+    pos = np.asarray(traj["positions"])
+    seen_pos = pos[:n]  # the pose each action was taken from
+    yaws, pitches = np.asarray(traj["yaws"][:n]), np.asarray(traj["pitches"][:n])
+    rgb, depth = ctx.renderer.render(seen_pos + np.array([0.0, cfg.camera_height, 0.0]), yaws, pitches)
+    pixels, visible, _ = track_goal(ctx, np.asarray(ep.goal_point), seen_pos, yaws, pitches, depth)
+    dist_true = ctx.navmesh.distance_field(nav_goal).distances(seen_pos)
+    outputs = traj.get("outputs", {})
+    g_rgb, _ = ctx.renderer.render_one(start.position + np.array([0.0, cfg.camera_height, 0.0]), ep.start_yaw, 0.0)
+    frames = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
+    ncol = 6
+    nrow = 1 + int(np.ceil(len(frames) / ncol))
+    fig = plt.figure(figsize=(2.5 * ncol, 2.3 * nrow + 0.7))
+    gs = fig.add_gridspec(nrow, ncol)
+    ax = fig.add_subplot(gs[0, 0:2])
+    overlay = g_rgb.astype(float) / 255
+    m = goal_mask(ep.goal_pixel[0], ep.goal_pixel[1], cfg.height, cfg.width).astype(bool)
+    overlay[m] = 0.4 * overlay[m] + 0.6 * np.array([1.0, 0.1, 0.1])
+    ax.imshow(overlay)
+    # with --shuffle-goals the agent saw episode goal_from's goal; this is the episode's own
+    shuffled = f" (agent shown episode #{traj['goal_from']}'s goal)" if traj["goal_from"] != traj["index"] else ""
+    ax.set_title(f"goal image + mask, l = {ep.l:.2f} m ({ep.difficulty}){shuffled}", fontsize=7)
+    ax.axis("off")
+    ax = fig.add_subplot(gs[0, 2:4])
+    draw_map(ax, ctx.navmesh, level_y=float(ep.start_position[1]),
+             paths=[(f"{result['model']}", pos), ("oracle (SPF)", opath)], goals=[nav_goal],
+             starts=[ep.start_position], title="top-down map")
+    ax = fig.add_subplot(gs[0, 4:6])
+    steps = np.arange(n)
+    ax.plot(steps, dist_true, "k-", label="geodesic to goal (m)")
+    if "distance" in outputs:
+        ax.plot(steps, np.asarray(outputs["distance"]), "c--", label="predicted distance (m)")
+    if "depth_gate" in outputs:
+        ax2 = ax.twinx()
+        ax2.plot(steps, np.asarray(outputs["depth_gate"]), "m-", label="depth gate")
+        ax2.set_ylabel("depth gate", fontsize=7)
+        ax2.legend(loc="upper right", fontsize=6)
+    ax.set_xlabel("step", fontsize=7)
+    ax.legend(loc="upper left", fontsize=6)
+    ax.set_title("per-step outputs", fontsize=8)
+    pred = np.asarray(outputs["goal_pixel"]) if "goal_pixel" in outputs else None
+    for k, t in enumerate(frames):
+        ax = fig.add_subplot(gs[1 + k // ncol, k % ncol])
+        ax.imshow(rgb[t])
+        if visible[t]:
+            ax.plot([pixels[t, 1]], [pixels[t, 0]], "+", color="red", ms=10, mew=2)
+        if pred is not None:
+            ax.plot([pred[t, 1] * cfg.width - 0.5], [pred[t, 0] * cfg.height - 0.5], "x", color="cyan", ms=9, mew=2)
+        ax.set_title(f"t={t} {ACTION_NAMES.get(int(traj['actions'][t]), '?')} d={dist_true[t]:.2f}", fontsize=7)
+        ax.axis("off")
+    rec = result["episodes"][[e["episode_id"] for e in result["episodes"]].index(ep.id)]
+    fig.suptitle(f"{result['model']} on {result['benchmark_id']}, episode {ep.id} ({ep.scene}): "
+                 f"{'success' if rec['success'] else 'failure'}, SPL {rec['spl']:.2f}, "
+                 f"DTG {rec['dtg'] if rec['dtg'] is None else round(rec['dtg'], 2)} m; "
+                 "red + true goal pixel, cyan x predicted", fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
