@@ -435,6 +435,8 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
                          "donor_indices": [donors[i] for i in idx] if donors else idx,
                          "refs": refs, "source": bench.source, "threads": threads,
                          "in_process": workers == 1 and executor == "local"})
+    # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
+    jobs.sort(key=lambda j: (j["batch"], j["run"]))
     ex = _Pool(executor, workers, threads or max(1, (os.cpu_count() or 1) // workers))
     out: dict[tuple[int, int], dict] = {}
     t0 = time.perf_counter()

@@ -30,7 +30,9 @@ def _presets_help() -> str:
     c = CPU_SMALL_PRESET
     rows.append(f"  {'(any model) cpu-small':32s} {c.optimizer:5s} {c.scheduler:7s} lr {c.lr:g} "
                 f"wd {c.weight_decay:g} epochs {c.epochs} batch {c.batch_size} grad-clip {c.grad_clip:g}")
-    return "training setups of --preset paper (paper Table 7) and cpu-small:\n" + "\n".join(rows)
+    note = ("Table 7 gives no batch size (16 is ours) and names the transformers' schedule only "
+            "\"LR Scheduler\" (read as linear); the ablations take causal-ssm-rgb-pixnav's row.")
+    return "training setups of --preset paper (paper Table 7) and cpu-small:\n" + "\n".join(rows) + "\n" + note
 
 
 def _positive_int(text: str) -> int:

@@ -9,7 +9,8 @@ Run folder (``--out RUN``), written by rank 0 only::
     RUN/
       model-last.pt    model file (weights + config + registry name, pixnav_models.save)
       model-best.pt    the model of the epoch with the lowest validation total loss
-                       (training total loss when the dataset has no validation split)
+                       (training total loss when the dataset has no validation split;
+                       the last model when --max-steps stops before any epoch ends)
       state-last.pt    training state: weights, optimiser, scheduler, position
                        (epoch, batch, step), epoch sums so far, RNG states of every rank
                        (torch, CUDA, numpy, python), sampler state, data manifest SHA-256,
@@ -17,6 +18,8 @@ Run folder (``--out RUN``), written by rank 0 only::
       steps.csv        one row per optimiser step: the batch's loss terms and lr
       batches.csv      one row per step and rank: the dataset indices of that rank's batch
       metrics.csv      one row per epoch: train and val loss terms, accuracy, lr, time
+                       (a --max-steps stop mid-epoch writes that epoch's partial row,
+                       "batches" < steps per epoch; a resume replaces it)
       loss.png         loss curves (matplotlib, Agg)
 
 Exact resume: the batch order of epoch e is a permutation drawn from a torch.Generator
@@ -26,7 +29,8 @@ every later batch; the state is saved atomically (temporary file + rename) every
 RNG state. A run killed at any moment resumes from its last save, truncates the CSV
 rows written after it, and replays the same batches with the same dropout draws, so
 its steps.csv equals an uninterrupted run's row for row (same thread count and device
-assumed; floating-point reductions depend on both).
+assumed: floating-point reductions depend on both; on CUDA, cuDNN's nondeterministic
+kernels make the curve equal only to within rounding).
 """
 
 from __future__ import annotations
@@ -711,6 +715,11 @@ class _Run:
                                      **{f"val_{k}": v for k, v in val.items()}, "lr": self.lr,
                                      "time_s": round(self.elapsed + time.monotonic() - t0, 3)})
             plot_losses(self.out)
+            line = (f"epoch {self.epoch + 1}/{self.s.epochs} step {self.step}: train {train['total']:.4f} "
+                    f"(acc {train['accuracy']:.3f})")
+            if val:
+                line += f", val {val['total']:.4f} (acc {val['accuracy']:.3f}, mask {val['mask_tracking']:.4f})"
+            print(line + f", lr {self.lr:.3g}", file=sys.stderr, flush=True)
         return train, val, score
 
 
