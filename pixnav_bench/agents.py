@@ -192,8 +192,6 @@ def build_model(spec: AgentSpec):
                 torch.manual_seed(seed)
                 model = pixnav_models.build(spec.name, preset=spec.preset, **overrides)
             model = model.to(spec.device)
-    except CheckpointError:
-        raise
     except PixNavDataError as exc:
         raise BenchConfigError("--model", f"{spec.name}: {exc}") from None
     return model.eval()

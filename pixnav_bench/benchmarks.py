@@ -325,7 +325,8 @@ def _check_doc(path, doc: object) -> None:
     hashes = {}
     for s in scenes:
         if not (isinstance(s, dict) and isinstance(s.get("id"), str) and isinstance(s.get("content_hash"), str)
-                and s.get("up") in ("y", "z") and isinstance(s.get("allow_untextured"), bool)):
+                and s.get("kind") in ("file", "procedural") and s.get("up") in ("y", "z")
+                and isinstance(s.get("allow_untextured"), bool)):
             raise BenchmarkFileError(path, f"scenes: bad entry {s!r:.80}")
         hashes[s["id"]] = s["content_hash"]
     eps = doc["episodes"]

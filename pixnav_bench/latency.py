@@ -75,10 +75,12 @@ def _baseline_preset(model, preset: str | None) -> str:
     """The preset whose image size the model has (models from a checkpoint carry no preset name)."""
     if preset is not None:
         return preset
-    import pixnav_models
+    from pixnav_models.registry import MODELS
 
-    for p in pixnav_models.registry.presets(BASELINE):
-        if tuple(pixnav_models.build(BASELINE, preset=p).config.image_size) == tuple(model.config.image_size):
+    variant = MODELS[BASELINE]
+    for p in variant.policy.config_class.PRESETS:
+        size = variant.policy.config_class.from_preset(p, variant.fixed, {}).image_size
+        if tuple(size) == tuple(model.config.image_size):
             return p
     return "paper"
 

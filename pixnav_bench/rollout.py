@@ -233,12 +233,8 @@ def _run_batch(job: dict, threads: int) -> dict:
     sims = []
     for ep, donor, idx, didx in zip(eps, donors, job["indices"], job["donor_indices"]):
         g_rgb, g_depth = check_episode(ctxs[ep.scene], ep, job["source"])
-        if donor is not ep:
-            check_episode(ctxs[donor.scene], donor, job["source"])
-            from pixnav_data.episodes import eye_of
-
-            g_rgb, g_depth = ctxs[donor.scene].renderer.render_one(
-                eye_of(np.asarray(donor.start_position), cfg), donor.start_yaw, 0.0)
+        if donor is not ep:  # the donor's goal view, re-rendered (and checked) in its own scene
+            g_rgb, g_depth = check_episode(ctxs[donor.scene], donor, job["source"])
         sim = EpisodeSim(ep=ep, index=idx, ctx=ctxs[ep.scene],
                          state=AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0),
                          goal_rgb=g_rgb, goal_depth=g_depth,

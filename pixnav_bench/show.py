@@ -172,14 +172,20 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
         if visible[t]:
             ax.plot([pixels[t, 1]], [pixels[t, 0]], "+", color="red", ms=10, mew=2)
         if pred is not None:
-            ax.plot([pred[t, 1] * cfg.width - 0.5], [pred[t, 0] * cfg.height - 0.5], "x", color="cyan", ms=9, mew=2)
+            # an off-image prediction is drawn clipped to the border, hollow
+            r, c = pred[t, 0] * cfg.height - 0.5, pred[t, 1] * cfg.width - 0.5
+            inside = 0 <= r < cfg.height and 0 <= c < cfg.width
+            ax.plot([np.clip(c, 0, cfg.width - 1)], [np.clip(r, 0, cfg.height - 1)], "x" if inside else "o",
+                    color="cyan", ms=9, mew=2, mfc="none")
+        ax.set_xlim(-0.5, cfg.width - 0.5)
+        ax.set_ylim(cfg.height - 0.5, -0.5)
         ax.set_title(f"t={t} {ACTION_NAMES.get(int(traj['actions'][t]), '?')} d={dist_true[t]:.2f}", fontsize=7)
         ax.axis("off")
     rec = result["episodes"][[e["episode_id"] for e in result["episodes"]].index(ep.id)]
     fig.suptitle(f"{result['model']} on {result['benchmark_id']}, episode {ep.id} ({ep.scene}): "
                  f"{'success' if rec['success'] else 'failure'}, SPL {rec['spl']:.2f}, "
                  f"DTG {rec['dtg'] if rec['dtg'] is None else round(rec['dtg'], 2)} m; "
-                 "red + true goal pixel, cyan x predicted", fontsize=8)
+                 "red + true goal pixel, cyan x predicted (o: off the image)", fontsize=8)
     fig.tight_layout()
     out = Path(out)
     fig.savefig(out, dpi=100)

@@ -170,7 +170,7 @@ def cmd_generate(args) -> int:
                  f"{proj['hours']:.2f} h on {args.workers} workers",
                  "fits on disk" if proj["bytes"] <= res["free_bytes"] else
                  "DOES NOT FIT on disk: the real run would refuse to start"]
-        cap = [f"  {sid}: " + ", ".join(f"{d} {v:.0%}" for d, v in c.items()) for sid, c in
+        cap = [f"  {sid}: " + ", ".join(f"{d} {v:.1%}" for d, v in c.items()) for sid, c in
                list(plan.capacity.items())[:12]]
         shard_lines = [f"  shard {s.index:05d}: {s.scene['id']} {s.quotas}" for s in plan.shards[:12]]
         more = [f"  ... {len(plan.shards) - 12} more shards"] if len(plan.shards) > 12 else []
@@ -180,7 +180,8 @@ def cmd_generate(args) -> int:
             res["plan"]["capacity"] = plan.capacity
             _print_json(res)
         else:
-            print("\n".join(lines + ["capacity (share of probes with a candidate per difficulty):"] + cap
+            head = "capacity (share of probe start/goal pairs per difficulty; under 1% gets no quota):"
+            print("\n".join(lines + [head] + cap
                             + ["shards:"] + shard_lines + more))
         return 0
     if args.json:

@@ -155,6 +155,13 @@ def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.
     return np.stack([rows[ok], cols[ok]], axis=1), pts[ok], nav[ok]
 
 
+def stored_depth(depth) -> np.ndarray:
+    """Depth (metres) as a shard stores it and the loader returns it: whole millimetres up to
+    65.535 m, float32. Visibility is judged on it, so it holds for the data as read back."""
+    mm = np.rint(np.minimum(np.asarray(depth, dtype=np.float64), 65.535) * 1000.0)
+    return (mm.astype(np.float32) / np.float32(1000.0))
+
+
 def track_goal(ctx: SceneContext, goal_point: np.ndarray, positions: np.ndarray, yaws: np.ndarray,
                pitches: np.ndarray, depth: np.ndarray):
     """The goal point in each recorded camera (DESIGN §4 step 6).
@@ -162,8 +169,8 @@ def track_goal(ctx: SceneContext, goal_point: np.ndarray, positions: np.ndarray,
     positions (S, 3) feet, yaws/pitches (S,), depth (S, H, W) rendered frames.
     Returns pixels (S, 2) int32 ((-1, -1) when not visible), visible (S,) bool and
     masks (S, H, W) uint8. Visible: in front of the camera, inside the image, not
-    occluded (depth test) and the surface behind the pixel within TRACK_TOLERANCE
-    of the goal point.
+    occluded (depth test: the stored depth at the pixel, unprojected, lands within
+    TRACK_TOLERANCE of the goal point).
     """
     cfg = ctx.cfg
     S = len(positions)
@@ -176,7 +183,7 @@ def track_goal(ctx: SceneContext, goal_point: np.ndarray, positions: np.ndarray,
         if not (z[0] > 0 and 0 <= rc[0, 0] < cfg.height and 0 <= rc[0, 1] < cfg.width):
             continue
         r, c = int(rc[0, 0]), int(rc[0, 1])
-        d = float(depth[t, r, c])
+        d = float(stored_depth(depth[t, r, c]))
         if d <= 0:
             continue
         back = camera.unproject(np.array([[r + 0.5, c + 0.5]]), np.array([d]), eye, yaws[t], pitches[t],
@@ -266,6 +273,8 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator,
     and keeps it only when it falls in the bin asked for; drawing among the
     candidates of the bin gives the same distribution without wasted renders.)
     """
+    order = list(Difficulty)
+    wanted = sorted(set(wanted), key=order.index)  # the draw must not depend on the caller's order
     view, why = sample_view(ctx, rng, max(d.bounds[1] for d in wanted))
     if view is None:
         return None, why
@@ -281,15 +290,14 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator,
                  difficulty=diff, goal_rgb=view.rgb, goal_depth=view.depth), None
 
 
-
-
-
 def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, index: int,
                    attempt: int) -> EpisodeRecord:
     """Drive the SPF oracle from the draft's start for at most max_steps and record every step.
 
     Step t records the observation before action t; the oracle's stop is the last
     recorded action. Poses are known before rendering, so all frames are cast together.
+    Oracle success is Habitat's: the oracle called STOP within the success distance
+    (a run cut at max_steps near the goal is a failure).
     """
     cfg = ctx.cfg
     field = ctx.navmesh.distance_field(draft.nav_goal, max_distance=draft.geodesic + FIELD_MARGIN)
@@ -326,5 +334,5 @@ def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, i
         rgb=rgb, depth=depth, action=np.array(actions), distance=distance,
         position=positions_a, yaw=yaws_a, pitch=pitches_a,
         tracked_pixel=pixels, tracked_visible=visible, tracked_mask=masks,
-        oracle_success=bool(np.isfinite(d_end) and d_end <= cfg.success_distance),
+        oracle_success=bool(actions[-1] == Action.STOP and np.isfinite(d_end) and d_end <= cfg.success_distance),
         path_length=path_length, intrinsics=CameraIntrinsics.from_config(cfg))

@@ -44,7 +44,7 @@ from .scenes import SceneRef, load_scene
 
 #: start views drawn per scene to measure its capacity per difficulty
 PROBE_ATTEMPTS = 64
-#: a difficulty accepted in under this share of the probes gets no quota in that scene
+#: a difficulty with under this share of a scene's probe start/goal pairs gets no quota in that scene
 MIN_CAPACITY = 0.01
 #: a shard fails after this many attempts per episode of its quota
 ATTEMPT_CAP = 50
@@ -185,10 +185,14 @@ def probe_key(ref: SceneRef, cfg: SimConfig, seed: int, difficulties) -> str:
 
 def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ...], threads: int = 1,
                 progress=None) -> dict:
-    """Measure a scene's capacity: in how many of PROBE_ATTEMPTS random start views a goal
-    candidate falls in each difficulty bin. Returns {"scene", "content_hash", "attempts",
-    "accepted": {difficulty: count}, "seconds"}. ``progress`` is unused (executor symmetry)."""
-    from .episodes import sample_view
+    """Measure a scene's capacity per difficulty on a fixed sample of start/goal pairs: every
+    goal candidate of PROBE_ATTEMPTS random start views. A difficulty's capacity is the chance
+    that a random start and a random candidate of its view fall in the difficulty's bin (the
+    mean over views of the share of the view's candidates in the bin; 0 for a view without
+    candidates) -- what PixNav's draw-and-check accepts. Returns {"scene", "content_hash",
+    "attempts", "capacity": {d: share}, "views": {d: views with a candidate in d}, "seconds"}.
+    ``progress`` is unused (executor symmetry)."""
+    from .episodes import bin_mask, sample_view
 
     set_threads(threads, env=False)
     t0 = time.perf_counter()
@@ -196,14 +200,19 @@ def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ..
     ctx = scene_context(ref, cfg, threads)
     rng = probe_rng(seed, ref.content_hash)
     top = max(Difficulty(d).bounds[1] for d in difficulties)
-    accepted = {d: 0 for d in difficulties}
+    share = {d: 0.0 for d in difficulties}
+    views = {d: 0 for d in difficulties}
     for _ in range(PROBE_ATTEMPTS):
         view, _ = sample_view(ctx, rng, top)
-        if view is not None:
-            for d in difficulties:
-                accepted[d] += int(len(view.in_bin(Difficulty(d))) > 0)
+        if view is None:
+            continue
+        for d in difficulties:
+            k = int(bin_mask(Difficulty(d), view.l).sum())
+            share[d] += k / len(view.l)
+            views[d] += int(k > 0)
     return {"scene": ref.id, "content_hash": ref.content_hash, "attempts": PROBE_ATTEMPTS,
-            "accepted": accepted, "seconds": time.perf_counter() - t0}
+            "capacity": {d: share[d] / PROBE_ATTEMPTS for d in difficulties}, "views": views,
+            "seconds": time.perf_counter() - t0}
 
 
 # ---------------------------------------------------------------------------
@@ -255,8 +264,8 @@ def difficulty_totals(n: int, difficulties: tuple[str, ...]) -> dict[str, int]:
 
 
 def capacities(refs: list[SceneRef], probes: dict[str, dict], difficulties) -> dict[str, dict[str, float]]:
-    """{scene id: {difficulty: accepted / attempts}} from the probes."""
-    return {r.id: {d: probes[r.id]["accepted"][d] / probes[r.id]["attempts"] for d in difficulties} for r in refs}
+    """{scene id: {difficulty: share of probe pairs in the difficulty's bin}} from the probes."""
+    return {r.id: {d: float(probes[r.id]["capacity"][d]) for d in difficulties} for r in refs}
 
 
 def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probes: dict[str, dict]) -> Plan:
@@ -271,10 +280,12 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
         if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in refs):
             names = ", ".join(r.id for r in refs[:5]) + (" …" if len(refs) > 5 else "")
             lo, hi = Difficulty(d).bounds
+            best = max(capacity[r.id][d] for r in refs)
             raise GenerationError(
                 f"scene{'s' if len(refs) > 1 else ''} {names} of split {settings.split!r} cannot supply {d} "
-                f"episodes (geodesic {lo:g}-{hi:g} m found in under {MIN_CAPACITY:.0%} of {PROBE_ATTEMPTS} "
-                f"probe views); add larger scenes or drop {d} from --difficulties")
+                f"episodes: geodesic {lo:g}-{hi:g} m in {best:.2%} of the start/goal pairs of {PROBE_ATTEMPTS} "
+                f"probe views{' at best' if len(refs) > 1 else ''}, under the {MIN_CAPACITY:.0%} needed; "
+                f"add larger scenes or drop {d} from --difficulties")
     n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
     per_scene = [n_shards // len(refs) + (1 if i < n_shards % len(refs) else 0) for i in range(len(refs))]
     shards = [ShardPlan(index=0, scene=ref_to_dict(r), quotas={d: 0 for d in settings.difficulties})
@@ -320,7 +331,9 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
     t0 = time.perf_counter()
     ctx = scene_context(ref, cfg, threads)
     t_load = time.perf_counter() - t0
-    need = {d: q for d, q in shard.quotas.items() if q > 0}
+    # in the settings' (easy, medium, hard) order, never the dict's: a plan read back from
+    # plan.json has its keys sorted, and the order of the wanted bins steers the draws
+    need = {d: shard.quotas[d] for d in settings.difficulties if shard.quotas.get(d, 0) > 0}
     rejections = {r.value: 0 for r in Rejection}
     cap = ATTEMPT_CAP * shard.total
     attempt = kept = 0
@@ -380,7 +393,7 @@ def calibrate(shard_d: dict, plan_settings: dict, cfg_d: dict, threads: int = 1,
     ctx = scene_context(ref, cfg, threads)
     t0 = time.perf_counter()
     t_load = t0 - t_load
-    wanted = [Difficulty(d) for d, q in shard.quotas.items() if q > 0]
+    wanted = [Difficulty(d) for d in settings.difficulties if shard.quotas.get(d, 0) > 0]
     records, attempt = [], 0
     while len(records) < CALIBRATION_EPISODES and attempt < ATTEMPT_CAP * CALIBRATION_EPISODES:
         rng = np.random.default_rng(np.random.SeedSequence(settings.seed, spawn_key=(0xCA1B, attempt)))
@@ -650,12 +663,14 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     if plan_file.is_file() and not resume and not dry_run:
         raise GenerationError(f"{out}: an unfinished run of split {settings.split!r} is there; "
                               f"pass --resume to continue it, or remove {wdir}")
+    fresh = not plan_file.is_file()
+    existed = out.exists()
     ex = _Executor(executor, workers, ray_address)
     try:
         if resume and plan_file.is_file():
             plan = Plan.from_json(plan_file.read_text())
-            asked = (asdict(settings), cfg.to_dict(), [ref_to_dict(r) for r in refs])
-            if (plan.settings, plan.config, plan.scenes) != asked:
+            asked = json.loads(json.dumps([asdict(settings), cfg.to_dict(), [ref_to_dict(r) for r in refs]]))
+            if [plan.settings, plan.config, plan.scenes] != asked:
                 raise GenerationError(f"{plan_file}: --resume with other settings or scenes than the run it "
                                       f"continues; repeat the original command with --resume")
         else:
@@ -683,6 +698,7 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
             raise GenerationError(f"{out}: the run needs about {human_bytes(need)} ({left} episodes x "
                                   f"{human_bytes(calib['bytes_per_episode'])}) but only {human_bytes(free)} is "
                                   f"free; free space or ask for fewer --episodes")
+        fresh = False
         (out / "shards").mkdir(parents=True, exist_ok=True)
         if not plan_file.is_file():
             _write_json(plan_file, json.loads(plan.to_json()))
@@ -708,6 +724,10 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                         f"done — free space and rerun with --resume")
         finally:
             bar.close()
+    except BaseException:
+        if fresh:  # refused before the first shard: leave nothing behind
+            _tidy(out, wdir, existed)
+        raise
     finally:
         ex.close()
     m = _finish_split(out, plan, results, settings, cfg, refs, manifest)
@@ -717,6 +737,14 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     sp = m["splits"][settings.split]
     return {"complete": True, "episodes": sp["episodes"], "difficulty_counts": sp["difficulty_counts"],
             "attempts": sp["generation"]["attempts"], **summary}
+
+
+def _tidy(out: Path, wdir: Path, keep_out: bool) -> None:
+    """Remove a run's work folder, and ``out`` itself when this run created it and it is empty."""
+    shutil.rmtree(wdir, ignore_errors=True)
+    for d in ([out / ".work"] + ([] if keep_out else [out])):
+        if d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
 
 
 def _finish_split(out: Path, plan: Plan, results: dict, settings: GenSettings, cfg: SimConfig,

@@ -131,11 +131,13 @@ def test_cli_stops_on_a_changed_l_and_a_changed_scene(tiny, tmp_path):
     res = _eval(shifted, tmp_path / "res")
     assert res.returncode == 1, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if "error" in ln]
-    assert len(lines) == 1 and "recomputed l" in lines[0] and "ep-0001" in lines[0] and str(shifted) in lines[0]
+    assert "Traceback" not in res.stderr
+    assert len(lines) == 1 and lines[0].startswith("pixnav-bench: error:") and "recomputed l" in lines[0] and "ep-0001" in lines[0] and str(shifted) in lines[0]
     assert not (tmp_path / "res").exists() or not list((tmp_path / "res").glob("*.json"))
     rehashed = _edit(tiny, tmp_path / "rehashed.json", lambda d: (
         d["scenes"][0].update(content_hash="2" * 64), [e.update(scene_hash="2" * 64) for e in d["episodes"]]))
     res = _eval(rehashed, tmp_path / "res")
     assert res.returncode == 1
-    assert res.stderr.strip().count("\n") == res.stderr.strip().count("\n") and "content hash differs" in res.stderr
+    errors = [ln for ln in res.stderr.splitlines() if ln.startswith("pixnav-bench: error:")]
+    assert len(errors) == 1 and "content hash differs" in errors[0] and "procedural:1:100003" in errors[0]
     assert "Traceback" not in res.stderr

@@ -1,0 +1,130 @@
+"""Smoke tests of every ``pixnav-bench`` subcommand, in subprocesses with tiny budgets:
+exit codes, the files written and the shape of what is printed."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+MODEL = "causal-ssm-rgbd-pixnav-gate"
+
+
+def cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-m", "pixnav_bench.cli", *args], capture_output=True, text=True,
+                          cwd=REPO, env=env, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A 3-episode benchmark made by the CLI, and its results folder."""
+    d = tmp_path_factory.mktemp("cli")
+    res = cli("make-benchmark", "--scenes", "procedural:1:100002", "--episodes", "3", "--seed", "2",
+              "--out", str(d / "b.json"))
+    assert res.returncode == 0, res.stderr
+    assert "3 episodes (easy 1, medium 1, hard 1)" in res.stderr
+    return d
+
+
+def test_usage_errors_exit_2_and_failures_exit_1(tmp_path):
+    assert cli("eval").returncode == 2
+    assert cli("eval", "--model", "oracle", "--max-steps", "0").returncode == 2
+    res = cli("eval", "--model", "no-such-agent", "--episodes", "1", "--out", str(tmp_path))
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines()[-1].startswith("pixnav-bench: error: --model: unknown agent")
+    res = cli("eval", "--model", MODEL, "--episodes", "1", "--out", str(tmp_path))
+    assert res.returncode == 1 and "needs exactly one of --checkpoint PATH or --preset" in res.stderr
+
+
+def test_models_lists_the_registry_with_measured_counts():
+    res = cli("models", "--json")
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(res.stdout)
+    assert len(rows) == 9
+    by = {r["name"]: r for r in rows}
+    assert by["rgb-pixnav"]["parameters"] == by["rgb-pixnav"]["paper_parameters"] == 54_449_097
+    assert by["rgbd-pixnav"]["parameters"] - by["rgb-pixnav"]["parameters"] == 6_272
+
+
+def test_eval_oracle_json_then_show_and_leaderboard(work):
+    res = cli("eval", "--model", "oracle", "--benchmark", str(work / "b.json"), "--out", str(work / "res"),
+              "--json", "--save-trajectories")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["overall"]["episodes"] == 3 and doc["overall"]["sr"]["mean"] == 1.0
+    assert {"easy", "medium", "hard"} <= set(doc) and doc["benchmark_id"] == "b"
+    result = Path(doc["result_file"])
+    assert result.is_file() and (work / "res" / (result.stem + ".trajectories.json.gz")).is_file()
+    png = work / "ep.png"
+    res = cli("show", str(result), "--episode", "1", "--out", str(png))
+    assert res.returncode == 0, res.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    res = cli("leaderboard", "--results", str(work / "res"), "--format", "csv")
+    assert res.returncode == 0, res.stderr
+    assert "oracle" in res.stdout and "b" in res.stdout
+
+
+def test_eval_table_and_random_with_k_refused(work):
+    res = cli("eval", "--model", "forward-stop", "--k", "3", "--benchmark", str(work / "b.json"),
+              "--out", str(work / "res2"))
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("forward-stop, k = 3 on b")
+    assert [ln.split()[0] for ln in lines[2:6]] == ["easy", "medium", "hard", "overall"]
+    res = cli("eval", "--model", "random", "--k", "3", "--benchmark", str(work / "b.json"), "--out", str(work))
+    assert res.returncode == 1 and "only forward-stop takes --k" in res.stderr
+
+
+def test_noise_and_history_sweeps_print_tables_5_and_6(work):
+    common = ["--model", MODEL, "--preset", "cpu-small", "--benchmark", str(work / "b.json"), "--episodes", "2",
+              "--max-steps", "4", "--batch-size", "2", "--threads", "1"]
+    res = cli("eval", *common, "--noise-std", "0,0.05", "--out", str(work / "noise"))
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("Table 5") and len(list((work / "noise").glob("*.json"))) == 2
+    assert "0.05" in res.stdout.splitlines()[3]
+    res = cli("eval", *common, "--history", "2,4", "--json", "--out", str(work / "hist"))
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["sweep"] == "history" and [r["value"] for r in doc["runs"]] == [2, 4]
+    settings = [json.loads(Path(r["result_file"]).read_text())["settings"] for r in doc["runs"]]
+    assert [s["history"] for s in settings] == [2, 4] and all(s["weights"].startswith("untrained") for s in settings)
+
+
+def test_latency_writes_a_result(work):
+    res = cli("latency", "--model", "causal-ssm-rgb-pixnav", "--preset", "cpu-small", "--steps", "6",
+              "--episodes", "1", "--history", "8", "--threads", "1", "--benchmark", str(work / "b.json"),
+              "--out", str(work / "lat"), "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    for k in ("streaming", "non_streaming", "baseline"):
+        assert doc[k]["steps"] >= 1 and 0 < doc[k]["median_s"] <= doc[k]["p95_s"] * 1.0001
+    assert doc["baseline_model"].startswith("rgb-pixnav (cpu-small")
+    tb = doc["baseline"]["mean_s"]
+    assert doc["speed_up"]["streaming"] == pytest.approx((tb - doc["streaming"]["mean_s"]) / tb)
+    result = json.loads(Path(doc["result_file"]).read_text())
+    assert result["step_latency"]["source"] == "latency" and result["benchmark_id"] == "latency:b:first-1"
+
+
+def test_validate_reports_table_1(tmp_path):
+    sys.path.insert(0, str(REPO / "tests"))
+    from synthetic_episodes import make_dataset
+
+    import pixnav_models
+
+    make_dataset(tmp_path / "data", split="val", shards=1, per_shard=3)
+    ckpt = pixnav_models.save(pixnav_models.build("causal-ssm-rgb-pixnav", preset="cpu-small"), tmp_path / "m.pt")
+    res = cli("validate", "--model", "causal-ssm-rgb-pixnav", "--checkpoint", str(ckpt), "--data",
+              str(tmp_path / "data"), "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["episodes"] == 3 and doc["steps"] > 0
+    assert doc["total"] == pytest.approx(doc["action"] + 0.1 * doc["distance"] + doc["tracking"])
+    assert 0 <= doc["accuracy"] <= 1 and 0 <= doc["tracking_mask"] <= 1
+    res = cli("validate", "--model", "rgb-pixnav", "--checkpoint", str(ckpt), "--data", str(tmp_path / "data"))
+    assert res.returncode == 1 and "holds 'causal-ssm-rgb-pixnav'" in res.stderr

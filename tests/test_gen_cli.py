@@ -1,0 +1,115 @@
+"""``pixnav-gen`` in subprocesses (cleanrl-style smoke tests): scene-info on good and bad
+input, the impossible-plan error, --dry-run at full scale, and info / show on a dataset."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+FIREPLACE = "rendu_fireplace_room.glb"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def cli(*args: str, cwd: Path | None = None, timeout: int = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-m", "pixnav_data.cli", *map(str, args)], capture_output=True, text=True,
+                          env=env, cwd=cwd, timeout=timeout)
+
+
+def _one_error_line(p: subprocess.CompletedProcess) -> str:
+    lines = [ln for ln in p.stderr.replace("\r", "\n").splitlines() if ln.startswith("pixnav-gen: error:")]
+    assert p.returncode == 1 and len(lines) == 1, (p.returncode, p.stderr[-800:])
+    assert "Traceback" not in p.stderr
+    return lines[0]
+
+
+def _bad_inputs(tmp: Path, scenes_dir: Path) -> dict[str, tuple[Path, list[str], str]]:
+    (tmp / "notmesh.glb").write_text("hello, not a mesh")
+    (tmp / "empty.obj").write_text("o nothing\n")
+    (tmp / "wall.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")  # one vertical triangle: no floor
+    shutil.copy(scenes_dir / FIREPLACE, tmp / "room.basis.glb")
+    return {"missing": (tmp / "missing.glb", [], "no such file"),
+            "not a mesh": (tmp / "notmesh.glb", [], "not a binary glTF"),
+            "empty": (tmp / "empty.obj", [], "no faces"),
+            "no floor": (tmp / "wall.obj", [], "no walkable floor"),
+            "basis": (tmp / "room.basis.glb", [], "--allow-untextured")}
+
+
+@pytest.mark.parametrize("case", ["missing", "not a mesh", "empty", "no floor", "basis"])
+def test_scene_info_bad_input_is_one_line_and_exit_1(case, tmp_path, scenes_dir):
+    path, extra, words = _bad_inputs(tmp_path, scenes_dir)[case]
+    line = _one_error_line(cli("scene-info", path, *extra))
+    assert path.name in line and words in line
+
+
+def test_scene_info_json_map_and_views(tmp_path, scenes_dir):
+    shutil.copy(scenes_dir / FIREPLACE, tmp_path / "room.basis.glb")
+    p = cli("scene-info", tmp_path / "room.basis.glb", "--allow-untextured", "--json", "--oracle-trials", "3",
+            "--map", tmp_path / "map.png", "--views", tmp_path / "views")
+    assert p.returncode == 0, p.stderr[-800:]
+    out = json.loads(p.stdout)
+    assert out["triangles"] == 105299 and out["textures"] == 0  # geometry only
+    assert 8 < out["walkable_area_m2"] < 16
+    assert isinstance(out["islands"], list) and out["islands"] == sorted(out["islands"], reverse=True)
+    assert abs(sum(out["islands"]) - out["walkable_area_m2"]) < 1e-3
+    assert out["oracle_trials"] == 3 and out["oracle_success"] == 1.0 and 0.5 < out["oracle_spl"] <= 1.0
+    assert (tmp_path / "map.png").read_bytes()[:8] == PNG
+    views = sorted((tmp_path / "views").glob("*.png"))
+    assert len(views) == 8 and all(v.read_bytes()[:8] == PNG for v in views)
+
+
+def test_hard_episodes_from_the_fireplace_room_fail_at_once(tmp_path, scenes_dir):
+    out = tmp_path / "ds"
+    line = _one_error_line(cli("--episodes", "30", "--out", out, "--scenes", scenes_dir / FIREPLACE, "--workers", "1"))
+    assert FIREPLACE in line and "cannot supply hard episodes" in line
+    assert not out.exists()
+
+
+def test_dry_run_of_300000_episodes_plans_and_writes_nothing(tmp_path):
+    out = tmp_path / "ds"
+    p = cli("--episodes", "300000", "--out", out, "--scenes", "procedural:2", "--workers", "2", "--dry-run", "--quiet")
+    assert p.returncode == 0, p.stderr[-800:]
+    assert "300000 episodes in 3000 shards over 2 scenes" in p.stdout
+    assert "'easy': 100000, 'medium': 100000, 'hard': 100000" in p.stdout
+    assert "projected:" in p.stdout and " GB on disk" in p.stdout and " h on 2 workers" in p.stdout
+    assert "shard 00000: procedural:1:0" in p.stdout and "2988 more shards" in p.stdout
+    assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny") / "ds"
+    p = cli("--episodes", "3", "--out", out, "--scenes", "procedural:1:5", "--workers", "1", "--episodes-per-shard", "2")
+    assert p.returncode == 0, p.stderr[-800:]
+    assert "ep/s" in p.stderr  # the per-episode progress bar
+    return out
+
+
+def test_info_json(tiny):
+    p = cli("info", tiny, "--json")
+    assert p.returncode == 0, p.stderr[-800:]
+    info = json.loads(p.stdout)
+    sp = info["splits"]["train"]
+    assert sp["episodes"] == 3 and sp["shards"] == 2 and sp["scenes"] == ["procedural:1:5"]
+    assert sp["difficulty_counts"] == {"easy": 1, "medium": 1, "hard": 1}
+    assert set(sp["oracle_success"]) == {"easy", "medium", "hard"}
+    assert all(0.0 <= v <= 1.0 for v in sp["oracle_success"].values())
+    assert sp["frames"] >= 3 and 1000 < sp["bytes_per_frame"] < 200_000
+    assert sum(sp["path_length_histogram"]["counts"]) == 3
+    assert info["config"]["sim"]["height"] == 120 and info["generator_version"].startswith("pixnav-gen/")
+
+
+def test_verify_and_show(tiny, tmp_path):
+    p = cli("verify", tiny)
+    assert p.returncode == 0 and "ok" in p.stderr
+    p = cli("show", tiny, "--episode", "train-00000-0000", "--out", tmp_path / "sheet.png")
+    assert p.returncode == 0, p.stderr[-800:]
+    assert (tmp_path / "sheet.png").read_bytes()[:8] == PNG and (tmp_path / "sheet.png").stat().st_size > 20_000
+    line = _one_error_line(cli("show", tiny, "--episode", "train-09999-0000", "--out", tmp_path / "x.png"))
+    assert "train-09999-0000" in line
