@@ -55,20 +55,25 @@ def images(model, n: int, gen: torch.Generator) -> dict[str, torch.Tensor]:
 def before_step_64(model, streaming: bool, gen: torch.Generator):
     """A new episode (B = 1) after 63 steps: (state, the 64th observation).
 
-    Streaming rollouts take the 63 steps for real. ``streaming=False`` steps cost the same at
-    every t (the window is always padded to K frames), so its 63 earlier steps are not run: the
-    state they would leave, the 63 raw frames and t = 63, is written directly.
+    A recurrent (causal SSM, LSTM, no-mixer) streaming rollout takes the 63 steps for real: its
+    carry is built step by step. The others keep only frames, so the state the 63 steps would
+    leave is written directly (t = 63 and the 63 frames: raw for ``streaming=False``, encoded
+    in one batch for ``streaming=True``); their step costs do not depend on how it was reached.
     """
     model.streaming = streaming
     goal, obs = images(model, 1, gen), images(model, HISTORY, gen)
+    depth = obs["depth"] if model.config.uses_depth else None
     frames = [{"obs_rgb": obs["rgb"][i:i + 1], "obs_depth": obs["depth"][i:i + 1]} for i in range(HISTORY)]
     state = model.start({"goal_rgb": goal["rgb"], "goal_mask": goal["mask"], "goal_depth": goal["depth"]})
-    if streaming:
+    if streaming and model.recurrent:
         for f in frames[:-1]:
             state, _ = model.step(state, f)
+    elif streaming:
+        feats = model.encode_frames(obs["rgb"][:-1], None if depth is None else depth[:-1])  # (63, F)
+        state = dataclasses.replace(state, frames=tuple(feats[i:i + 1] for i in range(HISTORY - 1)),
+                                    t=HISTORY - 1)
     else:
-        depth = model.config.uses_depth
-        raw = tuple((f["obs_rgb"], f["obs_depth"] if depth else None) for f in frames[:-1])
+        raw = tuple((obs["rgb"][i:i + 1], None if depth is None else depth[i:i + 1]) for i in range(HISTORY - 1))
         state = dataclasses.replace(state, frames=raw, t=HISTORY - 1)
     return state, frames[-1]
 
@@ -111,8 +116,7 @@ def train_iterations(model, b: int, t: int, repeats: int, gen: torch.Generator) 
         model.zero_grad(set_to_none=True)
         pixnav_loss(model(batch), batch).total.backward()
 
-    iteration()  # warm-up
-    times = []
+    times = []  # no warm-up: the median of >= 3 passes over the first one's allocation
     for _ in range(repeats):
         t0 = time.perf_counter()
         iteration()
@@ -179,8 +183,8 @@ def profile_steps(preset: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", nargs="+", choices=["paper", "cpu-small"], default=["paper", "cpu-small"],
-                        help="model presets to measure (default: both)")
+    parser.add_argument("--preset", nargs="+", choices=["paper", "cpu-small"], default=["paper"],
+                        help="model presets to measure, in turn (default: paper)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1],
                         help="torch intra-op thread counts, each measured in turn (default: 1)")
     parser.add_argument("--repeats", type=int, default=3,

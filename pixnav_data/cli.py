@@ -42,6 +42,13 @@ def _resolution(text: str) -> tuple[int, int]:
     return h, w
 
 
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
 def _difficulties(text: str) -> tuple[str, ...]:
     return tuple(d.strip() for d in text.split(",") if d.strip())
 
@@ -62,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
     g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
     g.add_argument("--seed", type=int, default=0, help="dataset seed")
-    g.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel worker processes")
+    g.add_argument("--workers", type=int, default=_cores(), help="parallel worker processes (each gets cores / workers "
+                   "threads)")
     g.add_argument("--episodes-per-shard", type=int, default=100, help="episodes per MCAP shard")
     g.add_argument("--difficulties", type=_difficulties, default=("easy", "medium", "hard"),
                    help="comma-separated difficulties to generate")
@@ -75,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--resume", action="store_true", help="continue a stopped run from its saved plan")
     g.add_argument("--dry-run", action="store_true", help="print the plan and projected disk and hours; write nothing")
     g.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
-    g.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray runtime)")
+    g.add_argument("--ray-address", default=None,
+                   help="Ray cluster address, e.g. ray://head:10001 (default: a local Ray runtime); --out must be "
+                        "on a file system every node sees")
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     g.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -136,6 +146,10 @@ def cmd_generate(args) -> int:
     from .generate import GenSettings, generate, human_bytes
     from .scenes import resolve_scenes
 
+    if args.workers < 1:
+        raise PixNavDataError(f"--workers must be at least 1, got {args.workers}")
+    if args.ray_address and args.executor != "ray":
+        raise PixNavDataError("--ray-address needs --executor ray")
     specs = args.scenes
     split = args.split
     if specs is None:
@@ -152,8 +166,6 @@ def cmd_generate(args) -> int:
     settings = GenSettings(episodes=args.episodes, split=split, seed=args.seed,
                            episodes_per_shard=args.episodes_per_shard, difficulties=args.difficulties,
                            rgb_codec=args.rgb_codec)
-    if args.workers < 1:
-        raise PixNavDataError(f"--workers must be at least 1, got {args.workers}")
     t0 = time.perf_counter()
     res = generate(args.out, refs, settings, cfg, workers=args.workers, executor=args.executor,
                    ray_address=args.ray_address, resume=args.resume, dry_run=args.dry_run,

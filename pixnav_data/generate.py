@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import GENERATOR_VERSION
 from .config import Difficulty, SimConfig
 from .errors import GenerationError
 from .scenes import SceneRef, load_scene
@@ -722,6 +721,7 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                         f"{out}: stopping cleanly: the {left} episodes left need about {human_bytes(need)}, "
                         f"more than the {human_bytes(free)} free; {len(results)} of {len(plan.shards)} shards are "
                         f"done — free space and rerun with --resume")
+            bar.update(plan.episodes - bar.n)  # progress still in flight when the last shard returned
         finally:
             bar.close()
     except BaseException:

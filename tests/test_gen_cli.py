@@ -73,7 +73,8 @@ def test_hard_episodes_from_the_fireplace_room_fail_at_once(tmp_path, scenes_dir
 
 def test_dry_run_of_300000_episodes_plans_and_writes_nothing(tmp_path):
     out = tmp_path / "ds"
-    p = cli("--episodes", "300000", "--out", out, "--scenes", "procedural:2", "--workers", "2", "--dry-run", "--quiet")
+    p = cli("--episodes", "300000", "--out", out, "--scenes", "procedural:2", "--workers", "2", "--dry-run",
+            "--quiet")
     assert p.returncode == 0, p.stderr[-800:]
     assert "300000 episodes in 3000 shards over 2 scenes" in p.stdout
     assert "'easy': 100000, 'medium': 100000, 'hard': 100000" in p.stdout
