@@ -17,6 +17,8 @@ networks does not depend on the pixels.
 
     OMP_NUM_THREADS=1 python benchmarks/models.py [--preset paper cpu-small] [--threads 1 2]
                                                   [--repeats 3] [--profile]
+
+``--profile`` prints torch.profiler tables of single 64th steps instead, to see where time goes.
 """
 
 from __future__ import annotations
@@ -165,11 +167,12 @@ def throughput_table(preset: str, repeats: int, gen: torch.Generator) -> None:
 
 
 def profile_steps(preset: str) -> None:
-    """torch.profiler tables of the 64th step: causal SSM streaming, rgb-pixnav cached and re-run."""
+    """torch.profiler tables of the 64th step: two causal SSMs streaming, rgb-pixnav cached and re-run."""
     from torch.profiler import ProfilerActivity, profile
 
     gen = torch.Generator().manual_seed(1)
-    for name, streaming in (("causal-ssm-rgb-pixnav", True), CACHED, REENCODE):
+    for name, streaming in (("causal-ssm-rgb-pixnav", True), ("causal-ssm-rgbd-pixnav-gate", True), CACHED,
+                            REENCODE):
         model = build(name, preset)
         state, obs = before_step_64(model, streaming, gen)
         with torch.no_grad():
@@ -189,7 +192,8 @@ def main() -> None:
                         help="torch intra-op thread counts, each measured in turn (default: 1)")
     parser.add_argument("--repeats", type=int, default=3,
                         help="timed episodes per latency case and iterations per throughput case (default 3)")
-    parser.add_argument("--profile", action="store_true", help="also print torch.profiler tables of the steps")
+    parser.add_argument("--profile", action="store_true",
+                        help="print torch.profiler tables of the 64th step instead of the figures")
     args = parser.parse_args()
     if args.repeats < 1 or any(n < 1 for n in args.threads):
         parser.error("--repeats and --threads must be positive")
@@ -198,11 +202,12 @@ def main() -> None:
         torch.set_num_threads(threads)
         print(f"=== {threads} thread(s), torch {torch.__version__}")
         for preset in args.preset:
+            if args.profile:
+                profile_steps(preset)
+                continue
             gen = torch.Generator().manual_seed(0)
             latency_table(preset, args.repeats, gen)
             throughput_table(preset, args.repeats, gen)
-            if args.profile:
-                profile_steps(preset)
     print(f"\ntotal {time.perf_counter() - t_start:.0f} s")
 
 

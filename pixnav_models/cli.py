@@ -83,13 +83,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=_positive_int, default=None,
                    help="steps of each episode per training item (T); later steps are dropped "
                         "(default: the model's max_len, 64)")
+    p.add_argument("--cache", action="store_true", default=None,
+                   help="keep decoded items in memory (exact; valid steps only, RGB as uint8) so epochs after "
+                        "the first skip PNG decoding; needs --workers 0 (default: off)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out exactly where its last save left it (default: off)")
     return p
 
 
 def _overrides(args: argparse.Namespace) -> dict:
-    keys = (*_PRESET_OPTIONS, "device", "seed", "workers", "val_split", "max_steps", "save_every", "window")
+    keys = (*_PRESET_OPTIONS, "device", "seed", "workers", "val_split", "max_steps", "save_every", "window", "cache")
     return {k: getattr(args, k) for k in keys}
 
 

@@ -154,6 +154,9 @@ class TrainSettings:
     """save the training state every this many steps (and at each epoch's end)"""
     window: int | None = None
     """T: steps of each episode per training item (later steps dropped); None = the model's max_len"""
+    cache: bool = False
+    """keep every decoded item in memory (valid steps only, RGB as uint8) so epochs after the first
+    skip PNG decoding; exact, and only with workers = 0 (each worker would keep its own copy)"""
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -179,11 +182,13 @@ class TrainSettings:
             raise ConfigError("window", f"must be positive, got {self.window}")
         if self.workers < 0:
             raise ConfigError("workers", f"must be >= 0, got {self.workers}")
+        if self.cache and self.workers:
+            raise ConfigError("cache", "needs workers = 0 (each DataLoader worker would keep its own copy)")
 
 
 DEFAULT_VAL_SPLIT = "val"
 #: settings a resumed run may change: they do not alter the loss curve
-RESUMABLE_CHANGES = ("workers", "max_steps", "device", "data")
+RESUMABLE_CHANGES = ("workers", "max_steps", "device", "data", "cache")
 
 
 def make_settings(model: str, data: str, out: str, preset: str = "paper", **overrides) -> TrainSettings:
@@ -490,11 +495,76 @@ def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | No
         raise TrainError(f"{root}: the train split has no episodes")
     val_set = None
     splits = train_set.manifest["splits"]
+    data_hash = str(train_set.manifest["sha256"])
     if settings.val_split in splits:
         val_set = PixNavDataset(root, settings.val_split, **kwargs)
     elif settings.val_split != DEFAULT_VAL_SPLIT:  # only the default may be absent
         raise TrainError(f"{root}: no split {settings.val_split!r} to validate on (has {', '.join(sorted(splits))})")
-    return train_set, val_set, str(train_set.manifest["sha256"])
+    if settings.cache:
+        train_set = MemoryCache(train_set)
+        val_set = MemoryCache(val_set) if val_set is not None else None
+    return train_set, val_set, data_hash
+
+
+class MemoryCache(Dataset):
+    """Items of ``dataset`` kept in memory after their first read, compactly: the valid steps
+    only, RGB and masks as uint8 (they are k / 255 and 0/1, so the round trip is exact).
+    An episode of 20 steps at 60 x 80 costs about 0.5 MB instead of a PNG decode per epoch."""
+
+    _BYTES = ("goal_rgb", "obs_rgb")
+    _MASKS = ("goal_mask",)
+
+    def __init__(self, dataset: Dataset):
+        self.dataset = dataset
+        self._items: dict[int, dict] = {}
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getattr__(self, name):
+        if name in ("dataset", "_items"):
+            raise AttributeError(name)
+        return getattr(self.dataset, name)
+
+    def __getitem__(self, i: int) -> dict:
+        packed = self._items.get(i)
+        if packed is None:
+            item = self.dataset[i]
+            self._items[i] = self._pack(item)
+            return item
+        return self._unpack(packed)
+
+    def _pack(self, item: dict) -> dict:
+        n = int(item["valid"].sum())
+        out = {"_n": n, "_T": int(item["valid"].shape[0])}
+        for k, v in item.items():
+            if k in ("obs_rgb", "obs_depth"):
+                v = v[:n]
+            if k in self._BYTES:
+                v = (v * 255.0).round_().to(torch.uint8)
+            elif k in self._MASKS:
+                v = v.to(torch.uint8)
+            out[k] = v.clone()
+        return out
+
+    def _unpack(self, packed: dict) -> dict:
+        n, T = packed["_n"], packed["_T"]
+        item = {}
+        for k, v in packed.items():
+            if k.startswith("_"):
+                continue
+            if k in self._BYTES:
+                v = v.float().div_(255.0)
+            elif k in self._MASKS:
+                v = v.float()
+            else:
+                v = v.clone()
+            if k in ("obs_rgb", "obs_depth"):
+                full = torch.zeros((T,) + tuple(v.shape[1:]), dtype=v.dtype)
+                full[:n] = v
+                v = full
+            item[k] = v
+        return item
 
 
 class _Indexed(Dataset):

@@ -358,3 +358,22 @@ def test_torchrun_two_processes_gloo_train_on_disjoint_data(data, tmp_path):
     assert state["world_size"] == 2 and len(state["rng"]) == 2
     assert not torch.equal(state["rng"][0]["torch"], state["rng"][1]["torch"])  # own dropout draws per rank
     assert pixnav_models.load(out / "model-last.pt").name == MODEL
+
+
+def test_memory_cache_gives_back_exactly_the_loaders_items(data):
+    from pixnav_data.dataset import PixNavDataset
+    from pixnav_models.train import MemoryCache
+
+    ds = PixNavDataset(data, "train", modalities=("rgb", "depth"), history=16, image_size=(30, 40))
+    cache = MemoryCache(ds)
+    for i in range(len(ds)):
+        fresh = ds[i]
+        first, again = cache[i], cache[i]
+        for k in fresh:
+            assert torch.equal(first[k], fresh[k]), k
+            assert again[k].dtype == fresh[k].dtype and torch.equal(again[k], fresh[k]), k
+    assert len(cache._items) == len(ds)
+    packed = cache._items[0]
+    assert packed["obs_rgb"].dtype == torch.uint8
+    assert packed["obs_rgb"].shape[0] == int(ds[0]["valid"].sum()) < 16
+    assert cache.manifest is ds.manifest
