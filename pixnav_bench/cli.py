@@ -20,6 +20,8 @@ import json
 import sys
 from pathlib import Path
 
+from pixnav_data.cli import HelpFormatter as _Formatter
+
 from .errors import BenchConfigError, PixNavBenchError
 
 PROG = "pixnav-bench"
@@ -85,9 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .leaderboard import FORMATS
 
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=_Formatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = _Formatter
 
     p = sub.add_parser("eval", formatter_class=fmt, help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
     p.add_argument("--model", required=True, metavar="NAME",

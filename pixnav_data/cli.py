@@ -22,8 +22,12 @@ from .errors import PixNavDataError
 SUBCOMMANDS = ("generate", "scene-info", "verify", "info", "show")
 
 
-class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Shows each option's default once: help texts that state it themselves keep their own."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        return text if "default" in text else super()._get_help_string(action)
 
 
 def _add_scene_options(p: argparse.ArgumentParser) -> None:
@@ -55,12 +59,12 @@ def _difficulties(text: str) -> tuple[str, ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="pixnav-gen", formatter_class=_Formatter,
+        prog="pixnav-gen", formatter_class=HelpFormatter,
         description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
                     "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    g = sub.add_parser("generate", formatter_class=_Formatter, help="generate one split of a dataset",
+    g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",
                        description="Generate N kept episodes (N/3 per difficulty) of one split into DIR.")
     g.add_argument("--episodes", type=int, required=True, help="episodes to keep (split evenly by difficulty)")
     g.add_argument("--out", type=Path, required=True, help="dataset folder (a second split may be added)")
@@ -89,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     g.add_argument("--quiet", action="store_true", help="no progress bars")
 
-    s = sub.add_parser("scene-info", formatter_class=_Formatter, help="scene QA: geometry, navmesh, oracle",
+    s = sub.add_parser("scene-info", formatter_class=HelpFormatter, help="scene QA: geometry, navmesh, oracle",
                        description="Triangles, bounds, walkable area and islands of one scene; with "
                                    "--oracle-trials N, the SPF oracle's success and SPL over N random pairs "
                                    "(geodesic 1-8 m, 500 steps).")
@@ -101,19 +105,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--oracle-trials", type=int, default=0, metavar="N", help="oracle trials to run")
     s.add_argument("--seed", type=int, default=0, help="seed of the trial pairs and views")
 
-    v = sub.add_parser("verify", formatter_class=_Formatter, help="check every shard, episode and count",
+    v = sub.add_parser("verify", formatter_class=HelpFormatter, help="check every shard, episode and count",
                        description="Recompute every checksum, decode every message, check counts, balance, "
                                    "schemas and time ranges. Exit 0 only when all hold.")
     v.add_argument("dir", type=Path, help="dataset folder")
     v.add_argument("--json", action="store_true", help="print the problems as JSON on stdout")
 
-    i = sub.add_parser("info", formatter_class=_Formatter, help="dataset statistics",
+    i = sub.add_parser("info", formatter_class=HelpFormatter, help="dataset statistics",
                        description="Counts per split and difficulty, oracle success, rejections, path lengths, "
                                    "bytes per frame, scenes.")
     i.add_argument("dir", type=Path, help="dataset folder")
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    sh = sub.add_parser("show", formatter_class=_Formatter, help="contact sheet of one episode",
+    sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet of one episode",
                         description="Goal image with its mask, frames with the tracked goal, actions and a "
                                     "top-down map of the path, as one PNG.")
     sh.add_argument("dir", type=Path, help="dataset folder")
