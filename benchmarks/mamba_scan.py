@@ -8,23 +8,15 @@ and the scans alone, in inference (no_grad) and training (forward+backward).
 from __future__ import annotations
 
 import argparse
-import time
+import sys
+from pathlib import Path
 
 import torch
 
 from pixnav_models.mamba import Mamba, selective_scan_chunked, selective_scan_sequential
 
-
-def best_ms(fn, repeats: int) -> float:
-    """Best wall time of fn() in milliseconds over `repeats` calls after a warm-up (least disturbed
-    by other processes on a shared machine)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * min(times)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import median_ms  # noqa: E402
 
 
 def main() -> None:
@@ -44,13 +36,13 @@ def main() -> None:
     for scan in ("chunked", "sequential"):
         block.scan = scan
         with torch.no_grad():
-            fwd = best_ms(lambda: block(x), args.repeats)
+            fwd = median_ms(lambda: block(x), args.repeats)
 
         def train_step():
             block.zero_grad()
             block(x).square().mean().backward()
 
-        print(f"Mamba.forward {scan:10s}  no_grad {fwd:8.2f} ms   forward+backward {best_ms(train_step, args.repeats):8.2f} ms")
+        print(f"Mamba.forward {scan:10s}  no_grad {fwd:8.2f} ms   forward+backward {median_ms(train_step, args.repeats):8.2f} ms")
 
     e, n = block.d_inner, block.d_state
     u, delta, z = (torch.randn(args.batch, e, args.length) for _ in range(3))
@@ -59,9 +51,9 @@ def main() -> None:
     kw = dict(D=block.D.detach(), z=z, delta_bias=block.dt_proj.bias.detach(), delta_softplus=True)
     with torch.no_grad():
         for t in args.chunk_sizes:
-            ms = best_ms(lambda: selective_scan_chunked(u, delta, a, b, c, chunk_size=t, **kw), args.repeats)
+            ms = median_ms(lambda: selective_scan_chunked(u, delta, a, b, c, chunk_size=t, **kw), args.repeats)
             print(f"scan only  chunked T={t:<3d}   no_grad {ms:8.2f} ms")
-        ms = best_ms(lambda: selective_scan_sequential(u, delta, a, b, c, **kw), args.repeats)
+        ms = median_ms(lambda: selective_scan_sequential(u, delta, a, b, c, **kw), args.repeats)
         print(f"scan only  sequential    no_grad {ms:8.2f} ms")
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import glob
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -22,16 +23,8 @@ from pixnav_data.oracle import run_oracle
 from pixnav_data.procgen import box_room
 from pixnav_data.scenes import load_mesh
 
-
-def best_ms(fn, repeats: int = 5) -> float:
-    """Best wall time of fn() in milliseconds after a warm-up."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * min(times)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import median_ms  # noqa: E402
 
 
 def open_floor_error(cfg: SimConfig) -> tuple[float, float]:
@@ -85,8 +78,8 @@ def main() -> None:
         build = time.perf_counter() - t0
         rng = np.random.default_rng(0)
         goal = nm.sample(rng, 0)
-        full = best_ms(lambda: nm.distance_field(goal))
-        band = best_ms(lambda: nm.distance_field(goal, 9.0))
+        full = median_ms(lambda: nm.distance_field(goal))
+        band = median_ms(lambda: nm.distance_field(goal, 9.0))
         o = oracle_figures(nm, cfg, args.pairs)
         print(f"{Path(path).name}: build {build:.2f} s, walkable {nm.walkable_area:.1f} m² "
               f"(largest island {nm.islands[0]:.1f} m², {len(nm.islands)} islands, {nm.roofs_removed} roofs dropped), "
