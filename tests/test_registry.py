@@ -128,7 +128,17 @@ print(json.dumps(out))
 """
 
 
-def test_save_load_round_trip_in_a_fresh_process(tmp_path):
+@pytest.fixture
+def one_thread():
+    """Torch on one thread, as in the child process: CPU kernels round differently with other
+    thread counts, and this test compares outputs bit for bit."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_save_load_round_trip_in_a_fresh_process(tmp_path, one_thread):
     cases = []
     for name, kw in (("causal-ssm-rgbd-pixnav-gate", {"history": 8, "streaming": False}),
                      ("rgbd-pixnav", {})):
