@@ -45,6 +45,8 @@ from .scenes import SceneRef, load_scene
 PROBE_ATTEMPTS = 64
 #: a difficulty with under this share of a scene's probe start/goal pairs gets no quota in that scene
 MIN_CAPACITY = 0.01
+#: scenes probed at a time beyond the first ceil(N / E) while a difficulty lacks a capable scene
+PROBE_STEP = 8
 #: a shard fails after this many attempts per episode of its quota
 ATTEMPT_CAP = 50
 #: episodes drawn for the disk and time calibration
@@ -274,6 +276,8 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
     remainders to the shards with the fewest episodes so far. Raises GenerationError, naming
     the scenes and the difficulty, when no scene can supply a difficulty asked for."""
     totals = difficulty_totals(settings.episodes, settings.difficulties)
+    listed = refs
+    refs = [r for r in refs if r.id in probes]  # a prefix of the scenes: see probe_needed
     capacity = capacities(refs, probes, settings.difficulties)
     for d in settings.difficulties:
         if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in refs):
@@ -303,8 +307,31 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
     shards = sorted((s for s in shards if s.total > 0), key=lambda s: order[s.scene["id"]])
     for i, s in enumerate(shards):
         s.index = i
-    return Plan(settings=asdict(settings), config=cfg.to_dict(), scenes=[ref_to_dict(r) for r in refs],
+    return Plan(settings=asdict(settings), config=cfg.to_dict(), scenes=[ref_to_dict(r) for r in listed],
                 capacity=capacity, shards=shards)
+
+
+def probe_needed(settings: GenSettings, refs: list[SceneRef], probes: dict[str, dict]) -> int:
+    """How many leading scenes the plan needs probed, given the probes so far (0: enough).
+
+    With fewer shards than scenes only the first ceil(N / E) scenes get shards, so probing
+    the rest would change nothing; more are probed only while some difficulty asked for has
+    no capable scene among those probed. The plan is the one probing every scene would give."""
+    n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
+    have = 0
+    while have < len(refs) and refs[have].id in probes:
+        have += 1
+    want = min(len(refs), n_shards)
+    if have < want:
+        return want
+    totals = difficulty_totals(settings.episodes, settings.difficulties)
+    probed = refs[:have]
+    capacity = capacities(probed, probes, settings.difficulties)
+    short = [d for d in settings.difficulties
+             if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in probed)]
+    if not short or have == len(refs):
+        return 0
+    return min(len(refs), have + PROBE_STEP)
 
 
 # ---------------------------------------------------------------------------
@@ -673,7 +700,10 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                 raise GenerationError(f"{plan_file}: --resume with other settings or scenes than the run it "
                                       f"continues; repeat the original command with --resume")
         else:
-            probes = _probe_all(ex, refs, cfg, settings, None if dry_run else wdir / "probes", progress)
+            probes: dict[str, dict] = {}
+            while (k := probe_needed(settings, refs, probes)):
+                probes = _probe_all(ex, refs[:k], cfg, settings, None if dry_run else wdir / "probes",
+                                    progress, done=probes)
             plan = make_plan(settings, cfg, refs, probes)
         results = {}
         if resume:
@@ -775,13 +805,17 @@ def _finish_split(out: Path, plan: Plan, results: dict, settings: GenSettings, c
     return m
 
 
-def _probe_all(ex: _Executor, refs, cfg: SimConfig, settings: GenSettings, cache: Path | None, progress: bool) -> dict:
-    """Capacity probes of every scene, in parallel; cached under ``cache`` (a run's work folder)."""
+def _probe_all(ex: _Executor, refs, cfg: SimConfig, settings: GenSettings, cache: Path | None, progress: bool,
+               done: dict | None = None) -> dict:
+    """Capacity probes of ``refs`` (those not already in ``done``), in parallel; cached under
+    ``cache`` (a run's work folder)."""
     from tqdm import tqdm
 
-    probes, todo = {}, []
+    probes, todo = dict(done or {}), []
     for r in refs:
         f = cache / f"{probe_key(r, cfg, settings.seed, settings.difficulties)}.json" if cache else None
+        if r.id in probes:
+            continue
         if f is not None and f.is_file():
             probes[r.id] = json.loads(f.read_text())
         else:

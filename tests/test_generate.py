@@ -85,6 +85,24 @@ def test_plan_adds_a_shard_when_the_round_robin_misses_every_able_scene():
         ("room", {"easy": 1, "medium": 1, "hard": 0}), ("big", {"easy": 0, "medium": 0, "hard": 1})]
 
 
+def test_only_the_scenes_that_get_shards_are_probed_and_the_plan_is_unchanged():
+    refs = [_ref(f"s{i:02d}") for i in range(40)]
+    everything = {r.id: _probe(0.5, 0.2, 0.0 if i < 15 else 0.1) for i, r in enumerate(refs)}
+    settings = gen.GenSettings(episodes=300, episodes_per_shard=25)  # 12 shards
+    probes: dict = {}
+    asked = []
+    while (k := gen.probe_needed(settings, refs, probes)):
+        asked.append(k)
+        probes = {r.id: everything[r.id] for r in refs[:k]}
+    # the first 12 scenes cannot supply hard: probing goes on, PROBE_STEP at a time, to the first able one
+    assert asked == [12, 12 + gen.PROBE_STEP]
+    lazy = gen.make_plan(settings, CFG, refs, probes)
+    full = gen.make_plan(settings, CFG, refs, everything)
+    assert [(s.scene["id"], s.quotas) for s in lazy.shards] == [(s.scene["id"], s.quotas) for s in full.shards]
+    assert lazy.scenes == full.scenes and len(lazy.capacity) == 12 + gen.PROBE_STEP
+    assert gen.probe_needed(gen.GenSettings(episodes=3000, episodes_per_shard=25), refs, {}) == 40
+
+
 def test_difficulty_totals_and_settings_validation():
     assert gen.difficulty_totals(302, ("easy", "medium", "hard")) == {"easy": 101, "medium": 101, "hard": 100}
     assert gen.GenSettings(episodes=3, difficulties=("hard", "easy")).difficulties == ("easy", "hard")
