@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# The CPU learning study of docs/results.md, step by step: data, training, evaluation,
+# leaderboard. Run from the repository root after scripts/setup.sh. Each step can be rerun;
+# training continues where it stopped with --resume. STEP selects one part (data, train, eval, board).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+S=../shared/scenes
+DATA=${DATA:-data/study}
+RUNS=${RUNS:-runs/study}
+RESULTS=${RESULTS:-results/study}
+BENCH=manifests/benchmarks/heldout-300.json
+MODELS=(causal-ssm-rgb-pixnav rgb-pixnav causal-ssm-rgbd-pixnav-gate)
+STEP=${STEP:-all}
+export PATH="$PWD/.venv/bin:$PATH"
+
+if [[ $STEP == all || $STEP == data ]]; then
+  # train: 64 procedural apartments and two of the real scenes; val: held-out scenes only
+  pixnav-gen --episodes 4500 --out "$DATA" --split train --seed 6 \
+    --scenes procedural:64:0 --scenes $S/aws_small_house_nodoors.glb --scenes $S/aws_hospital_partial.glb
+  pixnav-gen --episodes 450 --out "$DATA" --split val --seed 6 \
+    --scenes procedural:16:100000 --scenes $S/rendu_fireplace_room.glb
+  # the held-out benchmark is shipped; this is how it was made
+  [[ -f $BENCH ]] || pixnav-bench make-benchmark --scenes procedural:16:100000 --scenes $S/rendu_fireplace_room.glb \
+    --scenes-root $S --episodes 300 --seed 6 --out $BENCH --id heldout-300
+fi
+
+if [[ $STEP == all || $STEP == train ]]; then
+  for m in "${MODELS[@]}"; do
+    epochs=8; [[ $m == *rgbd* ]] && epochs=4
+    if [[ -f $RUNS/$m/state-last.pt ]]; then
+      OMP_NUM_THREADS=1 pixnav-train --out "$RUNS/$m" --resume --cache
+    else
+      OMP_NUM_THREADS=1 pixnav-train --model "$m" --data "$DATA" --out "$RUNS/$m" --preset cpu-small \
+        --epochs $epochs --cache --seed 6
+    fi
+  done
+fi
+
+if [[ $STEP == all || $STEP == eval ]]; then
+  common=(--benchmark $BENCH --scenes-root $S --out "$RESULTS" --threads 1)
+  for m in oracle random forward stop forward-stop; do pixnav-bench eval --model $m "${common[@]}"; done
+  for m in "${MODELS[@]}"; do
+    pixnav-bench eval --model "$m" --checkpoint checkpoints/$m.pt "${common[@]}" --save-trajectories
+    pixnav-bench eval --model "$m" --checkpoint checkpoints/$m.pt "${common[@]}" --shuffle-goals
+  done
+fi
+
+if [[ $STEP == all || $STEP == board ]]; then
+  pixnav-bench leaderboard --results "$RESULTS" --benchmark heldout-300 --format md --plot docs/results-leaderboard.png
+fi
