@@ -29,6 +29,8 @@ DIFFICULTIES = tuple(g for g in GROUPS if g != "overall")
 _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
                    ("history", lambda v: f"K {v}" if v not in (None, 64) else None),
                    ("require_stop", lambda v: "require-stop" if v else None),
+                   ("shuffle_goals", lambda v: "shuffle-goals" if v else None),
+                   ("k", lambda v: f"k {v}" if v is not None else None),
                    ("streaming", lambda v: "non-streaming" if v is False else None))
 
 

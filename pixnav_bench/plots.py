@@ -38,6 +38,8 @@ def _bars(ax, rows: Sequence[Mapping], title: str, colours: Mapping[str, tuple])
         sr = [r[d]["sr"] if r[d]["sr"] is not None else 0.0 for d in DIFFICULTIES]
         reported = r["section"] == "reported"
         label = f"{r['model']} (reported, {r['source']})" if reported else f"#{r['rank']} {r['model']}"
+        if not reported and r.get("settings"):
+            label += f" ({r['settings']})"
         colour = colours[r["model"].rstrip("*")]
         if reported:
             ax.bar(xs, sr, width, color="white", edgecolor=colour, hatch="///",
