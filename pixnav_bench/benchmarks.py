@@ -47,7 +47,7 @@ from pixnav_data.errors import PixNavDataError
 from pixnav_data.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
-from .results import canonical_json, self_hash
+from .results import canonical_json, check_fields, self_hash
 
 BENCHMARK_FORMAT = "pixnav-benchmark/1"
 BENCHMARKS_DIR = Path(__file__).resolve().parents[1] / "manifests" / "benchmarks"
@@ -299,16 +299,7 @@ def _vec(path, where: str, v, n: int, episode=None) -> None:
 
 def _check_doc(path, doc: object) -> None:
     """Schema and consistency of a benchmark document (everything but the self-hash)."""
-    if not isinstance(doc, dict):
-        raise BenchmarkFileError(path, f"expected a JSON object, got {type(doc).__name__}")
-    missing = [k for k in FILE_KEYS if k not in doc and k != "sha256"]
-    if missing:
-        raise BenchmarkFileError(path, f"missing field {missing[0]!r}")
-    unknown = sorted(set(doc) - set(FILE_KEYS))
-    if unknown:
-        raise BenchmarkFileError(path, f"unknown field {unknown[0]!r}")
-    if doc["format"] != BENCHMARK_FORMAT:
-        raise BenchmarkFileError(path, f"format {doc['format']!r} is not {BENCHMARK_FORMAT!r}")
+    check_fields(doc, FILE_KEYS, BENCHMARK_FORMAT, lambda problem: BenchmarkFileError(path, problem))
     if not isinstance(doc["id"], str) or not doc["id"]:
         raise BenchmarkFileError(path, "id: must be a non-empty string")
     if isinstance(doc["version"], bool) or not isinstance(doc["version"], int) or doc["version"] < 1:

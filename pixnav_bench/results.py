@@ -177,18 +177,24 @@ def _need(where: str, doc: Mapping, key: str, types: tuple, nullable: bool = Fal
     return v
 
 
+def check_fields(doc: object, keys, fmt: str, error) -> None:
+    """A self-hashed JSON document's top level: an object with exactly ``keys`` (its
+    ``sha256`` may be absent) and ``format`` == ``fmt``; raises ``error(problem)`` otherwise."""
+    if not isinstance(doc, dict):
+        raise error(f"expected a JSON object, got {type(doc).__name__}")
+    missing = [k for k in keys if k not in doc and k != "sha256"]
+    if missing:
+        raise error(f"missing field {missing[0]!r}")
+    unknown = sorted(set(doc) - set(keys))
+    if unknown:
+        raise error(f"unknown field {unknown[0]!r}")
+    if doc["format"] != fmt:
+        raise error(f"format {doc['format']!r} is not {fmt!r}")
+
+
 def validate_result(result: object, where: str = "<result>") -> None:
     """Schema and self-consistency of a result (everything but the self-hash); raises ResultError."""
-    if not isinstance(result, dict):
-        raise ResultError(where, f"expected a JSON object, got {type(result).__name__}")
-    missing = [k for k in RESULT_KEYS if k not in result and k != "sha256"]
-    if missing:
-        raise ResultError(where, f"missing field {missing[0]!r}")
-    unknown = sorted(set(result) - set(RESULT_KEYS))
-    if unknown:
-        raise ResultError(where, f"unknown field {unknown[0]!r}")
-    if result["format"] != RESULT_FORMAT:
-        raise ResultError(where, f"format {result['format']!r} is not {RESULT_FORMAT!r}")
+    check_fields(result, RESULT_KEYS, RESULT_FORMAT, lambda problem: ResultError(where, problem))
     for key in ("run_id", "model", "benchmark_id", "created_utc"):
         if not _need(where, result, key, (str,)):
             raise ResultError(where, f"{key}: empty")
