@@ -45,6 +45,7 @@ from pixnav_data import camera
 from pixnav_data.config import Difficulty, SimConfig, Tol
 from pixnav_data.errors import PixNavDataError
 from pixnav_data.scenes import SceneRef, find_scene
+from pixnav_data.shards import atomic_write_bytes
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
 from .results import canonical_json, check_fields, self_hash
@@ -269,17 +270,7 @@ def write_benchmark(path: str | os.PathLike, bench: Benchmark) -> Path:
     _check_doc(path, doc)
     doc["sha256"] = self_hash(doc)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(doc, f, sort_keys=True, indent=1, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    atomic_write_bytes(path, (json.dumps(doc, sort_keys=True, indent=1, allow_nan=False) + "\n").encode())
     bench.sha256, bench.path = doc["sha256"], path
     return path
 

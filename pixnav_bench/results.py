@@ -5,7 +5,7 @@ loader of the paper's reported numbers (``manifests/reported``).
 On-disk layout::
 
     results/                          (--out, default "results/")
-      <run_id>.json                   one run; written as .<run_id>.json.tmp-<pid>, then renamed
+      <run_id>.json                   one run; written as .<run_id>.json.tmp, then renamed
 
 One result file (``RESULT_FORMAT``; every key required, ``null`` where noted)::
 
@@ -43,6 +43,8 @@ import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
+
+from pixnav_data.shards import atomic_write_bytes
 
 from .errors import MetricError, ReportedError, ResultError
 from .metrics import GROUPS, aggregate, episode_metrics
@@ -270,17 +272,8 @@ def write_result(out_dir: str | os.PathLike, result: Mapping) -> Path:
         if not same:
             raise ResultError(path, "exists with other content; refusing to overwrite it")
         return path
-    tmp = out / f".{path.name}.tmp-{os.getpid()}"
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(doc, f, sort_keys=True, indent=1, ensure_ascii=False, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    text = json.dumps(doc, sort_keys=True, indent=1, ensure_ascii=False, allow_nan=False) + "\n"
+    atomic_write_bytes(path, text.encode("utf-8"))
     return path
 
 
