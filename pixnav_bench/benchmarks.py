@@ -45,7 +45,7 @@ from pixnav_data import camera
 from pixnav_data.config import Difficulty, SimConfig, Tol
 from pixnav_data.errors import PixNavDataError
 from pixnav_data.scenes import SceneRef, find_scene
-from pixnav_data.shards import atomic_write_bytes
+from pixnav_data.fileio import atomic_write_bytes
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
 from .results import canonical_json, check_fields, self_hash

@@ -44,7 +44,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from pixnav_data.shards import atomic_write_bytes
+from pixnav_data.fileio import atomic_write_bytes, file_sha256
 
 from .errors import MetricError, ReportedError, ResultError
 from .metrics import GROUPS, aggregate, episode_metrics
@@ -86,15 +86,6 @@ def canonical_json(obj: object) -> bytes:
 def self_hash(doc: Mapping) -> str:
     """SHA-256 of the canonical JSON of doc without its "sha256" field."""
     return hashlib.sha256(canonical_json({k: v for k, v in doc.items() if k != "sha256"})).hexdigest()
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """SHA-256 of a file's bytes (checkpoints), read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def software_versions() -> dict:

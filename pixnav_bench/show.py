@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pixnav_data.fileio import atomic_path
+
 from .benchmarks import BenchEpisode, Benchmark
 from .errors import ResultError
 from .results import load_result
@@ -52,14 +54,8 @@ def write_trajectories(result_path: Path, result: dict, bench: Benchmark, trajec
            "episodes": [by_id[t["episode_id"]].to_dict() for t in trajectories],
            "trajectories": trajectories}
     path = trajectories_path(result_path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with gzip.open(tmp, "wt", encoding="utf-8") as f:
-            json.dump(doc, f, allow_nan=False)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, gzip.open(tmp, "wt", encoding="utf-8") as f:
+        json.dump(doc, f, allow_nan=False)
     return path
 
 

@@ -608,7 +608,7 @@ def work_dir(out: Path, split: str) -> Path:
 
 
 def _write_json(path: Path, obj) -> None:
-    from .shards import atomic_write_bytes
+    from .fileio import atomic_write_bytes
 
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, (json.dumps(obj, sort_keys=True, indent=1) + "\n").encode())

@@ -30,9 +30,9 @@ from pathlib import Path
 from . import GENERATOR_VERSION
 from .config import Difficulty, SimConfig
 from .errors import ConfigError, ManifestError
+from .fileio import atomic_write_bytes
 from .records import episode_id
-from .shards import (SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, atomic_write_bytes, difficulty_counts,
-                     shard_file)
+from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_counts, shard_file
 
 MANIFEST_NAME = "manifest.json"
 FORMAT = "pixnav-dataset"

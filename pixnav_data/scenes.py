@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data import GENERATOR_VERSION
+from pixnav_data import GENERATOR_VERSION, fileio
 from pixnav_data.errors import SceneError
 from pixnav_data.mesh import SceneMesh
 from pixnav_data.procgen import generate_apartment, procedural_hash, procedural_id
@@ -390,15 +390,11 @@ _HASH_CACHE: dict[tuple, str] = {}
 
 
 def file_sha256(path: Path) -> str:
-    """SHA-256 hex of a file, streamed (cached per path, size and mtime)."""
+    """SHA-256 hex of a file, streamed (cached per path, size and mtime: scene files are large)."""
     st = path.stat()
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
     if key not in _HASH_CACHE:
-        h = hashlib.sha256()
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-        _HASH_CACHE[key] = h.hexdigest()
+        _HASH_CACHE[key] = fileio.file_sha256(path)
     return _HASH_CACHE[key]
 
 

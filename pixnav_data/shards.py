@@ -46,7 +46,6 @@ import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -70,6 +69,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from . import GENERATOR_VERSION
 from .config import Difficulty, SimConfig
 from .errors import ConfigError, ShardError
+from .fileio import AtomicFile
 from .records import CameraIntrinsics, EpisodeRecord
 
 #: synthetic step period of log_time, nanoseconds (a nominal 10 Hz)
@@ -229,74 +229,6 @@ def difficulty_counts(difficulties) -> dict[str, int]:
 
 
 # ---------------------------------------------------------------- atomic files
-
-class _HashingFile:
-    """A write-only stream that hashes and counts what passes through (the mcap writer
-    needs only write, tell and flush)."""
-
-    def __init__(self, f):
-        self._f, self._hash, self.size = f, hashlib.sha256(), 0
-
-    def write(self, data) -> int:
-        self._f.write(data)
-        self._hash.update(data)
-        self.size += len(data)
-        return len(data)
-
-    def tell(self) -> int:
-        return self.size
-
-    def flush(self) -> None:
-        self._f.flush()
-
-    def hexdigest(self) -> str:
-        return self._hash.hexdigest()
-
-
-class AtomicFile:
-    """A file written under ``.<name>.tmp`` in the same folder and renamed to ``path`` by
-    ``commit`` (after fsync), so a file with the final name is always complete; ``abort``
-    removes the temporary. ``out`` hashes and counts what is written."""
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
-        self._f = open(self.tmp, "wb")
-        self.out = _HashingFile(self._f)
-
-    def commit(self) -> None:
-        self._f.flush()
-        os.fsync(self._f.fileno())
-        self._f.close()
-        os.replace(self.tmp, self.path)
-        dfd = os.open(self.path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-
-    def abort(self) -> None:
-        self._f.close()
-        self.tmp.unlink(missing_ok=True)
-
-
-@contextmanager
-def atomic_output(path: str | Path) -> Iterator[_HashingFile]:
-    """``with atomic_output(path) as out: out.write(...)``: see AtomicFile."""
-    f = AtomicFile(path)
-    try:
-        yield f.out
-        f.commit()
-    except BaseException:
-        f.abort()
-        raise
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (see ``atomic_output``)."""
-    with atomic_output(path) as out:
-        out.write(data)
-
 
 # ---------------------------------------------------------------- writing
 

@@ -15,7 +15,6 @@ Per dataset: the manifest's self-hash, counts, balance, statistics and scene spl
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import struct
@@ -27,20 +26,10 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata, Schema
 
 from .errors import ManifestError, ShardError
+from .fileio import file_sha256
 from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
 from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, SHARDS_DIR, EpisodeEntry, ShardSummary,
                      assemble_episode, episode_checksum, parse_chunk, read_index, read_summary, schema_problems)
-
-_HASH_BLOCK = 1 << 20
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(_HASH_BLOCK):
-            h.update(block)
-    return h.hexdigest()
-
 
 class _Report:
     """Collects problems about one shard as ShardError-formatted lines."""

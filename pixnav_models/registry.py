@@ -25,6 +25,7 @@ from typing import Any
 import torch
 
 from pixnav_data.errors import ConfigError, PixNavDataError
+from pixnav_data.fileio import atomic_path
 
 from .ablations import AblationPolicy
 from .policy import Policy
@@ -118,9 +119,8 @@ def save(model: Policy, path: str | os.PathLike) -> Path:
         "config": dataclasses.asdict(model.config),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
     return path
 
 

@@ -52,6 +52,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from pixnav_data.batch import collate
 from pixnav_data.errors import ConfigError
+from pixnav_data.fileio import atomic_path
 from pixnav_models.loss import DISTANCE_WEIGHT, TRACKING_WEIGHT, LossTerms, mask_tracking_loss, pixnav_loss
 
 STATE_FORMAT = 1
@@ -379,9 +380,8 @@ def seed_everything(seed: int) -> None:
 
 
 def _atomic_torch_save(obj, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _read_state(path: Path) -> dict:
@@ -408,12 +408,10 @@ class _Csv:
             return
         with open(self.path, newline="") as f:
             rows = [r for r in csv.DictReader(f) if None not in r.values() and keep(r)]
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
-        with open(tmp, "w", newline="") as f:
+        with atomic_path(self.path) as tmp, open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, self.columns)
             w.writeheader()
             w.writerows(rows)
-        os.replace(tmp, self.path)
 
     def append(self, row: dict) -> None:
         new = not self.path.exists()
@@ -469,9 +467,8 @@ def plot_losses(run: Path) -> Path:
     ax.set_title(run.name)
     ax.legend()
     fig.tight_layout()
-    tmp = run / ".loss.tmp.png"
-    fig.savefig(tmp, dpi=100)
-    os.replace(tmp, run / "loss.png")
+    with atomic_path(run / "loss.png") as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     return run / "loss.png"
 
 
