@@ -74,6 +74,19 @@ def _add_weights(p: argparse.ArgumentParser) -> None:
                    help="untrained weights of this preset of a registry model, seeded by --seed (default: none)")
 
 
+def _add_device(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help=f"torch device {what}")
+
+
+def _check_device(device: str) -> None:
+    """BenchConfigError for --device cuda on a machine where torch sees no CUDA device."""
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise BenchConfigError("--device", "cuda asked for, but torch sees no CUDA device")
+
+
 def _add_scene_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are found under "
                                                         "(default: none; needed for file scenes)")
@@ -117,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="where workers run")
     p.add_argument("--threads", type=_positive, default=None,
                    help="torch/Open3D threads per worker (default: cores / workers)")
+    _add_device(p, "of a registry model's forward passes (rendering and built-in agents stay on the CPU)")
     p.add_argument("--k", type=_nonneg, default=None,
                    help="forward-stop: forward steps before stop (default: the best k on the benchmark)")
     p.add_argument("--out", default="results", metavar="DIR", help="results folder")
@@ -141,14 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="val", help="split to validate on")
     p.add_argument("--batch-size", type=_positive, default=8, help="episodes per batch")
     p.add_argument("--loader-workers", type=_nonneg, default=0, help="DataLoader worker processes")
-    p.add_argument("--device", default="cpu", help="torch device")
+    _add_device(p, "of the model")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
     p = sub.add_parser("latency", formatter_class=fmt, help="per-step inference time along real rollouts (Table 11)")
     p.add_argument("--model", required=True, metavar="NAME", help="registry model name")
     _add_weights(p)
     p.add_argument("--history", type=_positive, default=64, help="K history frames")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device")
+    _add_device(p, "of the model")
     p.add_argument("--steps", type=_positive, default=64, help="max steps of each timed rollout")
     p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
     p.add_argument("--benchmark", metavar="FILE", help="benchmark file (default: the shipped procedural one)")
@@ -283,8 +297,9 @@ def cmd_eval(args) -> int:
     from .rollout import RolloutSettings, result_settings, run_many
     from .show import write_trajectories
 
+    _check_device(args.device)
     spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, k=args.k,
-                     weights_seed=args.seed)
+                     weights_seed=args.seed, device=args.device)
     base = RolloutSettings(max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed,
                            shuffle_goals=args.shuffle_goals, require_stop=args.require_stop,
                            save_trajectories=args.save_trajectories)
@@ -354,6 +369,7 @@ def cmd_make_benchmark(args) -> int:
 def cmd_validate(args) -> int:
     from .validate import format_table1, load_for_validation, validate_model
 
+    _check_device(args.device)
     model = load_for_validation(args.model, args.checkpoint, args.device)
     res = validate_model(model, args.data, args.split, batch_size=args.batch_size, num_workers=args.loader_workers,
                          device=args.device)
@@ -371,11 +387,7 @@ def cmd_latency(args) -> int:
     from .results import new_result, write_result
     from .rollout import result_settings
 
-    if args.device == "cuda":
-        import torch
-
-        if not torch.cuda.is_available():
-            raise BenchConfigError("--device", "cuda asked for, but torch sees no CUDA device")
+    _check_device(args.device)
     spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, history=args.history,
                      weights_seed=args.seed, device=args.device)
     check_spec(spec, args.steps)

@@ -96,6 +96,40 @@ def test_noise_and_history_sweeps_print_tables_5_and_6(work):
     assert [s["history"] for s in settings] == [2, 4] and all(s["weights"].startswith("untrained") for s in settings)
 
 
+def test_eval_device_cuda_is_refused_without_a_gpu(work, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: test_eval_on_cuda_matches_cpu covers --device cuda")
+    res = cli("eval", "--model", MODEL, "--preset", "cpu-small", "--benchmark", str(work / "b.json"),
+              "--episodes", "1", "--device", "cuda", "--out", str(tmp_path))
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines()[-1] == ("pixnav-bench: error: --device: cuda asked for, "
+                                                    "but torch sees no CUDA device")
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.gpu
+def test_eval_on_cuda_matches_cpu(work):
+    """The first step sees the same goal and frame on both devices, so its outputs agree to float
+    (TF32 convolution) precision; later steps may part where an arg-max is near a tie."""
+    from pixnav_bench.show import load_trajectories
+
+    common = ["--model", MODEL, "--preset", "cpu-small", "--benchmark", str(work / "b.json"), "--episodes", "3",
+              "--max-steps", "8", "--threads", "1", "--json", "--save-trajectories"]
+    first = {}
+    for device in ("cpu", "cuda"):
+        res = cli("eval", *common, "--device", device, "--out", str(work / f"dev-{device}"))
+        assert res.returncode == 0, res.stderr
+        result_file = json.loads(res.stdout)["result_file"]
+        assert json.loads(Path(result_file).read_text())["settings"]["device"] == device
+        _, doc = load_trajectories(result_file)
+        first[device] = [(t["outputs"]["goal_pixel"][0], t["outputs"]["distance"][0]) for t in doc["trajectories"]]
+    assert len(first["cuda"]) == len(first["cpu"]) == 3
+    for (px_cpu, d_cpu), (px_gpu, d_gpu) in zip(first["cpu"], first["cuda"]):
+        assert px_gpu == pytest.approx(px_cpu, abs=1e-2) and d_gpu == pytest.approx(d_cpu, abs=1e-2)
+
+
 def test_latency_writes_a_result(work):
     res = cli("latency", "--model", "causal-ssm-rgb-pixnav", "--preset", "cpu-small", "--steps", "6",
               "--episodes", "1", "--history", "8", "--threads", "1", "--benchmark", str(work / "b.json"),
