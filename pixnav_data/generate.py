@@ -296,9 +296,11 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
     for d in settings.difficulties:
         able = [s for s in shards if capacity[s.scene["id"]][d] >= MIN_CAPACITY]
         if not able:  # fewer shards than scenes, and none of the scenes that got one supplies d
-            ref = next(r for r in refs if capacity[r.id][d] >= MIN_CAPACITY)
-            able = [ShardPlan(index=0, scene=ref_to_dict(ref), quotas={x: 0 for x in settings.difficulties})]
-            shards.append(able[0])
+            capable = [r for r in refs if capacity[r.id][d] >= MIN_CAPACITY]
+            able = [ShardPlan(index=0, scene=ref_to_dict(capable[i % len(capable)]),
+                              quotas={x: 0 for x in settings.difficulties})
+                    for i in range(_extra_shards(totals[d], settings.episodes_per_shard))]
+            shards.extend(able)
         q, rem = divmod(totals[d], len(able))
         extra = set(sorted(range(len(able)), key=lambda i: (able[i].total, i))[:rem])
         for i, s in enumerate(able):
@@ -311,12 +313,19 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
                 capacity=capacity, shards=shards)
 
 
+def _extra_shards(total: int, episodes_per_shard: int) -> int:
+    """Shards added for a difficulty none of the shard-holding scenes can supply: enough to keep
+    each within episodes_per_shard, dealt one a scene over the first capable scenes."""
+    return max(1, math.ceil(total / episodes_per_shard))
+
+
 def probe_needed(settings: GenSettings, refs: list[SceneRef], probes: dict[str, dict]) -> int:
     """How many leading scenes the plan needs probed, given the probes so far (0: enough).
 
     With fewer shards than scenes only the first ceil(N / E) scenes get shards, so probing
     the rest would change nothing; more are probed only while some difficulty asked for has
-    no capable scene among those probed. The plan is the one probing every scene would give."""
+    no capable scene among those and fewer capable ones probed than the extra shards it needs
+    (``_extra_shards``). The plan is the one probing every scene would give."""
     n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
     have = 0
     while have < len(refs) and refs[have].id in probes:
@@ -327,8 +336,11 @@ def probe_needed(settings: GenSettings, refs: list[SceneRef], probes: dict[str, 
     totals = difficulty_totals(settings.episodes, settings.difficulties)
     probed = refs[:have]
     capacity = capacities(probed, probes, settings.difficulties)
+    holders = probed[:want]
     short = [d for d in settings.difficulties
-             if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in probed)]
+             if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in holders)
+             and sum(capacity[r.id][d] >= MIN_CAPACITY for r in probed)
+             < _extra_shards(totals[d], settings.episodes_per_shard)]
     if not short or have == len(refs):
         return 0
     return min(len(refs), have + PROBE_STEP)

@@ -85,6 +85,20 @@ def test_plan_adds_a_shard_when_the_round_robin_misses_every_able_scene():
         ("room", {"easy": 1, "medium": 1, "hard": 0}), ("big", {"easy": 0, "medium": 0, "hard": 1})]
 
 
+def test_extra_shards_cycle_over_the_able_scenes_and_probing_reaches_all_of_them():
+    refs = [_ref(f"s{i:02d}") for i in range(30)]
+    everything = {r.id: _probe(0.5, 0.2, 0.1 if i in (20, 27) else 0.0) for i, r in enumerate(refs)}
+    settings = gen.GenSettings(episodes=150, episodes_per_shard=10)  # 15 shards; 50 hard need 5 extra
+    probes: dict = {}
+    while (k := gen.probe_needed(settings, refs, probes)):
+        probes = {r.id: everything[r.id] for r in refs[:k]}
+    assert len(probes) == 30  # only two able scenes: the plan needs them both, so every scene is probed
+    plan = gen.make_plan(settings, CFG, refs, probes)
+    hard = [(s.scene["id"], s.quotas["hard"]) for s in plan.shards if s.quotas["hard"]]
+    assert hard == [("s20", 10), ("s20", 10), ("s20", 10), ("s27", 10), ("s27", 10)]
+    assert sum(s.total for s in plan.shards) == 150 and max(s.total for s in plan.shards) <= 10
+
+
 def test_only_the_scenes_that_get_shards_are_probed_and_the_plan_is_unchanged():
     refs = [_ref(f"s{i:02d}") for i in range(40)]
     everything = {r.id: _probe(0.5, 0.2, 0.0 if i < 15 else 0.1) for i, r in enumerate(refs)}
@@ -100,6 +114,10 @@ def test_only_the_scenes_that_get_shards_are_probed_and_the_plan_is_unchanged():
     full = gen.make_plan(settings, CFG, refs, everything)
     assert [(s.scene["id"], s.quotas) for s in lazy.shards] == [(s.scene["id"], s.quotas) for s in full.shards]
     assert lazy.scenes == full.scenes and len(lazy.capacity) == 12 + gen.PROBE_STEP
+    # the 100 hard episodes go to 4 extra shards of 25 on the first 4 able scenes, not one of 100
+    hard = [(s.scene["id"], s.quotas) for s in lazy.shards if s.quotas["hard"]]
+    assert hard == [(f"s{i}", {"easy": 0, "medium": 0, "hard": 25}) for i in (15, 16, 17, 18)]
+    assert max(s.total for s in lazy.shards) <= 25 and len(lazy.shards) == 16
     assert gen.probe_needed(gen.GenSettings(episodes=3000, episodes_per_shard=25), refs, {}) == 40
 
 
