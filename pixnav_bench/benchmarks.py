@@ -44,14 +44,14 @@ from pixnav_data import GENERATOR_VERSION
 from pixnav_data import camera
 from pixnav_data.config import Difficulty, SimConfig, Tol
 from pixnav_data.errors import PixNavDataError
-from pixnav_data.scenes import SceneRef, find_scene
 from pixnav_data.fileio import atomic_write_bytes
+from pixnav_data.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
+from .paths import BENCHMARKS_DIR, shipped_benchmarks
 from .results import canonical_json, check_fields, self_hash
 
 BENCHMARK_FORMAT = "pixnav-benchmark/1"
-BENCHMARKS_DIR = Path(__file__).resolve().parents[1] / "manifests" / "benchmarks"
 DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
 #: consecutive failed attempts after which a scene gives up the difficulties still asked of it
 GIVE_UP = 30
@@ -343,9 +343,22 @@ def _check_doc(path, doc: object) -> None:
             raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m", eid)
 
 
+def benchmark_path(name: str | os.PathLike) -> Path:
+    """A benchmark file's path: ``name`` itself when it is a file, else the shipped benchmark of that id
+    (``heldout-300`` is ``manifests/benchmarks/heldout-300.json`` wherever the toolkit is installed)."""
+    path = Path(name)
+    if not path.exists() and path.suffix != ".json" and len(path.parts) == 1:
+        shipped = BENCHMARKS_DIR / f"{path.name}.json"
+        if shipped.is_file():
+            return shipped
+        raise BenchmarkFileError(path, f"no such file nor shipped benchmark; shipped: {', '.join(shipped_benchmarks())}")
+    return path
+
+
 def load_benchmark(path: str | os.PathLike) -> Benchmark:
-    """Read and check a benchmark file: self-hash, schema, difficulties; BenchmarkFileError naming the file."""
-    path = Path(path)
+    """Read and check a benchmark file (a path or a shipped id, see ``benchmark_path``): self-hash,
+    schema, difficulties; BenchmarkFileError naming the file."""
+    path = benchmark_path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -23,6 +23,7 @@ from pathlib import Path
 from pixnav_data.cli import HelpFormatter as _Formatter
 
 from .errors import BenchConfigError, PixNavBenchError
+from .paths import shipped_benchmarks
 
 PROG = "pixnav-bench"
 
@@ -111,8 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenes", action="append", metavar="SPEC",
                      help="sample episodes on the fly from these scene specs (repeatable)")
-    src.add_argument("--benchmark", metavar="FILE",
-                     help="benchmark file (default: manifests/benchmarks/procedural-val-90.json)")
+    src.add_argument("--benchmark", metavar="FILE|ID",
+                     help=f"benchmark file, or the id of a shipped one ({', '.join(shipped_benchmarks())}) "
+                          "(default: procedural-val-90)")
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, default=None,
                    help="first N episodes of the benchmark, or N sampled with --scenes (default: all / 90)")
@@ -165,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_device(p, "of the model")
     p.add_argument("--steps", type=_positive, default=64, help="max steps of each timed rollout")
     p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
-    p.add_argument("--benchmark", metavar="FILE", help="benchmark file (default: the shipped procedural one)")
+    p.add_argument("--benchmark", metavar="FILE|ID", help="benchmark file or shipped id (default: procedural-val-90)")
     p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")
     p.add_argument("--seed", type=_nonneg, default=0, help="seed of untrained weights")
     p.add_argument("--threads", type=_positive, default=None, help="torch/Open3D threads (default: all)")

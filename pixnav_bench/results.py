@@ -48,12 +48,13 @@ from pixnav_data.fileio import atomic_write_bytes, file_sha256
 
 from .errors import MetricError, ReportedError, ResultError
 from .metrics import GROUPS, aggregate, episode_metrics
+from .paths import MANIFESTS_DIR
 
 RESULT_FORMAT = "pixnav-bench-result/1"
 REPORTED_FORMAT = "pixnav-reported/1"
 DEFAULT_OUT = Path("results")
 #: the paper's reported numbers, shipped with the repository
-REPORTED_DIR = Path(__file__).resolve().parents[1] / "manifests" / "reported"
+REPORTED_DIR = MANIFESTS_DIR / "reported"
 DEFAULT_REPORTED = REPORTED_DIR / "ssm-pixnav-paper.json"
 #: stored and recomputed metrics must agree this closely (float summation order may differ)
 METRIC_MATCH = 1e-9

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from pixnav_bench.benchmarks import (BENCHMARKS_DIR, DEFAULT_BENCHMARK, BenchEpisode, check_episode,
-                                     load_benchmark, make_benchmark, resolve_refs, write_benchmark)
+                                     load_benchmark, make_benchmark, resolve_refs, shipped_benchmarks,
+                                     write_benchmark)
 from pixnav_bench.errors import BenchmarkFileError, GeodesicMismatchError
 from pixnav_bench.results import self_hash
 from pixnav_data.config import Difficulty, SimConfig
@@ -59,6 +60,40 @@ def test_shipped_shared_scenes_benchmark(scenes_dir):
     refs = resolve_refs(b, scenes_dir)  # finds every scene under --scenes-root, hashes match
     assert set(refs) == {"aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb"}
     assert "fireplace" in b.notes
+
+
+def test_shipped_benchmarks_load_by_id_and_a_wrong_id_lists_them(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # ids resolve against the installation, not the working folder
+    assert shipped_benchmarks() == ["heldout-300", "procedural-val-90", "shared-scenes-60"]
+    assert load_benchmark("procedural-val-90").sha256 == load_benchmark(DEFAULT_BENCHMARK).sha256
+    assert load_benchmark("heldout-300").id == "heldout-300"
+    with pytest.raises(BenchmarkFileError, match=r"^heldout-301: no such file nor shipped benchmark; "
+                                                 r"shipped: heldout-300, procedural-val-90, shared-scenes-60$"):
+        load_benchmark("heldout-301")
+    with pytest.raises(BenchmarkFileError, match="no such benchmark file"):
+        load_benchmark("heldout-300.json")  # a file name is a path: the working folder has none
+
+
+def test_wheel_ships_the_manifests_and_finds_them_installed(tmp_path):
+    """A non-editable install (pip wheel, then the wheel's files alone) still finds the shipped
+    benchmark files and the paper's reported numbers."""
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                            "-w", str(tmp_path / "wheel"), str(REPO)], capture_output=True, text=True, timeout=600)
+    assert build.returncode == 0, build.stderr
+    [wheel] = (tmp_path / "wheel").glob("pixnav-*.whl")
+    import zipfile
+
+    zipfile.ZipFile(wheel).extractall(tmp_path / "site")
+    shipped = sorted(p.relative_to(REPO / "manifests").as_posix() for p in (REPO / "manifests").rglob("*.json"))
+    assert sorted(p.relative_to(tmp_path / "site" / "pixnav_bench" / "manifests").as_posix()
+                  for p in (tmp_path / "site" / "pixnav_bench" / "manifests").rglob("*.json")) == shipped
+    probe = ("import pixnav_bench.benchmarks as b, pixnav_bench.results as r; "
+             "print(b.__file__, b.load_benchmark('heldout-300').id, r.DEFAULT_REPORTED.is_file())")
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                         env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"})
+    assert run.returncode == 0, run.stderr
+    where, bench_id, reported = run.stdout.split()
+    assert Path(where).is_relative_to(tmp_path / "site") and bench_id == "heldout-300" and reported == "True"
 
 
 def test_make_is_balanced_deterministic_and_reloads(tiny, tmp_path):
