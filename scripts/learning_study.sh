@@ -2,6 +2,7 @@
 # The CPU learning study of docs/results.md, step by step: data, training, evaluation,
 # leaderboard. Run from the repository root after scripts/setup.sh. Each step can be rerun;
 # training continues where it stopped with --resume. STEP selects one part (data, train, eval, board).
+# The eval step scores the shipped checkpoints/; FROM_RUNS=1 scores this run's model-best.pt files instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 S=../shared/scenes
@@ -40,8 +41,9 @@ if [[ $STEP == all || $STEP == eval ]]; then
   common=(--benchmark $BENCH --scenes-root $S --out "$RESULTS" --threads 1)
   for m in oracle random forward stop forward-stop; do pixnav-bench eval --model $m "${common[@]}"; done
   for m in "${MODELS[@]}"; do
-    pixnav-bench eval --model "$m" --checkpoint checkpoints/$m.pt "${common[@]}" --save-trajectories
-    pixnav-bench eval --model "$m" --checkpoint checkpoints/$m.pt "${common[@]}" --shuffle-goals
+    ckpt=checkpoints/$m.pt; [[ -n ${FROM_RUNS:-} ]] && ckpt=$RUNS/$m/model-best.pt
+    pixnav-bench eval --model "$m" --checkpoint "$ckpt" "${common[@]}" --save-trajectories
+    pixnav-bench eval --model "$m" --checkpoint "$ckpt" "${common[@]}" --shuffle-goals
   done
 fi
 
