@@ -21,6 +21,8 @@ import sys
 from pathlib import Path
 
 from pixnav_data.cli import HelpFormatter as _Formatter
+from pixnav_data.cli import nonneg_int as _nonneg
+from pixnav_data.cli import positive_int as _positive
 
 from .errors import BenchConfigError, PixNavBenchError
 from .paths import shipped_benchmarks
@@ -46,26 +48,6 @@ def _ints(text: str) -> list[int]:
     if not vals or any(v < 1 for v in vals):
         raise argparse.ArgumentTypeError(f"expected integers >= 1, got {text!r}")
     return vals
-
-
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
-    return v
-
-
-def _nonneg(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
 
 
 def _add_weights(p: argparse.ArgumentParser) -> None:

@@ -36,6 +36,24 @@ def _add_scene_options(p: argparse.ArgumentParser) -> None:
                    help="load meshes whose textures cannot be decoded (HM3D *.basis.glb) as geometry only")
 
 
+def int_at_least(minimum: int):
+    """argparse type for an integer >= ``minimum``: anything else is a usage error (exit 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+positive_int, nonneg_int = int_at_least(1), int_at_least(0)
+
+
 def _resolution(text: str) -> tuple[int, int]:
     try:
         h, w = (int(v) for v in text.lower().split("x"))
@@ -66,22 +84,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",
                        description="Generate N kept episodes (N/3 per difficulty) of one split into DIR.")
-    g.add_argument("--episodes", type=int, required=True, help="episodes to keep (split evenly by difficulty)")
+    g.add_argument("--episodes", type=positive_int, required=True, help="episodes to keep (split evenly by difficulty)")
     g.add_argument("--out", type=Path, required=True, help="dataset folder (a second split may be added)")
     g.add_argument("--scenes", action="append", default=None, metavar="SPEC",
                    help="scene spec (file, folder, glob, hm3d:ROOT[:SPLIT], mp3d:ROOT[:LIST], procedural:N[:SEED]); "
                         "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
     g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
-    g.add_argument("--seed", type=int, default=0, help="dataset seed")
-    g.add_argument("--workers", type=int, default=_cores(), help="parallel worker processes (each gets cores / workers "
+    g.add_argument("--seed", type=nonneg_int, default=0, help="dataset seed")
+    g.add_argument("--workers", type=positive_int, default=_cores(), help="parallel worker processes (each gets cores / workers "
                    "threads)")
-    g.add_argument("--episodes-per-shard", type=int, default=100, help="episodes per MCAP shard")
+    g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
     g.add_argument("--difficulties", type=_difficulties, default=("easy", "medium", "hard"),
                    help="comma-separated difficulties to generate")
     g.add_argument("--resolution", type=_resolution, default=(120, 160), help="image size HxW")
     g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
     g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
-    g.add_argument("--max-steps", type=int, default=64, help="oracle steps per episode")
+    g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")
     g.add_argument("--rgb-codec", choices=("png", "jpeg"), default="png", help="RGB compression (png is lossless)")
     _add_scene_options(g)
     g.add_argument("--resume", action="store_true", help="continue a stopped run from its saved plan")
@@ -102,8 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--map", type=Path, default=None, metavar="FILE.png", help="write a top-down map")
     s.add_argument("--views", type=Path, default=None, metavar="DIR", help="write first-person RGB and depth images")
-    s.add_argument("--oracle-trials", type=int, default=0, metavar="N", help="oracle trials to run")
-    s.add_argument("--seed", type=int, default=0, help="seed of the trial pairs and views")
+    s.add_argument("--oracle-trials", type=nonneg_int, default=0, metavar="N", help="oracle trials to run")
+    s.add_argument("--seed", type=nonneg_int, default=0, help="seed of the trial pairs and views")
 
     v = sub.add_parser("verify", formatter_class=HelpFormatter, help="check every shard, episode and count",
                        description="Recompute every checksum, decode every message, check counts, balance, "
@@ -150,8 +168,6 @@ def cmd_generate(args) -> int:
     from .generate import GenSettings, generate, human_bytes
     from .scenes import resolve_scenes
 
-    if args.workers < 1:
-        raise PixNavDataError(f"--workers must be at least 1, got {args.workers}")
     if args.ray_address and args.executor != "ray":
         raise PixNavDataError("--ray-address needs --executor ray")
     specs = args.scenes

@@ -9,6 +9,15 @@ class PixNavDataError(Exception):
     """Base of every error raised by pixnav_data on user input."""
 
 
+def one_line(exc: BaseException, limit: int = 160) -> str:
+    """A foreign exception as one short line for a boundary error: "Type: message", whitespace
+    collapsed, cut at ``limit`` characters (torch and mesh libraries raise paragraphs)."""
+    text = " ".join(str(exc).split())
+    if len(text) > limit:
+        text = text[:limit - 1].rstrip() + "…"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 class ConfigError(PixNavDataError, ValueError):
     """An impossible or inconsistent setting; names the field."""
 

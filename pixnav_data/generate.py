@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Difficulty, SimConfig
-from .errors import GenerationError
+from .errors import GenerationError, one_line
 from .scenes import SceneRef, load_scene
 
 #: start views drawn per scene to measure its capacity per difficulty
@@ -520,7 +520,7 @@ class _Executor:
                 try:
                     ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
                 except (ConnectionError, RuntimeError, ValueError) as e:
-                    raise GenerationError(f"--ray-address {ray_address}: cannot connect to Ray ({e})") from None
+                    raise GenerationError(f"--ray-address {ray_address}: cannot connect to Ray ({one_line(e)})") from None
                 self._started_ray = True
             self._ray = ray
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pixnav_data import GENERATOR_VERSION, fileio
-from pixnav_data.errors import SceneError
+from pixnav_data.errors import SceneError, one_line
 from pixnav_data.mesh import SceneMesh
 from pixnav_data.procgen import generate_apartment, procedural_hash, procedural_id
 
@@ -110,11 +110,7 @@ def _trimesh_load(path: Path, data: bytes, file_type: str):
     try:
         return trimesh.load_scene(io.BytesIO(data), file_type=file_type, resolver=resolver, process=False)
     except Exception as e:  # trimesh raises anything from KeyError to struct.error on bad input
-        raise SceneError(path, f"not a readable {file_type.upper()} mesh ({type(e).__name__}: {_one_line(e)})") from None
-
-
-def _one_line(e: Exception) -> str:
-    return " ".join(str(e).split())[:160]
+        raise SceneError(path, f"not a readable {file_type.upper()} mesh ({one_line(e)})") from None
 
 
 def _gltf_header(path: Path, data: bytes) -> tuple[dict, bytes]:

@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 
+from pixnav_data.cli import nonneg_int, positive_int
 from pixnav_data.errors import ConfigError, PixNavDataError
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
                                  TrainError, TrainSettings, make_settings, resume_settings, train)
@@ -35,13 +36,6 @@ def _presets_help() -> str:
     return "training setups of --preset paper (paper Table 7) and cpu-small:\n" + "\n".join(rows) + "\n" + note
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pixnav-train", formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -54,8 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")
     p.add_argument("--preset", choices=PRESETS, default=None,
                    help="model size and training setup (default: paper)")
-    p.add_argument("--epochs", type=_positive_int, help="passes over the train split (default: preset's)")
-    p.add_argument("--batch-size", type=_positive_int, help="episodes per process and step (default: preset's)")
+    p.add_argument("--epochs", type=positive_int, help="passes over the train split (default: preset's)")
+    p.add_argument("--batch-size", type=positive_int, help="episodes per process and step (default: preset's)")
     p.add_argument("--lr", type=float, help="peak learning rate (default: preset's)")
     p.add_argument("--weight-decay", type=float, help="weight decay (default: preset's)")
     p.add_argument("--optimizer", choices=OPTIMIZERS, help="optimiser (default: preset's)")
@@ -66,21 +60,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=DEVICES, default=None,
                    help=f"where to train; under torchrun each process takes cuda:LOCAL_RANK "
                         f"(default: {_DEFAULTS.device})")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=nonneg_int, default=None,
                    help=f"seed of weights, batch order and dropout (default: {_DEFAULTS.seed})")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=nonneg_int, default=None,
                    help=f"DataLoader worker processes per training process (default: {_DEFAULTS.workers})")
     p.add_argument("--val-split", default=None,
                    help=f"split validated after every epoch; the default is skipped if the dataset has none, "
                         f"another missing split is an error (default: {_DEFAULTS.val_split})")
-    p.add_argument("--max-steps", type=_positive_int, default=None,
+    p.add_argument("--max-steps", type=positive_int, default=None,
                    help="stop after this many optimiser steps in all; the schedule still spans every "
                         "epoch, so a later --resume with a larger value continues the same run "
                         "(default: no limit)")
-    p.add_argument("--save-every", type=_positive_int, default=None,
+    p.add_argument("--save-every", type=positive_int, default=None,
                    help=f"save the training state every N steps as well as at each epoch's end "
                         f"(default: {_DEFAULTS.save_every})")
-    p.add_argument("--window", type=_positive_int, default=None,
+    p.add_argument("--window", type=positive_int, default=None,
                    help="steps of each episode per training item (T); later steps are dropped "
                         "(default: the model's max_len, 64)")
     p.add_argument("--cache", action="store_true", default=None,

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from pixnav_data.errors import ConfigError, PixNavDataError
+from pixnav_data.errors import ConfigError, PixNavDataError, one_line
 from pixnav_data.fileio import atomic_path
 
 from .ablations import AblationPolicy
@@ -124,6 +125,20 @@ def save(model: Policy, path: str | os.PathLike) -> Path:
     return path
 
 
+def torch_load_problem(path: Path, exc: BaseException) -> str:
+    """What a failed ``torch.load`` of ``path`` says about the file, in one line (torch's own
+    messages are paragraphs that suggest unsafe loading)."""
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head != b"PK\x03\x04":  # torch.save writes a zip archive
+        return "not a PyTorch file (empty)" if not head else "not a PyTorch file"
+    if "zip archive" in str(exc) or "central directory" in str(exc) or isinstance(exc, EOFError):
+        return "truncated or damaged (its zip archive cannot be read)"
+    if isinstance(exc, pickle.UnpicklingError):
+        return "holds objects other than tensors and plain data (not written by this toolkit)"
+    return one_line(exc)
+
+
 def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Policy:
     """A ready model (eval mode) from a model file written by ``save``."""
     path = Path(path)
@@ -132,7 +147,7 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> P
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises several types for a damaged or foreign file
-        raise ModelFileError(path, f"not a readable model file ({type(err).__name__}: {err})") from err
+        raise ModelFileError(path, f"not a readable model file: {torch_load_problem(path, err)}") from err
     if not isinstance(payload, dict) or payload.get("format") != FILE_FORMAT:
         raise ModelFileError(path, f"not a {FILE_FORMAT} file")
     if payload.get("version") != FILE_VERSION:
@@ -146,5 +161,5 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> P
         model = build(name, **payload["config"])
         model.load_state_dict(payload["state_dict"], strict=True)
     except (ConfigError, RuntimeError) as err:
-        raise ModelFileError(path, f"does not match {name}: {err}") from err
+        raise ModelFileError(path, f"does not match {name}: {one_line(err, 300)}") from err
     return model.to(map_location).eval()

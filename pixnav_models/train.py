@@ -385,12 +385,14 @@ def _atomic_torch_save(obj, path: Path) -> None:
 
 
 def _read_state(path: Path) -> dict:
+    from pixnav_models.registry import torch_load_problem
+
     if not path.is_file():
         raise TrainError(f"{path}: no training state to resume (run without --resume to start)")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated or foreign file: name it in one line
-        raise TrainError(f"{path}: not a readable training state ({type(exc).__name__}: {exc})") from exc
+        raise TrainError(f"{path}: not a readable training state: {torch_load_problem(path, exc)}") from exc
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
         raise TrainError(f"{path}: not a pixnav-train state file of format {STATE_FORMAT}")
     return state

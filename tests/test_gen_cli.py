@@ -41,6 +41,17 @@ def _bad_inputs(tmp: Path, scenes_dir: Path) -> dict[str, tuple[Path, list[str],
             "basis": (tmp / "room.basis.glb", [], "--allow-untextured")}
 
 
+def test_impossible_numbers_are_usage_errors_and_write_nothing(tmp_path):
+    for flag, value in (("--episodes", "-5"), ("--episodes-per-shard", "0"), ("--workers", "0"),
+                        ("--max-steps", "0"), ("--seed", "-1"), ("--episodes", "ten")):
+        args = {"--episodes": "10", flag: value}
+        p = cli(*[x for kv in args.items() for x in kv], "--out", tmp_path / "out")
+        assert p.returncode == 2, (flag, p.stderr[-400:])
+        last = p.stderr.strip().splitlines()[-1]
+        assert last.startswith(f"pixnav-gen generate: error: argument {flag}: expected an integer"), last
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("case", ["missing", "not a mesh", "empty", "no floor", "basis"])
 def test_scene_info_bad_input_is_one_line_and_exit_1(case, tmp_path, scenes_dir):
     path, extra, words = _bad_inputs(tmp_path, scenes_dir)[case]

@@ -189,10 +189,20 @@ def test_load_rejects_what_is_not_a_model_file(tmp_path):
         pixnav_models.load(tmp_path / "missing.pt")
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a torch file")
-    with pytest.raises(ModelFileError, match="junk.pt"):
+    with pytest.raises(ModelFileError, match=r"^.*junk\.pt: not a readable model file: not a PyTorch file$"):
         pixnav_models.load(junk)
+    (tmp_path / "empty.pt").write_bytes(b"")
+    with pytest.raises(ModelFileError, match=r"not a PyTorch file \(empty\)$"):
+        pixnav_models.load(tmp_path / "empty.pt")
     model = pixnav_models.build("causal-ssm-rgb-pixnav-nomamba", "cpu-small")
     path = pixnav_models.save(model, tmp_path / "m.pt")
+    (tmp_path / "cut.pt").write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(ModelFileError, match=r"cut\.pt: not a readable model file: truncated or damaged"):
+        pixnav_models.load(tmp_path / "cut.pt")
+    torch.save({"when": __import__("datetime").date(2026, 1, 1)}, tmp_path / "pickled.pt")
+    with pytest.raises(ModelFileError, match="holds objects other than tensors") as err:
+        pixnav_models.load(tmp_path / "pickled.pt")
+    assert "\n" not in str(err.value) and "weights_only" not in str(err.value)
     payload = torch.load(path, weights_only=True)
     torch.save({**payload, "optimizer": {}}, tmp_path / "extra.pt")
     with pytest.raises(ModelFileError, match="keys"):
