@@ -37,6 +37,8 @@ import numpy as np
 
 from pixnav_data.agent import AgentState, step as agent_step
 from pixnav_data.config import Action, SimConfig
+from pixnav_data.errors import PixNavDataError
+from pixnav_data.executor import Executor
 
 from .agents import AgentSpec, ModelAgent, build_model, check_spec, make_agent, stream_seed, torch_threads
 from .benchmarks import BenchEpisode, Benchmark, check_episode, resolve_refs
@@ -201,9 +203,10 @@ def _reraise(payload: dict):
     raise exc
 
 
-def run_batch(job: dict, threads: int = 1) -> dict:
+def run_batch(job: dict, threads: int = 1, progress=None) -> dict:
     """Run one batch in this process with ``threads`` threads (``job["threads"]`` when set);
-    returns its records and trajectories, or the error met."""
+    returns its records and trajectories, or the error met. (``progress``: the executor's
+    queue, unused: progress is counted per batch by the caller.)"""
     threads = job.get("threads") or threads
     try:
         with torch_threads(threads):
@@ -312,62 +315,6 @@ def _trajectory(s: EpisodeSim) -> dict:
 # parent side
 
 
-def _init_worker(threads: int) -> None:
-    """Worker-process start: cores / W compute threads before torch, Open3D or numba start theirs."""
-    import os
-
-    os.environ["OMP_NUM_THREADS"] = os.environ["NUMBA_NUM_THREADS"] = str(threads)
-
-
-class _Pool:
-    """Runs batch jobs in this process (1 local worker), on spawned processes, or on Ray;
-    yields each job's result as it finishes (the caller orders them by batch)."""
-
-    def __init__(self, kind: str, workers: int, threads: int):
-        self.kind, self.workers, self.threads = kind, workers, threads
-        self._pool = None
-        if kind == "ray":
-            try:
-                import ray
-            except ImportError:
-                raise BenchConfigError("--executor", "ray needs Ray: pip install '.[ray]'") from None
-            if not ray.is_initialized():
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-            self._ray = ray
-        elif kind != "local":
-            raise BenchConfigError("--executor", f"must be local or ray, got {kind!r}")
-
-    def map(self, fn, jobs: list[dict]):
-        if self.kind == "ray":
-            remote = self._ray.remote(num_cpus=1)(fn)
-            pending = [remote.remote(j, self.threads) for j in jobs]
-            while pending:
-                done, pending = self._ray.wait(pending, num_returns=1)
-                yield self._ray.get(done[0])
-            return
-        if self.workers == 1:
-            for j in jobs:
-                yield fn(j, self.threads)
-            return
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                            initializer=_init_worker, initargs=(self.threads,))
-        futs = [self._pool.submit(fn, j, self.threads) for j in jobs]
-        try:
-            for f in cf.as_completed(futs):
-                yield f.result()
-        finally:
-            for f in futs:
-                f.cancel()
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-
-
 def _best_k(run_items: list[dict], eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
     """forward-stop without k: the k in 0 .. max_steps-1 with the best overall SR, then SPL (ties: smaller k)."""
     tables = [t for item in run_items for t in item["k_tables"]]
@@ -408,8 +355,6 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
     Raises GeodesicMismatchError / BenchmarkFileError when the benchmark no longer
     matches the simulator or its scenes, BenchConfigError for impossible settings.
     """
-    import os
-
     from pixnav_data.generate import ref_to_dict
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -433,11 +378,11 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
                          "in_process": workers == 1 and executor == "local"})
     # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
     jobs.sort(key=lambda j: (j["batch"], j["run"]))
-    ex = _Pool(executor, workers, threads or max(1, (os.cpu_count() or 1) // workers))
+    ex = Executor(executor, workers, threads=threads, passthrough=(PixNavDataError, PixNavBenchError))
     out: dict[tuple[int, int], dict] = {}
     t0 = time.perf_counter()
     try:
-        for res in ex.map(run_batch, jobs):
+        for _, res in ex.map(run_batch, [(j,) for j in jobs]):
             if "error" in res:
                 _reraise(res["error"])
             out[(res["run"], res["batch"])] = res

@@ -11,13 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
 from .config import Difficulty, SimConfig
 from .errors import PixNavDataError
+from .executor import available_cores
 
 SUBCOMMANDS = ("generate", "scene-info", "verify", "info", "show")
 
@@ -64,13 +64,6 @@ def _resolution(text: str) -> tuple[int, int]:
     return h, w
 
 
-def _cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
-
-
 def _difficulties(text: str) -> tuple[str, ...]:
     return tuple(d.strip() for d in text.split(",") if d.strip())
 
@@ -91,8 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
     g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
     g.add_argument("--seed", type=nonneg_int, default=0, help="dataset seed")
-    g.add_argument("--workers", type=positive_int, default=_cores(), help="parallel worker processes (each gets cores / workers "
-                   "threads)")
+    g.add_argument("--workers", type=positive_int, default=available_cores(),
+                   help="parallel worker processes (each gets cores / workers threads)")
     g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
     g.add_argument("--difficulties", type=_difficulties, default=("easy", "medium", "hard"),
                    help="comma-separated difficulties to generate")

@@ -61,3 +61,7 @@ class ManifestError(PixNavDataError):
 
 class GenerationError(PixNavDataError):
     """A generation job that cannot be planned or completed (no capacity, no disk)."""
+
+
+class WorkerError(PixNavDataError):
+    """A worker process or Ray task failed with an error that is not the package's own."""

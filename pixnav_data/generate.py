@@ -28,7 +28,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import shutil
 import sys
 import time
@@ -38,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import Difficulty, SimConfig
-from .errors import GenerationError, one_line
+from .errors import GenerationError
+from .executor import Executor, available_cores, set_threads
 from .scenes import SceneRef, load_scene
 
 #: start views drawn per scene to measure its capacity per difficulty
@@ -53,8 +53,6 @@ ATTEMPT_CAP = 50
 CALIBRATION_EPISODES = 3
 #: head-room on the disk projection
 DISK_MARGIN = 1.05
-#: seconds between progress polls while waiting on workers
-POLL_SECONDS = 0.2
 
 
 @dataclass
@@ -128,34 +126,7 @@ def ref_from_dict(d: dict) -> SceneRef:
 
 
 # ---------------------------------------------------------------------------
-# threads and the per-process scene cache
-
-
-def available_cores() -> int:
-    """Cores this process may run on (its CPU affinity, else os.cpu_count())."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
-
-
-def threads_per_worker(workers: int, cores: int | None = None) -> int:
-    """max(1, cores // workers): the threads each of ``workers`` processes may use."""
-    return max(1, (cores or available_cores()) // max(1, workers))
-
-
-def set_threads(n: int, env: bool = True) -> None:
-    """Give this process ``n`` compute threads: torch at once (when loaded); with ``env`` also
-    OMP_NUM_THREADS and NUMBA_NUM_THREADS for what loads later (worker processes only: the
-    caller's environment is left alone in-process). Open3D takes its count per Renderer
-    (``scene_context``); the package's numba kernels are serial, and asking numba for a thread
-    count would start its threading layer for nothing."""
-    n = max(1, int(n))
-    if env:
-        os.environ["OMP_NUM_THREADS"] = str(n)
-        os.environ["NUMBA_NUM_THREADS"] = str(n)
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(n)
+# the per-process scene cache
 
 
 _CONTEXTS: dict = {}
@@ -469,149 +440,6 @@ def human_bytes(n: float) -> str:
 
 
 # ---------------------------------------------------------------------------
-# executors
-
-
-class _Callback:
-    """A queue stand-in for in-process work: ``put(n)`` calls ``fn(n)`` at once."""
-
-    def __init__(self, fn):
-        self.fn = fn
-
-    def put(self, n) -> None:
-        self.fn(n)
-
-
-_WORKER_QUEUE = None
-
-
-def _init_worker(threads: int, queue) -> None:
-    """Pool initializer: thread counts before any heavy import, and the progress queue."""
-    global _WORKER_QUEUE
-    set_threads(threads, env=True)
-    _WORKER_QUEUE = queue
-
-
-def _pool_task(fn, args: tuple, threads: int):
-    return fn(*args, threads, progress=_WORKER_QUEUE)
-
-
-class _Executor:
-    """Runs probes and shards in-process, on local processes, or on Ray (one task per unit),
-    yielding results as they finish and reporting each kept episode to ``on_progress``."""
-
-    def __init__(self, kind: str, workers: int, ray_address: str | None = None):
-        if kind not in ("local", "ray"):
-            raise GenerationError(f"--executor must be local or ray, got {kind!r}")
-        self.kind, self.workers = kind, max(1, workers)
-        self.threads = threads_per_worker(self.workers)
-        self._pool = self._queue = None
-        self._ray = None
-        self._started_ray = False
-        if kind == "ray":
-            try:
-                import ray
-            except ImportError:
-                raise GenerationError("--executor ray needs Ray: pip install '.[ray]'") from None
-            if ray_address:
-                self.threads = 1  # a cluster schedules one task per CPU it has
-            if not ray.is_initialized():
-                kw = {"address": ray_address} if ray_address else {"num_cpus": self.workers * self.threads}
-                try:
-                    ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
-                except (ConnectionError, RuntimeError, ValueError) as e:
-                    raise GenerationError(f"--ray-address {ray_address}: cannot connect to Ray ({one_line(e)})") from None
-                self._started_ray = True
-            self._ray = ray
-
-    def map(self, fn, arglists: list[tuple], on_progress=None):
-        """Yield (position, fn(*args, threads, progress=...)) for each args, in completion order."""
-        if not arglists:
-            return
-        if self.kind == "ray":
-            yield from self._map_ray(fn, arglists, on_progress)
-        elif self.workers == 1:
-            sink = _Callback(on_progress) if on_progress else None
-            for i, a in enumerate(arglists):
-                yield i, fn(*a, self.threads, progress=sink)
-        else:
-            yield from self._map_pool(fn, arglists, on_progress)
-
-    def _drain(self, on_progress) -> None:
-        import queue as queue_mod
-
-        while True:
-            try:
-                n = self._queue.get_nowait()
-            except queue_mod.Empty:
-                return
-            if on_progress:
-                on_progress(n)
-
-    def _map_pool(self, fn, arglists, on_progress):
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        if self._pool is None:
-            ctx = mp.get_context("spawn")  # fork would copy Open3D / numba thread pools
-            self._queue = ctx.Queue()
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
-                                                initargs=(self.threads, self._queue))
-        futs = {self._pool.submit(_pool_task, fn, a, self.threads): i for i, a in enumerate(arglists)}
-        pending = set(futs)
-        try:
-            while pending:
-                done, pending = cf.wait(pending, timeout=POLL_SECONDS, return_when=cf.FIRST_COMPLETED)
-                self._drain(on_progress)
-                for f in sorted(done, key=futs.get):
-                    yield futs[f], f.result()
-        finally:
-            for f in pending:
-                f.cancel()
-
-    def _map_ray(self, fn, arglists, on_progress):
-        ray = self._ray
-        q = None
-        if on_progress:
-            from ray.util.queue import Queue
-
-            q = Queue()
-        remote = ray.remote(num_cpus=self.threads)(fn)
-        refs = {remote.remote(*a, self.threads, progress=q): i for i, a in enumerate(arglists)}
-        pending = list(refs)
-        try:
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1, timeout=POLL_SECONDS)
-                if q is not None:
-                    while not q.empty():
-                        on_progress(q.get_nowait())
-                for r in done:
-                    try:
-                        res = ray.get(r)
-                    except ray.exceptions.RayTaskError as e:
-                        cause = e.as_instanceof_cause()
-                        raise (cause if isinstance(cause, GenerationError) else
-                               GenerationError(f"a Ray task failed: {str(cause).splitlines()[-1]}")) from None
-                    yield refs[r], res
-        finally:
-            for r in pending:
-                ray.cancel(r)
-            if q is not None:
-                q.shutdown()
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-        if self._queue is not None:
-            self._queue.close()
-            self._queue = None
-        if self._started_ray:
-            self._ray.shutdown()
-            self._started_ray = False
-
-
-# ---------------------------------------------------------------------------
 # the run
 
 
@@ -703,7 +531,7 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                               f"pass --resume to continue it, or remove {wdir}")
     fresh = not plan_file.is_file()
     existed = out.exists()
-    ex = _Executor(executor, workers, ray_address)
+    ex = Executor(executor, workers, ray_address)
     try:
         if resume and plan_file.is_file():
             plan = Plan.from_json(plan_file.read_text())
@@ -817,7 +645,7 @@ def _finish_split(out: Path, plan: Plan, results: dict, settings: GenSettings, c
     return m
 
 
-def _probe_all(ex: _Executor, refs, cfg: SimConfig, settings: GenSettings, cache: Path | None, progress: bool,
+def _probe_all(ex: Executor, refs, cfg: SimConfig, settings: GenSettings, cache: Path | None, progress: bool,
                done: dict | None = None) -> dict:
     """Capacity probes of ``refs`` (those not already in ``done``), in parallel; cached under
     ``cache`` (a run's work folder)."""

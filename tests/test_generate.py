@@ -26,6 +26,7 @@ from pixnav_data import camera, generate as gen
 from pixnav_data.config import Action, Difficulty, SimConfig, Tol
 from pixnav_data.episodes import bin_mask, eye_of, goal_mask
 from pixnav_data.errors import GenerationError
+from pixnav_data.executor import threads_per_worker
 from pixnav_data.manifest import load_manifest
 from pixnav_data.scenes import SceneRef, load_scene, resolve_scenes
 from pixnav_data.verify import verify_dataset, verify_shard
@@ -151,9 +152,9 @@ def test_goal_mask_is_the_clipped_8x8_window():
 
 
 def test_threads_per_worker():
-    assert gen.threads_per_worker(1, cores=16) == 16
-    assert gen.threads_per_worker(3, cores=16) == 5
-    assert gen.threads_per_worker(32, cores=16) == 1
+    assert threads_per_worker(1, cores=16) == 16
+    assert threads_per_worker(3, cores=16) == 5
+    assert threads_per_worker(32, cores=16) == 1
 
 
 # --------------------------------------------------------------------------- the 300-episode dataset

@@ -4,14 +4,20 @@ goal shuffling and forward-stop's best k."""
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
+
 import numpy as np
 import pytest
 import torch
 
 from pixnav_bench.agents import AgentSpec, ModelAgent, build_model
 from pixnav_bench.benchmarks import DEFAULT_BENCHMARK, load_benchmark
+from pixnav_bench.errors import GeodesicMismatchError
 from pixnav_bench.metrics import aggregate
 from pixnav_bench.rollout import RolloutSettings, derangement, rollout, run_many
+
+from conftest import require
 
 MODEL = AgentSpec("causal-ssm-rgbd-pixnav-gate", preset="cpu-small")
 
@@ -56,6 +62,22 @@ def test_same_metrics_and_trajectories_with_one_and_two_workers(bench):
     assert len(gate) == sum(len(t["actions"]) for t in one[1].trajectories) and len(set(gate)) > 1
     assert one[0].trajectories != run_many(sub, [(AgentSpec("random"), RolloutSettings(
         batch_size=4, max_steps=12, save_trajectories=True, seed=4))], threads=1)[0].trajectories
+
+
+def test_ray_executor_gives_the_same_records(bench):
+    require(importlib.util.find_spec("ray") is not None, "ray (pip install '.[ray]')")
+    sub = bench.subset(6)
+    items = [(AgentSpec("random"), RolloutSettings(batch_size=2, max_steps=10, seed=5))]
+    local = run_many(sub, items, workers=1, threads=1)[0]
+    ray = run_many(sub, items, workers=2, threads=1, executor="ray")[0]
+    assert _no_times(ray.records) == _no_times(local.records) and len(ray.records) == 6
+
+
+def test_bench_errors_cross_the_worker_boundary_as_themselves(bench):
+    bad = bench.subset(4)
+    bad.episodes[3] = dataclasses.replace(bad.episodes[3], l=bad.episodes[3].l + 1.0)
+    with pytest.raises(GeodesicMismatchError, match=bad.episodes[3].id):
+        run_many(bad, [(AgentSpec("forward"), RolloutSettings(batch_size=2, max_steps=4))], workers=2, threads=1)
 
 
 def test_noise_changes_the_inputs_the_model_receives(bench):
