@@ -49,7 +49,7 @@ from pixnav_data.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
 from .paths import BENCHMARKS_DIR, shipped_benchmarks
-from .results import canonical_json, check_fields, self_hash
+from .results import canonical_json, check_fields, read_json, self_hash
 
 BENCHMARK_FORMAT = "pixnav-benchmark/1"
 DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
@@ -359,16 +359,7 @@ def load_benchmark(path: str | os.PathLike) -> Benchmark:
     """Read and check a benchmark file (a path or a shipped id, see ``benchmark_path``): self-hash,
     schema, difficulties; BenchmarkFileError naming the file."""
     path = benchmark_path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BenchmarkFileError(path, "no such benchmark file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BenchmarkFileError(path, f"unreadable: {exc}") from None
-    try:
-        doc = json.loads(text)
-    except ValueError as exc:
-        raise BenchmarkFileError(path, f"not valid JSON ({exc})") from None
+    doc = read_json(path, BenchmarkFileError, what="benchmark file")
     if not isinstance(doc, dict) or not isinstance(doc.get("sha256"), str):
         raise BenchmarkFileError(path, "missing its sha256 field")
     actual = hashlib.sha256(canonical_json({k: v for k, v in doc.items() if k != "sha256"})).hexdigest()

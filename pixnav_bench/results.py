@@ -273,11 +273,13 @@ def _reject_constant(name: str) -> None:
     raise ValueError(f"non-standard JSON constant {name}")
 
 
-def _read_json(path: Path, error: type) -> object:
+def read_json(path: Path, error: type, what: str = "file") -> object:
+    """The JSON document of ``path`` (NaN and Infinity refused); ``error(path, problem)`` when
+    it is missing ("no such <what>"), unreadable or not JSON."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise error(path, "no such file") from None
+        raise error(path, f"no such {what}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise error(path, f"unreadable: {exc}") from None
     try:
@@ -289,7 +291,7 @@ def _read_json(path: Path, error: type) -> object:
 def load_result(path: str | os.PathLike) -> dict:
     """Read and check one result file; raises ResultError naming the file on any damage."""
     path = Path(path)
-    doc = _read_json(path, ResultError)
+    doc = read_json(path, ResultError)
     if not isinstance(doc, dict):
         raise ResultError(path, f"expected a JSON object, got {type(doc).__name__}")
     stored = doc.get("sha256")
@@ -374,7 +376,7 @@ def load_reported(path: str | os.PathLike = DEFAULT_REPORTED) -> dict:
     A latency entry: id, table, label, model, dataset, device, step_time_s, speed_up.
     """
     path = Path(path)
-    doc = _read_json(path, ReportedError)
+    doc = read_json(path, ReportedError)
     if not isinstance(doc, dict) or doc.get("format") != REPORTED_FORMAT:
         raise ReportedError(path, f"format is not {REPORTED_FORMAT!r}")
     seen: set[str] = set()
