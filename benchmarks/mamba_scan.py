@@ -1,6 +1,7 @@
 """Time the pure-PyTorch scans of pixnav_models.mamba: the whole Mamba forward
 (B=8, L=64, d_model=384 by default) with the chunked vs the sequential scan,
-and the scans alone, in inference (no_grad) and training (forward+backward).
+the scans alone, in inference (no_grad) and training (forward+backward), and a whole
+cpu-small training step of causal-ssm-rgb-pixnav with each (``pixnav-train --scan``).
 
     OMP_NUM_THREADS=1 python benchmarks/mamba_scan.py [--batch 8 --length 64 --d-model 384]
 """
@@ -8,15 +9,21 @@ and the scans alone, in inference (no_grad) and training (forward+backward).
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from pathlib import Path
 
 import torch
 
+import pixnav_models
 from pixnav_models.mamba import Mamba, selective_scan_chunked, selective_scan_sequential
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from models import train_iterations  # noqa: E402
 from timing import median_ms  # noqa: E402
+
+#: the policy whose training step is timed with each scan, and its (B, T) batches
+POLICY, POLICY_SHAPES = "causal-ssm-rgb-pixnav", ((8, 16), (8, 64))
 
 
 def main() -> None:
@@ -55,6 +62,15 @@ def main() -> None:
             print(f"scan only  chunked T={t:<3d}   no_grad {ms:8.2f} ms")
         ms = median_ms(lambda: selective_scan_sequential(u, delta, a, b, c, **kw), args.repeats)
         print(f"scan only  sequential    no_grad {ms:8.2f} ms")
+
+    gen = torch.Generator().manual_seed(0)
+    for bt in POLICY_SHAPES:
+        ms = {}
+        for scan in ("chunked", "sequential"):
+            model = pixnav_models.build(POLICY, "cpu-small", scan=scan)
+            ms[scan] = 1000 * statistics.median(train_iterations(model, *bt, max(3, args.repeats // 2), gen))
+        print(f"{POLICY} cpu-small training step B={bt[0]} T={bt[1]:<3d} chunked {ms['chunked']:7.1f} ms   "
+              f"sequential {ms['sequential']:7.1f} ms   ratio {ms['chunked'] / ms['sequential']:.2f}")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import sys
 
 from pixnav_data.cli import nonneg_int, positive_int
 from pixnav_data.errors import ConfigError, PixNavDataError
+from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
                                  TrainError, TrainSettings, make_settings, resume_settings, train)
 
@@ -80,13 +81,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", action="store_true", default=None,
                    help="keep decoded items in memory (exact; valid steps only, RGB as uint8) so epochs after "
                         "the first skip PNG decoding; needs --workers 0 (default: off)")
+    p.add_argument("--scan", choices=SCANS, default=None,
+                   help="Mamba scan of the SSM variants: auto (mamba_ssm kernels on CUDA, else the chunked "
+                        "parallel scan), chunked, sequential, cuda. On a 1-thread CPU the sequential scan runs "
+                        "the Mamba block 1.5-3x faster, a whole cpu-small step within a few percent "
+                        "(benchmarks/mamba_scan.py) (default: auto)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out exactly where its last save left it (default: off)")
     return p
 
 
 def _overrides(args: argparse.Namespace) -> dict:
-    keys = (*_PRESET_OPTIONS, "device", "seed", "workers", "val_split", "max_steps", "save_every", "window", "cache")
+    keys = (*_PRESET_OPTIONS, "device", "seed", "workers", "val_split", "max_steps", "save_every", "window", "cache",
+            "scan")
     return {k: getattr(args, k) for k in keys}
 
 

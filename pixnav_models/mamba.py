@@ -374,7 +374,8 @@ class Mamba(nn.Module):
         """The pure-PyTorch scan of this call: chunked for training and for long L, else sequential."""
         # Chunked is the parallel path (many cores, a GPU without mamba_ssm) and the issue's choice
         # for training. On a 1-thread CPU the sequential scan measured 2-4x faster, training
-        # included (benchmarks/mamba_scan.py): CPU-only training may set scan="sequential".
+        # included (benchmarks/mamba_scan.py): CPU-only training may set scan="sequential"
+        # (pixnav-train --scan sequential).
         if self.scan == "sequential":
             return selective_scan_sequential
         if self.scan == "auto" and not torch.is_grad_enabled() and length <= CHUNK_SIZE:

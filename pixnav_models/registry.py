@@ -92,6 +92,11 @@ def presets(name: str) -> list[str]:
     return list(_variant(name).policy.config_class.PRESETS)
 
 
+def settings_of(name: str) -> list[str]:
+    """The config fields a registry name takes as ``build`` overrides (e.g. "scan" for Mamba models)."""
+    return [f.name for f in dataclasses.fields(_variant(name).policy.config_class)]
+
+
 def _variant(name: str) -> Variant:
     if name not in MODELS:
         raise ConfigError("name", f"unknown model {name!r}; known: {', '.join(MODELS)}")

@@ -158,6 +158,8 @@ class TrainSettings:
     cache: bool = False
     """keep every decoded item in memory (valid steps only, RGB as uint8) so epochs after the first
     skip PNG decoding; exact, and only with workers = 0 (each worker would keep its own copy)"""
+    scan: str | None = None
+    """Mamba scan of an SSM model (pixnav_models.mamba.SCANS); None = the model's own ("auto")"""
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -185,6 +187,18 @@ class TrainSettings:
             raise ConfigError("workers", f"must be >= 0, got {self.workers}")
         if self.cache and self.workers:
             raise ConfigError("cache", "needs workers = 0 (each DataLoader worker would keep its own copy)")
+        if self.scan is not None:
+            from pixnav_models.mamba import SCANS
+            from pixnav_models.registry import MODELS, settings_of
+
+            if self.scan not in SCANS:
+                raise ConfigError("scan", f"{self.scan!r} is not one of {', '.join(SCANS)}")
+            if self.model in MODELS and "scan" not in settings_of(self.model):
+                raise ConfigError("scan", f"{self.model} has no Mamba scan to choose")
+
+    def model_overrides(self) -> dict:
+        """Config overrides of ``pixnav_models.build`` that these settings ask for."""
+        return {"scan": self.scan} if self.scan is not None else {}
 
 
 DEFAULT_VAL_SPLIT = "val"
@@ -823,7 +837,7 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
         if model is None:
             import pixnav_models
 
-            model = pixnav_models.build(settings.model, preset=settings.preset)
+            model = pixnav_models.build(settings.model, preset=settings.preset, **settings.model_overrides())
         if train_set is None:
             train_set, val_set, data_hash = open_datasets(settings, model)
         if data_hash is None:

@@ -27,6 +27,7 @@ from pixnav_data.errors import ConfigError
 from pixnav_data.manifest import add_split, load_manifest, new_manifest, write_manifest
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard
+from pixnav_models.mamba import Mamba
 from pixnav_models.train import (PAPER_PRESETS, ResumableSampler, TrainError, make_settings, read_steps,
                                  resume_settings, train)
 
@@ -146,6 +147,26 @@ def test_settings_take_the_preset_then_overrides_and_validate_fields():
                          ("optimizer", "sgd"), ("scheduler", "step"), ("weight_decay", -1.0)):
         with pytest.raises(ConfigError, match=field):
             make_settings("ssm-rgb-pixnav", "d", "o", **{field: value})
+    with pytest.raises(ConfigError, match=r"scan: 'fast' is not one of auto, chunked, sequential, cuda"):
+        make_settings(MODEL, "d", "o", scan="fast")
+    with pytest.raises(ConfigError, match="scan: rgb-pixnav has no Mamba scan to choose"):
+        make_settings("rgb-pixnav", "d", "o", scan="sequential")
+    assert make_settings(MODEL, "d", "o", scan="sequential").model_overrides() == {"scan": "sequential"}
+    assert make_settings(MODEL, "d", "o").model_overrides() == {}
+
+
+def test_scan_choice_reaches_the_model_and_stays_on_resume(data, tmp_path):
+    out = tmp_path / "seq"
+    settings = make_settings(MODEL, str(data), str(out), **{**RUN_SETTINGS, "epochs": 1}, max_steps=1,
+                             scan="sequential")
+    train(settings)
+    model = pixnav_models.load(out / "model-last.pt")
+    assert model.config.scan == "sequential"
+    scans = [m.scan for m in model.modules() if isinstance(m, Mamba)]
+    assert scans and set(scans) == {"sequential"}
+    assert resume_settings(out).scan == "sequential"
+    with pytest.raises(TrainError, match="--scan chunked differs from the run's sequential"):
+        resume_settings(out, scan="chunked")
 
 
 # ---------------------------------------------------------------- sampler
