@@ -70,7 +70,8 @@ class ShadingTables:
     ``color`` (F, 3, 3) float32: corner-0 colour and the two edges, likewise.
     ``tex`` (F, 3) int64: offset of the face's texture in ``texels``, its width, its height.
     ``texels`` (T, 3) uint8: every texture flattened row-major and concatenated;
-    texel 0 is white, the texture of every untextured face.
+    texel 0 is white, the texture of every untextured face. The scene's used textures are
+    rebound to views into ``texels`` (same values), so the two share one copy.
     """
 
     def __init__(self, scene: SceneMesh):
@@ -113,6 +114,11 @@ class ShadingTables:
             table[t] = (packed[id(img)], w, h)
         self.texels = np.concatenate(chunks)
         self.tex[textured] = table[scene.face_texture[textured]]
+        # The scene's used textures become views into texels (same values), so the scene and its
+        # renderer hold one copy, not two (96 MB for the hospital, 155 MB for the small house).
+        for t in used:
+            start, w, h = (int(v) for v in table[t])
+            scene.textures[t] = self.texels[start:start + h * w].reshape(h, w, 3)
 
 
 @numba.njit(cache=True, nogil=True)

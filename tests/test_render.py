@@ -312,6 +312,20 @@ def test_shared_scene_renders_textures(small_house):
 
 
 @pytest.mark.shared
+def test_scene_and_renderer_share_one_copy_of_the_textures(scenes_dir):
+    scene = load_mesh(scenes_dir / "aws_hospital_partial.glb")
+    before = [t.copy() for t in scene.textures]
+    r = Renderer(scene, n_threads=1)
+    used = set(np.unique(scene.face_texture[scene.face_texture >= 0]).tolist())
+    assert used and all(np.shares_memory(scene.textures[t], r.tables.texels) for t in used)
+    assert all(np.array_equal(a, b) for a, b in zip(before, scene.textures))
+    own = sum(t.nbytes for t in {id(t): t for t in before}.values())
+    assert r.tables.texels.nbytes <= own + 3  # packed once (shared images too), plus the white texel
+    rgb, _ = Renderer(scene, n_threads=1).render(*house_poses(scene, 2))  # a second renderer of the rebound scene
+    np.testing.assert_array_equal(rgb, r.render(*house_poses(scene, 2))[0])
+
+
+@pytest.mark.shared
 def test_fast_shading_matches_reference(small_house):
     r = Renderer(small_house, n_threads=1)
     eyes, yaws, pitches = house_poses(small_house, 3, seed=1)
