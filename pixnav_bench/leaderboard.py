@@ -34,6 +34,14 @@ _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
                    ("streaming", lambda v: "non-streaming" if v is False else None))
 
 
+#: settings that make a run a control of its plain one (perturbed inputs or rules), not another agent
+_CONTROL_SETTINGS = ("noise_std", "history", "require_stop", "shuffle_goals", "streaming")
+
+
+def _is_control(settings: Mapping) -> bool:
+    return any(fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _CONTROL_SETTINGS)
+
+
 def _settings_summary(settings: Mapping) -> str:
     parts = [fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings]
     return ", ".join(p for p in parts if p)
@@ -50,7 +58,7 @@ def _measured_row(r: Mapping) -> dict:
            "dtg_infinite": o["dtg"]["infinite"], "parameters": r.get("parameters"),
            "step_latency_ms": None if lat is None else 1000.0 * lat["mean_s"],
            "latency_device": None if lat is None else lat["device"],
-           "settings": _settings_summary(r["settings"])}
+           "settings": _settings_summary(r["settings"]), "control": _is_control(r["settings"])}
     for d in DIFFICULTIES:
         g = m[d]
         row[d] = {"episodes": g["episodes"], "sr": g["sr"]["mean"], "spl": g["spl"]["mean"],

@@ -3,9 +3,10 @@ pyplot, so no global backend is set and nothing needs a display).
 
 ``plot_leaderboard``: one panel per benchmark table; grouped bars of SR per
 difficulty (easy, medium, hard) per row, measured bars with their 95 %
-bootstrap intervals as error bars, reported bars hatched and without
+bootstrap intervals as error bars, control runs of a model (shuffled goals,
+noise, another history, ...) pale and dotted, reported bars hatched and without
 intervals (the paper gives none). A model keeps one colour across panels and
-between its measured and reported bars.
+between its measured, control and reported bars.
 """
 
 from __future__ import annotations
@@ -47,8 +48,9 @@ def _bars(ax, rows: Sequence[Mapping], title: str, colours: Mapping[str, tuple])
             continue
         lo = [max(0.0, s - r[d]["sr_ci95"][0]) if r[d]["sr_ci95"] else 0.0 for s, d in zip(sr, DIFFICULTIES)]
         hi = [max(0.0, r[d]["sr_ci95"][1] - s) if r[d]["sr_ci95"] else 0.0 for s, d in zip(sr, DIFFICULTIES)]
+        control = {"alpha": 0.45, "hatch": "..", "edgecolor": colour} if r.get("control") else {}
         ax.bar(xs, sr, width, color=colour, yerr=[lo, hi], capsize=3,
-               error_kw={"elinewidth": 1.0}, label=label)
+               error_kw={"elinewidth": 1.0}, label=label, **control)
     ax.set_xticks(range(len(DIFFICULTIES)))
     ax.set_xticklabels(DIFFICULTIES)
     ax.set_ylim(0.0, 1.0)

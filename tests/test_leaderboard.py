@@ -50,6 +50,16 @@ def test_ranked_by_sr_then_spl_with_shared_ranks_for_ties():
     assert lo < 0.7 < hi
 
 
+def test_control_runs_are_marked_and_agent_parameters_are_not():
+    results = [_result("policy", 7), _result("policy", 2, settings={**SETTINGS, "shuffle_goals": True}),
+               _result("policy", 6, settings={**SETTINGS, "noise_std": 0.05}),
+               _result("forward-stop", 4, settings={**SETTINGS, "k": 23})]
+    (g,) = build_leaderboard(results)
+    marks = {(r["model"], r["settings"]): r["control"] for r in g["rows"]}
+    assert marks == {("policy", ""): False, ("policy", "shuffle-goals"): True, ("policy", "noise 0.05"): True,
+                     ("forward-stop", "k 23"): False}
+
+
 def test_benchmarks_are_never_ranked_together():
     results = [_result("m1", 3), _result("m2", 8, bench="bench-b", sha=SHA_B),
                _result("m3", 9, sha=SHA_B)]  # bench-a again, but another version of it
