@@ -34,6 +34,7 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
+from tqdm import tqdm
 
 from pixnav_data.agent import AgentState, step as agent_step
 from pixnav_data.config import Action, SimConfig
@@ -381,15 +382,16 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
     ex = Executor(executor, workers, threads=threads, passthrough=(PixNavDataError, PixNavBenchError))
     out: dict[tuple[int, int], dict] = {}
     t0 = time.perf_counter()
+    bar = tqdm(total=sum(len(j["episodes"]) for j in jobs), unit="ep", desc="episodes", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
     try:
         for _, res in ex.map(run_batch, [(j,) for j in jobs]):
             if "error" in res:
                 _reraise(res["error"])
             out[(res["run"], res["batch"])] = res
-            if progress:
-                print(f"batch {len(out)}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr,
-                      flush=True)
+            bar.update(len(res["records"]))
     finally:
+        bar.close()
         ex.close()
     wall = time.perf_counter() - t0
     runs = []
