@@ -7,6 +7,7 @@ validation, latency, the model table, episode figures and the leaderboard.
     pixnav-bench latency --model NAME [--checkpoint PATH | --preset P] [--history 64] [--device cpu|cuda]
     pixnav-bench models [--json]
     pixnav-bench show RESULT --episode I --out FILE.png
+    pixnav-bench compare RESULT_A RESULT_B [--json]
     pixnav-bench leaderboard [--results DIR] [--benchmark ID] [--format table|md|csv|json] [--plot FILE]
 
 Exit codes: 0 success, 1 a failure (one line on stderr), 2 a usage error.
@@ -165,6 +166,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.png", help="image to write")
     p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
     p.add_argument("--max-frames", type=_positive, default=12, help="frames drawn")
+
+    p = sub.add_parser("compare", formatter_class=fmt,
+                       help="two results on the same benchmark, episode by episode (paired intervals, McNemar)")
+    p.add_argument("a", metavar="A", help="result file")
+    p.add_argument("b", metavar="B", help="result file of the same benchmark")
+    p.add_argument("--json", action="store_true", help="JSON on stdout")
 
     p = sub.add_parser("leaderboard", formatter_class=fmt, help="rank the results per benchmark")
     p.add_argument("--results", default="results", metavar="DIR", help="results folder")
@@ -434,6 +441,14 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from .compare import compare_results, format_comparison
+
+    c = compare_results(args.a, args.b)
+    print(json.dumps(c, indent=1) if args.json else format_comparison(c), end="\n" if args.json else "")
+    return 0
+
+
 def cmd_leaderboard(args) -> int:
     from .leaderboard import run_leaderboard
 
@@ -442,7 +457,8 @@ def cmd_leaderboard(args) -> int:
 
 
 COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": cmd_validate,
-            "latency": cmd_latency, "models": cmd_models, "show": cmd_show, "leaderboard": cmd_leaderboard}
+            "latency": cmd_latency, "models": cmd_models, "show": cmd_show, "compare": cmd_compare,
+            "leaderboard": cmd_leaderboard}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -42,7 +42,7 @@ def _is_control(settings: Mapping) -> bool:
     return any(fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _CONTROL_SETTINGS)
 
 
-def _settings_summary(settings: Mapping) -> str:
+def settings_summary(settings: Mapping) -> str:
     parts = [fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings]
     return ", ".join(p for p in parts if p)
 
@@ -58,7 +58,7 @@ def _measured_row(r: Mapping) -> dict:
            "dtg_infinite": o["dtg"]["infinite"], "parameters": r.get("parameters"),
            "step_latency_ms": None if lat is None else 1000.0 * lat["mean_s"],
            "latency_device": None if lat is None else lat["device"],
-           "settings": _settings_summary(r["settings"]), "control": _is_control(r["settings"])}
+           "settings": settings_summary(r["settings"]), "control": _is_control(r["settings"])}
     for d in DIFFICULTIES:
         g = m[d]
         row[d] = {"episodes": g["episodes"], "sr": g["sr"]["mean"], "spl": g["spl"]["mean"],

@@ -246,3 +246,51 @@ def aggregate(records: Iterable[Mapping], *, resamples: int = BOOTSTRAP_RESAMPLE
     out["unbinned"] = sum(1 for r in rows if r[0] is None)
     out["bootstrap"] = {"method": "percentile", "level": CI_LEVEL, "resamples": resamples, "seed": seed}
     return out
+
+
+def _mcnemar_p(a_only: int, b_only: int) -> float:
+    """Exact two-sided McNemar p-value: the discordant pairs as Binomial(a_only + b_only, 1/2)."""
+    n = a_only + b_only
+    if n == 0:
+        return 1.0
+    k = min(a_only, b_only)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
+def paired_difference(records_a: Sequence[Mapping], records_b: Sequence[Mapping], *,
+                      resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> dict:
+    """A minus B on the same episodes, per group ("overall", "easy", "medium", "hard").
+
+    Each group holds "episodes", "sr_a", "sr_b", and for "sr", "spl" and "soft_spl" the mean
+    difference with a paired percentile-bootstrap interval (episodes resampled together, so
+    what the two share cancels out: far tighter than comparing two unpaired intervals), and
+    "a_only" / "b_only" (episodes only A / only B solved) with the exact McNemar p-value.
+    MetricError when the two do not cover the same episode ids.
+    """
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise MetricError("resamples", resamples, "must be an integer >= 1")
+    rows_a = {r["episode_id"]: _checked(i, r) for i, r in enumerate(records_a)}
+    rows_b = {r["episode_id"]: _checked(i, r) for i, r in enumerate(records_b)}
+    if len(rows_a) != len(records_a) or len(rows_b) != len(records_b):
+        raise MetricError("episodes", "episode_id", "an episode appears more than once")
+    if rows_a.keys() != rows_b.keys():
+        only = sorted(rows_a.keys() ^ rows_b.keys())
+        raise MetricError("episodes", only[0], f"{len(only)} episode(s) are in one result only: not the same episodes")
+    out: dict = {}
+    for key, name in enumerate(GROUPS):
+        ids = [e for e in rows_a if name == "overall" or rows_a[e][0] == name]
+        if not ids:
+            out[name] = {"episodes": 0}
+            continue
+        a = np.array([rows_a[e][1:4] for e in ids], dtype=np.float64)  # (N, 3): success, spl, soft_spl
+        b = np.array([rows_b[e][1:4] for e in ids], dtype=np.float64)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, key]))
+        ci = _interval(_bootstrap_means(a - b, rng, resamples))
+        diff = (a - b).mean(axis=0)
+        a_only, b_only = int(np.sum((a[:, 0] == 1) & (b[:, 0] == 0))), int(np.sum((a[:, 0] == 0) & (b[:, 0] == 1)))
+        out[name] = {"episodes": len(ids), "sr_a": float(a[:, 0].mean()), "sr_b": float(b[:, 0].mean()),
+                     **{m: {"mean": float(diff[j]), "ci95": ci[j]} for j, m in enumerate(("sr", "spl", "soft_spl"))},
+                     "a_only": a_only, "b_only": b_only, "mcnemar_p": _mcnemar_p(a_only, b_only)}
+    out["bootstrap"] = {"method": "paired percentile", "level": CI_LEVEL, "resamples": resamples, "seed": seed}
+    return out

@@ -162,3 +162,27 @@ def test_validate_reports_table_1(tmp_path):
     assert 0 <= doc["accuracy"] <= 1 and 0 <= doc["tracking_mask"] <= 1
     res = cli("validate", "--model", "rgb-pixnav", "--checkpoint", str(ckpt), "--data", str(tmp_path / "data"))
     assert res.returncode == 1 and "holds 'causal-ssm-rgb-pixnav'" in res.stderr
+
+
+def test_compare_pairs_two_results_and_refuses_other_benchmarks(work):
+    files = {}
+    for model in ("oracle", "stop"):
+        res = cli("eval", "--model", model, "--benchmark", str(work / "b.json"), "--out", str(work / "cmp"),
+                  "--json")
+        assert res.returncode == 0, res.stderr
+        files[model] = json.loads(res.stdout)["result_file"]
+    res = cli("compare", files["oracle"], files["stop"], "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["a"]["label"] == "oracle" and doc["benchmark_id"] == "b"
+    overall = doc["overall"]
+    assert (overall["episodes"], overall["sr_a"], overall["sr_b"], overall["a_only"], overall["b_only"]) == \
+        (3, 1.0, 0.0, 3, 0)
+    assert overall["sr"] == {"mean": 1.0, "ci95": [1.0, 1.0]} and overall["mcnemar_p"] == pytest.approx(0.25)
+    table = cli("compare", files["oracle"], files["stop"]).stdout
+    assert table.splitlines()[-1].split()[:4] == ["overall", "3", "1.000", "0.000"]
+    other = sorted((REPO / "docs" / "results").glob("heldout-300__oracle__*.json"))[0]
+    res = cli("compare", files["oracle"], str(other))
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines()[-1].startswith(f"pixnav-bench: error: {other}: is a result of benchmark "
+                                                          "heldout-300")

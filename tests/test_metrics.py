@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from pixnav_bench.errors import MetricError
-from pixnav_bench.metrics import aggregate, episode_metrics, episode_record, walked_length
+from pixnav_bench import metrics
+from pixnav_bench.metrics import aggregate, episode_metrics, episode_record, paired_difference, walked_length
 
 
 def test_success_spl_soft_spl_hand_computed():
@@ -155,3 +156,32 @@ def test_aggregate_rejects_inconsistent_records():
         aggregate([{k: v for k, v in good.items() if k != "stop_called"}])
     with pytest.raises(MetricError, match="step_times_s"):
         aggregate([dict(good, step_times_s=[0.1, "x"])])
+
+
+def test_paired_difference_hand_computed_and_mcnemar_exact():
+    from scipy.stats import binomtest
+
+    a = [_rec(i, 2.0, i < 9) for i in range(10)] + [_rec(10 + i, 4.0, i < 2) for i in range(4)]
+    b = [_rec(i, 2.0, i < 3) for i in range(10)] + [_rec(10 + i, 4.0, i < 3) for i in range(4)]
+    d = paired_difference(a, b)
+    easy, medium = d["easy"], d["medium"]
+    assert (easy["episodes"], easy["sr_a"], easy["sr_b"]) == (10, 0.9, 0.3)
+    assert easy["sr"]["mean"] == pytest.approx(0.6) and (easy["a_only"], easy["b_only"]) == (6, 0)
+    assert easy["mcnemar_p"] == pytest.approx(binomtest(0, 6, 0.5).pvalue)  # 2 / 2**6
+    lo, hi = easy["sr"]["ci95"]
+    assert 0.0 < lo < 0.6 < hi <= 0.9  # the paired interval: only the discordant episodes vary
+    assert (medium["a_only"], medium["b_only"], medium["mcnemar_p"]) == (0, 1, 1.0)
+    assert d["hard"] == {"episodes": 0} and d["overall"]["episodes"] == 14
+    assert paired_difference(a, b) == d  # seeded: the same numbers every time
+    same = paired_difference(a, a)["overall"]
+    assert same["sr"] == {"mean": 0.0, "ci95": [0.0, 0.0]} and same["mcnemar_p"] == 1.0
+    for k in (15, 6), (4, 14), (24, 29):
+        assert metrics._mcnemar_p(*k) == pytest.approx(binomtest(min(k), sum(k), 0.5).pvalue)
+
+
+def test_paired_difference_needs_the_same_episodes():
+    a = [_rec(i, 2.0, True) for i in range(3)]
+    with pytest.raises(MetricError, match="1 episode"):
+        paired_difference(a, a[:2])
+    with pytest.raises(MetricError, match="more than once"):
+        paired_difference(a + a[:1], a + a[:1])
