@@ -4,6 +4,7 @@ changed l, changed goal point) that must stop a run."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -18,6 +19,8 @@ from pixnav_bench.errors import BenchmarkFileError, GeodesicMismatchError
 from pixnav_bench.results import self_hash
 from pixnav_data.config import Difficulty, SimConfig
 from pixnav_data.scenes import resolve_scenes
+
+from conftest import require
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -77,6 +80,7 @@ def test_shipped_benchmarks_load_by_id_and_a_wrong_id_lists_them(tmp_path, monke
 def test_wheel_ships_the_manifests_and_finds_them_installed(tmp_path):
     """A non-editable install (pip wheel, then the wheel's files alone) still finds the shipped
     benchmark files and the paper's reported numbers."""
+    require(importlib.util.find_spec("setuptools") is not None, "setuptools (the build backend)")
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                             "-w", str(tmp_path / "wheel"), str(REPO)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr
