@@ -406,7 +406,7 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
         timing = {key: float(sum(p["timing"][key] for p in parts))
                   for key in ("load_s", "render_s", "policy_s", "harness_s")}
         timing.update(steps=int(sum(p["timing"]["steps"] for p in parts)), episodes=len(records),
-                      wall_s=wall, workers=workers)
+                      wall_s=wall, workers=workers, threads=ex.threads)
         runs.append(RolloutRun(spec=spec, settings=st, records=records, trajectories=trajs, timing=timing,
                                parameters=parts[0]["parameters"], k=k))
     return runs
@@ -422,7 +422,7 @@ def result_settings(run: RolloutRun, bench: Benchmark, *, workers: int, executor
     """Every setting of a run, as the result file records it."""
     st = run.settings
     d = {**run.spec.describe(), **asdict(st), "success_distance": bench.sim_config.success_distance,
-         "device": run.spec.device, "workers": workers, "executor": executor,
+         "device": run.spec.device, "workers": workers, "threads": run.timing["threads"], "executor": executor,
          "benchmark_source": bench.source, "benchmark_version": bench.version,
          "scenes_root": None if scenes_root is None else str(scenes_root),
          "sim_config": bench.sim_config.to_dict(), "timing": run.timing}
