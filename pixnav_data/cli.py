@@ -1,7 +1,7 @@
 """``pixnav-gen``: generate balanced PixNav datasets, and inspect scenes and datasets.
 
-Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``scene-info``,
-``verify``, ``info``, ``show``. Exit codes: 0 success, 1 failure (one line on
+Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (every split
+of a dataset spec), ``scene-info``, ``verify``, ``info``, ``show``. Exit codes: 0 success, 1 failure (one line on
 stderr naming the file or setting), 2 usage error. Machine output (``--json``)
 goes to stdout, progress and diagnostics to stderr.
 """
@@ -16,10 +16,10 @@ import time
 from pathlib import Path
 
 from .config import Difficulty, SimConfig
-from .errors import PixNavDataError
+from .errors import PixNavDataError, SpecError
 from .executor import available_cores
 
-SUBCOMMANDS = ("generate", "scene-info", "verify", "info", "show")
+SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "show")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -104,6 +104,25 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     g.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    d = sub.add_parser("spec", formatter_class=HelpFormatter, help="generate every split of a dataset spec",
+                       description="Run a dataset spec (manifests/datasets/*.json): each split as `generate` "
+                                   "with the spec's options, in file order, into one dataset folder.")
+    d.add_argument("file", type=Path, help="dataset spec file")
+    d.add_argument("--out", type=Path, required=True, help="dataset folder")
+    d.add_argument("--scenes-root", type=Path, default=None,
+                   help="folder the spec's scene files and scan roots are relative to (default: none; "
+                        "needed unless every scene is procedural)")
+    d.add_argument("--only", action="append", default=None, metavar="SPLIT",
+                   help="run only this split (repeatable; default: every split)")
+    d.add_argument("--workers", type=positive_int, default=available_cores(),
+                   help="parallel worker processes (each gets cores / workers threads)")
+    d.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
+    d.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray runtime)")
+    d.add_argument("--resume", action="store_true", help="continue stopped splits from their saved plans")
+    d.add_argument("--dry-run", action="store_true", help="print each split's plan and projection; write nothing")
+    d.add_argument("--json", action="store_true", help="print the splits' summaries as one JSON object on stdout")
+    d.add_argument("--quiet", action="store_true", help="no progress bars")
+
     s = sub.add_parser("scene-info", formatter_class=HelpFormatter, help="scene QA: geometry, navmesh, oracle",
                        description="Triangles, bounds, walkable area and islands of one scene; with "
                                    "--oracle-trials N, the SPF oracle's success and SPL over N random pairs "
@@ -158,7 +177,17 @@ def _json_default(o):
 
 
 def cmd_generate(args) -> int:
-    from .generate import GenSettings, generate, human_bytes
+    res = run_generate(args)
+    if args.json:
+        _print_json(res)
+    else:
+        print(report_generate(args, res), file=sys.stdout if args.dry_run else sys.stderr)
+    return 0
+
+
+def run_generate(args) -> dict:
+    """One split as ``generate``'s options say; the run's summary (with the plan on --dry-run)."""
+    from .generate import GenSettings, generate
     from .scenes import resolve_scenes
 
     if args.ray_address and args.executor != "ray":
@@ -184,36 +213,65 @@ def cmd_generate(args) -> int:
                    ray_address=args.ray_address, resume=args.resume, dry_run=args.dry_run,
                    progress=not args.quiet)
     res["seconds"] = time.perf_counter() - t0
-    if args.dry_run:
+    res["split"], res["scenes"] = split, len(refs)
+    if args.dry_run and not res.get("complete"):
         plan = res.pop("plan_detail")
-        proj = res["projection"]
-        lines = [f"plan for split {split!r}: {proj['episodes']} episodes in {proj['shards']} shards over "
-                 f"{len(refs)} scenes; quotas {res['plan']['quotas']}",
-                 f"calibration: {human_bytes(proj['bytes_per_episode'])} and {proj['seconds_per_episode']:.2f} s "
-                 f"per episode ({proj['frames_per_episode']:.1f} frames) on one worker",
-                 f"projected: {human_bytes(proj['bytes'])} on disk ({human_bytes(res['free_bytes'])} free), "
-                 f"{proj['hours']:.2f} h on {args.workers} workers",
-                 "fits on disk" if proj["bytes"] <= res["free_bytes"] else
-                 "DOES NOT FIT on disk: the real run would refuse to start"]
-        cap = [f"  {sid}: " + ", ".join(f"{d} {v:.1%}" for d, v in c.items()) for sid, c in
-               list(plan.capacity.items())[:12]]
-        shard_lines = [f"  shard {s.index:05d}: {s.scene['id']} {s.quotas}" for s in plan.shards[:12]]
-        more = [f"  ... {len(plan.shards) - 12} more shards"] if len(plan.shards) > 12 else []
-        if args.json:
-            res["plan"]["shards_detail"] = [{"index": s.index, "scene": s.scene["id"], "quotas": s.quotas}
-                                            for s in plan.shards]
-            res["plan"]["capacity"] = plan.capacity
-            _print_json(res)
-        else:
-            head = "capacity (share of probe start/goal pairs per difficulty; under 1% gets no quota):"
-            print("\n".join(lines + [head] + cap
-                            + ["shards:"] + shard_lines + more))
-        return 0
+        res["plan"]["shards_detail"] = [{"index": s.index, "scene": s.scene["id"], "quotas": s.quotas}
+                                        for s in plan.shards]
+        res["plan"]["capacity"] = plan.capacity
+    return res
+
+
+def report_generate(args, res: dict) -> str:
+    """The text ``generate`` prints for a run summary (the plan on --dry-run, else one line)."""
+    from .generate import human_bytes
+
+    split = res["split"]
+    if not args.dry_run or res.get("complete"):
+        return (f"{args.out}: split {split!r} complete: {res['episodes']} episodes "
+                f"{res.get('difficulty_counts', '')} in {res['seconds']:.1f} s")
+    proj, plan = res["projection"], res["plan"]
+    lines = [f"plan for split {split!r}: {proj['episodes']} episodes in {proj['shards']} shards over "
+             f"{res['scenes']} scenes; quotas {plan['quotas']}",
+             f"calibration: {human_bytes(proj['bytes_per_episode'])} and {proj['seconds_per_episode']:.2f} s "
+             f"per episode ({proj['frames_per_episode']:.1f} frames) on one worker",
+             f"projected: {human_bytes(proj['bytes'])} on disk ({human_bytes(res['free_bytes'])} free), "
+             f"{proj['hours']:.2f} h on {args.workers} workers",
+             "fits on disk" if proj["bytes"] <= res["free_bytes"] else
+             "DOES NOT FIT on disk: the real run would refuse to start",
+             "capacity (share of probe start/goal pairs per difficulty; under 1% gets no quota):"]
+    lines += [f"  {sid}: " + ", ".join(f"{d} {v:.1%}" for d, v in c.items())
+              for sid, c in list(plan["capacity"].items())[:12]]
+    lines += ["shards:"] + [f"  shard {s['index']:05d}: {s['scene']} {s['quotas']}" for s in plan["shards_detail"][:12]]
+    if len(plan["shards_detail"]) > 12:
+        lines.append(f"  ... {len(plan['shards_detail']) - 12} more shards")
+    return "\n".join(lines)
+
+
+def cmd_spec(args) -> int:
+    from .dataset_spec import generate_argv, load_dataset_spec
+
+    spec = load_dataset_spec(args.file)
+    if spec.needs_scenes_root() and args.scenes_root is None:
+        raise SpecError(args.file, "names scene files or scan roots: give --scenes-root DIR")
+    wanted = args.only or [sp["split"] for sp in spec.splits]
+    unknown = sorted(set(wanted) - {sp["split"] for sp in spec.splits})
+    if unknown:
+        raise SpecError(args.file, f"--only {', '.join(unknown)}: no such split in the spec")
+    run_opts = ["--out", str(args.out), "--workers", str(args.workers), "--executor", args.executor]
+    run_opts += ["--ray-address", args.ray_address] if args.ray_address else []
+    run_opts += [flag for flag, on in (("--resume", args.resume), ("--dry-run", args.dry_run),
+                                       ("--quiet", args.quiet)) if on]
+    results = {}
+    for sp in spec.splits:
+        if sp["split"] not in wanted:
+            continue
+        split_args = build_parser().parse_args(["generate", *generate_argv(sp, args.scenes_root), *run_opts])
+        results[sp["split"]] = res = run_generate(split_args)
+        if not args.json:
+            print(report_generate(split_args, res), file=sys.stdout if args.dry_run else sys.stderr)
     if args.json:
-        _print_json(res)
-    else:
-        print(f"{args.out}: split {split!r} complete: {res['episodes']} episodes "
-              f"{res.get('difficulty_counts', '')} in {res['seconds']:.1f} s", file=sys.stderr)
+        _print_json({"spec": spec.id, "file": str(args.file), "splits": results})
     return 0
 
 
@@ -376,8 +434,8 @@ def cmd_show(args) -> int:
     return 0
 
 
-COMMANDS = {"generate": cmd_generate, "scene-info": cmd_scene_info, "verify": cmd_verify, "info": cmd_info,
-            "show": cmd_show}
+COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_info, "verify": cmd_verify,
+            "info": cmd_info, "show": cmd_show}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -63,5 +63,13 @@ class GenerationError(PixNavDataError):
     """A generation job that cannot be planned or completed (no capacity, no disk)."""
 
 
+class SpecError(PixNavDataError):
+    """A dataset spec (manifests/datasets) that cannot be run; names the file and the field."""
+
+    def __init__(self, path: object, problem: str):
+        self.path = str(path)
+        super().__init__(f"{path}: {problem}")
+
+
 class WorkerError(PixNavDataError):
     """A worker process or Ray task failed with an error that is not the package's own."""

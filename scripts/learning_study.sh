@@ -16,10 +16,7 @@ export PATH="$PWD/.venv/bin:$PATH"
 
 if [[ $STEP == all || $STEP == data ]]; then
   # train: 64 procedural apartments and two of the real scenes; val: held-out scenes only
-  pixnav-gen --episodes 4500 --out "$DATA" --split train --seed 6 \
-    --scenes procedural:64:0 --scenes $S/aws_small_house_nodoors.glb --scenes $S/aws_hospital_partial.glb
-  pixnav-gen --episodes 450 --out "$DATA" --split val --seed 6 \
-    --scenes procedural:16:100000 --scenes $S/rendu_fireplace_room.glb
+  pixnav-gen spec manifests/datasets/learning-study.json --out "$DATA" --scenes-root $S --resume  # --resume: starts fresh, or continues, or skips a finished split
   # the held-out benchmark is shipped; this is how it was made
   [[ -f $BENCH ]] || pixnav-bench make-benchmark --scenes procedural:16:100000 --scenes $S/rendu_fireplace_room.glb \
     --scenes-root $S --episodes 300 --seed 6 --out $BENCH --id heldout-300
