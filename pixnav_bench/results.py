@@ -45,10 +45,10 @@ from pathlib import Path
 from typing import NamedTuple
 
 from pixnav_data.fileio import atomic_write_bytes, file_sha256
+from pixnav_data.paths import MANIFESTS_DIR
 
 from .errors import MetricError, ReportedError, ResultError
 from .metrics import GROUPS, aggregate, episode_metrics
-from .paths import MANIFESTS_DIR
 
 RESULT_FORMAT = "pixnav-bench-result/1"
 REPORTED_FORMAT = "pixnav-reported/1"

@@ -107,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("spec", formatter_class=HelpFormatter, help="generate every split of a dataset spec",
                        description="Run a dataset spec (manifests/datasets/*.json): each split as `generate` "
                                    "with the spec's options, in file order, into one dataset folder.")
-    d.add_argument("file", type=Path, help="dataset spec file")
+    d.add_argument("file", type=Path, metavar="FILE|ID",
+                   help="dataset spec file, or the id of a shipped one (learning-study, paper-hm3d)")
     d.add_argument("--out", type=Path, required=True, help="dataset folder")
     d.add_argument("--scenes-root", type=Path, default=None,
                    help="folder the spec's scene files and scan roots are relative to (default: none; "
@@ -253,11 +254,11 @@ def cmd_spec(args) -> int:
 
     spec = load_dataset_spec(args.file)
     if spec.needs_scenes_root() and args.scenes_root is None:
-        raise SpecError(args.file, "names scene files or scan roots: give --scenes-root DIR")
+        raise SpecError(spec.path, "names scene files or scan roots: give --scenes-root DIR")
     wanted = args.only or [sp["split"] for sp in spec.splits]
     unknown = sorted(set(wanted) - {sp["split"] for sp in spec.splits})
     if unknown:
-        raise SpecError(args.file, f"--only {', '.join(unknown)}: no such split in the spec")
+        raise SpecError(spec.path, f"--only {', '.join(unknown)}: no such split in the spec")
     run_opts = ["--out", str(args.out), "--workers", str(args.workers), "--executor", args.executor]
     run_opts += ["--ray-address", args.ray_address] if args.ray_address else []
     run_opts += [flag for flag, on in (("--resume", args.resume), ("--dry-run", args.dry_run),
@@ -271,7 +272,7 @@ def cmd_spec(args) -> int:
         if not args.json:
             print(report_generate(split_args, res), file=sys.stdout if args.dry_run else sys.stderr)
     if args.json:
-        _print_json({"spec": spec.id, "file": str(args.file), "splits": results})
+        _print_json({"spec": spec.id, "file": str(spec.path), "splits": results})
     return 0
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SpecError
+from .paths import DATASETS_DIR, shipped
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)
@@ -65,9 +66,21 @@ def _check_value(path: Path, where: str, key: str, value: object) -> None:
         raise SpecError(path, f"{where}.{key}: expected [height, width] in pixels, got {json.dumps(value)}")
 
 
+def spec_path(name: str | Path) -> Path:
+    """A spec's path: ``name`` itself when it is a file, else the shipped spec of that id
+    (``learning-study`` is ``manifests/datasets/learning-study.json`` wherever the toolkit is)."""
+    path = Path(name)
+    if not path.exists() and path.suffix != ".json" and len(path.parts) == 1:
+        shipped_file = DATASETS_DIR / f"{path.name}.json"
+        if shipped_file.is_file():
+            return shipped_file
+        raise SpecError(path, f"no such file nor shipped dataset spec; shipped: {', '.join(shipped('datasets'))}")
+    return path
+
+
 def load_dataset_spec(path: str | Path) -> DatasetSpec:
-    """Read and check a spec file; SpecError naming the file and field on any problem."""
-    path = Path(path)
+    """Read and check a spec file (a path or a shipped id); SpecError naming the file and field."""
+    path = spec_path(path)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:

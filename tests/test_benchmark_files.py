@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -81,23 +82,31 @@ def test_wheel_ships_the_manifests_and_finds_them_installed(tmp_path):
     """A non-editable install (pip wheel, then the wheel's files alone) still finds the shipped
     benchmark files and the paper's reported numbers."""
     require(importlib.util.find_spec("setuptools") is not None, "setuptools (the build backend)")
+    src = tmp_path / "src"  # a clean copy of what the wheel is built from: no stale build/ of the checkout
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md", "manifests", "pixnav_data", "pixnav_models", "pixnav_bench"):
+        copy = shutil.copytree if (REPO / name).is_dir() else shutil.copy2
+        copy(REPO / name, src / name, **({"ignore": shutil.ignore_patterns("__pycache__")}
+                                          if (REPO / name).is_dir() else {}))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                            "-w", str(tmp_path / "wheel"), str(REPO)], capture_output=True, text=True, timeout=600)
+                            "-w", str(tmp_path / "wheel"), str(src)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr
     [wheel] = (tmp_path / "wheel").glob("pixnav-*.whl")
     import zipfile
 
     zipfile.ZipFile(wheel).extractall(tmp_path / "site")
     shipped = sorted(p.relative_to(REPO / "manifests").as_posix() for p in (REPO / "manifests").rglob("*.json"))
-    assert sorted(p.relative_to(tmp_path / "site" / "pixnav_bench" / "manifests").as_posix()
-                  for p in (tmp_path / "site" / "pixnav_bench" / "manifests").rglob("*.json")) == shipped
-    probe = ("import pixnav_bench.benchmarks as b, pixnav_bench.results as r; "
-             "print(b.__file__, b.load_benchmark('heldout-300').id, r.DEFAULT_REPORTED.is_file())")
+    assert sorted(p.relative_to(tmp_path / "site" / "pixnav_data" / "manifests").as_posix()
+                  for p in (tmp_path / "site" / "pixnav_data" / "manifests").rglob("*.json")) == shipped
+    probe = ("import pixnav_bench.benchmarks as b, pixnav_bench.results as r, pixnav_data.dataset_spec as d; "
+             "print(b.__file__, b.load_benchmark('heldout-300').id, r.DEFAULT_REPORTED.is_file(), "
+             "d.load_dataset_spec('learning-study').id)")
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, cwd=tmp_path,
                          env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"})
     assert run.returncode == 0, run.stderr
-    where, bench_id, reported = run.stdout.split()
+    where, bench_id, reported, spec_id = run.stdout.split()
     assert Path(where).is_relative_to(tmp_path / "site") and bench_id == "heldout-300" and reported == "True"
+    assert spec_id == "learning-study"
 
 
 def test_make_is_balanced_deterministic_and_reloads(tiny, tmp_path):

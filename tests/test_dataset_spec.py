@@ -58,6 +58,9 @@ def test_a_spec_is_checked_field_by_field(tmp_path):
             load_dataset_spec(_write(tmp_path, doc))
     with pytest.raises(SpecError, match="no such dataset spec"):
         load_dataset_spec(tmp_path / "missing.json")
+    with pytest.raises(SpecError, match="^paper: no such file nor shipped dataset spec; shipped: learning-study, "
+                                        "paper-hm3d$"):
+        load_dataset_spec("paper")
 
 
 def test_generate_options_of_a_split():
@@ -78,7 +81,8 @@ def test_shipped_specs_load_and_name_the_study_scenes():
     scenes = [v for k, v in zip(train, train[1:]) if k == "--scenes"]
     assert scenes == ["procedural:64:0", "../shared/scenes/aws_small_house_nodoors.glb",
                       "../shared/scenes/aws_hospital_partial.glb"]  # the study's own --scenes (docs/results.md)
-    paper = load_dataset_spec(REPO / "manifests" / "datasets" / "paper-hm3d.json")
+    paper = load_dataset_spec("paper-hm3d")  # a shipped id
+    assert paper.path == REPO / "manifests" / "datasets" / "paper-hm3d.json"
     assert sum(s["episodes"] for s in paper.splits) == 100244 + 9933
 
 
