@@ -45,6 +45,7 @@ from pixnav_data import camera
 from pixnav_data.config import Difficulty, SimConfig, Tol
 from pixnav_data.errors import PixNavDataError
 from pixnav_data.fileio import atomic_write_bytes
+from pixnav_data.paths import shipped_or_path
 from pixnav_data.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
@@ -346,12 +347,9 @@ def _check_doc(path, doc: object) -> None:
 def benchmark_path(name: str | os.PathLike) -> Path:
     """A benchmark file's path: ``name`` itself when it is a file, else the shipped benchmark of that id
     (``heldout-300`` is ``manifests/benchmarks/heldout-300.json`` wherever the toolkit is installed)."""
-    path = Path(name)
-    if not path.exists() and path.suffix != ".json" and len(path.parts) == 1:
-        shipped = BENCHMARKS_DIR / f"{path.name}.json"
-        if shipped.is_file():
-            return shipped
-        raise BenchmarkFileError(path, f"no such file nor shipped benchmark; shipped: {', '.join(shipped_benchmarks())}")
+    path, is_id = shipped_or_path(name, "benchmarks")
+    if is_id and not path.is_file():
+        raise BenchmarkFileError(name, f"no such file nor shipped benchmark; shipped: {', '.join(shipped_benchmarks())}")
     return path
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SpecError
-from .paths import DATASETS_DIR, shipped
+from .paths import shipped, shipped_or_path
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)
@@ -69,12 +69,9 @@ def _check_value(path: Path, where: str, key: str, value: object) -> None:
 def spec_path(name: str | Path) -> Path:
     """A spec's path: ``name`` itself when it is a file, else the shipped spec of that id
     (``learning-study`` is ``manifests/datasets/learning-study.json`` wherever the toolkit is)."""
-    path = Path(name)
-    if not path.exists() and path.suffix != ".json" and len(path.parts) == 1:
-        shipped_file = DATASETS_DIR / f"{path.name}.json"
-        if shipped_file.is_file():
-            return shipped_file
-        raise SpecError(path, f"no such file nor shipped dataset spec; shipped: {', '.join(shipped('datasets'))}")
+    path, is_id = shipped_or_path(name, "datasets")
+    if is_id and not path.is_file():
+        raise SpecError(name, f"no such file nor shipped dataset spec; shipped: {', '.join(shipped('datasets'))}")
     return path
 
 

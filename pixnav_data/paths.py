@@ -16,9 +16,18 @@ def manifests_dir() -> Path:
 
 
 MANIFESTS_DIR = manifests_dir()
-DATASETS_DIR = MANIFESTS_DIR / "datasets"
 
 
 def shipped(kind: str) -> list[str]:
     """Ids of the shipped files of one kind ("datasets", "benchmarks")."""
     return sorted(p.stem for p in (MANIFESTS_DIR / kind).glob("*.json"))
+
+
+def shipped_or_path(name: str | Path, kind: str) -> tuple[Path, bool]:
+    """``(path, is_id)``: ``name`` itself when it is a file or looks like a path (a folder in it,
+    or a .json suffix), else the shipped file of that id under ``manifests/<kind>`` (which the
+    caller reports as missing, with ``shipped(kind)``, when it is not there)."""
+    path = Path(name)
+    if path.exists() or path.suffix == ".json" or len(path.parts) != 1:
+        return path, False
+    return MANIFESTS_DIR / kind / f"{path.name}.json", True
