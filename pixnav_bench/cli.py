@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from pixnav_data.cli import HelpFormatter as _Formatter
+from pixnav_data.cli import quiet_broken_pipe
 from pixnav_data.cli import nonneg_int as _nonneg
 from pixnav_data.cli import positive_int as _positive
 
@@ -471,6 +472,8 @@ def main(argv: list[str] | None = None) -> int:
     except (PixNavBenchError, PixNavDataError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:
+        return quiet_broken_pipe()
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

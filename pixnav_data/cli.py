@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -439,6 +440,14 @@ COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_
             "info": cmd_info, "show": cmd_show}
 
 
+def quiet_broken_pipe() -> int:
+    """After stdout's reader went away (``pixnav-gen info DIR | head``): no traceback, and no
+    second error when Python flushes stdout at exit. Returns the exit code, 1."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
@@ -449,6 +458,8 @@ def main(argv: list[str] | None = None) -> int:
     except PixNavDataError as e:
         print(f"pixnav-gen: error: {e}", file=sys.stderr)
         return 1
+    except BrokenPipeError:
+        return quiet_broken_pipe()
     except KeyboardInterrupt:
         print("pixnav-gen: interrupted; finished shards are kept (rerun with --resume)", file=sys.stderr)
         return 1

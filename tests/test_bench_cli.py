@@ -186,3 +186,13 @@ def test_compare_pairs_two_results_and_refuses_other_benchmarks(work):
     assert res.returncode == 1
     assert res.stderr.strip().splitlines()[-1].startswith(f"pixnav-bench: error: {other}: is a result of benchmark "
                                                           "heldout-300")
+
+
+def test_a_closed_stdout_ends_quietly():
+    """``pixnav-bench leaderboard | head``: the reader leaves first; no traceback, exit 1."""
+    proc = subprocess.Popen([sys.executable, "-m", "pixnav_bench.cli", "leaderboard", "--results",
+                             str(REPO / "docs" / "results"), "--format", "json"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc.stdout.close()  # before the child has imported anything, let alone written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 1 and "Traceback" not in err and "BrokenPipe" not in err, err
