@@ -1,9 +1,9 @@
 """``pixnav-gen``: generate balanced PixNav datasets, and inspect scenes and datasets.
 
 Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (every split
-of a dataset spec), ``scene-info``, ``verify``, ``info``, ``show``. Exit codes: 0 success, 1 failure (one line on
-stderr naming the file or setting), 2 usage error. Machine output (``--json``)
-goes to stdout, progress and diagnostics to stderr.
+of a dataset spec), ``scene-info``, ``verify``, ``info``, ``show``. Exit codes: 0 success,
+1 failure (one line on stderr naming the file or setting), 2 usage error. Machine output
+(``--json``) goes to stdout, progress and diagnostics to stderr.
 """
 
 from __future__ import annotations
@@ -35,6 +35,19 @@ def _add_scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--up", choices=("y", "z"), default="y", help="up axis of plain mesh files (MP3D specs are z)")
     p.add_argument("--allow-untextured", action="store_true",
                    help="load meshes whose textures cannot be decoded (HM3D *.basis.glb) as geometry only")
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """How and where a generation runs: the options ``generate`` and ``spec`` share."""
+    p.add_argument("--resume", action="store_true",
+                   help="continue a stopped run from its saved plan (a finished split is left as it is)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and projected disk and hours; write nothing")
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
+    p.add_argument("--ray-address", default=None,
+                   help="Ray cluster address, e.g. ray://head:10001 (default: a local Ray runtime); --out must be "
+                        "on a file system every node sees")
+    p.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def int_at_least(minimum: int):
@@ -96,14 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")
     g.add_argument("--rgb-codec", choices=("png", "jpeg"), default="png", help="RGB compression (png is lossless)")
     _add_scene_options(g)
-    g.add_argument("--resume", action="store_true", help="continue a stopped run from its saved plan")
-    g.add_argument("--dry-run", action="store_true", help="print the plan and projected disk and hours; write nothing")
-    g.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
-    g.add_argument("--ray-address", default=None,
-                   help="Ray cluster address, e.g. ray://head:10001 (default: a local Ray runtime); --out must be "
-                        "on a file system every node sees")
-    g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
-    g.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_run_options(g)
 
     d = sub.add_parser("spec", formatter_class=HelpFormatter, help="generate every split of a dataset spec",
                        description="Run a dataset spec (manifests/datasets/*.json): each split as `generate` "
@@ -118,12 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run only this split (repeatable; default: every split)")
     d.add_argument("--workers", type=positive_int, default=available_cores(),
                    help="parallel worker processes (each gets cores / workers threads)")
-    d.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
-    d.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray runtime)")
-    d.add_argument("--resume", action="store_true", help="continue stopped splits from their saved plans")
-    d.add_argument("--dry-run", action="store_true", help="print each split's plan and projection; write nothing")
-    d.add_argument("--json", action="store_true", help="print the splits' summaries as one JSON object on stdout")
-    d.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_run_options(d)
 
     s = sub.add_parser("scene-info", formatter_class=HelpFormatter, help="scene QA: geometry, navmesh, oracle",
                        description="Triangles, bounds, walkable area and islands of one scene; with "
