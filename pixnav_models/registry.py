@@ -133,8 +133,11 @@ def save(model: Policy, path: str | os.PathLike) -> Path:
 def torch_load_problem(path: Path, exc: BaseException) -> str:
     """What a failed ``torch.load`` of ``path`` says about the file, in one line (torch's own
     messages are paragraphs that suggest unsafe loading)."""
-    with open(path, "rb") as f:
-        head = f.read(4)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError:
+        return one_line(exc)
     if head != b"PK\x03\x04":  # torch.save writes a zip archive
         return "not a PyTorch file (empty)" if not head else "not a PyTorch file"
     if "zip archive" in str(exc) or "central directory" in str(exc) or isinstance(exc, EOFError):
