@@ -21,8 +21,8 @@ import json
 import sys
 from pathlib import Path
 
-from pixnav_data.cli import HelpFormatter as _Formatter, nonneg_int as _nonneg, positive_int as _positive, \
-    quiet_broken_pipe
+from pixnav_data.cli import (HelpFormatter as _Formatter, nonneg_int as _nonneg, positive_int as _positive,
+                             quiet_broken_pipe)
 
 from .errors import BenchConfigError, PixNavBenchError
 from .paths import shipped_benchmarks
