@@ -44,13 +44,13 @@ from pixnav_data import GENERATOR_VERSION
 from pixnav_data import camera
 from pixnav_data.config import Difficulty, SimConfig, Tol
 from pixnav_data.errors import PixNavDataError
-from pixnav_data.fileio import atomic_write_bytes
+from pixnav_data.fileio import atomic_write_bytes, read_json
 from pixnav_data.paths import shipped_or_path
 from pixnav_data.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
 from .paths import BENCHMARKS_DIR, shipped_benchmarks
-from .results import canonical_json, check_fields, read_json, self_hash
+from .results import canonical_json, check_fields, self_hash
 
 BENCHMARK_FORMAT = "pixnav-benchmark/1"
 DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"

@@ -44,7 +44,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from pixnav_data.fileio import atomic_write_bytes, file_sha256
+from pixnav_data.fileio import atomic_write_bytes, file_sha256, read_json
 from pixnav_data.paths import MANIFESTS_DIR
 
 from .errors import MetricError, ReportedError, ResultError
@@ -267,25 +267,6 @@ def write_result(out_dir: str | os.PathLike, result: Mapping) -> Path:
     text = json.dumps(doc, sort_keys=True, indent=1, ensure_ascii=False, allow_nan=False) + "\n"
     atomic_write_bytes(path, text.encode("utf-8"))
     return path
-
-
-def _reject_constant(name: str) -> None:
-    raise ValueError(f"non-standard JSON constant {name}")
-
-
-def read_json(path: Path, error: type, what: str = "file") -> object:
-    """The JSON document of ``path`` (NaN and Infinity refused); ``error(path, problem)`` when
-    it is missing ("no such <what>"), unreadable or not JSON."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise error(path, f"no such {what}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(path, f"unreadable: {exc}") from None
-    try:
-        return json.loads(text, parse_constant=_reject_constant)
-    except ValueError as exc:
-        raise error(path, f"not valid JSON ({exc})") from None
 
 
 def load_result(path: str | os.PathLike) -> dict:

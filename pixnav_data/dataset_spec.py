@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SpecError
+from .fileio import read_json
 from .paths import shipped, shipped_or_path
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"
@@ -78,12 +79,7 @@ def spec_path(name: str | Path) -> Path:
 def load_dataset_spec(path: str | Path) -> DatasetSpec:
     """Read and check a spec file (a path or a shipped id); SpecError naming the file and field."""
     path = spec_path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(path, "no such dataset spec") from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise SpecError(path, f"not a readable JSON file ({exc})") from None
+    doc = read_json(path, SpecError, what="dataset spec")
     if not isinstance(doc, dict) or doc.get("format") != SPEC_FORMAT:
         raise SpecError(path, f"not a dataset spec (format must be {SPEC_FORMAT!r})")
     extra = set(doc) - {"format", "id", "notes", "defaults", "splits"}

@@ -1,4 +1,4 @@
-"""Whole-or-nothing file writes and file hashes, shared by every package.
+"""Whole-or-nothing file writes, file hashes and JSON reads, shared by every package.
 
 A file with its final name is always complete: writers go to ``.<name>.tmp`` in the
 same folder, fsync, and rename; a crash or an exception leaves the old file (or none).
@@ -7,6 +7,7 @@ same folder, fsync, and rename; a crash or an exception leaves the old file (or 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -119,3 +120,22 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         _publish(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _reject_constant(name: str) -> None:
+    raise ValueError(f"non-standard JSON constant {name}")
+
+
+def read_json(path: Path, error: type, what: str = "file") -> object:
+    """The JSON document of ``path`` (NaN and Infinity refused); ``error(path, problem)`` when
+    it is missing ("no such <what>"), unreadable or not JSON."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(path, f"no such {what}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(path, f"unreadable: {exc}") from None
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except ValueError as exc:
+        raise error(path, f"not valid JSON ({exc})") from None
