@@ -205,10 +205,9 @@ def _reraise(payload: dict):
 
 
 def run_batch(job: dict, threads: int = 1, progress=None) -> dict:
-    """Run one batch in this process with ``threads`` threads (``job["threads"]`` when set);
+    """Run one batch in this process with ``threads`` threads (the executor's per-worker count);
     returns its records and trajectories, or the error met. (``progress``: the executor's
     queue, unused: progress is counted per batch by the caller.)"""
-    threads = job.get("threads") or threads
     try:
         with torch_threads(threads):
             return _run_batch(job, threads)
@@ -375,7 +374,7 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
                          "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
                          "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
                          "donor_indices": [donors[i] for i in idx] if donors else idx,
-                         "refs": refs, "source": bench.source, "threads": threads,
+                         "refs": refs, "source": bench.source,
                          "in_process": workers == 1 and executor == "local"})
     # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
     jobs.sort(key=lambda j: (j["batch"], j["run"]))
