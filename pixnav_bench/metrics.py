@@ -181,6 +181,11 @@ def _interval(means: np.ndarray) -> list[list[float]]:
     return [[float(u), float(v)] for u, v in zip(np.atleast_1d(lo), np.atleast_1d(hi))]
 
 
+def _check_resamples(resamples: object) -> None:
+    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
+        raise MetricError("resamples", resamples, "must be an integer >= 1")
+
+
 def _group(rows: list[tuple], key: int, resamples: int, seed: int) -> dict:
     """Aggregate one group's checked rows; ``key`` fixes its random stream."""
     n = len(rows)
@@ -230,8 +235,7 @@ def aggregate(records: Iterable[Mapping], *, resamples: int = BOOTSTRAP_RESAMPLE
     "steps_mean", "step_time_s" {"mean", "p95", "steps"} over every step's policy time.
     Deterministic: the same records give the same numbers, bit for bit.
     """
-    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
-        raise MetricError("resamples", resamples, "must be an integer >= 1")
+    _check_resamples(resamples)
     records = list(records)
     rows = [_checked(i, r) for i, r in enumerate(records)]
     seen: set = set()
@@ -268,8 +272,7 @@ def paired_difference(records_a: Sequence[Mapping], records_b: Sequence[Mapping]
     "a_only" / "b_only" (episodes only A / only B solved) with the exact McNemar p-value.
     MetricError when the two do not cover the same episode ids.
     """
-    if isinstance(resamples, bool) or not isinstance(resamples, int) or resamples < 1:
-        raise MetricError("resamples", resamples, "must be an integer >= 1")
+    _check_resamples(resamples)
     rows_a = {r["episode_id"]: _checked(i, r) for i, r in enumerate(records_a)}
     rows_b = {r["episode_id"]: _checked(i, r) for i, r in enumerate(records_b)}
     if len(rows_a) != len(records_a) or len(rows_b) != len(records_b):
