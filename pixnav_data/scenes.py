@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import glob as globlib
 import hashlib
+import importlib.util
 import json
 import re
 import struct
@@ -38,10 +39,13 @@ MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 """File name endings ``load_mesh`` reads (case-insensitive)."""
 UNTEXTURED_GREY = 0.7
 """Corner colour of a face with no material, texture or vertex colour at all."""
+UNTEXTURED_FLAG = "--allow-untextured"
+"""The command-line flag that loads a mesh without the textures it cannot have
+(``allow_untextured=True`` in Python)."""
 BASIS_HINT = (
     "its textures are Basis-compressed, which trimesh cannot decode; download the "
-    "non-basis HM3D meshes (hm3d-<split>-glb-v0.2) instead, or pass "
-    "allow_untextured (--allow-untextured) to load the geometry only"
+    f"non-basis HM3D meshes (hm3d-<split>-glb-v0.2) instead, or pass {UNTEXTURED_FLAG} "
+    "to load the geometry only"
 )
 _BASIS_EXTENSIONS = ("KHR_texture_basisu", "GOOGLE_texture_basis")
 _Z_UP_TO_Y_UP = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float64)
@@ -53,16 +57,24 @@ _WARNED: set[str] = set()
 # loading
 
 
-def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False) -> SceneMesh:
+def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False,
+              root: str | Path | None = None) -> SceneMesh:
     """Load one mesh file into a Y-up ``SceneMesh`` (id = file name, hash = SHA-256).
 
-    ``up="z"`` rotates a Z-up file so that its Z axis becomes Y. Raises
+    ``up="z"`` rotates a Z-up file so that its Z axis becomes Y. Files the mesh
+    refers to (MTL libraries, textures, glTF buffers) are read from anywhere below
+    ``root`` (default: the mesh's own folder), so a dataset-style layout whose MTL
+    says ``map_Kd ../../texture/x.jpg`` loads when ``root`` is the dataset folder;
+    a reference that leaves ``root``, or is an absolute path, is refused. Raises
     ``SceneError`` (one line, naming the file) for a missing, unreadable,
-    non-mesh or empty file, and for referenced textures that cannot be decoded
-    unless ``allow_untextured`` (then it warns once per file and loads what it can).
+    non-mesh or empty file, and for referenced textures that cannot be found or
+    decoded unless ``allow_untextured`` (then it warns once per file and loads what it can).
     """
     path = Path(path)
     _check_up(up, path)
+    root = Path(root) if root is not None else path.parent
+    if not path.resolve().is_relative_to(root.resolve()):
+        raise SceneError(path, f"is not under its scene root {root}")
     if not path.is_file():
         raise SceneError(path, "no such file")
     suffix = path.suffix.lower()
@@ -77,6 +89,7 @@ def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False) -
     content_hash = hashlib.sha256(data).hexdigest()
 
     referenced = None  # images or texture maps the file asks for, to check against what decoded
+    texture_files: dict[str, str] = {}  # OBJ material name -> its map_Kd file as the MTL writes it
     file_type = suffix[1:]
     if suffix in (".glb", ".gltf"):
         header, data = _gltf_header(path, data)
@@ -88,10 +101,12 @@ def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False) -
         else:
             referenced = _gltf_texture_images(header)
     elif suffix == ".obj":
-        referenced = _obj_texture_maps(path, data)
+        texture_files = _obj_texture_maps(path, data)
+        referenced = set(texture_files)
 
-    scene = _trimesh_load(path, data, file_type)
-    mesh = _flatten(scene, path, up, allow_untextured, referenced)
+    resolver = RootedResolver(path, root)
+    scene = _trimesh_load(path, data, file_type, resolver)
+    mesh = _flatten(scene, path, up, allow_untextured, referenced, texture_files, resolver)
     mesh.id, mesh.up, mesh.content_hash, mesh.source = path.name, up, content_hash, str(path)
     return mesh
 
@@ -101,12 +116,75 @@ def _check_up(up: str, where) -> None:
         raise SceneError(where, f"up must be 'y' or 'z', got {up!r}")
 
 
-def _trimesh_load(path: Path, data: bytes, file_type: str):
+class RootedResolver:
+    """trimesh's file resolver for the files a mesh refers to, confined to a scene root.
+
+    trimesh's own ``FilePathResolver`` refuses every name that leaves the mesh's
+    folder, so the common dataset layout ``obj/a/a.obj`` + ``texture/x.jpg``
+    (MTL: ``map_Kd ../../texture/x.jpg``) loads untextured. This one reads any
+    existing file below ``root`` (the scene's root folder or ``--scenes-root``),
+    relative names resolved from the mesh's folder, and refuses absolute names and
+    names that resolve outside ``root`` (symbolic links followed). Like trimesh's it
+    falls back to the bare file name in the mesh's folder. Each name it could not
+    serve is kept in ``problems`` (name -> why), for the error that names it."""
+
+    def __init__(self, mesh_path: Path, root: Path):
+        self.parent = Path(mesh_path).resolve().parent
+        self.root = Path(root).resolve()
+        self.file_path = str(mesh_path)
+        self.file_name = Path(mesh_path).name
+        self.problems: dict[str, str] = {}
+
+    def resolve(self, name: str) -> Path:
+        """The file ``name`` refers to; ValueError naming why it is refused or missing."""
+        name = name.strip()
+        if Path(name).is_absolute() or re.match(r"^[A-Za-z]:[\\/]", name):
+            raise ValueError(f"is an absolute path; only files below the scene root {self.root} are read")
+        target = (self.parent / name.replace("\\", "/")).resolve()
+        if not target.is_relative_to(self.root):
+            raise ValueError(f"resolves to {target}, outside the scene root {self.root} (refused: name a "
+                             "folder holding both as the scene spec, or that folder as --scenes-root)")
+        if not target.is_file():
+            fallback = self.parent / Path(name.replace("\\", "/")).name
+            if fallback.is_file():
+                return fallback
+            raise ValueError(f"not found at {target}")
+        return target
+
+    def get(self, name: str) -> bytes:
+        try:
+            return self.resolve(name).read_bytes()
+        except (ValueError, OSError) as e:
+            why = str(e) if isinstance(e, ValueError) else f"cannot be read ({e.strerror or e})"
+            self.problems.setdefault(name.strip(), why)
+            raise
+
+    def __getitem__(self, name: str) -> bytes:
+        return self.get(name)
+
+    def get_base(self) -> str:
+        return str(self.parent)
+
+    def namespaced(self, namespace: str) -> "RootedResolver":
+        """The same root, names resolved from ``namespace`` below the mesh's folder."""
+        sub = RootedResolver(self.parent / namespace / "_", self.root)
+        sub.problems = self.problems
+        return sub
+
+    def keys(self):
+        for p in self.parent.rglob("*"):
+            if p.is_file():
+                yield p.relative_to(self.parent).as_posix()
+
+    def write(self, name: str, data) -> None:
+        raise PermissionError(f"{name}: the scene loader never writes")
+
+
+def _trimesh_load(path: Path, data: bytes, file_type: str, resolver: RootedResolver):
     import io
 
     import trimesh
 
-    resolver = trimesh.resolvers.FilePathResolver(str(path))
     try:
         return trimesh.load_scene(io.BytesIO(data), file_type=file_type, resolver=resolver, process=False)
     except Exception as e:  # trimesh raises anything from KeyError to struct.error on bad input
@@ -182,10 +260,10 @@ def _strip_gltf_textures(header: dict, data: bytes, binary: bool) -> bytes:
     return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
 
 
-def _obj_texture_maps(path: Path, data: bytes) -> set[str]:
-    """Names of the used OBJ materials whose MTL gives a ``map_Kd`` texture."""
+def _obj_texture_maps(path: Path, data: bytes) -> dict[str, str]:
+    """The used OBJ materials whose MTL gives a ``map_Kd`` texture: name -> the file as written."""
     used = {m.strip().decode("utf-8", "replace") for m in re.findall(rb"^usemtl[ \t]+([^\r\n]+)", data, re.M)}
-    maps = set()
+    maps: dict[str, str] = {}
     for lib in re.findall(rb"^mtllib[ \t]+([^\r\n]+)", data, re.M):
         mtl = path.parent / lib.strip().decode("utf-8", "replace")
         if not mtl.is_file():
@@ -197,12 +275,13 @@ def _obj_texture_maps(path: Path, data: bytes) -> set[str]:
                 continue
             if parts[0] == "newmtl":
                 name = parts[1].strip() if len(parts) > 1 else ""
-            elif parts[0].lower() == "map_kd" and name is not None:
-                maps.add(name)
-    return maps & used if used else maps
+            elif parts[0].lower() == "map_kd" and name is not None and len(parts) > 1:
+                maps[name] = parts[1].strip()
+    return {k: v for k, v in maps.items() if k in used} if used else maps
 
 
-def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced) -> SceneMesh:
+def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced,
+             texture_files: dict[str, str], resolver: RootedResolver) -> SceneMesh:
     """Concatenate every geometry instance of a trimesh Scene in world coordinates."""
     import trimesh
 
@@ -248,10 +327,10 @@ def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced) -> 
 
     missing = _missing_textures(referenced, by_image, textures, decoded_names, failed)
     if missing:
+        what = _texture_problem(missing, referenced, texture_files, decoded_names, resolver)
         if not allow_untextured:
-            raise SceneError(path, f"{missing} referenced texture(s) could not be decoded (is Pillow installed?); "
-                                   "pass allow_untextured to load without them")
-        _warn_once(path, f"{missing} texture(s) could not be decoded (allow_untextured): those parts are flat-coloured")
+            raise SceneError(path, f"{what}; pass {UNTEXTURED_FLAG} to load without it")
+        _warn_once(path, f"{what} ({UNTEXTURED_FLAG}): those parts are flat-coloured")
     textured = any(t.size and (t >= 0).any() for t in face_tex)
     return SceneMesh(
         vertices=np.concatenate(verts).astype(np.float32),
@@ -261,6 +340,28 @@ def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced) -> 
         face_uv=np.concatenate(uvs) if textured else None,
         textures=textures,
     )
+
+
+def _texture_problem(missing: int, referenced, texture_files: dict[str, str], decoded_names: set[str],
+                     resolver: RootedResolver) -> str:
+    """One line on the first texture that did not come back: its file, and whether it was
+    refused, not found or not decodable (with how many more failed)."""
+    more = f" (and {missing - 1} more)" if missing > 1 else ""
+    names = sorted(set(texture_files) - decoded_names) if texture_files else []
+    for name in names:
+        written = texture_files[name]
+        why = resolver.problems.get(written.strip())
+        if why is None:
+            try:
+                why = f"{resolver.resolve(written)} could not be decoded"
+            except ValueError as e:  # trimesh asked for another spelling; say where this one leads
+                why = str(e)
+        return f"texture {written!r} of material {name!r}: {why}{more}"
+    if resolver.problems:
+        written, why = next(iter(resolver.problems.items()))
+        return f"referenced file {written!r}: {why}{more}"
+    hint = "" if importlib.util.find_spec("PIL") else " (Pillow is not installed: pip install pillow)"
+    return f"{missing} referenced texture(s) could not be decoded{hint}"
 
 
 def _dedup(arr: np.ndarray, textures: list, by_digest: dict) -> int:
@@ -380,6 +481,15 @@ class SceneRef:
     """the HM3D split folder the scene came from, when the spec named one"""
     allow_untextured: bool = False
     """load the geometry even when its textures cannot be decoded"""
+
+    @property
+    def root(self) -> Path | None:
+        """The scenes root the id is relative to (files the mesh refers to must lie below it):
+        the resolved file path less the id's components; None for procedural scenes."""
+        if self.path is None:
+            return None
+        depth = len(Path(self.id).parts)
+        return Path(self.path).resolve().parents[depth - 1]
 
 
 _HASH_CACHE: dict[tuple, str] = {}
@@ -554,7 +664,7 @@ def load_scene(ref: SceneRef) -> SceneMesh:
     if ref.kind == "procedural":
         mesh = generate_apartment(ref.seed)
     else:
-        mesh = load_mesh(ref.path, up=ref.up, allow_untextured=ref.allow_untextured)
+        mesh = load_mesh(ref.path, up=ref.up, allow_untextured=ref.allow_untextured, root=ref.root)
         if mesh.content_hash != ref.content_hash:
             raise SceneError(ref.path, "file changed since its scene spec was resolved (content hash differs)")
     mesh.id, mesh.up, mesh.content_hash = ref.id, ref.up, ref.content_hash

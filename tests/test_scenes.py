@@ -115,11 +115,85 @@ def test_identical_images_are_stored_once(tmp_path):
 def test_obj_missing_texture_is_an_error_unless_allowed(tmp_path):
     obj = write_obj_mtl(tmp_path / "obj")
     (tmp_path / "obj" / "tex.png").unlink()
-    with pytest.raises(SceneError, match="could not be decoded"):
+    with pytest.raises(SceneError) as e:
         load_mesh(obj)
-    with pytest.warns(UserWarning, match="could not be decoded"):
+    msg = str(e.value)
+    assert "'tex.png'" in msg and f"not found at {(tmp_path / 'obj' / 'tex.png').resolve()}" in msg
+    assert "--allow-untextured" in msg and "Pillow" not in msg and "\n" not in msg
+    with pytest.warns(UserWarning, match="tex.png.*not found"):
         m = load_mesh(obj, allow_untextured=True)
     assert (m.face_texture == -1).all()
+
+
+def test_obj_undecodable_texture_names_the_file_and_the_flag(tmp_path):
+    obj = write_obj_mtl(tmp_path / "obj")
+    (tmp_path / "obj" / "tex.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00" * 64)
+    with pytest.raises(SceneError, match=r"'tex.png'.*tex\.png could not be decoded; pass --allow-untextured"):
+        load_mesh(obj)
+
+
+# A dataset-style layout: one folder per object, textures in a shared sibling folder.
+STRIPES = np.zeros((4, 4, 3), np.uint8)
+STRIPES[:, :2] = (10, 200, 30)  # left half green, right half magenta: neither is the grey fallback
+STRIPES[:, 2:] = (220, 20, 180)
+
+
+def write_dataset_layout(root, map_kd="../../texture/t.png"):
+    """``root/obj/a/a.obj`` + ``a.mtl`` whose ``map_Kd`` climbs to ``root/texture/t.png``: one
+    4 x 4 m floor quad at y = 0, u along +x."""
+    (root / "obj" / "a").mkdir(parents=True)
+    (root / "texture").mkdir()
+    Image.fromarray(STRIPES).save(root / "texture" / "t.png")
+    (root / "obj" / "a" / "a.mtl").write_text(f"newmtl m\nKd 1 1 1\nmap_Kd {map_kd}\n")
+    (root / "obj" / "a" / "a.obj").write_text(
+        "mtllib a.mtl\nv -2 0 -2\nv 2 0 -2\nv 2 0 2\nv -2 0 2\nvt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\n"
+        "usemtl m\nf 1/1 4/4 3/3\nf 1/1 3/3 2/2\n")
+    return root / "obj" / "a" / "a.obj"
+
+
+def test_texture_climbing_out_of_the_obj_folder_loads_below_the_scene_root(tmp_path):
+    from pixnav_data.config import SimConfig
+    from pixnav_data.render import Renderer
+
+    obj = write_dataset_layout(tmp_path / "ds")
+    m = load_mesh(obj, root=tmp_path / "ds")
+    assert len(m.textures) == 1 and (m.face_texture == 0).all()
+    np.testing.assert_array_equal(m.textures[0], STRIPES)
+    (ref,) = resolve_scenes([str(tmp_path / "ds")])  # a folder spec: the folder is the scenes root
+    assert ref.id == "obj/a/a.obj" and ref.root == (tmp_path / "ds").resolve()
+    scene = load_scene(ref)
+    assert len(scene.textures) == 1
+    # Looking straight down from above the middle, the left of the image is x < 0 (green) and the right
+    # x > 0 (magenta): the rendered colours come from the PNG.
+    cfg = SimConfig(height=40, width=40)
+    rgb, _ = Renderer(scene, cfg).render(np.array([[0.0, 1.0, 0.0]]), np.zeros(1), np.array([-np.pi / 2]))
+    left, right = rgb[0, 15:25, 5:15].reshape(-1, 3).mean(0), rgb[0, 15:25, 25:35].reshape(-1, 3).mean(0)
+    assert left[1] > 2 * left[0] and left[1] > 2 * left[2]  # green
+    assert right[0] > 2 * right[1] and right[2] > 2 * right[1]  # magenta
+
+
+def test_texture_paths_escaping_the_scene_root_are_refused(tmp_path):
+    obj = write_dataset_layout(tmp_path / "ds")
+    # a single-file spec's root is the file's folder: ../../texture leaves it
+    (ref,) = resolve_scenes([str(obj)])
+    with pytest.raises(SceneError) as e:
+        load_scene(ref)
+    msg = str(e.value)
+    assert "'../../texture/t.png'" in msg and "outside the scene root" in msg and "refused" in msg
+    assert "--allow-untextured" in msg and "\n" not in msg
+    # climbing above the dataset folder is refused even though the file exists there
+    Image.fromarray(STRIPES).save(tmp_path / "secret.png")
+    (tmp_path / "ds" / "obj" / "a" / "a.mtl").write_text("newmtl m\nmap_Kd ../../../secret.png\n")
+    with pytest.raises(SceneError, match=r"'../../../secret.png'.*resolves to .*secret.png, outside the scene root"):
+        load_mesh(obj, root=tmp_path / "ds")
+    # so is an absolute path, wherever it points
+    (tmp_path / "ds" / "obj" / "a" / "a.mtl").write_text(f"newmtl m\nmap_Kd {(tmp_path / 'ds' / 'texture' / 't.png').resolve()}\n")
+    with pytest.raises(SceneError, match="is an absolute path"):
+        load_mesh(obj, root=tmp_path / "ds")
+    with pytest.warns(UserWarning, match="absolute path"):
+        assert (load_mesh(obj, root=tmp_path / "ds", allow_untextured=True).face_texture == -1).all()
+    with pytest.raises(SceneError, match="not under its scene root"):
+        load_mesh(obj, root=tmp_path / "elsewhere")
 
 
 def test_ply_vertex_colours(tmp_path):
