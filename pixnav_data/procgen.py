@@ -1,4 +1,8 @@
-"""Procedural furnished apartments: the embedded default scenes (no download).
+"""Procedural furnished apartments, generator v1 (kept byte-identical; ``procgen_v2`` is the default).
+
+Scenes named ``procedural:1:SEED`` in benchmark files, manifests and shipped
+checkpoints' replays are these apartments; ``pixnav_data.procedural`` maps
+specs and ids to a generator version. Do not change what this module builds.
 
 ``generate_apartment(seed)`` builds a deterministic multi-room apartment from
 one integer seed: a rectangular footprint (10-16 m x 8-12 m) holding a living
@@ -23,7 +27,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pixnav_data import GENERATOR_VERSION
 from pixnav_data import textures as tx
 from pixnav_data.mesh import SceneMesh
 from pixnav_data.primitives import Box, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
@@ -53,6 +56,9 @@ UPPER_CEILING = 2.5
 STAIR_WIDTH = 1.0
 STAIR_TREAD = 0.28
 STAIR_MAX_RISE = 0.17
+HASH_VERSION = "pixnav-gen/0.1.0"
+"""the generator string in v1's content hashes, frozen: the live GENERATOR_VERSION may move on,
+v1 apartments (and the benchmark files and checkpoints that name them) may not"""
 
 
 @dataclass
@@ -192,14 +198,14 @@ def build_apartment(seed: int, two_storey: bool = False) -> Apartment:
 
     apt = Apartment(seed=seed, two_storey=two_storey, size=(W, D), ceiling=ceilings, floor_y=floors,
                     rooms=rooms, doors=doors, boxes=b.boxes, stair=stair)
-    apt.mesh = b.build(id=procedural_id(seed, two_storey), source=f"{GENERATOR_VERSION} apartment seed {seed}",
+    apt.mesh = b.build(id=procedural_id(seed, two_storey), source=f"{HASH_VERSION} apartment seed {seed}",
                        content_hash=procedural_hash(seed, two_storey))
     return apt
 
 
 def procedural_hash(seed: int, two_storey: bool = False) -> str:
-    """Content hash of a procedural apartment: SHA-256 of generator version and seed."""
-    key = f"{GENERATOR_VERSION}|procedural|{int(seed)}" + ("|two-storey" if two_storey else "")
+    """Content hash of a v1 apartment: SHA-256 of the frozen ``HASH_VERSION`` and the seed."""
+    key = f"{HASH_VERSION}|procedural|{int(seed)}" + ("|two-storey" if two_storey else "")
     return hashlib.sha256(key.encode()).hexdigest()
 
 
