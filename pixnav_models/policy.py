@@ -13,7 +13,8 @@ already validated:
   position-free, so a rollout can cache it;
 - ``decode(goal_enc, feats (B, n, F), valid (B, n)) -> outputs (B, n, ...)``,
   the window with positions 0 .. n-1 counted from its start;
-- for causal recurrent families (``recurrent = True``) ``init_carry`` and
+- for recurrent families (``recurrent = True``: the SSM family and its
+  ablations, all causal in time) ``init_carry`` and
   ``decode_step(goal_enc, feat (B, F), pos, carry)``, one step in O(1) of the
   history, equal to ``decode`` on the window up to ``pos``.
 
@@ -133,7 +134,7 @@ class PolicyState:
     t: int = 0
     """steps taken so far"""
     carry: Any = None
-    """recurrent carry of a causal model, valid while t < K (then the window is re-run)"""
+    """carry of a recurrent model, valid while t < K (then the window is re-run)"""
 
 
 class Policy(nn.Module):
@@ -142,7 +143,7 @@ class Policy(nn.Module):
     config_class: ClassVar[type[PolicyConfig]] = PolicyConfig
     #: goal keys the family reads; depth-free families ignore goal_depth
     goal_keys: tuple[str, ...] = ("goal_rgb", "goal_mask")
-    #: causal with an O(1) ``decode_step``
+    #: has an O(1) ``decode_step`` (its outputs at t depend on frames <= t only)
     recurrent: bool = False
 
     def __init__(self, config: PolicyConfig):
@@ -287,8 +288,8 @@ class Policy(nn.Module):
         in one call and decoded over K positions; outputs (B, ...) at position n - 1.
 
         Every step costs K frames whatever n is, as in the original, which fills a fixed 64-frame
-        buffer. The padding cannot change the outputs: it comes after position n - 1 (causal models
-        never look ahead; the non-causal ones mask it out by ``valid``), and in eval mode batch norm
+        buffer. The padding cannot change the outputs: it comes after position n - 1 (no model looks
+        ahead: masked attention or a forward scan), and in eval mode batch norm
         normalises each image with its running statistics, so the zero images leave the real ones
         alone. (In training mode batch statistics would include them, as they would in the original.)
         """

@@ -1,5 +1,6 @@
 """The SSM-PixNav family (paper §3.3, Figures 2-3, equation (9)): ResNet-18 frame
-tokens, a temporal embedding, Mamba, a goal token, a head trunk and PixNav's heads.
+tokens, a temporal embedding, one Mamba layer, a goal token, a head trunk and
+PixNav's heads.
 
 Five variants: ``ssm-rgb-pixnav``, ``causal-ssm-rgb-pixnav``, ``ssm-rgbd-pixnav``,
 ``causal-ssm-rgbd-pixnav``, ``causal-ssm-rgbd-pixnav-gate``. The two ablations
@@ -12,9 +13,15 @@ Per frame t (RGB; RGBD adds the depth branch in brackets):
     [gate:  dep_t = 0.5 * sigmoid(depth_gate([rgb_t, dep_t])) * dep_t]     equation (9)
     x_t     = token_lift(rgb_t)  or  [rgb_t, dep_t]                        (B, D)
     g       = goal_proj(ResNet18_goal([goal_rgb, goal_mask]))              (B, D)
-    causal:     h = Mamba(valid_t * x_t + g)          (goal fused before the mixer)
-    non-causal: h = BiMamba(valid_t * x_t) + g        (goal fused after the mixer)
-    out_t   = heads(trunk(h_t)),  trunk = LayerNorm, Linear D->512, ReLU, Dropout 0.1
+
+    causal (Figure 3):  h_t = Mamba(valid * x + g)_t         goal fused before the Mamba   (B, D)
+    SSM-RGB (Fig. 2):   h_t = [Mamba(x)_t, g]                goal concatenated after it    (B, 2 D)
+    SSM-RGBD (Fig. 2):  h_t = Mamba(x)_t + g                 goal added after it           (B, D)
+
+    out_t   = heads(trunk(h_t)),  trunk = LayerNorm, Linear -> S, ReLU, Dropout 0.1
+
+The Mamba scans forward in time in every variant, so step t depends on frames
+<= t only and a rollout carries the Mamba state (O(1) per step).
 
 Symbols: B episodes, n (or T) frames in the window, F = 512 backbone features,
 P = 384 per-modality token width, D = 768 mixer width (Mamba d_model), S = 512
@@ -35,39 +42,67 @@ from .encoders import ResNet18, feature_dim
 from .mamba import SCANS, Mamba
 from .policy import Policy, PolicyConfig, check_positive
 
+GOAL_FUSIONS = ("add", "concat")
+"""values of ``SSMConfig.goal_fusion``"""
+
 
 @dataclass(frozen=True)
 class SSMConfig(PolicyConfig):
     """The SSM-PixNav family.
 
-    Choices where the paper leaves the architecture open, made so that every
-    variant lands within 1 % of the paper's parameter count:
+    Each choice with the paper's sentence it rests on; where the paper leaves the
+    architecture open, the choice keeps every variant within 1 % of the paper's
+    parameter count (Table 3):
 
-    - Width: per-modality tokens P = 384 and a goal token of 768 "to match the
-      Mamba layer dimension", so the Mamba is d_model 768 (mamba_ssm defaults:
-      d_state 16, d_conv 4, expand 2), one layer ("the Mamba layer"), pre-norm
-      residual (LayerNorm, Mamba, add) as mamba_ssm's Block does.
+    - Width. "The goal descriptors are then projected to a goal token of
+      dimension 768 through a linear layer to match the Mamba layer dimension"
+      and "the embeddings from each frame are pooled and projected to 384
+      dimensions" (§3.3.1): P = 384, goal token and Mamba d_model D = 768
+      (mamba_ssm defaults: d_state 16, d_conv 4, expand 2).
+    - One layer: "These observation tokens are passed to the Mamba layer"
+      (§3.3.1). Wrapped pre-norm residual (LayerNorm, Mamba, add) as mamba_ssm's
+      Block does (our choice; 1,536 parameters).
     - RGB tokens are 384 but the Mamba is 768: a ``token_lift`` Linear 384->768
-      joins them (RGBD needs none: 384 + 384 = 768).
-    - Temporal embedding: a learned table of ``max_len`` x 384 per modality,
-      added to each modality's token before concatenation ("separately embedded
-      in time ... then fused by concatenation"), init N(0, 0.01) like PixNav's.
-    - Goal fusion by addition of the 768 goal token to every frame token (a
-      concatenation would widen the trunk and put ssm-rgbd-pixnav 1 % over the
-      paper's count). Causal variants add it before the Mamba (Figure 3), the
-      non-causal ones after it (Figure 2).
-    - Causal vs non-causal: the causal variants multiply frame tokens by the 0/1
-      mask of valid steps and run a causal Mamba, so step t sees frames <= t and
-      a rollout carries the Mamba state (O(1) per step). The non-causal variants
-      run the same Mamba (shared weights, no extra parameters) forward and over
-      the time-reversed valid window and add both, so in training step t also
-      sees later frames of its episode, the leak the paper's A.9 blames for the
-      causal variants' gain; at rollout they re-run their window every step.
+      joins them (our choice; RGBD needs none: "projected to 384 dimensions ...
+      then fused by concatenation. This fused feature is passed through Mamba
+      layers to get a 768-dimensional vector", §3.3.2).
+    - Temporal embedding: "Temporal embedding introduced ensures the ordering of
+      the observation tokens" (Figure 2); "The same is separately embedded in
+      time for ordering, then fused by concatenation" (§3.3.2). A learned table
+      of ``max_len`` x 384 per modality, added to each modality's token before
+      concatenation, init N(0, 0.01) like PixNav's (learned and added: ours).
+    - Non-causal variants (``causal=False``, Figure 2: "the features from the
+      goal descriptors and observations are fused after the temporal features
+      are learned from the observations via a Mamba layer"): the Mamba runs
+      forward in time over the frame tokens alone, no validity mask multiplied
+      in, and the goal token joins its output before the head trunk.
+      ``goal_fusion`` says how: SSM-RGB concatenates ("The result from the Mamba
+      layer is concatenated to the Goal token", §3.3.1), so its trunk reads
+      2 D = 1536 (27.83 M, +0.76 %); SSM-RGBD adds ("The resultant embedding is
+      combined with the goal token and passed through the head trunk", §3.3.2),
+      which gives 38.536 M against the paper's 38.534 M, while concatenating
+      there would give 38.93 M, 1.03 % over.
+    - Causal variants (``causal=True``, Figure 3): "by multiplying the mask with
+      the history tokens, Mamba is ensured to see only the data up to T
+      timesteps" and "we combine the goal token before passing it to the Mamba
+      layer" (§3.3.1): frame tokens times the 0/1 mask of valid steps, plus the
+      goal token, then the Mamba. In our batches the mask zeroes only padding
+      (steps after an episode's end), which a forward scan never carries back
+      to valid steps; the goal before the Mamba is the structural difference
+      from the non-causal variants.
+    - Causality in time: a forward scan is causal in every variant (A.9: "Mamba
+      is causal in training sequential data processing"), so step t never sees
+      later frames and rollouts of all five stream in O(1) per step with
+      Mamba's ``step``. (Our earlier non-causal variants scanned both ways;
+      that variant is not in the paper and was dropped.)
     - Depth gate (equation (9)): ``depth_gate`` Linear 768->384 on the
       concatenated tokens, gate = 0.5 * sigmoid(.), per feature; ``extras``
       report it averaged over features as ``depth_gate``.
     - The goal encoder reads goal image + mask (4 channels) in every variant,
       as §3.3.2 says ("Goal image and goal mask, as in 3.2.1").
+    - Head trunk: "a sequential layer with layernorm, a linear layer, ReLU, and
+      dropout with a rate of 0.1. The resultant head-trunk feature of 512
+      dimensions is passed through 3 heads" (§3.3.1).
     - ``scan`` picks the Mamba scan of training and window re-runs
       (``pixnav_models.mamba``): "auto" uses mamba_ssm's CUDA kernels on a GPU
       where installed, else the chunked parallel scan (the sequential one for
@@ -78,7 +113,9 @@ class SSMConfig(PolicyConfig):
     """
 
     causal: bool = True
-    """causal variant: masked tokens, goal fused before the mixer, O(1) streaming steps"""
+    """causal variant (Figure 3): masked tokens, goal added before the mixer; else fused after it (Figure 2)"""
+    goal_fusion: str = "add"
+    """how the goal token joins: "add" (every variant) or "concat" to the mixer output (non-causal only)"""
     depth_gate: bool = False
     """equation (9)'s learned depth gate (needs depth)"""
     token_dim: int = 384
@@ -115,6 +152,11 @@ class SSMConfig(PolicyConfig):
         for name in ("causal", "depth_gate"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, f"must be True or False, got {getattr(self, name)!r}")
+        if self.goal_fusion not in GOAL_FUSIONS:
+            raise ConfigError("goal_fusion", f"must be one of {', '.join(GOAL_FUSIONS)}, got {self.goal_fusion!r}")
+        if self.goal_fusion == "concat" and self.causal:
+            raise ConfigError("goal_fusion", 'a causal variant adds the goal before its mixer; "concat" '
+                                             "is for the non-causal ones")
         if self.depth_gate and not self.uses_depth:
             raise ConfigError("depth_gate", 'needs modalities ("rgb", "depth")')
         if not 0 <= self.dropout < 1:
@@ -138,18 +180,10 @@ class SSMConfig(PolicyConfig):
         """width of the concatenated modality tokens (P or 2 P)"""
         return self.token_dim * len(self.modalities)
 
-
-def flip_valid(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Reverse each sequence within its valid (left-aligned) prefix: x (B, n, D) -> (B, n, D).
-
-    Positions past an episode's end stay in place, so a reversed scan starts at the
-    episode's last valid frame and padding never flows into it. Its own inverse.
-    """
-    n = x.shape[1]
-    lengths = valid.sum(dim=1, keepdim=True)  # (B, 1)
-    pos = torch.arange(n, device=x.device)[None]  # (1, n)
-    idx = torch.where(pos < lengths, lengths - 1 - pos, pos)  # (B, n)
-    return torch.gather(x, 1, idx[..., None].expand_as(x))
+    @property
+    def trunk_in(self) -> int:
+        """width the head trunk reads: D, or 2 D with the goal concatenated"""
+        return 2 * self.d_model if self.goal_fusion == "concat" else self.d_model
 
 
 class MambaLayer(nn.Module):
@@ -162,22 +196,17 @@ class MambaLayer(nn.Module):
 
 
 class MambaMixer(nn.Module):
-    """A stack of MambaLayers over time: causal, or bidirectional with shared weights."""
+    """A stack of MambaLayers scanning forward in time, with Mamba's one-step form for rollouts."""
 
     def __init__(self, cfg: SSMConfig):
         super().__init__()
-        self.bidirectional = not cfg.causal
         self.layers = nn.ModuleList(MambaLayer(cfg.d_model, cfg.d_state, cfg.d_conv, cfg.expand, cfg.scan)
                                     for _ in range(cfg.n_layers))
 
     def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """x (B, n, D), valid (B, n) -> (B, n, D)."""
+        """x (B, n, D), valid (B, n) -> (B, n, D); a forward scan, so ``valid`` is not needed."""
         for layer in self.layers:
-            u = layer.norm(x)
-            y = layer.mamba(u)
-            if self.bidirectional:
-                y = y + flip_valid(layer.mamba(flip_valid(u, valid)), valid)
-            x = x + y
+            x = x + layer.mamba(layer.norm(x))  # (B, n, D)
         return x
 
     def init_carry(self, batch_size: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -186,8 +215,6 @@ class MambaMixer(nn.Module):
 
     def step(self, x: torch.Tensor, carry: list) -> tuple[torch.Tensor, list]:
         """One token x (B, D) -> (y (B, D), new carry); the carry passed in is left unchanged."""
-        if self.bidirectional:
-            raise ConfigError("causal", "a bidirectional mixer has no single-step form")
         new = []
         for layer, (conv, ssm) in zip(self.layers, carry):
             # Mamba.step updates its states in place; clone so earlier PolicyStates stay valid
@@ -201,11 +228,11 @@ class SSMPolicy(Policy):
     """SSM-PixNav: per-frame ResNet-18 tokens, a temporal mixer, goal token, trunk, heads."""
 
     config_class = SSMConfig
+    recurrent = True  # every mixer here runs forward in time and has a one-step form
 
     def __init__(self, config: SSMConfig):
         super().__init__(config)
         cfg = config
-        self.recurrent = cfg.causal
         f, p, d = cfg.feat_dim, cfg.token_dim, cfg.d_model
         self.rgb_encoder = ResNet18(3, cfg.resnet_width_mult)
         self.rgb_proj = nn.Linear(f, p)
@@ -220,7 +247,8 @@ class SSMPolicy(Policy):
         self.goal_encoder = ResNet18(4, cfg.resnet_width_mult)
         self.goal_proj = nn.Linear(f, d)
         self.mixer = self.make_mixer(cfg)
-        self.trunk = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, cfg.trunk_dim), nn.ReLU(), nn.Dropout(cfg.dropout))
+        self.trunk = nn.Sequential(nn.LayerNorm(cfg.trunk_in), nn.Linear(cfg.trunk_in, cfg.trunk_dim), nn.ReLU(),
+                                   nn.Dropout(cfg.dropout))
         self.make_heads(cfg.trunk_dim)
         for emb in (m for m in self.modules() if isinstance(m, nn.Embedding)):
             nn.init.normal_(emb.weight, 0.0, 0.01)
@@ -268,22 +296,35 @@ class SSMPolicy(Policy):
         """The mixer over a window: x (B, n, D) -> (B, n, D)."""
         return x if self.mixer is None else self.mixer(x, valid)
 
+    def fuse_after(self, h: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """Non-causal variants: the goal joins the mixer output. h (..., D), g broadcastable -> (..., D or 2 D)."""
+        if self.config.goal_fusion == "concat":
+            return torch.cat([h, g.expand_as(h)], dim=-1)  # (..., 2 D)
+        return h + g  # (..., D)
+
     def decode(self, goal: dict[str, torch.Tensor], feats: torch.Tensor, valid: torch.Tensor) -> dict[str, Any]:
-        """feats (B, n, F') -> outputs (B, n, ...), positions 0..n-1."""
-        x, gate = self.frame_tokens(feats, torch.arange(feats.shape[1], device=feats.device))
-        x = x * valid[..., None].to(x.dtype)  # the 0/1 mask of valid steps (Figure 3)
+        """feats (B, n, F'), valid (B, n) -> outputs (B, n, ...), positions 0..n-1."""
+        x, gate = self.frame_tokens(feats, torch.arange(feats.shape[1], device=feats.device))  # (B, n, D)
         g = goal["token"][:, None]  # (B, 1, D)
-        h = self.mix(x + g, valid) if self.config.causal else self.mix(x, valid) + g
+        if self.config.causal:
+            x = x * valid[..., None].to(x.dtype)  # the 0/1 mask of valid steps (Figure 3)
+            h = self.mix(x + g, valid)  # (B, n, D)
+        else:
+            h = self.fuse_after(self.mix(x, valid), g)  # (B, n, D or 2 D)
         return self._outputs(h, gate)
 
     def init_carry(self, goal: dict[str, torch.Tensor], batch_size: int) -> Any:
         return () if self.mixer is None else self.mixer.init_carry(batch_size)  # () : nothing to carry, but O(1)
 
     def decode_step(self, goal: dict[str, torch.Tensor], feat: torch.Tensor, pos: int, carry: Any):
-        """One causal step: feat (B, F') at position ``pos`` -> (carry, outputs (B, ...))."""
+        """One step: feat (B, F') at position ``pos`` -> (carry, outputs (B, ...)), equal to ``decode`` at ``pos``."""
         x, gate = self.frame_tokens(feat[:, None], torch.tensor([pos], device=feat.device))
-        x = x[:, 0] + goal["token"]  # (B, D)
+        x = x[:, 0]  # (B, D); a streamed step is always valid, so the mask is 1
+        if self.config.causal:
+            x = x + goal["token"]
         if self.mixer is not None:
-            x, carry = self.mixer.step(x, carry)
+            x, carry = self.mixer.step(x, carry)  # (B, D)
+        if not self.config.causal:
+            x = self.fuse_after(x, goal["token"])  # (B, D or 2 D)
         out = self._outputs(x, None if gate is None else gate[:, 0])
         return carry, out

@@ -1,6 +1,7 @@
 """Behaviour of the policy networks (pixnav_models.encoders / transformer / ssm / ablations / policy):
-the original PixNav's state-dict layout, the §6 batch contract, streaming == full forward for the
-causal variants, the history window, padding invariance and the depth gate. Forward passes run at
+the original PixNav's state-dict layout, the §6 batch contract, streaming == full forward for every
+variant, the history window, padding invariance, causality in time, the structure that tells the SSM
+variants from the causal ones (goal fusion after vs before the Mamba) and the depth gate. Forward passes run at
 the cpu-small preset; paper size only for rgb-pixnav's strict load and one tiny batch."""
 
 from __future__ import annotations
@@ -13,12 +14,11 @@ import torch
 import pixnav_models
 from pixnav_data.errors import ConfigError
 from pixnav_models.encoders import ResNet18, sequential_backbone
-from pixnav_models.ssm import flip_valid
 
 TSV = Path(__file__).resolve().parents[2] / "shared" / "reference" / "pixnav_original_state_dict.tsv"
 CAUSAL = ["rgb-pixnav", "rgbd-pixnav", "causal-ssm-rgb-pixnav", "causal-ssm-rgbd-pixnav",
           "causal-ssm-rgbd-pixnav-gate", "causal-ssm-rgb-pixnav-nomamba", "causal-lstm-rgb-pixnav"]
-NON_CAUSAL = ["ssm-rgb-pixnav", "ssm-rgbd-pixnav"]
+NON_CAUSAL = ["ssm-rgb-pixnav", "ssm-rgbd-pixnav"]  # the paper's names: the goal joins after the Mamba
 ALL = CAUSAL + NON_CAUSAL
 OUT_KEYS = ("action_logits", "distance", "goal_pixel")
 
@@ -191,8 +191,8 @@ def test_depth_gate_is_equation_9_and_reported():
 
 # -- streaming == full forward -------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", CAUSAL)
-def test_causal_streaming_equals_forward(name):
+@pytest.mark.parametrize("name", ALL)
+def test_streaming_equals_forward(name):
     model = small(name)
     batch = make_batch(model, [9, 5], 9)
     with torch.no_grad():
@@ -203,12 +203,12 @@ def test_causal_streaming_equals_forward(name):
         assert torch.allclose(streamed["extras"][k][batch["valid"]], v[batch["valid"]], atol=1e-4)
     if model.recurrent:
         assert state.carry is None or state.t < state.history
-    if name.startswith("causal"):
+    if "ssm" in name or "lstm" in name:
         assert model.recurrent  # the O(1) path, not a window re-run
 
 
-@pytest.mark.parametrize("name", ["causal-ssm-rgb-pixnav", "causal-ssm-rgbd-pixnav-gate"])
-def test_causal_streaming_equals_forward_over_64_steps(name):
+@pytest.mark.parametrize("name", ["causal-ssm-rgb-pixnav", "causal-ssm-rgbd-pixnav-gate", "ssm-rgb-pixnav"])
+def test_streaming_equals_forward_over_64_steps(name):
     model = small(name)
     batch = make_batch(model, [64], 64)
     with torch.no_grad():
@@ -218,8 +218,9 @@ def test_causal_streaming_equals_forward_over_64_steps(name):
     assert max_diff(streamed, full) < 1e-4
 
 
-def test_streaming_uses_the_carry_not_the_window(monkeypatch):
-    model = small("causal-ssm-rgb-pixnav")
+@pytest.mark.parametrize("name", ["causal-ssm-rgb-pixnav", "ssm-rgb-pixnav", "ssm-rgbd-pixnav"])
+def test_streaming_uses_the_carry_not_the_window(monkeypatch, name):
+    model = small(name)
     batch = make_batch(model, [6], 6)
     calls = []
     original = model.decode
@@ -330,7 +331,7 @@ def test_padding_never_reaches_valid_steps(name, mode):
 
 
 @pytest.mark.parametrize("name", ALL)
-def test_only_non_causal_variants_see_later_frames(name):
+def test_no_variant_sees_later_frames(name):
     model = small(name)
     batch = make_batch(model, [6], 6)
     later = dict(batch)
@@ -340,19 +341,83 @@ def test_only_non_causal_variants_see_later_frames(name):
         a, b = model(batch), model(later)
     early = torch.zeros(1, 6, dtype=torch.bool)
     early[:, :4] = True
-    if name in NON_CAUSAL:
-        assert max_diff(a, b, early) > 1e-4
-    else:
-        assert max_diff(a, b, early) < 1e-5
+    assert max_diff(a, b, early) < 1e-5
+    if "ssm" in name:  # ... while frame 4 does reach steps 4 and 5 (random transformers barely react)
+        assert max_diff(a, b, ~early) > 1e-4
 
 
-def test_flip_valid_reverses_within_each_episode():
-    x = torch.arange(10.0).reshape(2, 5, 1)
-    valid = torch.tensor([[True] * 5, [True, True, True, False, False]])
-    y = flip_valid(x, valid)
-    assert y[0, :, 0].tolist() == [4, 3, 2, 1, 0]
-    assert y[1, :, 0].tolist() == [7, 6, 5, 8, 9]
-    assert torch.equal(flip_valid(y, valid), x)
+@pytest.mark.parametrize("name", ["ssm-rgb-pixnav", "ssm-rgbd-pixnav"])
+def test_ssm_output_at_t_ignores_every_frame_after_t(name):
+    """The paper's non-causal SSMs scan forward in time: for each t, new frames t+1.. (RGB and depth)
+    leave the outputs at 0..t unchanged and change the outputs after t. Eval mode: in training,
+    batch norm's batch statistics mix all frames of a batch in every model."""
+    n = 10
+    model = small(name)
+    batch = make_batch(model, [n, n], n)
+    g = torch.Generator().manual_seed(11)
+    with torch.no_grad():
+        base = model(batch)
+        for t in range(n - 1):
+            changed = dict(batch)
+            for key in ("obs_rgb", "obs_depth"):
+                changed[key] = batch[key].clone()
+                changed[key][:, t + 1:] = torch.rand(changed[key][:, t + 1:].shape, generator=g)
+            out = model(changed)
+            upto = torch.arange(n)[None].expand(2, n) <= t  # (B, n)
+            assert max_diff(base, out, upto) < 1e-6, f"step <= {t} saw a later frame"
+            assert max_diff(base, out, ~upto) > 1e-4, f"frames after {t} were ignored everywhere"
+
+
+def mixer_inputs(model, batch) -> torch.Tensor:
+    """What the model's Mamba mixer receives on ``batch``: (B, T, D)."""
+    seen = []
+    handle = model.mixer.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
+    with torch.no_grad():
+        model(batch)
+    handle.remove()
+    return seen[0]
+
+
+@pytest.mark.parametrize("pair", [("ssm-rgb-pixnav", "causal-ssm-rgb-pixnav"),
+                                  ("ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav")])
+def test_ssm_and_causal_ssm_differ_in_structure(pair):
+    """ssm-*: the Mamba reads the frame tokens alone (no goal, no mask) and the goal joins its output
+    (concatenated for RGB, §3.3.1; added for RGBD, §3.3.2); causal-ssm-*: masked tokens plus the goal
+    token go into the Mamba (Figure 3)."""
+    plain, causal = small(pair[0]), small(pair[1])
+    batch = make_batch(plain, [5, 3], 5)
+    other_goal = dict(batch, goal_rgb=torch.rand_like(batch["goal_rgb"]))
+    assert torch.equal(mixer_inputs(plain, batch), mixer_inputs(plain, other_goal))  # the goal comes after
+    assert not torch.allclose(mixer_inputs(causal, batch), mixer_inputs(causal, other_goal))
+    with torch.no_grad():
+        assert max_diff(plain(batch), plain(other_goal), batch["valid"]) > 1e-4  # ... but it does come
+        goal_token = causal.encode_goal(batch)["token"]  # (B, D)
+        plain_tokens, _ = plain.frame_tokens(torch.zeros(1, 5, 2 * plain.config.feat_dim), torch.arange(5))
+    # padding: the causal variant masks its tokens to zero (only the goal token is left), the other does not
+    assert torch.allclose(mixer_inputs(causal, batch)[1, 3:], goal_token[1].expand(2, -1), atol=1e-6)
+    assert float(mixer_inputs(plain, batch)[1, 3:].abs().max()) > 1e-3
+    assert torch.allclose(mixer_inputs(plain, batch)[1, 3:], plain_tokens[0, 3:], atol=1e-5)
+    # widths: SSM-RGB's trunk reads [Mamba output, goal token], 2 D wide
+    d = plain.config.d_model
+    want = 2 * d if pair[0] == "ssm-rgb-pixnav" else d
+    assert plain.trunk[1].in_features == want and causal.trunk[1].in_features == d
+    with torch.device("meta"):
+        paper = {n: pixnav_models.build(n) for n in pair}
+    shapes = {n: {k: tuple(v.shape) for k, v in m.state_dict().items()} for n, m in paper.items()}
+    assert set(shapes[pair[0]]) == set(shapes[pair[1]])  # same modules, so the checkpoints' names hold
+    if pair[0] == "ssm-rgb-pixnav":
+        assert shapes[pair[0]]["trunk.1.weight"] == (512, 1536)
+        assert shapes[pair[1]]["trunk.1.weight"] == (512, 768)
+
+
+def test_goal_fusion_is_validated():
+    with pytest.raises(ConfigError, match="goal_fusion"):
+        pixnav_models.build("ssm-rgbd-pixnav", "cpu-small", goal_fusion="concat")  # fixed by the name
+    with pytest.raises(ConfigError, match="goal_fusion"):
+        pixnav_models.build("causal-ssm-rgb-pixnav", "cpu-small", goal_fusion="concat")  # causal adds before
+    with pytest.raises(ConfigError, match="goal_fusion"):
+        pixnav_models.build("causal-ssm-rgb-pixnav", "cpu-small", goal_fusion="mul")
+    assert pixnav_models.build("ssm-rgb-pixnav", "cpu-small").config.goal_fusion == "concat"
 
 
 # -- rollout state and settings ------------------------------------------------------------------
@@ -426,8 +491,6 @@ def test_runs_on_cuda(name):
     with torch.no_grad():
         want, full = cpu(batch), model(on_gpu)
     streamed, _ = rollout(model, on_gpu, 5)
-    valid = on_gpu["valid"]
-    if name not in NON_CAUSAL:
-        assert max_diff(streamed, full, valid) < 1e-3
+    assert max_diff(streamed, full, on_gpu["valid"]) < 1e-3
     # cuDNN convolutions may run in TF32 on recent GPUs: a looser bound against the CPU
     assert max_diff({k: full[k].cpu() for k in OUT_KEYS}, want, batch["valid"]) < 2e-2
