@@ -54,8 +54,10 @@ from .results import canonical_json, check_fields, self_hash
 
 BENCHMARK_FORMAT = "pixnav-benchmark/1"
 DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
-#: consecutive failed attempts after which a scene gives up the difficulties still asked of it
-GIVE_UP = 30
+#: attempts without an episode of a difficulty after which a scene gives that difficulty up
+#: (the draws are PixNav's plain rule, so a difficulty of capacity c takes 1 / c attempts on
+#: average: 400 gives up a 1 % difficulty by chance 2 % of the time, a 2 % one 0.03 %)
+GIVE_UP = 400
 #: seed-key tag of the sampler's attempt streams
 _SAMPLER_TAG = 0x62656E63
 FILE_KEYS = ("format", "id", "version", "generator_version", "sim_config", "sampler", "scenes", "notes",
@@ -63,6 +65,8 @@ FILE_KEYS = ("format", "id", "version", "generator_version", "sim_config", "samp
 EPISODE_KEYS = ("id", "scene", "scene_hash", "start_position", "start_yaw", "goal_pixel", "goal_point",
                 "nav_goal", "difficulty", "l")
 DIFFICULTIES = tuple(d.value for d in Difficulty)
+#: samplers whose l came from a field from the start (checked that way, so their files still replay)
+LEGACY_L_GENERATORS = frozenset({"pixnav-gen/0.1.0"})
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,11 @@ class Benchmark:
     path: Path | None = None
     refs: dict[str, SceneRef] = field(default_factory=dict)
     """scene id -> SceneRef, known when sampled on the fly (``resolve_refs`` fills it for a file)"""
+
+    @property
+    def l_from(self) -> str:
+        """Where this file's l was read: "start" for the pixnav-gen/0.1.0 sampler, else "goal"."""
+        return "start" if self.generator_version in LEGACY_L_GENERATORS else "goal"
 
     @property
     def source(self) -> str:
@@ -172,33 +181,35 @@ class _SceneSampler:
         self.found: list[tuple[int, object]] = []
 
     def fill(self, need: dict[str, int]) -> dict[str, int]:
-        """Draft until ``need`` is met or the scene gives up; returns what is still missing."""
+        """Draft until ``need`` is met or the scene gives up every difficulty still missing
+        (GIVE_UP attempts in a row without one of it); returns what is still missing."""
         from pixnav_data.episodes import draft_episode
 
         need = {d: n for d, n in need.items() if n > 0 and d not in self.gave_up}
-        fails = 0
+        since = {d: 0 for d in need}
         while need:
             rng = attempt_rng(self.seed, self.ref.id, self.attempt)
             draft, _ = draft_episode(self.ctx, rng, [Difficulty(d) for d in DIFFICULTIES if d in need])
             self.attempt += 1
-            if draft is None:
-                fails += 1
-                if fails >= GIVE_UP:
-                    self.gave_up.update(need)
-                    break
-                continue
-            fails = 0
-            self.found.append((self.attempt - 1, draft))
-            d = draft.difficulty.value
-            need[d] -= 1
-            if need[d] == 0:
-                del need[d]
+            got = None if draft is None else draft.difficulty.value
+            if got is not None:
+                self.found.append((self.attempt - 1, draft))
+                need[got] -= 1
+                if need[got] == 0:
+                    del need[got]
+            for d in list(need):
+                since[d] = 0 if d == got else since[d] + 1
+                if since[d] >= GIVE_UP:
+                    self.gave_up.add(d)
+                    del need[d]
         return need
 
 
 def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, threads: int = 1,
-                    progress: bool = False) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
-    """N balanced episodes over the scenes with the generator's sampler.
+                    progress: bool = False, difficulties=DIFFICULTIES,
+                    ) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
+    """N balanced episodes over the scenes (N / k for each of the k ``difficulties``) with the
+    generator's sampler.
 
     Returns (episodes grouped by scene in sampling order, {scene id: difficulties it gave up}).
     Raises BenchConfigError when no scene can supply a difficulty's share.
@@ -211,10 +222,11 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
         raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
-    totals = difficulty_totals(n, DIFFICULTIES)
+    difficulties = check_difficulties(difficulties)
+    totals = difficulty_totals(n, difficulties)
     quotas = _spread(totals, len(refs))
     samplers: list[_SceneSampler] = []
-    short = {d: 0 for d in DIFFICULTIES}
+    short = {d: 0 for d in difficulties}
     for ref, q in zip(refs, quotas):
         if progress:
             print(f"sampling {sum(q.values())} episodes in {ref.id}", file=sys.stderr, flush=True)
@@ -223,12 +235,15 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
             short[d] += missing
         samplers.append(s)
     # second round: a difficulty's shortfall goes, one episode at a time, to the scenes still able to give it
-    for d in DIFFICULTIES:
+    for d in difficulties:
         while short[d] > 0:
             able = [s for s in samplers if d not in s.gave_up]
             if not able:
-                raise BenchConfigError("--scenes", f"no scene can supply {d} episodes "
-                                                   f"(l in {Difficulty(d).bounds} m); {short[d]} missing")
+                found = sum(x.difficulty.value == d for s in samplers for _, x in s.found)
+                tried = sum(s.attempt for s in samplers)
+                raise BenchConfigError("--scenes", f"the scenes cannot supply {d} episodes ({Difficulty(d).interval}): "
+                                                   f"found {found} of {totals[d]} asked after {tried} attempts "
+                                                   f"(each scene gave up after {GIVE_UP} attempts in a row without one)")
             for s in able:
                 if short[d] == 0:
                     break
@@ -246,14 +261,24 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     return episodes, {s.ref.id: sorted(s.gave_up) for s in samplers if s.gave_up}
 
 
+def check_difficulties(difficulties) -> tuple[str, ...]:
+    """The difficulties asked for, in (easy, medium, hard) order; BenchConfigError for an unknown or repeated one."""
+    asked = [d.value if isinstance(d, Difficulty) else str(d).strip() for d in difficulties]
+    bad = [d for d in asked if d not in DIFFICULTIES]
+    if bad or not asked or len(set(asked)) != len(asked):
+        raise BenchConfigError("--difficulties", f"{','.join(asked)!r}: give distinct names among {', '.join(DIFFICULTIES)}")
+    return tuple(d for d in DIFFICULTIES if d in asked)
+
+
 def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, bench_id: str,
                    version: int = 1, notes: str = "", specs: list[str] | None = None, threads: int = 1,
-                   progress: bool = False) -> Benchmark:
+                   progress: bool = False, difficulties=DIFFICULTIES) -> Benchmark:
     """Sample a benchmark; the notes get a line per scene that could not supply a difficulty."""
-    episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress)
+    episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress,
+                                        difficulties=difficulties)
     lines = [notes] if notes else []
     for sid, diffs in gave_up.items():
-        lines.append(f"scene {sid} supplies no {', '.join(diffs)} episodes ({GIVE_UP} attempts in a row failed); "
+        lines.append(f"scene {sid} supplies no {', '.join(diffs)} episodes ({GIVE_UP} attempts in a row without one); "
                      f"the other scenes make up the share.")
     counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
     sampler = {"specs": list(specs or [r.id for r in refs]), "seed": seed, "episodes": n, "difficulties": counts}
@@ -391,13 +416,17 @@ def resolve_refs(bench: Benchmark, scenes_root: str | os.PathLike | None,
     return refs
 
 
-def recompute_l(navmesh, ep: BenchEpisode) -> float:
-    """l as the sampler computes it: the distance field from the start, read at the navigable goal."""
-    field = navmesh.distance_field(np.asarray(ep.start_position), max_distance=ep.l + 1.0)
-    return float(field.distance(np.asarray(ep.nav_goal)))
+def recompute_l(navmesh, ep: BenchEpisode, l_from: str = "goal") -> float:
+    """l as the sampler computed it: since pixnav-gen/0.2.0 the distance field from the navigable
+    goal read at the start, the field the rollout's d_T reads too (DESIGN §4 step 4); files of
+    pixnav-gen/0.1.0 (``l_from="start"``) read a field from the start at the navigable goal."""
+    start, goal = np.asarray(ep.start_position), np.asarray(ep.nav_goal)
+    if l_from == "start":
+        return float(navmesh.distance_field(start, max_distance=ep.l + 1.0).distance(goal))
+    return float(navmesh.geodesic(start, goal))
 
 
-def check_episode(ctx, ep: BenchEpisode, source: str) -> tuple[np.ndarray, np.ndarray]:
+def check_episode(ctx, ep: BenchEpisode, source: str, l_from: str = "goal") -> tuple[np.ndarray, np.ndarray]:
     """Hold one episode to the simulator and re-render its goal image.
 
     Raises GeodesicMismatchError when the recomputed l differs from the stored one by more
@@ -408,7 +437,7 @@ def check_episode(ctx, ep: BenchEpisode, source: str) -> tuple[np.ndarray, np.nd
     from pixnav_data.episodes import eye_of
 
     cfg = ctx.cfg
-    l = recompute_l(ctx.navmesh, ep)
+    l = recompute_l(ctx.navmesh, ep, l_from)
     if not (math.isfinite(l) and abs(l - ep.l) <= Tol.GEODESIC_MATCH):
         raise GeodesicMismatchError(source, ep.id, ep.scene, ep.l, l, Tol.GEODESIC_MATCH)
     eye = eye_of(np.asarray(ep.start_position), cfg)

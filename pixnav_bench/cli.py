@@ -126,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", action="append", required=True, metavar="SPEC", help="scene specs (repeatable)")
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, required=True, help="episodes, balanced by difficulty")
+    p.add_argument("--difficulties", type=lambda t: tuple(d.strip() for d in t.split(",") if d.strip()),
+                   default=("easy", "medium", "hard"), help="comma-separated difficulties to sample")
     p.add_argument("--seed", type=_nonneg, default=0, help="sampler seed")
     p.add_argument("--out", required=True, metavar="FILE", help="benchmark file to write")
     p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
@@ -346,7 +348,8 @@ def cmd_make_benchmark(args) -> int:
                           root=args.scenes_root)
     out = Path(args.out)
     bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
-                           version=args.version, notes=args.notes, specs=args.scenes, progress=True)
+                           version=args.version, notes=args.notes, specs=args.scenes, progress=True,
+                           difficulties=args.difficulties)
     path = write_benchmark(out, bench)
     counts = bench.sampler["difficulties"]
     _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "

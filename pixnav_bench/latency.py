@@ -88,12 +88,12 @@ def _baseline_preset(model, preset: str | None) -> str:
 class _Frames:
     """What the replay needs of one episode: the goal (as the harness shows it) and the frames seen."""
 
-    def __init__(self, ep, ctx, traj):
+    def __init__(self, ep, ctx, traj, l_from: str = "goal"):
         from pixnav_data.episodes import goal_mask
 
         cfg = ctx.cfg
         self.ep, self.ctx = ep, ctx
-        self.goal_rgb, self.goal_depth = check_episode(ctx, ep, "latency")
+        self.goal_rgb, self.goal_depth = check_episode(ctx, ep, "latency", l_from)
         self.goal_mask = goal_mask(ep.goal_pixel[0], ep.goal_pixel[1], cfg.height, cfg.width)
         n = len(traj["actions"])
         pos = np.asarray(traj["positions"][:n])
@@ -120,7 +120,7 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
     ctxs = _contexts(refs, list(dict.fromkeys(e.scene for e in sub.episodes)), sub.sim_config, n_threads)
     recorded = []
     for ep, traj in zip(sub.episodes, run.trajectories):
-        f = _Frames(ep, ctxs[ep.scene], traj)
+        f = _Frames(ep, ctxs[ep.scene], traj, bench.l_from)
         recorded.append({"sim": f, "rgb": f.rgb, "depth": f.depth})
     model = build_model(spec)
     base_spec = AgentSpec(BASELINE, preset=_baseline_preset(model, spec.preset), history=model.history,

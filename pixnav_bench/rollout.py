@@ -235,9 +235,9 @@ def _run_batch(job: dict, threads: int) -> dict:
                        model=model)
     sims = []
     for ep, donor, idx, didx in zip(eps, donors, job["indices"], job["donor_indices"]):
-        g_rgb, g_depth = check_episode(ctxs[ep.scene], ep, job["source"])
+        g_rgb, g_depth = check_episode(ctxs[ep.scene], ep, job["source"], job["l_from"])
         if donor is not ep:  # the donor's goal view, re-rendered (and checked) in its own scene
-            g_rgb, g_depth = check_episode(ctxs[donor.scene], donor, job["source"])
+            g_rgb, g_depth = check_episode(ctxs[donor.scene], donor, job["source"], job["l_from"])
         sim = EpisodeSim(ep=ep, index=idx, ctx=ctxs[ep.scene],
                          state=AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0),
                          goal_rgb=g_rgb, goal_depth=g_depth,
@@ -374,7 +374,7 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
                          "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
                          "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
                          "donor_indices": [donors[i] for i in idx] if donors else idx,
-                         "refs": refs, "source": bench.source,
+                         "refs": refs, "source": bench.source, "l_from": bench.l_from,
                          "in_process": workers == 1 and executor == "local"})
     # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
     jobs.sort(key=lambda j: (j["batch"], j["run"]))

@@ -126,7 +126,7 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
     seen_pos = pos[:n]  # the pose each action was taken from
     yaws, pitches = np.asarray(traj["yaws"][:n]), np.asarray(traj["pitches"][:n])
     rgb, depth = ctx.renderer.render(seen_pos + np.array([0.0, cfg.camera_height, 0.0]), yaws, pitches)
-    pixels, visible, _ = track_goal(ctx, np.asarray(ep.goal_point), seen_pos, yaws, pitches, depth)
+    pixels, visible, _ = track_goal(ctx, np.asarray(ep.goal_point), seen_pos, yaws, pitches)
     dist_true = ctx.navmesh.distance_field(nav_goal).distances(seen_pos)
     outputs = traj.get("outputs", {})
     g_rgb, _ = ctx.renderer.render_one(start.position + np.array([0.0, cfg.camera_height, 0.0]), ep.start_yaw, 0.0)

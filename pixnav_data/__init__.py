@@ -6,4 +6,4 @@ package imports neither ``pixnav_models`` nor ``pixnav_bench``.
 """
 
 __version__ = "0.1.0"
-GENERATOR_VERSION = "pixnav-gen/0.1.0"
+GENERATOR_VERSION = "pixnav-gen/0.2.0"

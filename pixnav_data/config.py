@@ -49,6 +49,14 @@ class Difficulty(str, enum.Enum):
             return lo <= l < hi
         return lo <= l <= hi
 
+    @property
+    def interval(self) -> str:
+        """The bin as an interval of l: easy (1, 3) m, medium [3, 5) m, hard [5, 8] m."""
+        lo, hi = self.bounds
+        left = "(" if self is Difficulty.EASY else "["
+        right = "]" if self is Difficulty.HARD else ")"
+        return f"l in {left}{lo:g}, {hi:g}{right} m"
+
     @classmethod
     def of(cls, l: float) -> "Difficulty | None":
         """The difficulty whose bin holds l, or None."""

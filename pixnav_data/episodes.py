@@ -24,7 +24,7 @@ from .agent import AgentState, step as agent_step
 from .config import Action, Difficulty, SimConfig
 from .errors import NavmeshError
 from .mesh import SceneMesh
-from .navmesh import NavMesh
+from .navmesh import DistanceField, NavMesh
 from .oracle import ShortestPathFollower
 from .records import CameraIntrinsics, EpisodeRecord, episode_id
 from .render import Renderer
@@ -36,15 +36,19 @@ GOAL_ABOVE_FLOOR = 1.0
 GOAL_SNAP_RADIUS = 1.0
 #: half-width of the goal mask: rows r-4 .. r+3, columns c-4 .. c+3 (8 x 8)
 MASK_HALF = 4
-#: a tracked goal is visible when the surface behind its pixel lies this close to the goal point
-TRACK_TOLERANCE = 0.05
-#: the oracle's distance field reaches this far beyond l (the agent rarely strays further)
+#: a tracked goal is visible when the ray towards it stops no more than
+#: VISIBLE_SLACK + VISIBLE_SLACK_PER_M x distance short of it (see visibility_tolerance)
+VISIBLE_SLACK = 0.02
+VISIBLE_SLACK_PER_M = 0.01
+#: the goal's distance field reaches this far beyond the largest l asked for (the oracle rarely strays further)
 FIELD_MARGIN = 3.0
 #: starts only on islands at least this "radius" sqrt(area / pi) (habitat-lab's ISLAND_RADIUS_LIMIT),
 #: so no episode starts on a table top or a bed
 ISLAND_RADIUS_LIMIT = 1.5
 #: goal pixels tested per start view (a uniform random subset beyond this; see goal_candidates)
 MAX_CANDIDATE_PIXELS = 2048
+#: height-band pixels tested at a time when drawing one uniform candidate
+DRAW_BATCH = 64
 
 
 class Rejection(str, enum.Enum):
@@ -157,48 +161,70 @@ def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.
 
 def stored_depth(depth) -> np.ndarray:
     """Depth (metres) as a shard stores it and the loader returns it: whole millimetres up to
-    65.535 m, float32. Visibility is judged on it, so it holds for the data as read back."""
+    65.535 m, float32."""
     mm = np.rint(np.minimum(np.asarray(depth, dtype=np.float64), 65.535) * 1000.0)
     return (mm.astype(np.float32) / np.float32(1000.0))
 
 
+def visibility_tolerance(distance) -> np.ndarray:
+    """How far short of the goal point (metres) a ray's first hit may stop and still count as
+    reaching it: VISIBLE_SLACK + VISIBLE_SLACK_PER_M x distance, for the point lying on its own
+    surface (float32 hits, a surface met at a grazing angle)."""
+    return VISIBLE_SLACK + VISIBLE_SLACK_PER_M * np.asarray(distance, dtype=np.float64)
+
+
+def goal_in_view(goal_point: np.ndarray, eyes: np.ndarray, yaws: np.ndarray, pitches: np.ndarray,
+                 cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The goal point's pixel in each camera: eyes (S, 3), yaws/pitches (S,). Returns
+    rc (S, 2) int (row, col) and inside (S,) bool: in front of the camera and inside the image."""
+    S = len(eyes)
+    rc = np.full((S, 2), -1, dtype=np.int64)
+    inside = np.zeros(S, dtype=bool)
+    for t in range(S):
+        p, z = camera.project(goal_point[None], eyes[t], yaws[t], pitches[t], cfg.height, cfg.width, cfg.hfov)
+        if z[0] > 0 and 0 <= p[0, 0] < cfg.height and 0 <= p[0, 1] < cfg.width:
+            rc[t] = (int(p[0, 0]), int(p[0, 1]))
+            inside[t] = True
+    return rc, inside
+
+
 def track_goal(ctx: SceneContext, goal_point: np.ndarray, positions: np.ndarray, yaws: np.ndarray,
-               pitches: np.ndarray, depth: np.ndarray):
+               pitches: np.ndarray):
     """The goal point in each recorded camera (DESIGN §4 step 6).
 
-    positions (S, 3) feet, yaws/pitches (S,), depth (S, H, W) rendered frames.
-    Returns pixels (S, 2) int32 ((-1, -1) when not visible), visible (S,) bool and
-    masks (S, H, W) uint8. Visible: in front of the camera, inside the image, not
-    occluded (depth test: the stored depth at the pixel, unprojected, lands within
-    TRACK_TOLERANCE of the goal point).
+    positions (S, 3) feet, yaws/pitches (S,) radians. Returns pixels (S, 2) int32
+    ((-1, -1) when not visible), visible (S,) bool and masks (S, H, W) uint8. Visible:
+    the goal point projects inside the image in front of the camera, and the ray from the
+    camera centre towards it meets no surface more than ``visibility_tolerance`` before
+    it. The rays of all the steps are cast in one call.
     """
     cfg = ctx.cfg
     S = len(positions)
+    goal_point = np.asarray(goal_point, dtype=np.float64)
+    eyes = np.asarray(positions, dtype=np.float64) + np.array([0.0, cfg.camera_height, 0.0])
     pixels = np.full((S, 2), -1, dtype=np.int32)
     visible = np.zeros(S, dtype=bool)
     masks = np.zeros((S, cfg.height, cfg.width), dtype=np.uint8)
-    for t in range(S):
-        eye = eye_of(positions[t], cfg)
-        rc, z = camera.project(goal_point[None], eye, yaws[t], pitches[t], cfg.height, cfg.width, cfg.hfov)
-        if not (z[0] > 0 and 0 <= rc[0, 0] < cfg.height and 0 <= rc[0, 1] < cfg.width):
-            continue
-        r, c = int(rc[0, 0]), int(rc[0, 1])
-        d = float(stored_depth(depth[t, r, c]))
-        if d <= 0:
-            continue
-        back = camera.unproject(np.array([[r + 0.5, c + 0.5]]), np.array([d]), eye, yaws[t], pitches[t],
-                                cfg.height, cfg.width, cfg.hfov)[0]
-        if np.linalg.norm(back - goal_point) > TRACK_TOLERANCE:
-            continue
-        pixels[t] = (r, c)
-        visible[t] = True
-        masks[t] = goal_mask(r, c, cfg.height, cfg.width)
+    rc, inside = goal_in_view(goal_point, eyes, yaws, pitches, cfg)
+    idx = np.flatnonzero(inside)
+    if len(idx) == 0:
+        return pixels, visible, masks
+    ray = goal_point - eyes[idx]  # (K, 3): t = 1 at the goal point
+    dist = np.linalg.norm(ray, axis=1)
+    t_hit, _ = ctx.renderer.cast(eyes[idx], ray)
+    reach = np.where(np.isfinite(t_hit), t_hit.astype(np.float64), np.inf) * dist
+    seen = idx[reach >= dist - visibility_tolerance(dist)]
+    visible[seen] = True
+    pixels[seen] = rc[seen]
+    for t in seen:
+        masks[t] = goal_mask(int(rc[t, 0]), int(rc[t, 1]), cfg.height, cfg.width)
     return pixels, visible, masks
 
 
 @dataclass
 class Draft:
-    """A start and goal chosen for an episode, before the oracle runs."""
+    """A start and goal chosen for an episode, before the oracle runs. ``field`` is the one
+    distance field from the navigable goal that l, the labels, d_T and success all read."""
 
     start: np.ndarray
     yaw: float
@@ -210,11 +236,13 @@ class Draft:
     difficulty: Difficulty
     goal_rgb: np.ndarray
     goal_depth: np.ndarray
+    field: DistanceField
 
 
 @dataclass
 class View:
-    """A random start, its rendered view and every goal candidate with its geodesic l."""
+    """A random start, its rendered view and every goal candidate with its geodesic l
+    (read from one field from the start: the capacity probe's approximation)."""
 
     start: np.ndarray
     yaw: float
@@ -243,18 +271,13 @@ def bin_mask(d: Difficulty, l: np.ndarray) -> np.ndarray:
 
 def sample_view(ctx: SceneContext, rng: np.random.Generator,
                 max_l: float) -> tuple[View | None, Rejection | None]:
-    """Sample a start and yaw, render the view, find its candidates and their l (up to ``max_l``).
-
-    One distance field from the start gives l for every candidate at once
-    (geodesics are symmetric).
-    """
+    """Sample a start and yaw, render the view, find all its candidates (a uniform subset of
+    at most MAX_CANDIDATE_PIXELS) and their l up to ``max_l`` (inf beyond), for the capacity
+    probe: the share of a view's candidates in a bin is the chance the plain rule keeps it."""
     cfg = ctx.cfg
     nav = ctx.navmesh
-    start = ctx.sample_start(rng)
-    island = nav.island_of(start)
-    yaw = float(rng.uniform(-math.pi, math.pi))
-    rgb, depth = ctx.renderer.render_one(eye_of(start, cfg), yaw, 0.0)
-    pixels, points, goals = goal_candidates(ctx, start, yaw, depth, island, rng=rng, max_l=max_l)
+    start, yaw, island, rgb, depth = _random_view(ctx, rng)
+    pixels, points, goals = goal_candidates(ctx, start, yaw, depth, island, rng=rng)
     if len(pixels) == 0:
         return None, Rejection.NO_CANDIDATE
     field = nav.distance_field(start, max_distance=max_l + cfg.cell_size)
@@ -264,30 +287,76 @@ def sample_view(ctx: SceneContext, rng: np.random.Generator,
     return View(start, yaw, island, rgb, depth, pixels, points, goals, l), None
 
 
+def _random_view(ctx: SceneContext, rng: np.random.Generator):
+    """A random start (area-uniform over the start islands), a uniform yaw and the view there."""
+    start = ctx.sample_start(rng)
+    island = ctx.navmesh.island_of(start)
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    rgb, depth = ctx.renderer.render_one(eye_of(start, ctx.cfg), yaw, 0.0)
+    return start, yaw, island, rgb, depth
+
+
+def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int,
+                   rng: np.random.Generator):
+    """One candidate goal pixel of a view, uniform over all its candidates (DESIGN §4 steps 3-4).
+
+    Pixels in the height band are visited in a random order and the first whose point has a
+    walkable point on ``island`` within GOAL_SNAP_RADIUS horizontally is taken: the first
+    success of a uniform permutation is uniform over the successes. Returns ((r, c), point
+    (3,), nav_goal (3,)) or None when the view has no candidate.
+    """
+    cfg = ctx.cfg
+    rows, cols = np.nonzero(depth > 0)
+    if len(rows) == 0:
+        return None
+    rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
+    pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
+                           cfg.height, cfg.width, cfg.hfov)
+    floor = start[1]
+    band = np.flatnonzero((pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR))
+    if len(band) == 0:
+        return None
+    order = band[rng.permutation(len(band))]
+    tree, cells = ctx.island_tree(island)
+    for lo in range(0, len(order), DRAW_BATCH):
+        chunk = order[lo:lo + DRAW_BATCH]
+        _, near = tree.query(pts[chunk])
+        nav = cells[near]
+        ok = np.flatnonzero(np.hypot(nav[:, 0] - pts[chunk, 0], nav[:, 2] - pts[chunk, 2]) <= GOAL_SNAP_RADIUS)
+        if len(ok):
+            j, k = int(chunk[ok[0]]), int(ok[0])
+            return (int(rows[j]), int(cols[j])), pts[j], nav[k]
+    return None
+
+
 def draft_episode(ctx: SceneContext, rng: np.random.Generator,
                   wanted: list[Difficulty]) -> tuple[Draft | None, Rejection | None]:
-    """Sample a start and pick a goal pixel whose l falls in one of ``wanted``.
+    """PixNav's plain rule: a random start view, one of its candidate pixels drawn uniformly,
+    kept when its l falls in one of the ``wanted`` difficulties.
 
-    The difficulty is drawn among the wanted ones that have candidates in this
-    view, then one candidate of it uniformly. (PixNav picks a candidate at random
-    and keeps it only when it falls in the bin asked for; drawing among the
-    candidates of the bin gives the same distribution without wasted renders.)
+    Conditioned on the bin every (view, candidate) pair is equally likely, so a view with
+    few pixels in a bin is not over-represented (DESIGN §4); a quota is filled by calling
+    this until it is met. l is read from the distance field from the navigable goal, the
+    field the oracle, the labels and d_T use too.
     """
     order = list(Difficulty)
     wanted = sorted(set(wanted), key=order.index)  # the draw must not depend on the caller's order
-    view, why = sample_view(ctx, rng, max(d.bounds[1] for d in wanted))
-    if view is None:
-        return None, why
-    bins = {d: view.in_bin(d) for d in wanted}
-    have = [d for d in wanted if len(bins[d])]
-    if not have:
+    max_l = max(d.bounds[1] for d in wanted)
+    start, yaw, island, rgb, depth = _random_view(ctx, rng)
+    cand = draw_candidate(ctx, start, yaw, depth, island, rng)
+    if cand is None:
+        return None, Rejection.NO_CANDIDATE
+    (r, c), point, nav_goal = cand
+    # l >= |nav_goal - start| in the plane: a candidate that far cannot fall in any bin (two cells of slack)
+    if math.hypot(nav_goal[0] - start[0], nav_goal[2] - start[2]) > max_l + 2 * ctx.cfg.cell_size:
         return None, Rejection.OUTSIDE_BINS
-    diff = have[int(rng.integers(len(have)))]
-    k = int(bins[diff][int(rng.integers(len(bins[diff])))])
-    r, c = int(view.pixels[k, 0]), int(view.pixels[k, 1])
-    return Draft(start=view.start, yaw=view.yaw, island=view.island, goal_pixel=(r, c),
-                 goal_point=view.points[k], nav_goal=view.nav_goals[k], geodesic=float(view.l[k]),
-                 difficulty=diff, goal_rgb=view.rgb, goal_depth=view.depth), None
+    field = ctx.navmesh.distance_field(nav_goal, max_distance=max_l + FIELD_MARGIN)
+    l = field.distance(start)  # the goal is on the start's island: inf only beyond the field's reach
+    diff = next((d for d in wanted if bin_mask(d, np.array([l]))[0]), None)
+    if diff is None:
+        return None, Rejection.OUTSIDE_BINS
+    return Draft(start=start, yaw=yaw, island=island, goal_pixel=(r, c), goal_point=point, nav_goal=nav_goal,
+                 geodesic=float(l), difficulty=diff, goal_rgb=rgb, goal_depth=depth, field=field), None
 
 
 def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, index: int,
@@ -300,7 +369,7 @@ def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, i
     (a run cut at max_steps near the goal is a failure).
     """
     cfg = ctx.cfg
-    field = ctx.navmesh.distance_field(draft.nav_goal, max_distance=draft.geodesic + FIELD_MARGIN)
+    field = draft.field
     follower = ShortestPathFollower(ctx.navmesh, cfg, draft.nav_goal, field=field)
     state = AgentState(position=draft.start, yaw=draft.yaw, pitch=0.0)
     positions, yaws, pitches, actions = [], [], [], []
@@ -320,7 +389,7 @@ def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, i
     yaws_a, pitches_a = np.array(yaws), np.array(pitches)
     eyes = positions_a + np.array([0.0, cfg.camera_height, 0.0])
     rgb, depth = ctx.renderer.render(eyes, yaws_a, pitches_a)
-    pixels, visible, masks = track_goal(ctx, draft.goal_point, positions_a, yaws_a, pitches_a, depth)
+    pixels, visible, masks = track_goal(ctx, draft.goal_point, positions_a, yaws_a, pitches_a)
     distance = field.distances(positions_a).astype(np.float32)
     d_end = field.distance(np.asarray(state.position))
     r, c = draft.goal_pixel

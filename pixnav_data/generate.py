@@ -47,8 +47,11 @@ PROBE_ATTEMPTS = 64
 MIN_CAPACITY = 0.01
 #: scenes probed at a time beyond the first ceil(N / E) while a difficulty lacks a capable scene
 PROBE_STEP = 8
-#: a shard fails after this many attempts per episode of its quota
+#: a shard fails after this many attempts per episode of its quota ...
 ATTEMPT_CAP = 50
+#: ... or, for a difficulty its scene supplies rarely, this many times the attempts the plain
+#: rule needs on average (1 / capacity an episode): exact draws keep 1 % capacity = 100 attempts
+ATTEMPT_MARGIN = 5.0
 #: episodes drawn for the disk and time calibration
 CALIBRATION_EPISODES = 3
 #: head-room on the disk projection
@@ -198,10 +201,20 @@ class ShardPlan:
     index: int
     scene: dict
     quotas: dict
+    capacity: dict = field(default_factory=dict)
+    """{difficulty: the scene's probed capacity}, which sets the attempt cap"""
 
     @property
     def total(self) -> int:
         return sum(self.quotas.values())
+
+    @property
+    def attempt_cap(self) -> int:
+        """Attempts after which the shard fails: per episode ATTEMPT_CAP, or ATTEMPT_MARGIN times
+        the plain rule's expected 1 / capacity where that is more."""
+        per = {d: max(ATTEMPT_CAP, ATTEMPT_MARGIN / max(self.capacity.get(d, MIN_CAPACITY), MIN_CAPACITY))
+               for d in self.quotas}
+        return int(math.ceil(sum(q * per[d] for d, q in self.quotas.items())))
 
 
 @dataclass
@@ -253,23 +266,24 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
     for d in settings.difficulties:
         if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in refs):
             names = ", ".join(r.id for r in refs[:5]) + (" …" if len(refs) > 5 else "")
-            lo, hi = Difficulty(d).bounds
             best = max(capacity[r.id][d] for r in refs)
             raise GenerationError(
                 f"scene{'s' if len(refs) > 1 else ''} {names} of split {settings.split!r} cannot supply {d} "
-                f"episodes: geodesic {lo:g}-{hi:g} m in {best:.2%} of the start/goal pairs of {PROBE_ATTEMPTS} "
+                f"episodes: {Difficulty(d).interval} in {best:.2%} of the start/goal pairs of {PROBE_ATTEMPTS} "
                 f"probe views{' at best' if len(refs) > 1 else ''}, under the {MIN_CAPACITY:.0%} needed; "
                 f"add larger scenes or drop {d} from --difficulties")
     n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
     per_scene = [n_shards // len(refs) + (1 if i < n_shards % len(refs) else 0) for i in range(len(refs))]
-    shards = [ShardPlan(index=0, scene=ref_to_dict(r), quotas={d: 0 for d in settings.difficulties})
+    shards = [ShardPlan(index=0, scene=ref_to_dict(r), quotas={d: 0 for d in settings.difficulties},
+                        capacity=capacity[r.id])
               for r, k in zip(refs, per_scene) for _ in range(k)]
     for d in settings.difficulties:
         able = [s for s in shards if capacity[s.scene["id"]][d] >= MIN_CAPACITY]
         if not able:  # fewer shards than scenes, and none of the scenes that got one supplies d
             capable = [r for r in refs if capacity[r.id][d] >= MIN_CAPACITY]
             able = [ShardPlan(index=0, scene=ref_to_dict(capable[i % len(capable)]),
-                              quotas={x: 0 for x in settings.difficulties})
+                              quotas={x: 0 for x in settings.difficulties},
+                              capacity=capacity[capable[i % len(capable)].id])
                     for i in range(_extra_shards(totals[d], settings.episodes_per_shard))]
             shards.extend(able)
         q, rem = divmod(totals[d], len(able))
@@ -327,7 +341,7 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
     complete); returns its index row, rejection counts, attempts and seconds.
 
     ``progress``, when given, has ``put(n)`` and receives 1 per kept episode.
-    Raises GenerationError when ATTEMPT_CAP x quota attempts leave a quota unmet.
+    Raises GenerationError when ``shard.attempt_cap`` attempts leave a quota unmet.
     """
     from .episodes import Rejection, draft_episode, record_episode
     from .shards import ShardWriter, shard_file
@@ -344,7 +358,7 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
     # plan.json has its keys sorted, and the order of the wanted bins steers the draws
     need = {d: shard.quotas[d] for d in settings.difficulties if shard.quotas.get(d, 0) > 0}
     rejections = {r.value: 0 for r in Rejection}
-    cap = ATTEMPT_CAP * shard.total
+    cap = shard.attempt_cap
     attempt = kept = 0
     path = Path(out_dir) / "shards" / shard_file(settings.split, shard.index)
     with ShardWriter(path, cfg, settings.rgb_codec) as writer:
@@ -352,7 +366,8 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
             if attempt >= cap:
                 missing = ", ".join(f"{d} ({n} of {shard.quotas[d]} missing)" for d, n in need.items())
                 raise GenerationError(f"shard {shard.index} of split {settings.split!r}: scene {ref.id} gave too "
-                                      f"few episodes after {attempt} attempts (cap {ATTEMPT_CAP} x quota): {missing}")
+                                      f"few episodes after {attempt} attempts (the cap: {ATTEMPT_CAP} a quota episode, or "
+                                      f"{ATTEMPT_MARGIN:g} / capacity for a rare difficulty): {missing}")
             rng = attempt_rng(settings.seed, settings.split, shard.index, attempt)
             draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need])
             if draft is None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import math
 from pathlib import Path
 
@@ -36,7 +37,15 @@ from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_co
 
 MANIFEST_NAME = "manifest.json"
 FORMAT = "pixnav-dataset"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions this reader reads; 1 predates exact visibility, Habitat's full turn search,
+#: plain-rule goal draws and the one distance field (generator pixnav-gen/0.1.0)
+READABLE_VERSIONS = (1, 2)
+#: what the labels of a version-2 dataset are (recorded in its config)
+LABELS = {"visibility": "ray cast from the camera centre to the goal point (DESIGN §4 step 6)",
+          "oracle_turns": "Habitat's float32 loop: 7 primitives per side at 30 deg (DESIGN §3)",
+          "goal_draw": "plain rule: uniform candidate of a uniform view, kept when in the bin (DESIGN §4)",
+          "distance": "l, labels, d_T and success from one field from the navigable goal (DESIGN §4 step 4)"}
 #: bin width of the path-length histogram, metres
 PATH_BIN = 0.5
 DEPTH_STORAGE = "foxglove.RawImage 16UC1, millimetres, clipped at 65.535 m"
@@ -65,7 +74,8 @@ def manifest_sha256(manifest: dict) -> str:
 def new_manifest(cfg: SimConfig, rgb_codec: str = "png") -> dict:
     """An empty manifest (no splits) for datasets made with ``cfg``."""
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "generator_version": GENERATOR_VERSION,
-            "config": {"sim": cfg.to_dict(), "rgb_codec": RgbCodec.parse(rgb_codec).value, "depth": DEPTH_STORAGE},
+            "config": {"sim": cfg.to_dict(), "rgb_codec": RgbCodec.parse(rgb_codec).value, "depth": DEPTH_STORAGE,
+                       "labels": dict(LABELS)},
             "splits": {}, "shards": [], "episodes": []}
 
 
@@ -189,9 +199,9 @@ def load_manifest(root: str | Path) -> dict:
     if not isinstance(m, dict) or set(m) != set(TOP_KEYS):
         got = sorted(m) if isinstance(m, dict) else type(m).__name__
         raise ManifestError(str(path), f"fields {got}, expected {sorted(TOP_KEYS)}")
-    if m["format"] != FORMAT or m["format_version"] != FORMAT_VERSION:
+    if m["format"] != FORMAT or m["format_version"] not in READABLE_VERSIONS:
         raise ManifestError(str(path), f"format {m['format']!r} version {m['format_version']!r}, "
-                                       f"this reader reads {FORMAT} version {FORMAT_VERSION}")
+                                       f"this reader reads {FORMAT} versions {', '.join(map(str, READABLE_VERSIONS))}")
     if m["sha256"] != manifest_sha256(m):
         raise ManifestError(str(path), "sha256 does not match its content (edited?)")
     for i, row in enumerate(m["episodes"]):
@@ -199,7 +209,23 @@ def load_manifest(root: str | Path) -> dict:
             EpisodeEntry.from_dict(row)
         except (KeyError, TypeError, AttributeError) as e:
             raise ManifestError(str(path), f"episodes[{i}]: {e}") from None
+    if m["format_version"] < FORMAT_VERSION:
+        _warn_old(path, m)
     return m
+
+
+_WARNED: set[str] = set()
+
+
+def _warn_old(path: Path, m: dict) -> None:
+    """Say once per dataset and process, on stderr, that a version-1 dataset's labels are the old ones."""
+    key = str(path.resolve())
+    if key in _WARNED:
+        return
+    _WARNED.add(key)
+    print(f"pixnav: warning: {path.parent}: {FORMAT}/{m['format_version']} ({m['generator_version']}): its "
+          f"tracking labels predate exact visibility (and its oracle, goal draws and distances the fixes of "
+          f"{FORMAT}/{FORMAT_VERSION}); regenerate with {GENERATOR_VERSION} for exact labels", file=sys.stderr)
 
 
 def _balance_problem(counts: dict[str, int], requested: list[str]) -> str | None:

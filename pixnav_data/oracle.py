@@ -2,7 +2,9 @@
 helper that drives it through one episode.
 
 At each step it scores the primitives ``[left]*n + [forward]`` and
-``[right]*n + [forward]`` for n = 0, 1, ... while n * turn < pi, each simulated
+``[right]*n + [forward]`` for n = 0, 1, ... as long as Habitat's loop
+``for (float angle = 0; angle < M_PI; angle += turnAmount_)`` runs (float32 sums
+against a double pi: n = 0 ... 6 at 30 deg, a 180 deg turn included), each simulated
 with the real collision filter, by
 ``(d_before - d_after) / forward_step - 0.0125 n - 0.25 collided
 - 0.05 [clearance after < 0.2 m]``; the best (strictly above -0.25, left
@@ -23,7 +25,7 @@ from numba import njit
 from . import geodesic as G
 from .agent import AgentState, step
 from .config import Action, SimConfig, Tol
-from .errors import NavmeshError
+from .errors import ConfigError, NavmeshError
 from .navmesh import DistanceField, NavMesh
 
 TURN_PENALTY = 0.0125
@@ -35,6 +37,20 @@ INITIAL_BEST = -0.25
 THRASH_WINDOW = 16
 #: the oracle's field reaches this far beyond the start's distance (a greedy step never needs more)
 BAND_MARGIN = 1.0
+
+
+def habitat_turn_count(turn: float) -> int:
+    """Primitives per side Habitat's follower scores for a turn of ``turn`` radians: the
+    iterations of ``for (float angle = 0; angle < M_PI; angle += turnAmount_)`` with
+    ``turnAmount_`` and the sum in float32 and pi in double (7 at 30 deg, 13 at 15, 19 at 10)."""
+    step = np.float32(turn)
+    if not step > 0:
+        raise ConfigError("turn_deg", f"must be > 0, got {math.degrees(turn)}")
+    angle, n = np.float32(0.0), 0
+    while float(angle) < math.pi:
+        n += 1
+        angle = np.float32(angle + step)
+    return n
 
 
 @njit(cache=True)
@@ -73,9 +89,7 @@ class ShortestPathFollower:
                                f"on {field.navmesh.scene_id}, not goal {np.round(goal, 3).tolist()} here")
         self.field = field if field is not None else navmesh.distance_field(goal, max_distance)
         self.goal = self.field.goal
-        self.n_turns = 0
-        while self.n_turns * cfg.turn < math.pi:
-            self.n_turns += 1
+        self.n_turns = habitat_turn_count(cfg.turn)
         self.history: list[Action] = []
         self._queue: list[Action] = []
         self.error = False

@@ -23,7 +23,7 @@ import pytest
 
 from conftest import require
 from pixnav_data import camera, generate as gen
-from pixnav_data.config import Action, Difficulty, SimConfig, Tol
+from pixnav_data.config import Action, Difficulty, SimConfig
 from pixnav_data.episodes import bin_mask, eye_of, goal_mask
 from pixnav_data.errors import GenerationError
 from pixnav_data.executor import threads_per_worker
@@ -171,7 +171,7 @@ def big(scenes_dir, tmp_path_factory):
     return out, res
 
 
-def test_big_is_balanced_verified_and_has_oracle_success(big):
+def test_big_is_balanced_verified_and_has_oracle_success(big, scenes_dir):
     out, res = big
     assert res["difficulty_counts"] == {"easy": 100, "medium": 100, "hard": 100}
     assert verify_dataset(out) == []
@@ -182,8 +182,8 @@ def test_big_is_balanced_verified_and_has_oracle_success(big):
     for d in ("easy", "medium", "hard"):
         row = sp["statistics"]["oracle_success"][d]
         assert row["episodes"] == 100 and 0.9 <= row["rate"] <= 1.0, (d, row)
-    assert {s["id"] for s in sp["scenes"]} == {"aws_hospital_partial.glb", "aws_small_house_nodoors.glb",
-                                              FIREPLACE, "procedural:1:0", "procedural:1:1"}
+    assert {s["id"] for s in sp["scenes"]} == {r.id for r in resolve_scenes([str(scenes_dir), "procedural:2"])}
+    assert {"aws_hospital_partial.glb", "aws_small_house_nodoors.glb", FIREPLACE} <= {s["id"] for s in sp["scenes"]}
     gen_info = sp["generation"]
     assert gen_info["capacity"][FIREPLACE]["hard"] < gen.MIN_CAPACITY
     fire = [s for s in m["shards"] if any(e["shard"] == s["file"] and e["scene"] == FIREPLACE for e in m["episodes"])]
@@ -243,19 +243,26 @@ def test_round_trip_simulator_shards_loader(big, scenes_dir):
             assert face[0] >= 0 and np.linalg.norm(hit[0] - rec.goal_point) < 0.01
             # the tracked goal: seen at the goal pixel at step 0, and where visible its pixel is the goal point
             assert rec.tracked_visible[0] and tuple(rec.tracked_pixel[0]) == (r, c)
-            for t in np.flatnonzero(rec.tracked_visible):
-                tr, tc = rec.tracked_pixel[t]
-                p = camera.unproject(np.array([[tr + 0.5, tc + 0.5]]), np.array([float(rec.depth[t, tr, tc])]),
-                                     eyes[t], rec.yaw[t], rec.pitch[t], CFG.height, CFG.width, CFG.hfov)[0]
-                assert np.linalg.norm(p - rec.goal_point) < 0.05
-                assert rec.tracked_mask[t].sum() > 0 and rec.tracked_mask[t, tr, tc] == 1
+            for t in range(S):
+                # visible exactly when the goal point is in the image and a ray to it meets nothing first
+                rc, z = camera.project(rec.goal_point[None], eyes[t], rec.yaw[t], rec.pitch[t], CFG.height,
+                                       CFG.width, CFG.hfov)
+                inside = z[0] > 0 and 0 <= rc[0, 0] < CFG.height and 0 <= rc[0, 1] < CFG.width
+                ray = rec.goal_point - eyes[t]
+                t_hit, _ = renderer.cast(eyes[t][None], ray[None])
+                clear = not np.isfinite(t_hit[0]) or (1.0 - t_hit[0]) * np.linalg.norm(ray) <= 0.02 + 0.01 * np.linalg.norm(ray)
+                assert bool(rec.tracked_visible[t]) == (inside and clear), (rec.episode_id, t)
+                if rec.tracked_visible[t]:
+                    tr, tc = rec.tracked_pixel[t]
+                    assert (tr, tc) == (int(rc[0, 0]), int(rc[0, 1]))
+                    assert rec.tracked_mask[t].sum() > 0 and rec.tracked_mask[t, tr, tc] == 1
             assert not rec.tracked_mask[~rec.tracked_visible].any()
             # distance labels are geodesics to the navigable goal
             geo = np.array([nm.geodesic(p, rec.nav_goal) for p in rec.position])
             np.testing.assert_allclose(rec.distance, geo, atol=2e-3)
-            # l came from the start's field, the labels from the goal's: fast marching is symmetric
-            # only to a few millimetres, within the benchmark's recompute tolerance
-            assert abs(rec.distance[0] - rec.geodesic) < Tol.GEODESIC_MATCH
+            # one distance: l, the step-0 label and a never-moving agent's d_T are one number
+            assert abs(rec.distance[0] - rec.geodesic) < 1e-3
+            assert abs(nm.geodesic(rec.start_position, rec.nav_goal) - rec.geodesic) < 1e-3
             np.testing.assert_allclose(item["distance"][:S].numpy(), rec.distance, atol=1e-6)
             assert ((rec.action >= 0) & (rec.action <= 5)).all() and (rec.action[:-1] != Action.STOP).all()
             if rec.oracle_success:

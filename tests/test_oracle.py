@@ -14,7 +14,7 @@ from pixnav_data.agent import AgentState, step
 from pixnav_data.config import Action, SimConfig
 from pixnav_data.errors import NavmeshError
 from pixnav_data.navmesh import NavMesh
-from pixnav_data.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, run_oracle
+from pixnav_data.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, habitat_turn_count, run_oracle
 from pixnav_data.procgen import box_room, generate_apartment, room_with_wall
 
 CFG = SimConfig()
@@ -52,13 +52,48 @@ def test_fast_primitives_match_the_agent_step():
 def test_stops_at_the_goal_and_errors_when_unreachable(room):
     goal = np.array([1.0, 0.0, 1.0])
     f = ShortestPathFollower(room, CFG, goal)
-    assert f.n_turns == 6  # n * 30 degrees < 180 degrees
+    assert f.n_turns == 7  # Habitat's float loop at 30 degrees: n = 0 ... 6, a 180-degree turn included
     assert f.next_action(AgentState(goal + [0.3, 0.0, 0.0])) == Action.STOP and not f.error
     with pytest.raises(NavmeshError, match="distance field"):
         ShortestPathFollower(room, CFG, goal + 1.0, field=f.field)
     split = NavMesh.build(room_with_wall(0.0), CFG)
     g = ShortestPathFollower(split, CFG, np.array([0.0, 0.0, 1.0]))
     assert g.next_action(AgentState(np.array([0.0, 0.0, -1.0]))) == Action.STOP and g.error
+
+
+def _float_loop(turn_deg: float) -> int:
+    """Habitat's ``for (float angle = 0; angle < M_PI; angle += turnAmount_)``, iterations counted,
+    with every float operation rounded to float32 by hand (struct packing, not numpy)."""
+    import struct
+
+    def f32(x: float) -> float:
+        return struct.unpack("<f", struct.pack("<f", x))[0]
+
+    step, angle, n = f32(math.radians(turn_deg)), 0.0, 0
+    while angle < math.pi:
+        n += 1
+        angle = f32(angle + step)
+    return n
+
+
+@pytest.mark.parametrize("deg,count", [(30.0, 7), (15.0, 13), (10.0, 19), (45.0, 4), (90.0, 2)])
+def test_turn_count_is_habitats_float_loop(deg, count):
+    assert habitat_turn_count(math.radians(deg)) == _float_loop(deg) == count
+    assert ShortestPathFollower(NavMesh.build(box_room(4.0, 4.0), CFG), CFG.replace(turn_deg=deg),
+                                np.array([1.0, 0.0, 1.0])).n_turns == count
+
+
+def test_goal_behind_turns_left_six_times_then_forward(room):
+    """Straight behind in open space: [left]*6 + [forward] and [right]*6 + [forward] score the
+    same; left is scored first and comparisons are strict, so left wins, six times over."""
+    state = AgentState(np.array([0.0, 0.0, -2.0]), yaw=0.0)  # facing -z; the goal is 4 m behind, at +z
+    f = ShortestPathFollower(room, CFG, np.array([0.0, 0.0, 2.0]))
+    actions = []
+    for _ in range(8):
+        a = f.next_action(state)
+        actions.append(a)
+        state, _ = step(state, a, room, CFG)
+    assert actions == [Action.TURN_LEFT] * 6 + [Action.MOVE_FORWARD] * 2
 
 
 @pytest.mark.parametrize("where,first", [((0.0, -2.0), Action.MOVE_FORWARD), ((-2.0, 0.0), Action.TURN_LEFT),
