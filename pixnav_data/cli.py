@@ -1,7 +1,7 @@
 """``pixnav-gen``: generate balanced PixNav datasets, and inspect scenes and datasets.
 
 Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (every split
-of a dataset spec), ``scene-info``, ``verify``, ``info``, ``show``. Exit codes: 0 success,
+of a dataset spec), ``scene-info``, ``verify``, ``info``, ``audit``, ``show``. Exit codes: 0 success,
 1 failure (one line on stderr naming the file or setting), 2 usage error. Machine output
 (``--json``) goes to stdout, progress and diagnostics to stderr.
 """
@@ -20,7 +20,7 @@ from .config import Difficulty, SimConfig
 from .errors import PixNavDataError, SpecError
 from .executor import available_cores
 
-SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "show")
+SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "audit", "show")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -149,6 +149,22 @@ def build_parser() -> argparse.ArgumentParser:
                                    "bytes per frame, scenes.")
     i.add_argument("dir", type=Path, help="dataset folder")
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    au = sub.add_parser("audit", formatter_class=HelpFormatter, help="label quality of a dataset, before training",
+                        description="Per split, difficulty and scene: episodes, oracle success, histograms of l, "
+                                    "steps, path/l and goal height, goal surfaces, goal visibility by distance, "
+                                    "actions, collisions, rejections. With --recheck N, the visibility of N sampled "
+                                    "steps re-derived by an independent ray cast (needs the scenes).")
+    au.add_argument("dir", type=Path, help="dataset folder")
+    au.add_argument("--split", default=None, help="audit this split only (default: every split)")
+    au.add_argument("--scenes-root", type=Path, default=None,
+                    help="where the dataset's mesh files are (default: none; file scenes' goal surfaces are then "
+                         "unknown and --recheck refuses them; procedural scenes are rebuilt)")
+    au.add_argument("--recheck", type=nonneg_int, default=0, metavar="N",
+                    help="steps whose visibility to re-derive by ray casting (a fixed-seed sample)")
+    au.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    au.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="draw the figures into one PNG")
+    au.add_argument("--quiet", action="store_true", help="no progress bars")
 
     sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet of one episode",
                         description="Goal image with its mask, frames with the tracked goal, actions and a "
@@ -415,6 +431,23 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_audit(args) -> int:
+    from .audit import audit_dataset, plot_audit, report_audit
+
+    if args.plot is not None and not args.plot.parent.is_dir():
+        raise PixNavDataError(f"--plot {args.plot}: folder {args.plot.parent} does not exist")
+    res = audit_dataset(args.dir, split=args.split, scenes_root=args.scenes_root, recheck=args.recheck,
+                        progress=not args.quiet)
+    if args.plot is not None:
+        plot_audit(res, args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    if args.json:
+        _print_json(res)
+    else:
+        print(report_audit(res))
+    return 0
+
+
 def cmd_show(args) -> int:
     from .manifest import load_manifest, shard_path
     from .navmesh import NavMesh
@@ -438,7 +471,7 @@ def cmd_show(args) -> int:
 
 
 COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_info, "verify": cmd_verify,
-            "info": cmd_info, "show": cmd_show}
+            "info": cmd_info, "audit": cmd_audit, "show": cmd_show}
 
 
 def quiet_broken_pipe() -> int:
