@@ -4,7 +4,7 @@ canonical JSON, and checked on load and again against the simulator at evaluatio
 
 One file (``BENCHMARK_FORMAT``; ``manifests/benchmarks/<id>.json``)::
 
-    format             "pixnav-benchmark/1"
+    format             "pixnav-benchmark/1", or "pixnav-benchmark/2" when an episode has a twin
     id, version        the benchmark's name and version (results record both and the hash)
     generator_version  pixnav_data.GENERATOR_VERSION of the sampler
     sim_config         SimConfig.to_dict(): camera, agent, action and navmesh settings
@@ -13,8 +13,19 @@ One file (``BENCHMARK_FORMAT``; ``manifests/benchmarks/<id>.json``)::
     notes              free text (e.g. which scene supplies no hard episode)
     episodes           [{"id", "scene", "scene_hash", "start_position" [x, y, z], "start_yaw",
                          "goal_pixel" [r, c], "goal_point" [x, y, z], "nav_goal" [x, y, z],
-                         "difficulty", "l"}]   grouped by scene, in sampling order
+                         "difficulty", "l",
+                         "twin" (format 2 only, optional): {"goal_pixel" [r, c], "goal_point" [x, y, z],
+                                  "nav_goal" [x, y, z], "difficulty", "l", "separation"}}]
+                       grouped by scene, in sampling order
     sha256             SHA-256 of the canonical JSON without this field
+
+Twin goals (DESIGN §6; ``make-benchmark --twins``): an episode's twin shares its start pose and so
+its goal image, byte for byte (the image is rendered from the start), and puts the mask on another
+candidate pixel of that view: same difficulty as the episode, the two 8 x 8 masks disjoint, and
+the two navigable goals at least ``TWIN_MIN_SEPARATION`` apart geodesically (``separation``: the
+smaller of the two directions' distance fields). A policy that follows the mask goes to two places;
+one that ignores it does the same thing in both and solves at most one (``metrics.twin_metrics``).
+Files without twins are still written as format 1, byte for byte as before.
 
 The goal image is not stored: it is re-rendered from the start pose at evaluation
 (``check_episode``), which also recomputes l (within ``Tol.GEODESIC_MATCH``) and checks
@@ -49,10 +60,18 @@ from pixnav_data.paths import shipped_or_path
 from pixnav_data.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
+from .metrics import TWIN_SUFFIX  # the id of an episode's twin: the episode's id with this suffix
 from .paths import BENCHMARKS_DIR, shipped_benchmarks
 from .results import canonical_json, check_fields, self_hash
 
 BENCHMARK_FORMAT = "pixnav-benchmark/1"
+#: the format of a file whose episodes carry twins (format 1 files stay readable and are still written)
+BENCHMARK_FORMAT_TWINS = "pixnav-benchmark/2"
+FORMATS = (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS)
+#: a twin's navigable goal lies at least this far (metres, geodesic) from its episode's
+TWIN_MIN_SEPARATION = 2.0
+#: candidate pixels verified (one distance field each) before an episode is left without a twin
+TWIN_TRIES = 16
 DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
 #: attempts without an episode of a difficulty after which a scene gives that difficulty up
 #: (the draws are PixNav's plain rule, so a difficulty of capacity c takes 1 / c attempts on
@@ -60,13 +79,41 @@ DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
 GIVE_UP = 400
 #: seed-key tag of the sampler's attempt streams
 _SAMPLER_TAG = 0x62656E63
+#: seed-key tag of the twin draws
+_TWIN_TAG = 0x7477696E
 FILE_KEYS = ("format", "id", "version", "generator_version", "sim_config", "sampler", "scenes", "notes",
              "episodes", "sha256")
 EPISODE_KEYS = ("id", "scene", "scene_hash", "start_position", "start_yaw", "goal_pixel", "goal_point",
                 "nav_goal", "difficulty", "l")
+TWIN_KEYS = ("goal_pixel", "goal_point", "nav_goal", "difficulty", "l", "separation")
 DIFFICULTIES = tuple(d.value for d in Difficulty)
 #: samplers whose l came from a field from the start (checked that way, so their files still replay)
 LEGACY_L_GENERATORS = frozenset({"pixnav-gen/0.1.0"})
+
+
+@dataclass(frozen=True)
+class Twin:
+    """An episode's twin goal: another candidate pixel of the same start view (see the module doc)."""
+
+    goal_pixel: tuple[int, int]
+    goal_point: tuple[float, float, float]
+    nav_goal: tuple[float, float, float]
+    difficulty: str
+    l: float
+    separation: float
+    """geodesic between the two navigable goals, metres (>= TWIN_MIN_SEPARATION)"""
+
+    def to_dict(self) -> dict:
+        return {"goal_pixel": list(self.goal_pixel), "goal_point": list(self.goal_point),
+                "nav_goal": list(self.nav_goal), "difficulty": self.difficulty, "l": self.l,
+                "separation": self.separation}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Twin":
+        return cls(goal_pixel=tuple(int(v) for v in d["goal_pixel"]),
+                   goal_point=tuple(float(v) for v in d["goal_point"]),
+                   nav_goal=tuple(float(v) for v in d["nav_goal"]), difficulty=d["difficulty"], l=float(d["l"]),
+                   separation=float(d["separation"]))
 
 
 @dataclass(frozen=True)
@@ -83,12 +130,26 @@ class BenchEpisode:
     nav_goal: tuple[float, float, float]
     difficulty: str
     l: float
+    twin: Twin | None = None
 
     def to_dict(self) -> dict:
-        return {"id": self.id, "scene": self.scene, "scene_hash": self.scene_hash,
-                "start_position": list(self.start_position), "start_yaw": self.start_yaw,
-                "goal_pixel": list(self.goal_pixel), "goal_point": list(self.goal_point),
-                "nav_goal": list(self.nav_goal), "difficulty": self.difficulty, "l": self.l}
+        d = {"id": self.id, "scene": self.scene, "scene_hash": self.scene_hash,
+             "start_position": list(self.start_position), "start_yaw": self.start_yaw,
+             "goal_pixel": list(self.goal_pixel), "goal_point": list(self.goal_point),
+             "nav_goal": list(self.nav_goal), "difficulty": self.difficulty, "l": self.l}
+        if self.twin is not None:
+            d["twin"] = self.twin.to_dict()
+        return d
+
+    def twin_episode(self) -> "BenchEpisode":
+        """The twin as an episode of its own: same id + TWIN_SUFFIX, scene, start pose (so the same
+        goal image), the twin's pixel, goal point, navigable goal and l. ValueError without a twin."""
+        t = self.twin
+        if t is None:
+            raise ValueError(f"episode {self.id} has no twin")
+        return BenchEpisode(id=self.id + TWIN_SUFFIX, scene=self.scene, scene_hash=self.scene_hash,
+                            start_position=self.start_position, start_yaw=self.start_yaw, goal_pixel=t.goal_pixel,
+                            goal_point=t.goal_point, nav_goal=t.nav_goal, difficulty=t.difficulty, l=t.l)
 
     @classmethod
     def from_dict(cls, d: dict) -> "BenchEpisode":
@@ -96,7 +157,8 @@ class BenchEpisode:
                    start_position=tuple(float(v) for v in d["start_position"]), start_yaw=float(d["start_yaw"]),
                    goal_pixel=tuple(int(v) for v in d["goal_pixel"]),
                    goal_point=tuple(float(v) for v in d["goal_point"]),
-                   nav_goal=tuple(float(v) for v in d["nav_goal"]), difficulty=d["difficulty"], l=float(d["l"]))
+                   nav_goal=tuple(float(v) for v in d["nav_goal"]), difficulty=d["difficulty"], l=float(d["l"]),
+                   twin=Twin.from_dict(d["twin"]) if d.get("twin") is not None else None)
 
 
 @dataclass
@@ -125,9 +187,13 @@ class Benchmark:
     def source(self) -> str:
         return str(self.path) if self.path is not None else "<sampled: " + " ".join(self.sampler["specs"]) + ">"
 
+    @property
+    def has_twins(self) -> bool:
+        return any(e.twin is not None for e in self.episodes)
+
     def to_doc(self) -> dict:
-        """The file's JSON object without its self-hash."""
-        return {"format": BENCHMARK_FORMAT, "id": self.id, "version": self.version,
+        """The file's JSON object without its self-hash (format 2 only when an episode has a twin)."""
+        return {"format": BENCHMARK_FORMAT_TWINS if self.has_twins else BENCHMARK_FORMAT, "id": self.id, "version": self.version,
                 "generator_version": self.generator_version, "sim_config": self.sim_config.to_dict(),
                 "sampler": self.sampler, "scenes": self.scenes, "notes": self.notes,
                 "episodes": [e.to_dict() for e in self.episodes]}
@@ -205,11 +271,63 @@ class _SceneSampler:
         return need
 
 
+def twin_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
+    """The random stream of the twin draw of the episode found at ``attempt`` of a scene."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_TWIN_TAG, _scene_key(scene_id), attempt)))
+
+
+def masks_overlap(a: tuple[int, int], b: tuple[int, int]) -> bool:
+    """Whether the 8 x 8 goal masks of pixels a and b (rows r-4 .. r+3, columns c-4 .. c+3) share a pixel."""
+    from pixnav_data.episodes import MASK_HALF
+
+    return abs(a[0] - b[0]) < 2 * MASK_HALF and abs(a[1] - b[1]) < 2 * MASK_HALF
+
+
+def draw_twin(ctx, ep: BenchEpisode, depth: np.ndarray, rng: np.random.Generator) -> Twin | None:
+    """A twin goal for ``ep`` (DESIGN §6), or None when its view allows none.
+
+    depth (H, W): the start view's depth. The candidates of the view (every pixel of
+    PixNav's rule, ``goal_candidates``) are screened with one distance field from the
+    episode's navigable goal (separation) and one from the start (l, the capacity probe's
+    approximation); at most TWIN_TRIES of the survivors, in a random order (uniform over
+    them), are then verified with a field from their own navigable goal, the field l and
+    d_T are read from at evaluation: l in the episode's difficulty, separation (the
+    smaller of the two directions) >= TWIN_MIN_SEPARATION. The first to pass is the twin.
+    """
+    from pixnav_data.episodes import MASK_HALF, bin_mask, goal_candidates
+
+    d = Difficulty(ep.difficulty)
+    hi = d.bounds[1]
+    nav = ctx.navmesh
+    start, own_goal = np.asarray(ep.start_position), np.asarray(ep.nav_goal)
+    island = nav.island_of(start)
+    pixels, points, goals = goal_candidates(ctx, start, ep.start_yaw, depth, island, max_l=hi)
+    if len(pixels) == 0:
+        return None
+    reach = 2 * hi + 1.0  # two goals within hi of the start are within 2 hi of each other
+    own = nav.distance_field(own_goal, max_distance=reach)
+    from_start = nav.distance_field(start, max_distance=hi + ctx.cfg.cell_size)
+    r0, c0 = ep.goal_pixel
+    apart = (np.abs(pixels[:, 0] - r0) >= 2 * MASK_HALF) | (np.abs(pixels[:, 1] - c0) >= 2 * MASK_HALF)  # masks disjoint
+    ok = apart & (own.distances(goals) >= TWIN_MIN_SEPARATION) & bin_mask(d, from_start.distances(goals))
+    idx = np.flatnonzero(ok)
+    for j in idx[rng.permutation(len(idx))][:TWIN_TRIES]:
+        field_j = nav.distance_field(goals[j], max_distance=reach)
+        l = float(field_j.distance(start))
+        sep = min(float(field_j.distance(own_goal)), float(own.distance(goals[j])))
+        if bin_mask(d, np.array([l]))[0] and math.isfinite(sep) and sep >= TWIN_MIN_SEPARATION:
+            return Twin(goal_pixel=(int(pixels[j, 0]), int(pixels[j, 1])),
+                        goal_point=tuple(float(v) for v in points[j]), nav_goal=tuple(float(v) for v in goals[j]),
+                        difficulty=d.value, l=l, separation=sep)
+    return None
+
+
 def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, threads: int = 1,
-                    progress: bool = False, difficulties=DIFFICULTIES,
+                    progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False,
                     ) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
     """N balanced episodes over the scenes (N / k for each of the k ``difficulties``) with the
-    generator's sampler.
+    generator's sampler; with ``twins``, each episode whose view allows it gets a twin
+    (``draw_twin``, its own stream keyed by (seed, scene, attempt)).
 
     Returns (episodes grouped by scene in sampling order, {scene id: difficulties it gave up}).
     Raises BenchConfigError when no scene can supply a difficulty's share.
@@ -250,14 +368,20 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
                 short[d] -= 1 - s.fill({d: 1}).get(d, 0)
     episodes = []
     for s in samplers:
-        for _, draft in sorted(s.found, key=lambda x: x[0]):
-            episodes.append(BenchEpisode(
+        if progress and twins:
+            print(f"drawing twins in {s.ref.id}", file=sys.stderr, flush=True)
+        for attempt, draft in sorted(s.found, key=lambda x: x[0]):
+            ep = BenchEpisode(
                 id=f"ep-{len(episodes):04d}", scene=s.ref.id, scene_hash=s.ref.content_hash,
                 start_position=tuple(float(v) for v in draft.start), start_yaw=float(draft.yaw),
                 goal_pixel=(int(draft.goal_pixel[0]), int(draft.goal_pixel[1])),
                 goal_point=tuple(float(v) for v in draft.goal_point),
                 nav_goal=tuple(float(v) for v in draft.nav_goal),
-                difficulty=draft.difficulty.value, l=float(draft.geodesic)))
+                difficulty=draft.difficulty.value, l=float(draft.geodesic))
+            if twins:
+                twin = draw_twin(s.ctx, ep, draft.goal_depth, twin_rng(seed, s.ref.id, attempt))
+                ep = BenchEpisode(**{**ep.__dict__, "twin": twin})
+            episodes.append(ep)
     return episodes, {s.ref.id: sorted(s.gave_up) for s in samplers if s.gave_up}
 
 
@@ -272,16 +396,22 @@ def check_difficulties(difficulties) -> tuple[str, ...]:
 
 def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, bench_id: str,
                    version: int = 1, notes: str = "", specs: list[str] | None = None, threads: int = 1,
-                   progress: bool = False, difficulties=DIFFICULTIES) -> Benchmark:
-    """Sample a benchmark; the notes get a line per scene that could not supply a difficulty."""
+                   progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False) -> Benchmark:
+    """Sample a benchmark; the notes get a line per scene that could not supply a difficulty
+    (and, with ``twins``, one on how many episodes got a twin)."""
     episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress,
-                                        difficulties=difficulties)
+                                        difficulties=difficulties, twins=twins)
     lines = [notes] if notes else []
     for sid, diffs in gave_up.items():
         lines.append(f"scene {sid} supplies no {', '.join(diffs)} episodes ({GIVE_UP} attempts in a row without one); "
                      f"the other scenes make up the share.")
     counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
     sampler = {"specs": list(specs or [r.id for r in refs]), "seed": seed, "episodes": n, "difficulties": counts}
+    if twins:
+        made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
+        sampler["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
+        lines.append(f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
+                     f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
     bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
                       scenes=[scene_entry(r) for r in refs], sampler=sampler, notes=" ".join(lines),
                       refs={r.id: r for r in refs})
@@ -316,7 +446,8 @@ def _vec(path, where: str, v, n: int, episode=None) -> None:
 
 def _check_doc(path, doc: object) -> None:
     """Schema and consistency of a benchmark document (everything but the self-hash)."""
-    check_fields(doc, FILE_KEYS, BENCHMARK_FORMAT, lambda problem: BenchmarkFileError(path, problem))
+    fmt = doc.get("format") if isinstance(doc, dict) and doc.get("format") in FORMATS else BENCHMARK_FORMAT
+    check_fields(doc, FILE_KEYS, fmt, lambda problem: BenchmarkFileError(path, problem))
     if not isinstance(doc["id"], str) or not doc["id"]:
         raise BenchmarkFileError(path, "id: must be a non-empty string")
     if isinstance(doc["version"], bool) or not isinstance(doc["version"], int) or doc["version"] < 1:
@@ -348,9 +479,11 @@ def _check_doc(path, doc: object) -> None:
         if not isinstance(eid, str) or not eid or eid in seen:
             raise BenchmarkFileError(path, f"episodes[{i}].id: missing or repeated ({eid!r})")
         seen.add(eid)
-        bad = sorted(set(EPISODE_KEYS) ^ set(e))
+        bad = sorted(set(EPISODE_KEYS) ^ (set(e) - ({"twin"} if fmt == BENCHMARK_FORMAT_TWINS else set())))
         if bad:
-            raise BenchmarkFileError(path, f"field {bad[0]!r} missing or unknown", eid)
+            raise BenchmarkFileError(path, f"field {bad[0]!r} missing or unknown"
+                                           + (f" (twins need format {BENCHMARK_FORMAT_TWINS})" if "twin" in bad else ""),
+                                     eid)
         if hashes.get(e["scene"]) != e["scene_hash"]:
             raise BenchmarkFileError(path, f"scene {e['scene']!r} with hash {str(e['scene_hash'])[:12]} "
                                            "is not in the file's scene list", eid)
@@ -367,6 +500,31 @@ def _check_doc(path, doc: object) -> None:
         d = Difficulty.of(l)
         if d is None or d.value != e["difficulty"]:
             raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m", eid)
+        if e.get("twin") is not None:
+            _check_twin(path, e, doc["sim_config"], eid)
+
+
+def _check_twin(path, e: dict, cfg: dict, eid: str) -> None:
+    t = e["twin"]
+    if not isinstance(t, dict) or set(t) != set(TWIN_KEYS):
+        raise BenchmarkFileError(path, f"twin: must hold exactly {', '.join(TWIN_KEYS)}", eid)
+    for k in ("goal_point", "nav_goal"):
+        _vec(path, f"twin.{k}", t[k], 3, eid)
+    gp = t["goal_pixel"]
+    if not (isinstance(gp, list) and len(gp) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in gp)
+            and 0 <= gp[0] < cfg["height"] and 0 <= gp[1] < cfg["width"]):
+        raise BenchmarkFileError(path, f"twin.goal_pixel: must be [row, col] inside the image, got {gp!r}", eid)
+    if masks_overlap(tuple(gp), tuple(e["goal_pixel"])):
+        raise BenchmarkFileError(path, f"twin.goal_pixel {gp} : its mask overlaps the episode's "
+                                       f"(goal pixel {e['goal_pixel']})", eid)
+    l = _num(path, "twin.l", t["l"], eid)
+    d = Difficulty.of(l)
+    if d is None or d.value != t["difficulty"] or t["difficulty"] != e["difficulty"]:
+        raise BenchmarkFileError(path, f"twin.difficulty {t['difficulty']!r}: must hold twin l = {l} m and be the "
+                                       f"episode's ({e['difficulty']!r})", eid)
+    sep = _num(path, "twin.separation", t["separation"], eid)
+    if sep < TWIN_MIN_SEPARATION:
+        raise BenchmarkFileError(path, f"twin.separation {sep} m: must be >= {TWIN_MIN_SEPARATION} m", eid)
 
 
 def benchmark_path(name: str | os.PathLike) -> Path:

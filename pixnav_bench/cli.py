@@ -105,8 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="std of Gaussian noise on the [0, 1] RGB and depth inputs; a list runs Table 5's sweep")
     p.add_argument("--history", type=_ints, default=None, metavar="LIST",
                    help="K history frames of a registry model; a list runs Table 6's sweep (default: the model's)")
-    p.add_argument("--shuffle-goals", action="store_true",
-                   help="show each episode another episode's goal image and mask (seeded derangement)")
+    p.add_argument("--goal-control", choices=("none", "same-scene-shuffle", "cross-scene-shuffle"), default=None,
+                   help="show each episode another episode's goal image and mask: one of its own scene "
+                        "(same-scene-shuffle; the only episode of a scene keeps its own) or of the whole benchmark "
+                        "(cross-scene-shuffle), by a seeded derangement (default: none)")
+    p.add_argument("--shuffle-goals", action="store_true", help="the same as --goal-control cross-scene-shuffle")
+    p.add_argument("--no-twins", action="store_true",
+                   help="on a benchmark with twin goals, do not roll the twins out (no mask-following metrics)")
     p.add_argument("--require-stop", action="store_true", help="success needs stop to be called (Habitat's rule)")
     p.add_argument("--max-steps", type=_positive, default=64, help="steps per episode")
     p.add_argument("--batch-size", type=_positive, default=8, help="episodes per policy batch (fixed groups)")
@@ -133,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
     p.add_argument("--version", type=_positive, default=1, help="benchmark version")
     p.add_argument("--notes", default="", help="notes stored in the file")
+    p.add_argument("--twins", action="store_true",
+                   help="give each episode whose view allows it a twin goal (same start and goal image, the mask "
+                        "on another candidate >= 2 m away; DESIGN §6)")
 
     p = sub.add_parser("validate", formatter_class=fmt, help="losses and accuracy over a dataset split (Table 1)")
     p.add_argument("--model", required=True, metavar="NAME", help="registry model name")
@@ -241,14 +249,15 @@ def _ci(g: dict, key: str) -> str:
     return f"{v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]"
 
 
-def format_run(model: str, bench, metrics: dict, settings: dict, path: Path) -> str:
-    """The per-difficulty and overall table of one run."""
+def format_run(model: str, bench, metrics: dict, settings: dict, path: Path, twins: dict | None = None) -> str:
+    """The per-difficulty and overall table of one run (and its twin metrics, when it has them)."""
     head = (f"{'group':8s} {'n':>4s}  {'SR [95% CI]':22s} {'SPL [95% CI]':22s} {'SoftSPL':>7s} {'DTG m':>6s} "
             f"{'stop':>5s} {'steps':>5s} {'policy ms/step mean':>19s} {'p95':>6s}")
     k = f", k = {settings['k']}" if "k" in settings else ""
+    control = settings.get("goal_control", "none")
     lines = [f"{model}{k} on {bench.id} (sha256 {bench.sha256[:12]}), seed {settings['seed']}, "
              f"max steps {settings['max_steps']}, noise std {settings['noise_std']:g}"
-             + (", goals shuffled" if settings["shuffle_goals"] else "")
+             + (f", goal control {control}" if control != "none" else "")
              + (", stop required" if settings["require_stop"] else ""), head]
     for grp in ("easy", "medium", "hard", "overall"):
         g = metrics[grp]
@@ -260,6 +269,20 @@ def format_run(model: str, bench, metrics: dict, settings: dict, path: Path) -> 
         lines.append(f"{grp:8s} {g['episodes']:4d}  {_ci(g, 'sr'):22s} {_ci(g, 'spl'):22s} "
                      f"{g['soft_spl']['mean']:7.3f} {dtg:>6s} {g['stop_rate']:5.2f} {g['steps_mean']:5.1f} "
                      f"{1000 * st['mean']:19.3f} {1000 * st['p95']:6.3f}")
+    if twins is not None:
+        lines += ["", f"twin goals: {'group':8s} {'pairs':>5s}  {'mask-following [95% CI]':26s} "
+                      f"{'cross-success [95% CI]':26s} {'SR':>6s} {'twin SR':>7s}"]
+        for grp in ("easy", "medium", "hard", "overall"):
+            g = twins["metrics"][grp]
+            if g["pairs"] == 0:
+                lines.append(f"            {grp:8s} {0:5d}  (no pairs)")
+                continue
+            lines.append(f"            {grp:8s} {g['pairs']:5d}  {_ci(g, 'mask_following'):26s} "
+                         f"{_ci(g, 'cross_success'):26s} {g['sr']:6.3f} {g['twin_sr']:7.3f}")
+    unshuffled = settings.get("goal_control_unshuffled")
+    if unshuffled:
+        lines.append(f"same-scene-shuffle: {len(unshuffled)} episode(s) kept their own goal (the only one of "
+                     f"their scene): {', '.join(unshuffled[:8])}{' ...' if len(unshuffled) > 8 else ''}")
     lines.append(f"result: {path}")
     return "\n".join(lines) + "\n"
 
@@ -290,11 +313,17 @@ def cmd_eval(args) -> int:
     from .show import write_trajectories
 
     _check_device(args.device)
+    control = args.goal_control or "none"
+    if args.shuffle_goals:
+        if control not in ("none", "cross-scene-shuffle"):
+            raise BenchConfigError("--shuffle-goals", f"is --goal-control cross-scene-shuffle; it conflicts with "
+                                                      f"--goal-control {control}")
+        control = "cross-scene-shuffle"
     spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, k=args.k,
                      weights_seed=args.seed, device=args.device)
     base = RolloutSettings(max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed,
-                           shuffle_goals=args.shuffle_goals, require_stop=args.require_stop,
-                           save_trajectories=args.save_trajectories)
+                           goal_control=control, require_stop=args.require_stop,
+                           save_trajectories=args.save_trajectories, run_twins=not args.no_twins)
     items, sweep = _items(args, spec, base)
     bench = _benchmark_for(args)
     _say(f"{args.model}: {len(bench.episodes)} episodes of {bench.id}, {len(items)} run(s), "
@@ -306,7 +335,8 @@ def cmd_eval(args) -> int:
         settings = result_settings(run, bench, workers=args.workers, executor=args.executor,
                                    scenes_root=args.scenes_root)
         result = new_result(args.model, bench.id, bench.sha256, settings, run.records,
-                            checkpoint=args.checkpoint, parameters=run.parameters)
+                            checkpoint=args.checkpoint, parameters=run.parameters,
+                            twin_episodes=run.twin_records, cross=run.cross)
         path = write_result(args.out, result)
         doc = json.loads(path.read_text(encoding="utf-8"))
         if args.save_trajectories:
@@ -318,9 +348,11 @@ def cmd_eval(args) -> int:
         if args.json:
             print(json.dumps({"model": args.model, "benchmark_id": bench.id, "benchmark_sha256": bench.sha256,
                               "run_id": doc["run_id"], "result_file": str(path), "settings": doc["settings"],
-                              "parameters": doc["parameters"], **doc["metrics"]}, indent=1, allow_nan=False))
+                              "parameters": doc["parameters"], **doc["metrics"],
+                              "twins": None if doc["twins"] is None else doc["twins"]["metrics"]},
+                             indent=1, allow_nan=False))
         else:
-            sys.stdout.write(format_run(args.model, bench, doc["metrics"], doc["settings"], path))
+            sys.stdout.write(format_run(args.model, bench, doc["metrics"], doc["settings"], path, doc["twins"]))
         return 0
     rows = [(doc["settings"][sweep], doc["metrics"]) for _, doc, _ in outputs]
     if args.json:
@@ -349,7 +381,7 @@ def cmd_make_benchmark(args) -> int:
     out = Path(args.out)
     bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
                            version=args.version, notes=args.notes, specs=args.scenes, progress=True,
-                           difficulties=args.difficulties)
+                           difficulties=args.difficulties, twins=args.twins)
     path = write_benchmark(out, bench)
     counts = bench.sampler["difficulties"]
     _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "

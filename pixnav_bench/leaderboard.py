@@ -7,6 +7,8 @@ by overall SR, then overall SPL, both descending; exact ties share a rank.
 Reported rows (``manifests/reported``, entries marked ``leaderboard``) appear
 only when asked for, in their own section of every table, marked *reported*,
 with no rank: they were measured on HM3D/MP3D in Habitat, not on this benchmark.
+A run on a benchmark with twin goals shows its overall mask-following rate (pairs
+solved both ways, ``metrics.twin_metrics``) as a column; "-" for runs without twins.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import TextIO
 
 from .errors import BenchConfigError
 from .metrics import GROUPS
-from .results import DEFAULT_OUT, DEFAULT_REPORTED, load_reported, load_results
+from .results import DEFAULT_OUT, DEFAULT_REPORTED, goal_control_of, load_reported, load_results
 
 FORMATS = ("table", "md", "csv", "json")
 DIFFICULTIES = tuple(g for g in GROUPS if g != "overall")
@@ -29,22 +31,34 @@ DIFFICULTIES = tuple(g for g in GROUPS if g != "overall")
 _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
                    ("history", lambda v: f"K {v}" if v not in (None, 64) else None),
                    ("require_stop", lambda v: "require-stop" if v else None),
-                   ("shuffle_goals", lambda v: "shuffle-goals" if v else None),
                    ("k", lambda v: f"k {v}" if v is not None else None),
                    ("streaming", lambda v: "non-streaming" if v is False else None))
 
 
 #: settings that make a run a control of its plain one (perturbed inputs or rules), not another agent
-_CONTROL_SETTINGS = ("noise_std", "history", "require_stop", "shuffle_goals", "streaming")
+#: (the goal control, "goal_control" or format 1's "shuffle_goals", is one too)
+_CONTROL_SETTINGS = ("noise_std", "history", "require_stop", "streaming")
 
 
 def _is_control(settings: Mapping) -> bool:
-    return any(fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _CONTROL_SETTINGS)
+    return goal_control_of(settings) != "none" or any(
+        fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _CONTROL_SETTINGS)
 
 
 def settings_summary(settings: Mapping) -> str:
     parts = [fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings]
+    control = goal_control_of(settings)
+    parts.insert(3, control if control != "none" else None)  # where format 1's shuffle-goals label was
     return ", ".join(p for p in parts if p)
+
+
+def _mask_following(r: Mapping) -> tuple[float | None, list | None]:
+    """A result's overall mask-following rate and its interval, or (None, None) without twins."""
+    tw = r.get("twins")
+    if not tw:
+        return None, None
+    g = tw["metrics"]["overall"]["mask_following"]
+    return g["mean"], g["ci95"]
 
 
 def _measured_row(r: Mapping) -> dict:
@@ -59,6 +73,7 @@ def _measured_row(r: Mapping) -> dict:
            "step_latency_ms": None if lat is None else 1000.0 * lat["mean_s"],
            "latency_device": None if lat is None else lat["device"],
            "settings": settings_summary(r["settings"]), "control": _is_control(r["settings"])}
+    row["mask_following"], row["mask_following_ci95"] = _mask_following(r)
     for d in DIFFICULTIES:
         g = m[d]
         row[d] = {"episodes": g["episodes"], "sr": g["sr"]["mean"], "spl": g["spl"]["mean"],
@@ -77,7 +92,8 @@ def _reported_row(e: Mapping) -> dict:
            "episodes": e.get("episodes"), "sr": None, "sr_ci95": None, "spl": None, "spl_ci95": None,
            "soft_spl": None, "dtg": None, "dtg_infinite": None,
            "parameters": None if p is None else int(round(p * 1e6)),
-           "step_latency_ms": None, "latency_device": None, "settings": ""}
+           "step_latency_ms": None, "latency_device": None, "settings": "", "mask_following": None,
+           "mask_following_ci95": None}
     for d in DIFFICULTIES:
         row[d] = {"episodes": None, "sr": e["metrics"][d]["sr"], "spl": e["metrics"][d]["spl"], "sr_ci95": None}
     return row
@@ -143,6 +159,7 @@ def _cells(row: Mapping) -> list[str]:
              _f(row["dtg"], 2) + (f" ({row['dtg_infinite']} inf)" if row["dtg_infinite"] else "")]
     for d in DIFFICULTIES:
         cells.append(f"{_f(row[d]['sr'])} / {_f(row[d]['spl'])}")
+    cells.append(_f(row["mask_following"], 3))
     latency = "-" if row["step_latency_ms"] is None else f"{row['step_latency_ms']:.2f} ({row['latency_device']})"
     cells += [_params(row["parameters"]), latency, row["settings"] or "-",
               row["run_id"] if row["section"] == "measured" else row["source"]]
@@ -151,7 +168,7 @@ def _cells(row: Mapping) -> list[str]:
 
 HEADER = (["rank", "model", "episodes", "SR", "SR 95% CI", "SPL", "Soft SPL", "DTG (m)"]
           + [f"{d} SR / SPL" for d in DIFFICULTIES]
-          + ["params", "step ms (device)", "settings", "run / source"])
+          + ["mask-following", "params", "step ms (device)", "settings", "run / source"])
 
 
 def _text_table(rows: list[list[str]]) -> list[str]:
@@ -177,7 +194,8 @@ def _csv(groups: Sequence[Mapping]) -> str:
             "dtg_infinite"]
     for d in DIFFICULTIES:
         head += [f"{d}_episodes", f"{d}_sr", f"{d}_spl"]
-    head += ["parameters", "step_latency_ms", "latency_device", "settings"]
+    head += ["mask_following", "mask_following_ci95_lo", "mask_following_ci95_hi", "parameters", "step_latency_ms",
+             "latency_device", "settings"]
     w.writerow(head)
     blank = lambda v: "" if v is None else v  # noqa: E731
     for g in groups:
@@ -189,7 +207,9 @@ def _csv(groups: Sequence[Mapping]) -> str:
                      r["soft_spl"], r["dtg"], r["dtg_infinite"]]
             for d in DIFFICULTIES:
                 cells += [r[d]["episodes"], r[d]["sr"], r[d]["spl"]]
-            cells += [r["parameters"], r["step_latency_ms"], r["latency_device"], r["settings"]]
+            mci = r["mask_following_ci95"] or [None, None]
+            cells += [r["mask_following"], mci[0], mci[1], r["parameters"], r["step_latency_ms"], r["latency_device"],
+                      r["settings"]]
             w.writerow([blank(c) for c in cells])
     return buf.getvalue()
 

@@ -297,3 +297,82 @@ def paired_difference(records_a: Sequence[Mapping], records_b: Sequence[Mapping]
                      "a_only": a_only, "b_only": b_only, "mcnemar_p": _mcnemar_p(a_only, b_only)}
     out["bootstrap"] = {"method": "paired percentile", "level": CI_LEVEL, "resamples": resamples, "seed": seed}
     return out
+
+
+#: seed-key tag of the twin metrics' bootstrap streams
+_TWIN_BOOT_TAG = 0x7477
+#: what an episode id of a twin's rollout ends with (benchmarks.TWIN_SUFFIX)
+TWIN_SUFFIX = "/twin"
+
+
+def twin_metrics(records: Sequence[Mapping], twin_records: Sequence[Mapping], cross: Mapping[str, Sequence],
+                 *, success_distance: float, require_stop: bool, resamples: int = BOOTSTRAP_RESAMPLES,
+                 seed: int = BOOTSTRAP_SEED) -> dict:
+    """The twin-goal metrics of a run, per group of the pair's difficulty (both twins share it).
+
+    records: the primary rollouts' records; twin_records: the twins' (ids with TWIN_SUFFIX);
+    cross: {primary id: [geodesic from the primary rollout's end to the twin's navigable goal,
+    from the twin rollout's end to the primary's]} (None = infinite).
+
+    A rollout *reaches the other target* when its cross distance is within ``success_distance``
+    (and it called stop, with ``require_stop``): the cross-success. A rollout *follows its mask*
+    when it succeeds on its own target and does not reach the other one; a pair is solved both
+    ways (**mask-following**) when both of its rollouts follow their masks. A policy that
+    ignores the mask acts identically in both rollouts (same start, goal image, streams), ends
+    at one point e, and would need d(e, A) <= r (its own success in A) and d(e, A) > r (not
+    reaching A from B) at once: its mask-following rate is 0 whatever the geometry, not only
+    because the targets lie >= 2 m apart.
+
+    Returns {group: {"pairs", "mask_following" {"mean", "ci95"}, "cross_success" {"mean", "ci95"}
+    (share of the pair's two rollouts that ended at the other target), "sr" (primary rollouts of the
+    pairs), "twin_sr"}, "bootstrap": settings}; MetricError for a twin without its primary or cross entry.
+    """
+    _check_resamples(resamples)
+    sd = _number("success_distance", success_distance)
+    primary = {}
+    for i, r in enumerate(records):
+        _checked(i, r)
+        primary[r["episode_id"]] = r
+    rows: dict[str, list[tuple[float, float, float, float]]] = {g: [] for g in GROUPS}
+    seen = set()
+    for i, t in enumerate(twin_records):
+        where = f"twins.episodes[{i}]"
+        _checked(i, t)
+        tid = t["episode_id"]
+        pid = tid[:-len(TWIN_SUFFIX)] if tid.endswith(TWIN_SUFFIX) else None
+        if pid is None or pid not in primary or pid in seen:
+            raise MetricError(f"{where}.episode_id", tid, f"must be a primary episode's id + {TWIN_SUFFIX!r}, once")
+        seen.add(pid)
+        c = cross.get(pid)
+        if not (isinstance(c, (list, tuple)) and len(c) == 2):
+            raise MetricError(f"twins.cross_dtg.{pid}", c, "must be [cross of the episode, cross of its twin]")
+        p = primary[pid]
+        reach = []
+        for rec, d in ((p, c[0]), (t, c[1])):
+            d = math.inf if d is None else _number(f"twins.cross_dtg.{pid}", d)
+            if math.isnan(d) or d < 0:
+                raise MetricError(f"twins.cross_dtg.{pid}", d, "must be >= 0 or null (infinite)")
+            reach.append(d <= sd and (rec["stop_called"] or not require_stop))
+        follows = p["success"] and not reach[0] and t["success"] and not reach[1]
+        row = (float(follows), (reach[0] + reach[1]) / 2.0, float(p["success"]), float(t["success"]))
+        rows["overall"].append(row)
+        if p["difficulty"] in rows:
+            rows[p["difficulty"]].append(row)
+    if set(cross) != seen:
+        extra = sorted(set(cross) - seen)
+        raise MetricError("twins.cross_dtg", extra[0], "has no twin record")
+    out: dict = {}
+    for key, name in enumerate(GROUPS):
+        x = np.array(rows[name], dtype=np.float64).reshape(-1, 4)  # (N, 4): follows, cross, sr, twin sr
+        if len(x) == 0:
+            out[name] = {"pairs": 0, "mask_following": {"mean": None, "ci95": None},
+                         "cross_success": {"mean": None, "ci95": None}, "sr": None, "twin_sr": None}
+            continue
+        rng = np.random.default_rng(np.random.SeedSequence([seed, _TWIN_BOOT_TAG, key]))
+        ci = _interval(_bootstrap_means(x[:, :2], rng, resamples))
+        m = x.mean(axis=0)
+        out[name] = {"pairs": int(len(x)), "mask_following": {"mean": float(m[0]), "ci95": ci[0]},
+                     "cross_success": {"mean": float(m[1]), "ci95": ci[1]}, "sr": float(m[2]),
+                     "twin_sr": float(m[3])}
+    out["bootstrap"] = {"method": "percentile over pairs", "level": CI_LEVEL, "resamples": resamples, "seed": seed}
+    return out

@@ -9,7 +9,7 @@ On-disk layout::
 
 One result file (``RESULT_FORMAT``; every key required, ``null`` where noted)::
 
-    format             "pixnav-bench-result/1"
+    format             "pixnav-bench-result/2" ("pixnav-bench-result/1" files, without twins, stay readable)
     run_id             file stem: <benchmark_id>__<model>__<UTC stamp>__<8 hex of content>
     model              registry name or built-in agent name
     checkpoint         model file as given, or null (built-in agents)
@@ -23,11 +23,22 @@ One result file (``RESULT_FORMAT``; every key required, ``null`` where noted)::
     software           {"python", "numpy", "torch", "open3d", "trimesh", "pixnav"}: version or null
     created_utc        "YYYY-MM-DDTHH:MM:SSZ"
     step_latency       {"mean_s", "p95_s", "device", "source"} or null
+    twins              null, or on a benchmark with twin goals (format 2):
+                       {"episodes": the twins' rollout records (metrics.RECORD_KEYS, ids "<id>/twin"),
+                        "cross_dtg": {primary id: [geodesic from its rollout's end to the twin's goal,
+                                                   from the twin rollout's end to its goal]} (null = inf),
+                        "metrics": metrics.twin_metrics(...): per group pairs, mask_following,
+                                   cross_success (mean, ci95), sr, twin_sr}
     sha256             SHA-256 of the canonical JSON (sorted keys, no whitespace) without this field
 
 The loader holds a file to its own numbers: the per-episode metrics are
 recomputed from (l, path_length, dtg, stop_called) and the settings, and the
-aggregates from the records, so a file whose numbers disagree is reported, not ranked.
+aggregates from the records (the twin metrics from both runs' records and the cross
+distances), so a file whose numbers disagree is reported, not ranked.
+
+Goal controls: ``settings.goal_control`` is "none", "same-scene-shuffle" or
+"cross-scene-shuffle"; format 1 files recorded the latter as ``shuffle_goals: true``
+(``goal_control_of`` reads both).
 """
 
 from __future__ import annotations
@@ -48,9 +59,10 @@ from pixnav_data.fileio import atomic_write_bytes, file_sha256, read_json
 from pixnav_data.paths import MANIFESTS_DIR
 
 from .errors import MetricError, ReportedError, ResultError
-from .metrics import GROUPS, aggregate, episode_metrics
+from .metrics import GROUPS, aggregate, episode_metrics, twin_metrics
 
-RESULT_FORMAT = "pixnav-bench-result/1"
+RESULT_FORMAT = "pixnav-bench-result/2"
+RESULT_FORMAT_V1 = "pixnav-bench-result/1"
 REPORTED_FORMAT = "pixnav-reported/1"
 DEFAULT_OUT = Path("results")
 #: the paper's reported numbers, shipped with the repository
@@ -60,7 +72,9 @@ DEFAULT_REPORTED = REPORTED_DIR / "ssm-pixnav-paper.json"
 METRIC_MATCH = 1e-9
 RESULT_KEYS = ("format", "run_id", "model", "checkpoint", "checkpoint_sha256", "parameters",
                "benchmark_id", "benchmark_sha256", "settings", "metrics", "episodes", "software",
-               "created_utc", "step_latency", "sha256")
+               "created_utc", "step_latency", "twins", "sha256")
+#: format 1's keys (no twins)
+RESULT_KEYS_V1 = tuple(k for k in RESULT_KEYS if k != "twins")
 #: distributions whose versions every result records (name in the file -> distribution names)
 SOFTWARE = {"numpy": ("numpy",), "torch": ("torch",), "open3d": ("open3d-cpu", "open3d"),
             "trimesh": ("trimesh",), "pixnav": ("pixnav",)}
@@ -111,11 +125,23 @@ def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", s).strip("-") or "x"
 
 
+def goal_control_of(settings: Mapping) -> str:
+    """The goal control a result ran with: "none", "same-scene-shuffle" or "cross-scene-shuffle"
+    (format 1 files say ``shuffle_goals: true`` for the last)."""
+    if "goal_control" in settings:
+        return str(settings["goal_control"])
+    return "cross-scene-shuffle" if settings.get("shuffle_goals") else "none"
+
+
 def new_result(model: str, benchmark_id: str, benchmark_sha256: str, settings: Mapping,
                episodes: Sequence[Mapping], *, checkpoint: str | os.PathLike | None = None,
                checkpoint_sha256: str | None = None, parameters: int | None = None,
-               step_latency: Mapping | None = None, created_utc: str | None = None) -> dict:
+               step_latency: Mapping | None = None, created_utc: str | None = None,
+               twin_episodes: Sequence[Mapping] | None = None, cross: Mapping | None = None) -> dict:
     """A complete result (without its self-hash; ``write_result`` adds it).
+
+    twin_episodes, cross: the twins' records and cross distances of a run on a twinned
+    benchmark (``RolloutRun.twin_records`` / ``cross``); None for none.
 
     episodes: records from ``metrics.episode_record``. The checkpoint is hashed
     when given without its hash. step_latency defaults to the rollout's own
@@ -135,7 +161,13 @@ def new_result(model: str, benchmark_id: str, benchmark_sha256: str, settings: M
               "benchmark_id": benchmark_id, "benchmark_sha256": benchmark_sha256,
               "settings": dict(settings), "metrics": metrics, "episodes": [dict(e) for e in episodes],
               "software": software_versions(), "created_utc": created,
-              "step_latency": None if step_latency is None else dict(step_latency)}
+              "step_latency": None if step_latency is None else dict(step_latency), "twins": None}
+    if twin_episodes is not None:
+        result["twins"] = {"episodes": [dict(e) for e in twin_episodes],
+                           "cross_dtg": {k: list(v) for k, v in (cross or {}).items()},
+                           "metrics": twin_metrics(episodes, twin_episodes, cross or {},
+                                                   success_distance=float(settings["success_distance"]),
+                                                   require_stop=bool(settings["require_stop"]))}
     stamp = created.replace("-", "").replace(":", "")
     content = hashlib.sha256(canonical_json(result)).hexdigest()[:8]
     result["run_id"] = f"{_slug(benchmark_id)}__{_slug(model)}__{stamp}__{content}"
@@ -188,7 +220,9 @@ def check_fields(doc: object, keys, fmt: str, error) -> None:
 
 def validate_result(result: object, where: str = "<result>") -> None:
     """Schema and self-consistency of a result (everything but the self-hash); raises ResultError."""
-    check_fields(result, RESULT_KEYS, RESULT_FORMAT, lambda problem: ResultError(where, problem))
+    v1 = isinstance(result, dict) and result.get("format") == RESULT_FORMAT_V1
+    check_fields(result, RESULT_KEYS_V1 if v1 else RESULT_KEYS, RESULT_FORMAT_V1 if v1 else RESULT_FORMAT,
+                 lambda problem: ResultError(where, problem))
     for key in ("run_id", "model", "benchmark_id", "created_utc"):
         if not _need(where, result, key, (str,)):
             raise ResultError(where, f"{key}: empty")
@@ -230,19 +264,38 @@ def validate_result(result: object, where: str = "<result>") -> None:
         raise ResultError(where, "metrics.bootstrap: missing resamples/seed")
     try:
         fresh = aggregate(episodes, resamples=boot["resamples"], seed=boot["seed"])
-        for i, e in enumerate(episodes):
-            m = episode_metrics(e["l"], e["path_length"], math.inf if e["dtg"] is None else e["dtg"],
-                                e["stop_called"], sd, rs)
-            for k in ("spl", "soft_spl"):
-                if abs(m[k] - e[k]) > METRIC_MATCH:
-                    raise ResultError(where, f"episodes[{i}] ({e['episode_id']}): stored {k} {e[k]!r}, "
-                                             f"recomputed {m[k]!r}")
-            if m["success"] != e["success"]:
-                raise ResultError(where, f"episodes[{i}] ({e['episode_id']}): stored success {e['success']}, "
-                                         f"recomputed {m['success']} (success_distance {sd}, require_stop {rs})")
+        _check_records(where, "episodes", episodes, sd, rs)
     except MetricError as exc:
         raise ResultError(where, str(exc)) from None
     _compare(where, "metrics", metrics, fresh)
+    twins = None if v1 else result["twins"]
+    if twins is not None:
+        if not (isinstance(twins, dict) and set(twins) == {"episodes", "cross_dtg", "metrics"}
+                and isinstance(twins["episodes"], list) and isinstance(twins["cross_dtg"], dict)
+                and isinstance(twins["metrics"], dict) and isinstance(twins["metrics"].get("bootstrap"), dict)):
+            raise ResultError(where, "twins: must be null or {episodes: [...], cross_dtg: {...}, metrics: {...}}")
+        tb = twins["metrics"]["bootstrap"]
+        try:
+            aggregate(twins["episodes"], resamples=1)  # schema, difficulties, unique ids
+            _check_records(where, "twins.episodes", twins["episodes"], sd, rs)
+            fresh_twins = twin_metrics(episodes, twins["episodes"], twins["cross_dtg"], success_distance=sd,
+                                       require_stop=rs, resamples=tb.get("resamples"), seed=tb.get("seed"))
+        except MetricError as exc:
+            raise ResultError(where, str(exc)) from None
+        _compare(where, "twins.metrics", twins["metrics"], fresh_twins)
+
+
+def _check_records(where: str, key: str, episodes: Sequence[Mapping], sd: float, rs: bool) -> None:
+    """Each record's SPL, Soft SPL and success as recomputed from its l, path, dtg and stop."""
+    for i, e in enumerate(episodes):
+        m = episode_metrics(e["l"], e["path_length"], math.inf if e["dtg"] is None else e["dtg"],
+                            e["stop_called"], sd, rs)
+        for k in ("spl", "soft_spl"):
+            if abs(m[k] - e[k]) > METRIC_MATCH:
+                raise ResultError(where, f"{key}[{i}] ({e['episode_id']}): stored {k} {e[k]!r}, recomputed {m[k]!r}")
+        if m["success"] != e["success"]:
+            raise ResultError(where, f"{key}[{i}] ({e['episode_id']}): stored success {e['success']}, "
+                                     f"recomputed {m['success']} (success_distance {sd}, require_stop {rs})")
 
 
 def write_result(out_dir: str | os.PathLike, result: Mapping) -> Path:

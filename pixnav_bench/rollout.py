@@ -12,7 +12,7 @@ comes from a stream keyed by (seed, episode or batch index), so the metrics and 
 trajectories are the same for 1 or W workers.
 
 Episodes of a batch may span scenes: a worker holds the ``SceneContext`` of every
-scene its batch needs (its own episodes' and, with ``shuffle_goals``, the goal
+scene its batch needs (its own episodes' and, with a goal control, the goal
 donors') and keeps up to ``KEEP_SCENES`` more, least recently used dropped first. Benchmark files are
 grouped by scene, so a batch rarely needs more than two.
 
@@ -21,6 +21,24 @@ from the stored start (``benchmarks.check_episode``); a mismatch stops the run.
 Per step, the policy's wall time is the batched call's time divided by the
 episodes it served (amortised; ``latency`` measures batch 1).
 
+Goal controls (``RolloutSettings.goal_control``, ``GoalControl``): ``cross-scene-shuffle``
+(``--shuffle-goals``) shows each episode the goal image and mask of another episode drawn by
+a seeded derangement of the whole benchmark, so most donors are from another scene;
+``same-scene-shuffle`` deranges within each scene, so the goal shows the right apartment
+but the wrong place. A scene with one episode has no other goal to give it: that episode
+keeps its own goal (a conservative choice: it can only raise the control's score), and the
+result lists it (``settings.goal_control_unshuffled``); a benchmark where no scene has two
+episodes is refused.
+
+Twins (``benchmarks.Twin``): on a benchmark whose episodes carry twins, a run with goal
+control ``none`` (and ``run_twins``) also rolls out every twin. A twin batch is its primary
+batch with each twinned episode swapped for its twin (the others run again and are
+dropped), under the same batch index and episode indices, so every random stream (the
+random agent's, observation noise) and the batch's composition are the primary's: a
+policy that ignores the mask acts identically in both. For each pair the harness records
+the geodesic from each rollout's end to the *other* twin's navigable goal (``cross``),
+read from the same distance fields d_T is, for ``metrics.twin_metrics``.
+
 Threads: each worker gets cores / W threads for torch and Open3D (or ``threads``).
 
 Symbols: B episodes of a batch, S steps of an episode, H0 x W0 the simulator's image.
@@ -28,6 +46,8 @@ Symbols: B episodes of a batch, S steps of an episode, H0 x W0 the simulator's i
 
 from __future__ import annotations
 
+import enum
+import hashlib
 import math
 import sys
 import time
@@ -42,12 +62,21 @@ from pixnav_data.errors import PixNavDataError
 from pixnav_data.executor import Executor
 
 from .agents import AgentSpec, ModelAgent, build_model, check_spec, make_agent, stream_seed, torch_threads
-from .benchmarks import BenchEpisode, Benchmark, check_episode, resolve_refs
+from .benchmarks import TWIN_SUFFIX, BenchEpisode, Benchmark, check_episode, resolve_refs
 from .errors import BenchConfigError, PixNavBenchError
 from .metrics import episode_metrics, episode_record, walked_length
 
-#: seed-key tag of the goal derangement
+#: seed-key tag of the goal derangement (cross-scene) and of the per-scene ones (same-scene)
 SHUFFLE_TAG = 0x73687566
+SAME_SCENE_TAG = 0x73616D65
+
+
+class GoalControl(str, enum.Enum):
+    """Which goal an episode is shown (see the module docstring)."""
+
+    NONE = "none"
+    SAME_SCENE = "same-scene-shuffle"
+    CROSS_SCENE = "cross-scene-shuffle"
 #: scene contexts a worker keeps beyond the ones its current batch needs
 KEEP_SCENES = 3
 
@@ -64,14 +93,21 @@ class RolloutSettings:
     """seed of every random stream of the run"""
     noise_std: float = 0.0
     """std of Gaussian noise on the [0, 1]-scaled RGB and depth inputs"""
-    shuffle_goals: bool = False
-    """give each episode another episode's goal image and mask (seeded derangement)"""
+    goal_control: GoalControl = GoalControl.NONE
+    """none, same-scene-shuffle or cross-scene-shuffle (another episode's goal image and mask)"""
     require_stop: bool = False
     """success needs the agent to have called stop (Habitat's rule)"""
     save_trajectories: bool = False
     """keep per-episode positions, actions and model outputs"""
+    run_twins: bool = True
+    """on a benchmark with twins and goal control none, roll the twins out too"""
 
     def __post_init__(self):
+        try:
+            object.__setattr__(self, "goal_control", GoalControl(self.goal_control))
+        except ValueError:
+            raise BenchConfigError("--goal-control", f"{self.goal_control!r} is not one of "
+                                                     f"{', '.join(g.value for g in GoalControl)}") from None
         for name in ("max_steps", "batch_size"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -122,17 +158,56 @@ class RolloutRun:
     parameters: int | None = None
     k: int | None = None
     """forward-stop: the k used (the best one when none was given)"""
+    twin_records: list[dict] | None = None
+    """records of the twins' rollouts (ids with TWIN_SUFFIX), None when no twin ran"""
+    cross: dict[str, list] | None = None
+    """primary id -> [geodesic from its rollout's end to the twin's goal, from the twin's end to its goal]
+    (None = infinite)"""
+    unshuffled: list[str] = field(default_factory=list)
+    """same-scene-shuffle: episodes that kept their own goal (the only one of their scene)"""
 
 
-def derangement(n: int, seed: int) -> list[int]:
+def derangement(n: int, seed: int, rng: np.random.Generator | None = None) -> list[int]:
     """A seeded permutation of range(n) without fixed points (n >= 2): donor of each episode."""
     if n < 2:
-        raise BenchConfigError("--shuffle-goals", f"needs at least 2 episodes, got {n}")
-    rng = np.random.default_rng(stream_seed(seed, SHUFFLE_TAG, n))
+        raise BenchConfigError("--goal-control", f"cross-scene-shuffle needs at least 2 episodes, got {n}")
+    rng = rng if rng is not None else np.random.default_rng(stream_seed(seed, SHUFFLE_TAG, n))
     while True:
         p = rng.permutation(n)
         if not np.any(p == np.arange(n)):
             return [int(v) for v in p]
+
+
+def same_scene_donors(eps: list[BenchEpisode], seed: int) -> tuple[list[int], list[str]]:
+    """Donor of each episode drawn within its scene (a seeded derangement per scene, its stream
+    keyed by (seed, scene id, episodes in the scene)), and the ids of the episodes that keep their
+    own goal because their scene has no other. BenchConfigError when no scene has two episodes."""
+    by_scene: dict[str, list[int]] = {}
+    for i, e in enumerate(eps):
+        by_scene.setdefault(e.scene, []).append(i)
+    donors = list(range(len(eps)))
+    kept = []
+    for sid, idx in by_scene.items():
+        if len(idx) < 2:
+            kept.append(eps[idx[0]].id)
+            continue
+        key = int.from_bytes(hashlib.sha256(sid.encode()).digest()[:4], "little")
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(SAME_SCENE_TAG, key, len(idx))))
+        for i, j in zip(idx, derangement(len(idx), seed, rng)):
+            donors[i] = idx[j]
+    if len(kept) == len(by_scene):
+        raise BenchConfigError("--goal-control", "same-scene-shuffle needs a scene with at least 2 episodes; "
+                               f"each of the {len(by_scene)} scene(s) has one")
+    return donors, kept
+
+
+def goal_donors(eps: list[BenchEpisode], st: RolloutSettings) -> tuple[list[int] | None, list[str]]:
+    """The donor index of each episode under ``st.goal_control`` (None: own goals) and the kept ids."""
+    if st.goal_control is GoalControl.CROSS_SCENE:
+        return derangement(len(eps), st.seed), []
+    if st.goal_control is GoalControl.SAME_SCENE:
+        return same_scene_donors(eps, st.seed)
+    return None, []
 
 
 # ---------------------------------------------------------------------------
@@ -280,26 +355,31 @@ def _run_batch(job: dict, threads: int) -> dict:
             s.pitches.append(s.state.pitch)
             if len(s.actions) >= st.max_steps:
                 s.done = True
-    records, trajs, k_tables = [], [], []
-    for s in sims:
+    records, trajs, k_tables, cross = [], [], [], []
+    others = job.get("others") or [None] * len(sims)
+    for s, other in zip(sims, others):
         nav_goal = np.asarray(s.ep.nav_goal)
         if best_k:
-            field_ = s.ctx.navmesh.distance_field(nav_goal)
             pos = np.asarray(s.positions)
+            field_ = s.ctx.navmesh.distance_field(nav_goal)
             steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
-            k_tables.append({"dtg": field_.distances(pos[:-1]).tolist(),
-                             "path": np.concatenate([[0.0], np.cumsum(steps)[:-1]]).tolist(),
-                             "times": s.step_times})
+            table = {"dtg": field_.distances(pos[:-1]).tolist(),
+                     "path": np.concatenate([[0.0], np.cumsum(steps)[:-1]]).tolist(), "times": s.step_times}
+            if other is not None:  # the other twin's goal, from the same kind of field as dtg
+                table["cross"] = s.ctx.navmesh.distance_field(np.asarray(other)).distances(pos[:-1]).tolist()
+            k_tables.append(table)
         else:
-            d_T = s.ctx.navmesh.geodesic(np.asarray(s.positions[-1]), nav_goal)
+            end = np.asarray(s.positions[-1])
+            d_T = s.ctx.navmesh.geodesic(end, nav_goal)
             records.append(episode_record(s.ep.id, s.ep.l, walked_length(np.asarray(s.positions)), d_T,
                                           s.stop_called, len(s.actions), s.step_times,
                                           success_distance=cfg.success_distance, require_stop=st.require_stop))
+            cross.append(None if other is None else s.ctx.navmesh.geodesic(end, np.asarray(other)))
         trajs.append(_trajectory(s) if st.save_trajectories else None)
     t_end = time.perf_counter()
     params = None if model is None else int(sum(p.numel() for p in model.parameters()))
-    return {"batch": job["batch"], "run": job["run"], "records": records, "trajectories": trajs,
-            "k_tables": k_tables, "parameters": params,
+    return {"batch": job["batch"], "run": job["run"], "twin": job.get("twin", False), "records": records,
+            "trajectories": trajs, "k_tables": k_tables, "cross": cross, "parameters": params,
             "timing": {"load_s": t_loaded - t_start, "render_s": t_render, "policy_s": t_policy,
                        "harness_s": (t_end - t_loaded) - t_render - t_policy,
                        "steps": sum(len(s.actions) for s in sims)}}
@@ -365,21 +445,34 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
         check_spec(spec, st.max_steps)
     refs = {sid: ref_to_dict(r) for sid, r in resolve_refs(bench, scenes_root, allow_untextured).items()}
     eps = bench.episodes
-    jobs = []
+    jobs, kept = [], {}
     for run, (spec, st) in enumerate(items):
-        donors = derangement(len(eps), st.seed) if st.shuffle_goals else None
+        donors, kept[run] = goal_donors(eps, st)
+        twins = twins_run(bench, st)
         for b, lo in enumerate(range(0, len(eps), st.batch_size)):
             idx = list(range(lo, min(lo + st.batch_size, len(eps))))
-            jobs.append({"run": run, "batch": b, "cfg": bench.sim_config, "spec": spec, "settings": st,
-                         "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
-                         "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
-                         "donor_indices": [donors[i] for i in idx] if donors else idx,
-                         "refs": refs, "source": bench.source, "l_from": bench.l_from,
-                         "in_process": workers == 1 and executor == "local"})
+            job = {"run": run, "batch": b, "cfg": bench.sim_config, "spec": spec, "settings": st,
+                   "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
+                   "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
+                   "donor_indices": [donors[i] for i in idx] if donors else idx,
+                   "refs": refs, "source": bench.source, "l_from": bench.l_from,
+                   "in_process": workers == 1 and executor == "local"}
+            if twins:
+                job["others"] = [None if eps[i].twin is None else list(eps[i].twin.nav_goal) for i in idx]
+                jobs.append(job)
+                if any(eps[i].twin is not None for i in idx):
+                    # the same batch with each twinned episode swapped for its twin (same indices, same streams)
+                    jobs.append({**job, "twin": True,
+                                 "episodes": [(eps[i].twin_episode() if eps[i].twin else eps[i]).to_dict()
+                                              for i in idx],
+                                 "others": [list(eps[i].nav_goal) if eps[i].twin else None for i in idx],
+                                 "keep": [eps[i].twin is not None for i in idx]})
+            else:
+                jobs.append(job)
     # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
-    jobs.sort(key=lambda j: (j["batch"], j["run"]))
+    jobs.sort(key=lambda j: (j["batch"], j["run"], j.get("twin", False)))
     ex = Executor(executor, workers, threads=threads, passthrough=(PixNavDataError, PixNavBenchError))
-    out: dict[tuple[int, int], dict] = {}
+    out: dict[tuple[int, int, bool], dict] = {}
     t0 = time.perf_counter()
     bar = tqdm(total=sum(len(j["episodes"]) for j in jobs), unit="ep", desc="episodes", disable=not progress,
                file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
@@ -387,28 +480,75 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
         for _, res in ex.map(run_batch, [(j,) for j in jobs]):
             if "error" in res:
                 _reraise(res["error"])
-            out[(res["run"], res["batch"])] = res
-            bar.update(len(res["records"]))
+            out[(res["run"], res["batch"], res["twin"])] = res
+            bar.update(len(res["records"]) or len(res["k_tables"]))
     finally:
         bar.close()
         ex.close()
     wall = time.perf_counter() - t0
     runs = []
     for run, (spec, st) in enumerate(items):
-        parts = [out[k] for k in sorted(k for k in out if k[0] == run)]
+        parts = [out[k] for k in sorted(k for k in out if k[0] == run and not k[2])]
+        twin_parts = {k[1]: out[k] for k in out if k[0] == run and k[2]}
         records = [r for p in parts for r in p["records"]]
         trajs = [t for p in parts for t in p["trajectories"]] if st.save_trajectories else []
         k = spec.k
         if spec.name == "forward-stop" and spec.k is None:
             k, records = _best_k(parts, eps, bench.sim_config, st)
             trajs = [_cut_trajectory(t, k) for t in trajs]
-        timing = {key: float(sum(p["timing"][key] for p in parts))
+        twin_records, cross = (_twin_outcomes(parts, twin_parts, jobs, run, k if spec.name == "forward-stop"
+                                              and spec.k is None else None, eps, bench.sim_config, st)
+                               if twins_run(bench, st) else (None, None))
+        every = parts + [twin_parts[b] for b in sorted(twin_parts)]  # twin rollouts cost time too
+        timing = {key: float(sum(p["timing"][key] for p in every))
                   for key in ("load_s", "render_s", "policy_s", "harness_s")}
-        timing.update(steps=int(sum(p["timing"]["steps"] for p in parts)), episodes=len(records),
+        timing.update(steps=int(sum(p["timing"]["steps"] for p in every)), episodes=len(records),
                       wall_s=wall, workers=workers, threads=ex.threads)
         runs.append(RolloutRun(spec=spec, settings=st, records=records, trajectories=trajs, timing=timing,
-                               parameters=parts[0]["parameters"], k=k))
+                               parameters=parts[0]["parameters"], k=k, twin_records=twin_records, cross=cross,
+                               unshuffled=kept[run]))
     return runs
+
+
+def twins_run(bench: Benchmark, st: RolloutSettings) -> bool:
+    """Whether a run of these settings on this benchmark rolls the twins out too."""
+    return st.run_twins and st.goal_control is GoalControl.NONE and bench.has_twins
+
+
+def _finite_or_none(d: float) -> float | None:
+    return float(d) if math.isfinite(d) else None
+
+
+def _twin_outcomes(parts: list[dict], twin_parts: dict[int, dict], jobs: list[dict], run: int, best_k: int | None,
+                   eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
+    """(records of the twins' rollouts in benchmark order, {primary id: [cross of its rollout, cross of the
+    twin's]}); with forward-stop's best k both read at that k."""
+    keep = {j["batch"]: j["keep"] for j in jobs if j["run"] == run and j.get("twin")}
+    # every primary rollout's cross distance, in benchmark order
+    if best_k is None:
+        primary_cross = [c for p in parts for c in p["cross"]]
+    else:
+        primary_cross = [t["cross"][best_k] if "cross" in t else None for p in parts for t in p["k_tables"]]
+    twin_records, twin_cross = [], {}
+    for b in sorted(twin_parts):
+        part = twin_parts[b]
+        lo = b * st.batch_size
+        for j, kept in enumerate(keep[b]):
+            if not kept:
+                continue
+            twin = eps[lo + j].twin_episode()
+            if best_k is None:
+                twin_records.append(part["records"][j])
+                twin_cross[lo + j] = part["cross"][j]
+            else:
+                t = part["k_tables"][j]
+                twin_records.append(episode_record(twin.id, twin.l, t["path"][best_k], t["dtg"][best_k], True,
+                                                   best_k + 1, t["times"][:best_k + 1],
+                                                   success_distance=cfg.success_distance,
+                                                   require_stop=st.require_stop))
+                twin_cross[lo + j] = t["cross"][best_k]
+    cross = {eps[i].id: [_finite_or_none(primary_cross[i]), _finite_or_none(c)] for i, c in sorted(twin_cross.items())}
+    return twin_records, cross
 
 
 def rollout(bench: Benchmark, spec: AgentSpec, settings: RolloutSettings | None = None, **kw) -> RolloutRun:
@@ -420,11 +560,16 @@ def result_settings(run: RolloutRun, bench: Benchmark, *, workers: int, executor
                     scenes_root=None) -> dict:
     """Every setting of a run, as the result file records it."""
     st = run.settings
-    d = {**run.spec.describe(), **asdict(st), "success_distance": bench.sim_config.success_distance,
+    d = {**run.spec.describe(), **asdict(st), "goal_control": st.goal_control.value,
+         "success_distance": bench.sim_config.success_distance,
          "device": run.spec.device, "workers": workers, "threads": run.timing["threads"], "executor": executor,
          "benchmark_source": bench.source, "benchmark_version": bench.version,
          "scenes_root": None if scenes_root is None else str(scenes_root),
          "sim_config": bench.sim_config.to_dict(), "timing": run.timing}
+    if st.goal_control is GoalControl.SAME_SCENE:
+        d["goal_control_unshuffled"] = list(run.unshuffled)
+    if run.twin_records is not None:
+        d["twins"] = {"pairs": len(run.twin_records), "twin_suffix": TWIN_SUFFIX}
     if run.spec.name == "forward-stop":
         d["k"] = run.k
         d["k_selected"] = "given" if run.spec.k is not None else "best on this benchmark (upper bound)"

@@ -115,6 +115,10 @@ def preset_hyper(model: str, preset: str) -> Hyper:
     return PAPER_PRESETS[model]
 
 
+#: the split no training run may select on (study-v2 and later datasets carry one)
+HELD_OUT_SPLIT = "test"
+
+
 @dataclass(frozen=True)
 class TrainSettings:
     """Everything that defines a run; saved in the state file and restored by ``--resume``."""
@@ -146,7 +150,8 @@ class TrainSettings:
     workers: int = 0
     """DataLoader worker processes per training process"""
     val_split: str = "val"
-    """split validated after each epoch; the default "val" is skipped when the dataset has none"""
+    """split validated after each epoch, the one model-best.pt is selected on; the default "val" is
+    skipped when the dataset has none; never "test" (held out: nothing is selected on it)"""
     device: str = "cpu"
     """cpu or cuda (each process takes cuda:LOCAL_RANK)"""
     max_steps: int | None = None
@@ -185,6 +190,9 @@ class TrainSettings:
             raise ConfigError("window", f"must be positive, got {self.window}")
         if self.workers < 0:
             raise ConfigError("workers", f"must be >= 0, got {self.workers}")
+        if self.val_split == HELD_OUT_SPLIT:
+            raise ConfigError("val_split", f"{HELD_OUT_SPLIT!r} is held out: model-best.pt is selected on the "
+                                           "validation split, never on test")
         if self.cache and self.workers:
             raise ConfigError("cache", "needs workers = 0 (each DataLoader worker would keep its own copy)")
         if self.scan is not None:

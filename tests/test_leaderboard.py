@@ -56,7 +56,7 @@ def test_control_runs_are_marked_and_agent_parameters_are_not():
                _result("forward-stop", 4, settings={**SETTINGS, "k": 23})]
     (g,) = build_leaderboard(results)
     marks = {(r["model"], r["settings"]): r["control"] for r in g["rows"]}
-    assert marks == {("policy", ""): False, ("policy", "shuffle-goals"): True, ("policy", "noise 0.05"): True,
+    assert marks == {("policy", ""): False, ("policy", "cross-scene-shuffle"): True, ("policy", "noise 0.05"): True,
                      ("forward-stop", "k 23"): False}
 
 

@@ -120,7 +120,8 @@ def test_shuffled_goals_are_a_seeded_derangement(bench):
     assert sorted(p) == list(range(12)) and all(i != j for i, j in enumerate(p))
     assert p == derangement(12, 0) and p != derangement(12, 1)
     sub = bench.subset(4)
-    run = rollout(sub, MODEL, RolloutSettings(batch_size=4, max_steps=2, shuffle_goals=True, save_trajectories=True),
+    run = rollout(sub, MODEL, RolloutSettings(batch_size=4, max_steps=2, goal_control="cross-scene-shuffle",
+                                                 save_trajectories=True),
                   threads=1)
     assert [t["goal_from"] for t in run.trajectories] == derangement(4, 0)
 
