@@ -111,7 +111,7 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
         raise BenchConfigError("--steps", f"must be an integer > {WARMUP_STEPS}, got {steps!r}")
     sub = bench.subset(episodes)
     run = rollout(sub, spec, RolloutSettings(max_steps=steps, batch_size=1, seed=spec.weights_seed,
-                                             save_trajectories=True),
+                                             save_trajectories=True, run_twins=False),  # timing only
                   scenes_root=scenes_root, threads=threads)
     from pixnav_data.generate import ref_to_dict
 
