@@ -25,6 +25,7 @@ from pathlib import Path
 from .errors import SpecError
 from .fileio import read_json
 from .paths import shipped, shipped_or_path
+from .procedural import is_procedural
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)
@@ -47,7 +48,7 @@ class DatasetSpec:
 
     def needs_scenes_root(self) -> bool:
         """Whether any split names a scene file, folder, glob or scan root (not procedural)."""
-        return any(not s.startswith("procedural:") for sp in self.splits for s in sp["scenes"])
+        return any(not is_procedural(s) for sp in self.splits for s in sp["scenes"])
 
 
 def _check_value(path: Path, where: str, key: str, value: object) -> None:
@@ -117,7 +118,7 @@ def load_dataset_spec(path: str | Path) -> DatasetSpec:
 
 def _scene_arg(spec: str, root: Path | None) -> str:
     """A spec's scene entry as a --scenes value: files and scan roots joined to the scenes root."""
-    if spec.startswith("procedural:"):
+    if is_procedural(spec):
         return spec
     for prefix in _PREFIXED:
         if spec.startswith(prefix):

@@ -10,7 +10,9 @@ as texture x corner colour.
 Specs (``resolve_scenes``, DESIGN §2): a mesh file, a folder of meshes, a glob,
 ``hm3d:ROOT[:SPLIT]`` (``ROOT/SPLIT/NNNNN-ID/ID.glb``), ``mp3d:ROOT[:LIST]``
 (``ROOT/ID/ID.glb``, Z-up; LIST a text file of ids) and
-``procedural:N[:SEED]``. Each resolves to ``SceneRef`` records carrying the
+``procedural:N[:SEED]`` (the latest generator, v2; ``procedural-v1:`` and
+``procedural-v2:`` name a version, and recorded ``procedural:1:S`` ids are v1:
+see ``pixnav_data.procedural``). Each resolves to ``SceneRef`` records carrying the
 scene id, up axis and content hash that manifests and benchmark files store.
 
 Symbols: V vertices, F faces, h x w texture size.
@@ -30,10 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data import GENERATOR_VERSION, fileio
+from pixnav_data import fileio, procedural
 from pixnav_data.errors import SceneError, one_line
 from pixnav_data.mesh import SceneMesh
-from pixnav_data.procgen import generate_apartment, procedural_hash, procedural_id
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 """File name endings ``load_mesh`` reads (case-insensitive)."""
@@ -466,7 +467,7 @@ class SceneRef:
     """One scene a spec resolved to: what manifests and benchmark files record."""
 
     id: str
-    """path relative to the scenes root (POSIX), or ``procedural:1:SEED``"""
+    """path relative to the scenes root (POSIX), or ``procedural:1:SEED`` (v1) / ``procedural-v2:1:SEED``"""
     kind: str
     """"file" or "procedural\""""
     path: Path | None
@@ -476,7 +477,7 @@ class SceneRef:
     up: str
     """up axis of the file ("y" or "z"); procedural scenes are "y\""""
     content_hash: str
-    """SHA-256 hex of the file, or of generator version + seed"""
+    """SHA-256 hex of the file, or of the procedural generator's frozen version string + seed"""
     split_hint: str | None = None
     """the HM3D split folder the scene came from, when the spec named one"""
     allow_untextured: bool = False
@@ -539,7 +540,7 @@ def resolve_scenes(specs: list[str], up: str = "y", allow_untextured: bool = Fal
 
 
 def _resolve_one(spec: str, up: str, allow_untextured: bool, root: Path | None) -> list[SceneRef]:
-    if spec.startswith("procedural:"):
+    if procedural.is_procedural(spec):
         return _resolve_procedural(spec)
     if spec.startswith("hm3d:"):
         return _resolve_hm3d(spec, allow_untextured, root)
@@ -586,18 +587,16 @@ def _file_ref(path: Path, root: Path, up: str, allow_untextured: bool, spec: str
 
 
 def _resolve_procedural(spec: str) -> list[SceneRef]:
-    parts = spec.split(":")
     try:
-        if len(parts) not in (2, 3):
-            raise ValueError
-        n = int(parts[1])
-        seed0 = int(parts[2]) if len(parts) == 3 else 0
-    except ValueError:
-        raise SceneError(spec, "expected procedural:N[:SEED] with integers N >= 1, SEED >= 0") from None
-    if n < 1 or seed0 < 0:
-        raise SceneError(spec, "expected procedural:N[:SEED] with integers N >= 1, SEED >= 0")
-    return [SceneRef(id=procedural_id(s), kind="procedural", path=None, seed=s, up="y",
-                     content_hash=procedural_hash(s)) for s in range(seed0, seed0 + n)]
+        version, n, seed0 = procedural.parse_spec(spec)
+    except ValueError as e:
+        raise SceneError(spec, str(e)) from None
+    return [_procedural_ref(version, s) for s in range(seed0, seed0 + n)]
+
+
+def _procedural_ref(version: str, seed: int) -> SceneRef:
+    return SceneRef(id=procedural.scene_id(version, seed), kind="procedural", path=None, seed=seed, up="y",
+                    content_hash=procedural.scene_hash(version, seed))
 
 
 def _split_root(spec: str, prefix: str) -> tuple[Path, str | None]:
@@ -662,7 +661,7 @@ def _resolve_mp3d(spec: str, allow_untextured: bool, root: Path | None) -> list[
 def load_scene(ref: SceneRef) -> SceneMesh:
     """Load the scene a SceneRef names, with its id and hash; SceneError if the file changed."""
     if ref.kind == "procedural":
-        mesh = generate_apartment(ref.seed)
+        mesh = procedural.generate(procedural.version_of(ref.id), ref.seed)
     else:
         mesh = load_mesh(ref.path, up=ref.up, allow_untextured=ref.allow_untextured, root=ref.root)
         if mesh.content_hash != ref.content_hash:
@@ -678,14 +677,15 @@ def find_scene(scene_id: str, content_hash: str, scenes_root: str | Path | None,
     File ids are looked up under ``scenes_root`` (``--scenes-root``); SceneError
     when the file is missing or its SHA-256 differs from the recorded one.
     """
-    if scene_id.startswith("procedural:"):
-        refs = _resolve_procedural(scene_id)
-        if len(refs) != 1:
-            raise SceneError(scene_id, "a procedural scene id names exactly one apartment (procedural:1:SEED)")
-        ref = refs[0]
+    if procedural.is_procedural(scene_id):
+        try:
+            version, seed = procedural.parse_id(scene_id)
+        except ValueError as e:
+            raise SceneError(scene_id, str(e)) from None
+        ref = _procedural_ref(version, seed)
         if ref.content_hash != content_hash:
-            raise SceneError(scene_id, f"content hash differs: recorded {content_hash[:12]}, this generator "
-                                       f"({GENERATOR_VERSION}) makes {ref.content_hash[:12]}")
+            raise SceneError(scene_id, f"content hash differs: recorded {content_hash[:12]}, generator {version} "
+                                       f"makes {ref.content_hash[:12]}")
         return ref
     if scenes_root is None:
         raise SceneError(scene_id, "a file scene needs --scenes-root to be found")

@@ -130,3 +130,94 @@ def painting(rng, size: int = SIZE) -> np.ndarray:
     border = (x < 0.04) | (x > 0.96) | (y < 0.04) | (y > 0.96)
     img[border] = 0.15
     return _to_uint8(img)
+
+
+# ---------------------------------------------------------------------------
+# generator v2 families (v1's textures above stay as they are: v1 apartments must not change)
+
+
+def bricks(rng, color, mortar=(0.75, 0.73, 0.68), size: int = SIZE, rows: int = 4, jitter: float = 0.25) -> np.ndarray:
+    """Running-bond bricks (two per row, rows offset by half a brick) with mortar joints and per-brick tint."""
+    color = np.asarray(color, dtype=np.float64)
+    y, x = np.mgrid[0:size, 0:size] / size
+    row = np.floor(y * rows).astype(int)
+    xs = (x * 2 + 0.5 * (row % 2)) % 2.0
+    col = np.floor(xs).astype(int) + 2 * row
+    tint = 1.0 + jitter * (rng.random(2 * rows + 2) - 0.5)
+    img = color[None, None, :] * tint[col][..., None] + 0.08 * _fbm(rng, size)[..., None]
+    g = 1.5 / size
+    joint = ((y * rows) % 1.0 < g * rows) | ((xs % 1.0) < g * 2)
+    img[joint] = np.asarray(mortar)
+    return _to_uint8(img)
+
+
+def concrete(rng, color, size: int = SIZE, speckle: float = 0.08, seams: int = 0) -> np.ndarray:
+    """Cast concrete: soft blotches, fine speckle and optional formwork seams every 1/seams."""
+    color = np.asarray(color, dtype=np.float64)
+    shade = 1.0 + 0.22 * _fbm(rng, size, (2, 4, 8, 16)) + speckle * (rng.random((size, size)) - 0.5)
+    img = color[None, None, :] * shade[..., None]
+    if seams:
+        y, x = np.mgrid[0:size, 0:size] / size
+        img[((y * seams) % 1.0 < 1.0 / size) | ((x * seams) % 1.0 < 1.0 / size)] *= 0.75
+    return _to_uint8(img)
+
+
+def marble(rng, color, vein=(0.35, 0.35, 0.38), size: int = SIZE, veins: float = 3.0) -> np.ndarray:
+    """Polished stone: turbulent veins of ``vein`` colour through a mottled ground."""
+    color, vein = np.asarray(color, dtype=np.float64), np.asarray(vein, dtype=np.float64)
+    y, x = np.mgrid[0:size, 0:size] / size
+    turb = _fbm(rng, size, (2, 4, 8))
+    v = np.abs(np.sin(2 * np.pi * (veins * x + veins * 0.5 * y + 2.5 * turb)))
+    t = np.clip(1.0 - v, 0, 1) ** 6
+    img = color[None, None, :] * (1.0 + 0.1 * turb[..., None]) * (1 - t[..., None]) + vein * t[..., None]
+    return _to_uint8(img)
+
+
+def flagstone(rng, color, size: int = SIZE, n: int = 3) -> np.ndarray:
+    """Slate or flagstone slabs: a jittered grid of stones, each its own tint, dark joints, rough surface."""
+    color = np.asarray(color, dtype=np.float64)
+    y, x = np.mgrid[0:size, 0:size] / size
+    warp = 0.04 * _fbm(rng, size, (4, 8))
+    ti, tj = np.floor((y + warp) * n).astype(int) % n, np.floor((x - warp) * n).astype(int) % n
+    tint = 0.75 + 0.5 * rng.random((n, n))
+    img = color[None, None, :] * tint[ti, tj][..., None] * (1 + 0.25 * _fbm(rng, size, (8, 16, 32)))[..., None]
+    joint = (((y + warp) * n) % 1.0 < 2.0 / size * n) | (((x - warp) * n) % 1.0 < 2.0 / size * n)
+    img[joint] *= 0.4
+    return _to_uint8(img)
+
+
+def wallpaper_pattern(rng, color, color2, size: int = SIZE, motifs: int = 4, kind: str = "dots") -> np.ndarray:
+    """Patterned paper: a lattice of ``motifs`` x ``motifs`` dots, diamonds or leaves in ``color2`` on ``color``."""
+    c1, c2 = np.asarray(color, dtype=np.float64), np.asarray(color2, dtype=np.float64)
+    y, x = np.mgrid[0:size, 0:size] / size
+    fy, fx = (y * motifs) % 1.0 - 0.5, (x * motifs) % 1.0 - 0.5
+    if kind == "dots":
+        mask = fx**2 + fy**2 < 0.09
+    elif kind == "diamonds":
+        mask = np.abs(fx) + np.abs(fy) < 0.3
+    else:  # leaves: two crossing ellipses, rows offset
+        fx2 = ((x * motifs + 0.5 * np.floor(y * motifs)) % 1.0) - 0.5
+        mask = ((fx2 + fy) ** 2 / 0.12 + (fx2 - fy) ** 2 / 0.01 < 1) | ((fx2 - fy) ** 2 / 0.12 + (fx2 + fy) ** 2 / 0.01 < 1)
+    img = np.where(mask[..., None], c2, c1) + 0.04 * _fbm(rng, size)[..., None]
+    return _to_uint8(img)
+
+
+def ceiling_tiles(rng, color, size: int = SIZE, n: int = 2) -> np.ndarray:
+    """Suspended-ceiling panels: an n x n grid with metal T-bars and a fissured panel surface."""
+    color = np.asarray(color, dtype=np.float64)
+    y, x = np.mgrid[0:size, 0:size] / size
+    img = color[None, None, :] * (1 + 0.06 * (rng.random((size, size)) - 0.5) + 0.08 * _fbm(rng, size))[..., None]
+    bar = ((y * n) % 1.0 < 1.5 / size * n) | ((x * n) % 1.0 < 1.5 / size * n)
+    img[bar] = color * 0.8
+    return _to_uint8(img)
+
+
+def sky(rng, size: int = SIZE) -> np.ndarray:
+    """The view through a window: a bright, washed-out sky over a blurred band of trees or buildings."""
+    y = np.mgrid[0:size, 0:size][0] / size
+    top, horizon = np.array([0.72, 0.82, 0.95]), np.array([0.95, 0.96, 0.97])
+    img = top * (1 - y[..., None]) + horizon * y[..., None]
+    band = y > 0.55 + 0.15 * (_fbm(rng, size, (2, 4)) + 0.5)
+    ground = np.asarray(rng.choice([[0.35, 0.45, 0.30], [0.55, 0.55, 0.55], [0.60, 0.52, 0.45]]))
+    img[band] = ground * (1 + 0.3 * _fbm(rng, size, (4, 8)))[band][:, None]
+    return _to_uint8(img)

@@ -187,5 +187,5 @@ def test_cli_stops_on_a_changed_l_and_a_changed_scene(tiny, tmp_path):
     res = _eval(rehashed, tmp_path / "res")
     assert res.returncode == 1
     errors = [ln for ln in res.stderr.splitlines() if ln.startswith("pixnav-bench: error:")]
-    assert len(errors) == 1 and "content hash differs" in errors[0] and "procedural:1:100003" in errors[0]
+    assert len(errors) == 1 and "content hash differs" in errors[0] and "procedural-v2:1:100003" in errors[0]
     assert "Traceback" not in res.stderr

@@ -90,7 +90,7 @@ def test_dry_run_of_300000_episodes_plans_and_writes_nothing(tmp_path):
     assert "300000 episodes in 3000 shards over 2 scenes" in p.stdout
     assert "'easy': 100000, 'medium': 100000, 'hard': 100000" in p.stdout
     assert "projected:" in p.stdout and " GB on disk" in p.stdout and " h on 2 workers" in p.stdout
-    assert "shard 00000: procedural:1:0" in p.stdout and "2988 more shards" in p.stdout
+    assert "shard 00000: procedural-v2:1:0" in p.stdout and "2988 more shards" in p.stdout
     assert not out.exists()
 
 

@@ -194,7 +194,7 @@ def test_big_is_balanced_verified_and_has_oracle_success(big, scenes_dir):
 
 
 def _scene_of(scene_id: str, scenes_dir: Path):
-    spec = scene_id if scene_id.startswith("procedural:") else str(scenes_dir / scene_id)
+    spec = scene_id if scene_id.startswith("procedural") else str(scenes_dir / scene_id)
     return resolve_scenes([spec])[0]
 
 
@@ -206,7 +206,7 @@ def test_round_trip_simulator_shards_loader(big, scenes_dir):
     out, _ = big
     ds = PixNavDataset(out, "train")
     checked = 0
-    for scene_id in (FIREPLACE, "procedural:1:0"):
+    for scene_id in (FIREPLACE, "procedural-v2:1:0"):
         rows = [i for i, e in enumerate(ds.entries) if e["scene"] == scene_id]
         picks = [rows[0], rows[-1]]  # different shards and difficulties
         ref = _scene_of(scene_id, scenes_dir)
@@ -353,7 +353,7 @@ def test_a_second_split_joins_the_dataset_and_a_scene_stays_in_one_split(small, 
     assert m["splits"]["train"] == load_manifest(small[0])["splits"]["train"]
     assert verify_dataset(out) == []
     assert len(PixNavDataset(out, "val")) == 2 and len(PixNavDataset(out, "train")) == 8
-    with pytest.raises(GenerationError, match=r"scene procedural:1:0 of split 'test' is already in split 'train'"):
+    with pytest.raises(GenerationError, match=r"scene procedural-v2:1:0 of split 'test' is already in split 'train'"):
         gen.generate(out, resolve_scenes(["procedural:1:0"]), gen.GenSettings(episodes=2, split="test"), CFG,
                      workers=1, progress=False)
 

@@ -17,6 +17,7 @@ from PIL import Image
 
 from pixnav_data.errors import SceneError
 from pixnav_data.procgen import procedural_hash
+from pixnav_data.procgen_v2 import procedural_hash as procedural_hash_v2
 from pixnav_data.scenes import find_scene, load_mesh, load_scene, resolve_scenes
 
 CHECKER = np.zeros((8, 8, 3), np.uint8)
@@ -299,7 +300,8 @@ def test_file_folder_glob_specs_ids_hashes_and_dedup(tmp_path):
     assert [r.id for r in resolve_scenes([str(b)])] == ["two.ply"]
     assert [r.id for r in resolve_scenes([str(root / "**" / "*.glb")])] == ["a/one.glb"]
     joined = resolve_scenes([str(b), str(root), "procedural:2:7", str(a), "procedural:1:8"])
-    assert [r.id for r in joined] == ["two.ply", "a/one.glb", "c/three.obj", "procedural:1:7", "procedural:1:8"]
+    assert [r.id for r in joined] == ["two.ply", "a/one.glb", "c/three.obj", "procedural-v2:1:7",
+                                          "procedural-v2:1:8"]
     with_root = resolve_scenes([str(a)], root=root, up="z", allow_untextured=True)
     assert with_root[0].id == "a/one.glb" and with_root[0].up == "z" and with_root[0].allow_untextured
     mesh = load_scene(refs[1])
@@ -308,12 +310,12 @@ def test_file_folder_glob_specs_ids_hashes_and_dedup(tmp_path):
 
 def test_procedural_spec(tmp_path):
     refs = resolve_scenes(["procedural:3:5"])
-    assert [r.seed for r in refs] == [5, 6, 7] and refs[0].id == "procedural:1:5"
-    assert [r.content_hash for r in refs] == [procedural_hash(s) for s in (5, 6, 7)]
+    assert [r.seed for r in refs] == [5, 6, 7] and refs[0].id == "procedural-v2:1:5"  # the latest generator
+    assert [r.content_hash for r in refs] == [procedural_hash_v2(s) for s in (5, 6, 7)]
     assert [r.seed for r in resolve_scenes(["procedural:2"])] == [0, 1]
     assert resolve_scenes([refs[1].id])[0] == refs[1]  # an id is a spec for that one scene
     m = load_scene(refs[0])
-    assert m.id == "procedural:1:5" and m.content_hash == procedural_hash(5) and m.num_faces > 1000
+    assert m.id == "procedural-v2:1:5" and m.content_hash == procedural_hash_v2(5) and m.num_faces > 1000
     for bad in ("procedural:", "procedural:x", "procedural:0", "procedural:2:-1", "procedural:1:2:3"):
         with pytest.raises(SceneError, match="procedural"):
             resolve_scenes([bad])
