@@ -1,0 +1,187 @@
+"""Dataset fidelity (DESIGN §4): geometric goal visibility, the plain-rule goal draw
+held to a direct implementation of PixNav's rule, and version-1 datasets still read."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import ks_2samp
+
+from pixnav_data import camera
+from pixnav_data.config import Difficulty, SimConfig
+from pixnav_data.episodes import SceneContext, bin_mask, draft_episode, eye_of, sample_view, track_goal
+from pixnav_data.primitives import box_room, room_with_wall
+from pixnav_data.procgen import generate_apartment
+
+CFG = SimConfig()
+FIXTURE = Path(__file__).parent / "fixtures" / "v1-dataset"
+
+
+def _in_image(points, pos, yaw):
+    rc, z = camera.project(points, eye_of(pos, CFG), yaw, 0.0, CFG.height, CFG.width, CFG.hfov)
+    return (z > 0) & (rc[:, 0] >= 0) & (rc[:, 0] < CFG.height) & (rc[:, 1] >= 0) & (rc[:, 1] < CFG.width)
+
+
+def _labels(ctx, points, pos, yaw):
+    """track_goal's visibility of each point from one pose."""
+    return np.array([track_goal(ctx, p, pos[None], np.array([yaw]), np.array([0.0]))[1][0] for p in points])
+
+
+def test_open_floor_goals_in_the_image_are_visible_at_every_distance():
+    """The old depth test labelled 33 % of these hidden at 4 m and 92 % at 8 m (grazing floor)."""
+    ctx = SceneContext.build(box_room(20.0, 20.0), CFG, n_threads=1)
+    pos, yaw = np.array([0.0, 0.0, 9.0]), 0.0  # facing -z down the room
+    d = np.linspace(1.0, 8.0, 57)
+    x = np.linspace(-3.0, 3.0, 13)
+    pts = np.array([[xi, 0.0, 9.0 - di] for di in d for xi in x])
+    inside = _in_image(pts, pos, yaw)
+    assert inside.sum() > 300 and np.hypot(pts[inside, 0], pts[inside, 2] - 9.0).max() > 7.9
+    vis = _labels(ctx, pts[inside], pos, yaw)
+    assert vis.all(), pts[inside][~vis][:5]
+    assert not _labels(ctx, pts[~inside][:20], pos, yaw).any()  # below the image: never visible
+
+
+def test_goals_behind_a_wall_are_hidden():
+    ctx = SceneContext.build(room_with_wall(0.0), CFG, n_threads=1)
+    pos, yaw = np.array([0.0, 0.0, 1.5]), 0.0
+    pts = np.array([[x, 0.0, -1.2] for x in np.linspace(-2.0, 2.0, 21)])
+    inside = _in_image(pts, pos, yaw)
+    assert inside.sum() >= 10
+    assert not _labels(ctx, pts[inside], pos, yaw).any()
+
+
+def test_goals_half_behind_a_door_frame_follow_the_ray():
+    """Doorway x in [-0.5, 0.5] in a 0.1 m wall at z = 0; from (0, 0.88, 1.5) a floor point
+    (x, 0, -1.5) is seen through it exactly when the ray clears both faces of the wall."""
+    ctx = SceneContext.build(room_with_wall(1.0), CFG, n_threads=1)
+    pos, yaw = np.array([0.0, 0.0, 1.5]), 0.0
+    xs = np.array([x for x in np.linspace(-1.6, 1.6, 65) if abs(abs(x) - 0.5 / (1.55 / 3.0)) > 0.05])
+    pts = np.stack([xs, np.zeros_like(xs), np.full_like(xs, -1.5)], axis=1)
+    inside = _in_image(pts, pos, yaw)
+    assert inside.all()
+    expected = np.abs(xs) * (1.55 / 3.0) < 0.5  # the far face of the wall is the tighter one
+    assert 0 < expected.sum() < len(xs)
+    np.testing.assert_array_equal(_labels(ctx, pts, pos, yaw), expected)
+
+
+# --------------------------------------------------------------------------- the goal draw
+
+#: low resolution and a coarse navmesh keep ~40k draws affordable; the rule does not depend on either
+LOW = CFG.replace(height=30, width=40, cell_size=0.1)
+N_PER_BIN = 2000
+
+
+def _fraction(view, d: Difficulty) -> float:
+    return float(bin_mask(d, view.l).sum()) / len(view.l)
+
+
+@pytest.fixture(scope="module")
+def draws():
+    """Per bin, for the quota-filling sampler and for PixNav's rule written out: l and the
+    drawn view's share of candidates in the bin, N_PER_BIN of each. Two rooms joined by a
+    1.5 m doorway: occlusion, and all three bins (hard about 10 % of draws)."""
+    ctx = SceneContext.build(room_with_wall(1.5, width=12.0, depth=10.0), LOW, n_threads=1)
+    got = {d: ([], []) for d in Difficulty}
+    ref = {d: ([], []) for d in Difficulty}
+    rng = np.random.default_rng(0)
+    while wanted := [d for d in Difficulty if len(got[d][0]) < N_PER_BIN]:
+        draft, _ = draft_episode(ctx, rng, wanted)  # as a shard fills its quotas: only bins still short
+        if draft is None:
+            continue
+        view, _ = _view_at(ctx, draft)
+        got[draft.difficulty][0].append(draft.geodesic)
+        got[draft.difficulty][1].append(_fraction(view, draft.difficulty))
+    rng = np.random.default_rng(1)
+    while wanted := [d for d in Difficulty if len(ref[d][0]) < N_PER_BIN]:
+        # PixNav's rule as written: a random view, one uniform candidate, kept when in a bin asked for
+        view, _ = sample_view(ctx, rng, 8.0)
+        if view is None:
+            continue
+        k = int(rng.integers(len(view.l)))
+        d = Difficulty.of(float(view.l[k]))
+        if d in wanted:
+            ref[d][0].append(float(view.l[k]))
+            ref[d][1].append(_fraction(view, d))
+    return got, ref
+
+
+def _view_at(ctx, draft):
+    """The drafted view's candidates and their l, as the plain rule's reference sees them."""
+    from pixnav_data.episodes import View, goal_candidates
+
+    pixels, points, goals = goal_candidates(ctx, draft.start, draft.yaw, draft.goal_depth, draft.island)
+    field = ctx.navmesh.distance_field(draft.start, max_distance=8.0 + ctx.cfg.cell_size)
+    l = np.asarray(field.distances(goals), dtype=np.float64)
+    return View(draft.start, draft.yaw, draft.island, draft.goal_rgb, draft.goal_depth, pixels, points, goals, l), None
+
+
+@pytest.mark.parametrize("d", list(Difficulty), ids=lambda d: d.value)
+def test_quota_draws_follow_the_plain_rule(draws, d):
+    got, ref = draws
+    assert len(got[d][0]) >= N_PER_BIN and len(ref[d][0]) >= N_PER_BIN
+    assert ks_2samp(got[d][0], ref[d][0]).pvalue > 0.01
+    assert ks_2samp(got[d][1], ref[d][1]).pvalue > 0.01
+
+
+def test_the_old_bin_first_draw_is_caught(draws):
+    """The previous sampler (a bin uniformly among those the view offers, then a candidate of
+    it) over-represents views with few pixels in a bin: the test above would have failed."""
+    got, ref = draws
+    d = Difficulty.HARD
+    # reweight the reference's views as the old rule did: by 1 / share instead of 1
+    share = np.asarray(ref[d][1])
+    w = 1.0 / share
+    rng = np.random.default_rng(2)
+    biased = rng.choice(share, size=N_PER_BIN, p=w / w.sum())
+    assert ks_2samp(biased, ref[d][1]).pvalue < 0.01
+
+
+def test_draft_is_deterministic_for_a_seed():
+    ctx = SceneContext.build(generate_apartment(3), CFG, n_threads=1)
+    a = [draft_episode(ctx, np.random.default_rng(s), list(Difficulty))[0] for s in range(20)]
+    b = [draft_episode(ctx, np.random.default_rng(s), list(Difficulty))[0] for s in range(20)]
+    for x, y in zip(a, b):
+        assert (x is None) == (y is None)
+        if x is not None:
+            assert x.goal_pixel == y.goal_pixel and x.geodesic == y.geodesic and np.array_equal(x.start, y.start)
+
+
+# --------------------------------------------------------------------------- format versions
+
+
+def test_a_version_1_dataset_reads_with_one_warning(tmp_path, capfd):
+    from pixnav_data import manifest as M
+    from pixnav_data.dataset import PixNavDataset
+    from pixnav_data.verify import verify_dataset
+
+    root = tmp_path / "v1"
+    shutil.copytree(FIXTURE, root)
+    M._WARNED.clear()
+    m = M.load_manifest(root)
+    assert (m["format"], m["format_version"], m["generator_version"]) == ("pixnav-dataset", 1, "pixnav-gen/0.1.0")
+    ds = PixNavDataset(root, "train")
+    rec = ds.read_record(0)
+    assert rec.num_steps >= 1 and ds[1]["obs_rgb"].shape[-2:] == (60, 80)
+    assert verify_dataset(root) == []
+    err = capfd.readouterr().err
+    assert err.count("predate exact visibility") == 1, err
+
+
+def test_a_new_dataset_is_version_2(tmp_path, capfd):
+    from pixnav_data import generate as gen
+    from pixnav_data.manifest import LABELS, load_manifest
+    from pixnav_data.scenes import resolve_scenes
+
+    out = tmp_path / "v2"
+    gen.generate(out, resolve_scenes(["procedural:1:7"]), gen.GenSettings(episodes=2, episodes_per_shard=2,
+                                                                          difficulties=("easy",)),
+                 CFG.replace(height=60, width=80, max_steps=8), workers=1, progress=False)
+    m = load_manifest(out)
+    assert (m["format"], m["format_version"], m["generator_version"]) == ("pixnav-dataset", 2, "pixnav-gen/0.2.0")
+    assert m["config"]["labels"] == LABELS
+    assert "predate" not in capfd.readouterr().err
+    assert math.isfinite(m["episodes"][0]["geodesic"])
