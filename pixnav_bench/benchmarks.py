@@ -52,12 +52,12 @@ from pathlib import Path
 import numpy as np
 
 from pixnav_data import GENERATOR_VERSION
-from pixnav_data import camera
-from pixnav_data.config import Difficulty, SimConfig, Tol
-from pixnav_data.errors import PixNavDataError
+from pixnav_data.sim import camera
+from pixnav_data.sim.config import Difficulty, SimConfig, Tol
+from pixnav_data.sim.errors import PixNavDataError
 from pixnav_data.fileio import atomic_write_bytes, read_json
 from pixnav_data.paths import shipped_or_path
-from pixnav_data.scenes import SceneRef, find_scene
+from pixnav_data.sim.scenes import SceneRef, find_scene
 
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
 from .metrics import TWIN_SUFFIX  # the id of an episode's twin: the episode's id with this suffix
@@ -72,7 +72,7 @@ FORMATS = (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS)
 TWIN_MIN_SEPARATION = 2.0
 #: candidate pixels verified (one distance field each) before an episode is left without a twin
 TWIN_TRIES = 16
-DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-90.json"
+DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-v2-90.json"
 #: attempts without an episode of a difficulty after which a scene gives that difficulty up
 #: (the draws are PixNav's plain rule, so a difficulty of capacity c takes 1 / c attempts on
 #: average: 400 gives up a 1 % difficulty by chance 2 % of the time, a 2 % one 0.03 %)
@@ -334,7 +334,7 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     """
     from pixnav_data.episodes import SceneContext
     from pixnav_data.generate import difficulty_totals
-    from pixnav_data.scenes import load_scene
+    from pixnav_data.sim.scenes import load_scene
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")

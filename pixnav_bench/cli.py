@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="sample episodes on the fly from these scene specs (repeatable)")
     src.add_argument("--benchmark", metavar="FILE|ID",
                      help=f"benchmark file, or the id of a shipped one ({', '.join(shipped_benchmarks())}) "
-                          "(default: procedural-val-90)")
+                          "(default: procedural-val-v2-90)")
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, default=None,
                    help="first N episodes of the benchmark, or N sampled with --scenes (default: all / 90)")
@@ -159,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_device(p, "of the model")
     p.add_argument("--steps", type=_positive, default=64, help="max steps of each timed rollout")
     p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
-    p.add_argument("--benchmark", metavar="FILE|ID", help="benchmark file or shipped id (default: procedural-val-90)")
+    p.add_argument("--benchmark", metavar="FILE|ID", help="benchmark file or shipped id (default: procedural-val-v2-90)")
     p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")
     p.add_argument("--seed", type=_nonneg, default=0, help="seed of untrained weights")
     p.add_argument("--threads", type=_positive, default=None, help="torch/Open3D threads (default: all)")
@@ -201,8 +201,8 @@ def _say(msg: str) -> None:
 
 def _benchmark_for(args):
     """The benchmark of an eval: a file (subset with --episodes) or episodes sampled from --scenes."""
-    from pixnav_data.config import SimConfig
-    from pixnav_data.scenes import resolve_scenes
+    from pixnav_data.sim.config import SimConfig
+    from pixnav_data.sim.scenes import resolve_scenes
 
     from .benchmarks import DEFAULT_BENCHMARK, load_benchmark, make_benchmark
     from .results import self_hash
@@ -371,8 +371,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_make_benchmark(args) -> int:
-    from pixnav_data.config import SimConfig
-    from pixnav_data.scenes import resolve_scenes
+    from pixnav_data.sim.config import SimConfig
+    from pixnav_data.sim.scenes import resolve_scenes
 
     from .benchmarks import make_benchmark, write_benchmark
 
@@ -497,7 +497,7 @@ COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``pixnav-bench``; returns the exit code."""
-    from pixnav_data.errors import PixNavDataError
+    from pixnav_data.sim.errors import PixNavDataError
 
     args = build_parser().parse_args(argv)
     try:

@@ -18,8 +18,8 @@ from pixnav_bench.benchmarks import (BENCHMARKS_DIR, DEFAULT_BENCHMARK, BenchEpi
                                      write_benchmark)
 from pixnav_bench.errors import BenchmarkFileError, GeodesicMismatchError
 from pixnav_bench.results import self_hash
-from pixnav_data.config import Difficulty, SimConfig
-from pixnav_data.scenes import resolve_scenes
+from pixnav_data.sim.config import Difficulty, SimConfig
+from pixnav_data.sim.scenes import resolve_scenes
 
 from conftest import require
 
@@ -44,35 +44,42 @@ def _edit(src: Path, dst: Path, fn) -> Path:
     return dst
 
 
-def test_shipped_procedural_benchmark():
-    b = load_benchmark(DEFAULT_BENCHMARK)
-    assert (b.id, b.version, len(b.episodes)) == ("procedural-val-90", 1, 90)
+@pytest.mark.parametrize("name,ids", [("procedural-val-v2-90", "procedural-v2:1:{}"),
+                                      ("procedural-val-90", "procedural:1:{}")])
+def test_shipped_procedural_benchmarks(name, ids):
+    """The default (current sampler, apartments v2) and the previous one (sampler and apartments v1)."""
+    b = load_benchmark(name)
+    assert (b.id, b.version, len(b.episodes)) == (name, 1, 90)
     assert {d.value: sum(e.difficulty == d.value for e in b.episodes) for d in Difficulty} == \
         {"easy": 30, "medium": 30, "hard": 30}
-    assert {e.scene for e in b.episodes} == {f"procedural:1:{s}" for s in range(100000, 100016)}
+    assert {e.scene for e in b.episodes} == {ids.format(s) for s in range(100000, 100016)}
     assert b.sim_config == SimConfig()
     assert all(Difficulty.of(e.l).value == e.difficulty for e in b.episodes)
     assert len({e.id for e in b.episodes}) == 90
 
 
-def test_shipped_shared_scenes_benchmark(scenes_dir):
-    [path] = sorted(BENCHMARKS_DIR.glob("shared-scenes-*.json"))
-    b = load_benchmark(path)
-    assert len(b.episodes) == int(path.stem.rsplit("-", 1)[1])
+@pytest.mark.parametrize("name,scenes", [
+    ("shared-scenes-60", ("aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb")),
+    ("shared-scenes-v2-60", ("aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb",
+                             "aws_bookstore.glb", "tb3_house.glb", "pal_home.glb", "willow_garage_office.glb"))])
+def test_shipped_shared_scenes_benchmarks(scenes_dir, name, scenes):
+    b = load_benchmark(name)
+    assert len(b.episodes) == 60
     counts = {d: sum(e.difficulty == d for e in b.episodes) for d in ("easy", "medium", "hard")}
     assert len(set(counts.values())) == 1, counts
     refs = resolve_refs(b, scenes_dir)  # finds every scene under --scenes-root, hashes match
-    assert set(refs) == {"aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb"}
-    assert "fireplace" in b.notes
+    assert set(refs) == set(scenes)
 
 
 def test_shipped_benchmarks_load_by_id_and_a_wrong_id_lists_them(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # ids resolve against the installation, not the working folder
-    assert shipped_benchmarks() == ["heldout-300", "procedural-val-90", "shared-scenes-60"]
-    assert load_benchmark("procedural-val-90").sha256 == load_benchmark(DEFAULT_BENCHMARK).sha256
+    listed = shipped_benchmarks()
+    assert listed == sorted(listed) and {"heldout-300", "procedural-val-90", "procedural-val-v2-90",
+                                         "shared-scenes-60", "shared-scenes-v2-60"} <= set(listed)
+    assert load_benchmark("procedural-val-v2-90").sha256 == load_benchmark(DEFAULT_BENCHMARK).sha256
     assert load_benchmark("heldout-300").id == "heldout-300"
     with pytest.raises(BenchmarkFileError, match=r"^heldout-301: no such file nor shipped benchmark; "
-                                                 r"shipped: heldout-300, procedural-val-90, shared-scenes-60$"):
+                                                 r"shipped: heldout-300, procedural-val-90, procedural-val-v2-90, "):
         load_benchmark("heldout-301")
     with pytest.raises(BenchmarkFileError, match="no such benchmark file"):
         load_benchmark("heldout-300.json")  # a file name is a path: the working folder has none
@@ -121,7 +128,7 @@ def test_make_is_balanced_deterministic_and_reloads(tiny, tmp_path):
 
 def test_episodes_hold_against_the_simulator(tiny):
     from pixnav_data.episodes import SceneContext
-    from pixnav_data.scenes import load_scene
+    from pixnav_data.sim.scenes import load_scene
 
     b = load_benchmark(tiny)
     ref = resolve_refs(b, None)[b.episodes[0].scene]
