@@ -30,11 +30,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pixnav_data import procedural
-from pixnav_data.config import SimConfig
-from pixnav_data.navmesh import NavMesh
-from pixnav_data.render import Renderer
-from pixnav_data.scenes import load_mesh
+from pixnav_data.sim import procedural
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.render import Renderer
+from pixnav_data.sim.scenes import load_mesh
 
 SCENES_DIR = Path(__file__).resolve().parents[2] / "shared" / "scenes"
 REAL_SCENES = ("aws_hospital_partial.glb", "willow_garage_office.glb",  # train

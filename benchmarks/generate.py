@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from pixnav_data import generate as gen
-from pixnav_data.config import SimConfig
-from pixnav_data.render import Renderer
-from pixnav_data.scenes import resolve_scenes
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.render import Renderer
+from pixnav_data.sim.scenes import resolve_scenes
 
 SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
 TARGET_EPISODES = 300_000

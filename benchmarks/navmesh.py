@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data.agent import AgentState
-from pixnav_data.config import SimConfig
-from pixnav_data.navmesh import NavMesh
-from pixnav_data.oracle import run_oracle
-from pixnav_data.procgen import box_room
-from pixnav_data.scenes import load_mesh
+from pixnav_data.sim.agent import AgentState
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.oracle import run_oracle
+from pixnav_data.sim.procgen import box_room
+from pixnav_data.sim.scenes import load_mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from timing import median_ms  # noqa: E402

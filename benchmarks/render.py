@@ -1,7 +1,7 @@
-"""RGB-D frames per second of pixnav_data.render beside Open3D's bare ``cast_rays``
+"""RGB-D frames per second of pixnav_data.sim.render beside Open3D's bare ``cast_rays``
 on the same rays, per scene: the shared scenes (../shared/scenes, skipped with a
 message when absent) and a procedural apartment. Also the navmesh build and
-distance-field times per scene, when ``pixnav_data.navmesh`` is there.
+distance-field times per scene, when ``pixnav_data.sim.navmesh`` is there.
 
 Figures are medians over ``--repeats`` random poses (eye 0.88 m above the
 floor, y = 0 in these scenes, at a random x, z inside the middle 80 % of the
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from pixnav_data.config import SimConfig
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.render import Renderer
-from pixnav_data.scenes import load_mesh
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.render import Renderer
+from pixnav_data.sim.scenes import load_mesh
 
 SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
 
@@ -80,9 +80,9 @@ def navmesh_times(scene: SceneMesh, cfg: SimConfig, rng: np.random.Generator):
     """(navmesh or None, a line of figures): build time, and one distance field to a random
     goal over the whole island and bounded at 10 m (an episode needs at most l = 8 m)."""
     try:
-        from pixnav_data.navmesh import NavMesh
+        from pixnav_data.sim.navmesh import NavMesh
     except ImportError:
-        return None, "navmesh: pixnav_data.navmesh is not there, not timed"
+        return None, "navmesh: pixnav_data.sim.navmesh is not there, not timed"
     t0 = time.perf_counter()
     nav = NavMesh.build(scene, cfg)
     build = time.perf_counter() - t0
@@ -112,9 +112,9 @@ def main() -> None:
     else:
         print(f"{args.scenes_dir} not found: shared scenes skipped")
     try:
-        from pixnav_data.procgen import generate_apartment
+        from pixnav_data.sim.procgen import generate_apartment
     except ImportError:
-        print("procedural apartment: pixnav_data.procgen is not there yet, skipped")
+        print("procedural apartment: pixnav_data.sim.procgen is not there yet, skipped")
         return
     bench_scene("procedural apartment 0", generate_apartment(0), cfg, args)
 

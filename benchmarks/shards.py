@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from pixnav_data.config import SimConfig  # noqa: E402
+from pixnav_data.sim.config import SimConfig  # noqa: E402
 from pixnav_data.dataset import PixNavDataset  # noqa: E402
 from pixnav_data.manifest import add_split, new_manifest, write_manifest  # noqa: E402
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard  # noqa: E402

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from pixnav_data.config import NUM_ACTIONS, Action
-from pixnav_data.errors import PixNavDataError
+from pixnav_data.sim.config import NUM_ACTIONS, Action
+from pixnav_data.sim.errors import PixNavDataError
 
 from .errors import BenchConfigError, CheckpointError
 
@@ -118,7 +118,7 @@ class OracleAgent:
         self.cfg = cfg
 
     def start(self, sims):
-        from pixnav_data.oracle import ShortestPathFollower
+        from pixnav_data.sim.oracle import ShortestPathFollower
 
         out = []
         for s in sims:

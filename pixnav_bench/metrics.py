@@ -34,7 +34,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from pixnav_data.config import Difficulty
+from pixnav_data.sim.config import Difficulty
 
 from .errors import MetricError
 

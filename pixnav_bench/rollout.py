@@ -56,9 +56,9 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from tqdm import tqdm
 
-from pixnav_data.agent import AgentState, step as agent_step
-from pixnav_data.config import Action, SimConfig
-from pixnav_data.errors import PixNavDataError
+from pixnav_data.sim.agent import AgentState, step as agent_step
+from pixnav_data.sim.config import Action, SimConfig
+from pixnav_data.sim.errors import PixNavDataError
 from pixnav_data.executor import Executor
 
 from .agents import AgentSpec, ModelAgent, build_model, check_spec, make_agent, stream_seed, torch_threads
@@ -221,7 +221,7 @@ def _contexts(refs: dict, needed: list[str], cfg: SimConfig, threads: int) -> di
     """The SceneContext of each needed scene; contexts of other scenes are dropped."""
     from pixnav_data.episodes import SceneContext
     from pixnav_data.generate import ref_from_dict
-    from pixnav_data.scenes import load_scene
+    from pixnav_data.sim.scenes import load_scene
 
     keys = {sid: (sid, refs[sid]["content_hash"], cfg, threads) for sid in needed}
     for key in keys.values():  # most recently used last

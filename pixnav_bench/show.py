@@ -99,12 +99,12 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pixnav_data.agent import AgentState
-    from pixnav_data.config import SimConfig
+    from pixnav_data.sim.agent import AgentState
+    from pixnav_data.sim.config import SimConfig
     from pixnav_data.episodes import SceneContext, goal_mask, track_goal
     from pixnav_data.generate import ref_from_dict
-    from pixnav_data.oracle import run_oracle
-    from pixnav_data.scenes import find_scene, load_scene
+    from pixnav_data.sim.oracle import run_oracle
+    from pixnav_data.sim.scenes import find_scene, load_scene
     from pixnav_data.viz import ACTION_NAMES, draw_map
 
     result, doc = load_trajectories(result_path)

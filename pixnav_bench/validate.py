@@ -76,7 +76,7 @@ def validate_model(model, data: str | Path, split: str = "val", *, batch_size: i
 def load_for_validation(name: str, checkpoint: str | Path, device: str = "cpu"):
     """The model file's model, checked against --model."""
     import pixnav_models
-    from pixnav_data.errors import PixNavDataError
+    from pixnav_data.sim.errors import PixNavDataError
 
     try:
         model = pixnav_models.load(checkpoint, map_location=device)

@@ -33,9 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .agent import heading_vector
-from .config import Action, Difficulty, SimConfig, Tol
-from .errors import ManifestError, PixNavDataError, SceneError, ShardError
+from .sim.agent import heading_vector
+from .sim.config import Action, Difficulty, SimConfig, Tol
+from .errors import ManifestError, ShardError
+from .sim.errors import PixNavDataError, SceneError
 from .manifest import load_manifest, manifest_path, shard_path
 from .shards import DECODE_ERRORS, EpisodeEntry, ShardReader, episode_checksum
 
@@ -338,7 +339,7 @@ def audit_dataset(root: str | Path, split: str | None = None, scenes_root: str |
     ``recheck``: how many sampled steps to re-derive the visibility of (0: none).
     Raises ManifestError (no dataset, no such split), SceneError (a scene the audit needs
     cannot be found, or --recheck on file scenes without ``scenes_root``), ShardError."""
-    from .scenes import find_scene, load_scene
+    from .sim.scenes import find_scene, load_scene
 
     root = Path(root)
     if not root.is_dir():

@@ -16,8 +16,9 @@ import sys
 import time
 from pathlib import Path
 
-from .config import Difficulty, SimConfig
-from .errors import PixNavDataError, SpecError
+from .sim.config import Difficulty, SimConfig
+from .errors import SpecError
+from .sim.errors import PixNavDataError
 from .executor import available_cores
 
 SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "audit", "show")
@@ -207,7 +208,7 @@ def cmd_generate(args) -> int:
 def run_generate(args) -> dict:
     """One split as ``generate``'s options say; the run's summary (with the plan on --dry-run)."""
     from .generate import GenSettings, generate
-    from .scenes import resolve_scenes
+    from .sim.scenes import resolve_scenes
 
     if args.ray_address and args.executor != "ray":
         raise PixNavDataError("--ray-address needs --executor ray")
@@ -297,9 +298,9 @@ def cmd_spec(args) -> int:
 def cmd_scene_info(args) -> int:
     import numpy as np
 
-    from .navmesh import NavMesh
-    from .scenes import load_scene, resolve_scenes
-    from .sceneqa import oracle_trials, scene_figures
+    from .sim.navmesh import NavMesh
+    from .sim.scenes import load_scene, resolve_scenes
+    from .sim.sceneqa import oracle_trials, scene_figures
 
     refs = resolve_scenes([args.scene], up=args.up, allow_untextured=args.allow_untextured)
     if len(refs) != 1:
@@ -322,9 +323,9 @@ def cmd_scene_info(args) -> int:
         out["oracle_spl"] = round(trials.spl, 4)
     if args.map:
         from .viz import save_map
-        from .sceneqa import sample_pair
-        from .agent import AgentState
-        from .oracle import run_oracle
+        from .sim.sceneqa import sample_pair
+        from .sim.agent import AgentState
+        from .sim.oracle import run_oracle
 
         if trials and trials.trajectories:
             traj, goal = trials.trajectories[0], trials.goals[0]
@@ -340,7 +341,7 @@ def cmd_scene_info(args) -> int:
                  title=f"{out['scene']}: {out['walkable_area_m2']:.1f} m² walkable, {len(out['islands'])} islands")
         out["map"] = str(args.map)
     if args.views:
-        from .render import Renderer
+        from .sim.render import Renderer
         from .viz import save_views
 
         rng = np.random.default_rng(args.seed)
@@ -450,8 +451,8 @@ def cmd_audit(args) -> int:
 
 def cmd_show(args) -> int:
     from .manifest import load_manifest, shard_path
-    from .navmesh import NavMesh
-    from .scenes import find_scene, load_scene
+    from .sim.navmesh import NavMesh
+    from .sim.scenes import find_scene, load_scene
     from .shards import read_episode
     from .viz import episode_sheet
 

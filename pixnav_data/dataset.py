@@ -20,7 +20,8 @@ import torch
 from torch.utils.data import Dataset
 
 from .batch import episode_item
-from .errors import ConfigError, ManifestError
+from .errors import ManifestError
+from .sim.errors import ConfigError
 from .manifest import load_manifest, manifest_path, shard_path
 from .shards import EpisodeEntry, ShardReader
 

@@ -19,15 +19,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import camera
-from .agent import AgentState, step as agent_step
-from .config import Action, Difficulty, SimConfig
-from .errors import NavmeshError
-from .mesh import SceneMesh
-from .navmesh import DistanceField, NavMesh
-from .oracle import ShortestPathFollower
 from .records import CameraIntrinsics, EpisodeRecord, episode_id
-from .render import Renderer
+from .sim import camera
+from .sim.agent import AgentState
+from .sim.config import Action, Difficulty, SimConfig
+from .sim.mesh import SceneMesh
+from .sim.navmesh import DistanceField, NavMesh
+from .sim.simulator import Simulator
 
 #: PixNav's candidate rule: goal surface between floor - 0.2 m and floor + 1.0 m ...
 GOAL_BELOW_FLOOR = 0.2
@@ -42,9 +40,6 @@ VISIBLE_SLACK = 0.02
 VISIBLE_SLACK_PER_M = 0.01
 #: the goal's distance field reaches this far beyond the largest l asked for (the oracle rarely strays further)
 FIELD_MARGIN = 3.0
-#: starts only on islands at least this "radius" sqrt(area / pi) (habitat-lab's ISLAND_RADIUS_LIMIT),
-#: so no episode starts on a table top or a bed
-ISLAND_RADIUS_LIMIT = 1.5
 #: goal pixels tested per start view (a uniform random subset beyond this; see goal_candidates)
 MAX_CANDIDATE_PIXELS = 2048
 #: height-band pixels tested at a time when drawing one uniform candidate
@@ -61,29 +56,35 @@ class Rejection(str, enum.Enum):
 
 @dataclass
 class SceneContext:
-    """One scene loaded once: mesh, navmesh, renderer, and per-island point indexes."""
+    """One scene loaded once (a ``Simulator``: mesh, navmesh, renderer) and per-island point
+    indexes for the goal sampler."""
 
-    mesh: SceneMesh
-    cfg: SimConfig
-    navmesh: NavMesh
-    renderer: Renderer
+    sim: Simulator
     _trees: dict = field(default_factory=dict)
 
     @classmethod
     def build(cls, mesh: SceneMesh, cfg: SimConfig, n_threads: int | None = None) -> "SceneContext":
-        return cls(mesh, cfg, NavMesh.build(mesh, cfg), Renderer(mesh, cfg, n_threads=n_threads))
+        return cls(Simulator(mesh, cfg, n_threads=n_threads))
 
-    def start_islands(self) -> tuple[np.ndarray, np.ndarray]:
-        """Islands a start may be drawn on and their probabilities (area-weighted)."""
-        if "_starts" not in self._trees:
-            self._trees["_starts"] = start_islands(self.navmesh)
-        return self._trees["_starts"]
+    @property
+    def mesh(self) -> SceneMesh:
+        return self.sim.mesh
+
+    @property
+    def cfg(self) -> SimConfig:
+        return self.sim.cfg
+
+    @property
+    def navmesh(self) -> NavMesh:
+        return self.sim.navmesh
+
+    @property
+    def renderer(self):
+        return self.sim.renderer
 
     def sample_start(self, rng: np.random.Generator) -> np.ndarray:
         """A random start (3,), uniform over the area of the start islands."""
-        ids, p = self.start_islands()
-        island = int(ids[0]) if len(ids) == 1 else int(rng.choice(ids, p=p))
-        return self.navmesh.sample(rng, island=island)
+        return self.sim.sample_start(rng)
 
     def island_tree(self, island: int) -> tuple[cKDTree, np.ndarray]:
         """A KD-tree over the walkable cell centres (x, y, z) of one island."""
@@ -91,16 +92,6 @@ class SceneContext:
             pts = self.navmesh.island_points(island)
             self._trees[island] = (cKDTree(pts), pts)
         return self._trees[island]
-
-
-def start_islands(navmesh: NavMesh) -> tuple[np.ndarray, np.ndarray]:
-    """(ids, probabilities) of the islands whose radius sqrt(area / pi) reaches ISLAND_RADIUS_LIMIT."""
-    areas = np.asarray(navmesh.islands, dtype=np.float64)
-    ok = np.flatnonzero(np.sqrt(areas / math.pi) >= ISLAND_RADIUS_LIMIT)
-    if len(ok) == 0:
-        raise NavmeshError(navmesh.scene_id, f"no walkable island is large enough to start an episode "
-                                             f"(largest {areas.max():.2f} m², need radius {ISLAND_RADIUS_LIMIT} m)")
-    return ok, areas[ok] / areas[ok].sum()
 
 
 def goal_mask(r: int, c: int, height: int, width: int) -> np.ndarray:
@@ -350,6 +341,12 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator,
     # l >= |nav_goal - start| in the plane: a candidate that far cannot fall in any bin (two cells of slack)
     if math.hypot(nav_goal[0] - start[0], nav_goal[2] - start[2]) > max_l + 2 * ctx.cfg.cell_size:
         return None, Rejection.OUTSIDE_BINS
+    # the bin from a march that stops at the start (cheap for the near candidates most rejections
+    # are), then the oracle's field; fast marching fixes a node's value when it reaches it, so both
+    # read the same l (checked again on the full field)
+    quick = ctx.navmesh.geodesic(start, nav_goal, max_distance=max_l + 2 * ctx.cfg.cell_size)
+    if not any(bin_mask(d, np.array([quick]))[0] for d in wanted):
+        return None, Rejection.OUTSIDE_BINS
     field = ctx.navmesh.distance_field(nav_goal, max_distance=max_l + FIELD_MARGIN)
     l = field.distance(start)  # the goal is on the start's island: inf only beyond the field's reach
     diff = next((d for d in wanted if bin_mask(d, np.array([l]))[0]), None)
@@ -370,25 +367,25 @@ def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, i
     """
     cfg = ctx.cfg
     field = draft.field
-    follower = ShortestPathFollower(ctx.navmesh, cfg, draft.nav_goal, field=field)
-    state = AgentState(position=draft.start, yaw=draft.yaw, pitch=0.0)
+    sim = ctx.sim.fork()
+    sim.place(AgentState(position=draft.start, yaw=draft.yaw, pitch=0.0))
     positions, yaws, pitches, actions = [], [], [], []
     path_length = 0.0
     for _ in range(cfg.max_steps):
+        state = sim.agent_state
         positions.append(np.array(state.position, dtype=np.float64))
         yaws.append(state.yaw)
         pitches.append(state.pitch)
-        action = follower.next_action(state)
+        action = sim.oracle_action(draft.nav_goal, field=field)
         actions.append(int(action))
         if action == Action.STOP:
             break
-        new_state, _ = agent_step(state, action, ctx.navmesh, cfg)
-        path_length += float(np.linalg.norm(np.asarray(new_state.position) - np.asarray(state.position)))
-        state = new_state
+        sim.move(action)
+        path_length += float(np.linalg.norm(np.asarray(sim.agent_state.position) - np.asarray(state.position)))
+    state = sim.agent_state
     positions_a = np.array(positions)
     yaws_a, pitches_a = np.array(yaws), np.array(pitches)
-    eyes = positions_a + np.array([0.0, cfg.camera_height, 0.0])
-    rgb, depth = ctx.renderer.render(eyes, yaws_a, pitches_a)
+    rgb, depth = sim.render_poses(positions_a, yaws_a, pitches_a)
     pixels, visible, masks = track_goal(ctx, draft.goal_point, positions_a, yaws_a, pitches_a)
     distance = field.distances(positions_a).astype(np.float32)
     d_end = field.distance(np.asarray(state.position))

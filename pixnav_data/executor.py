@@ -11,7 +11,8 @@ from __future__ import annotations
 import os
 import sys
 
-from .errors import ConfigError, PixNavDataError, WorkerError, one_line
+from .errors import WorkerError
+from .sim.errors import ConfigError, PixNavDataError, one_line
 
 #: seconds between progress polls while waiting on workers
 POLL_SECONDS = 0.2

@@ -36,10 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Difficulty, SimConfig
+from .sim.config import Difficulty, SimConfig
 from .errors import GenerationError
 from .executor import Executor, available_cores, set_threads
-from .scenes import SceneRef, load_scene
+from .sim.scenes import SceneRef, load_scene
 
 #: start views drawn per scene to measure its capacity per difficulty
 PROBE_ATTEMPTS = 64
@@ -471,7 +471,7 @@ def _write_json(path: Path, obj) -> None:
 
 def _shard_done(out: Path, split: str, shard: ShardPlan) -> dict | None:
     """The sidecar of a finished shard whose file is present and matches it, else None."""
-    from .scenes import file_sha256
+    from .sim.scenes import file_sha256
     from .shards import shard_file
 
     side = work_dir(out, split) / f"{shard.index:05d}.json"

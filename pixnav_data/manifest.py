@@ -29,8 +29,9 @@ import math
 from pathlib import Path
 
 from . import GENERATOR_VERSION
-from .config import Difficulty, SimConfig
-from .errors import ConfigError, ManifestError
+from .sim.config import Difficulty, SimConfig
+from .errors import ManifestError
+from .sim.errors import ConfigError
 from .fileio import atomic_write_bytes
 from .records import episode_id
 from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_counts, shard_file

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .config import NUM_ACTIONS, Difficulty, SimConfig
+from .sim.config import NUM_ACTIONS, Difficulty, SimConfig
 
 
 def episode_id(split: str, shard: int, index_in_shard: int) -> str:

@@ -67,8 +67,9 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from . import GENERATOR_VERSION
-from .config import Difficulty, SimConfig
-from .errors import ConfigError, ShardError
+from .sim.config import Difficulty, SimConfig
+from .errors import ShardError
+from .sim.errors import ConfigError
 from .fileio import AtomicFile
 from .records import CameraIntrinsics, EpisodeRecord
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .config import Action  # noqa: E402
+from .sim.config import Action  # noqa: E402
 
 ACTION_NAMES = {int(a): a.name.lower() for a in Action}
 ACTION_GLYPHS = {0: "■", 1: "↑", 2: "↺", 3: "↻", 4: "⤒", 5: "⤓"}

@@ -16,7 +16,7 @@ import json
 import sys
 
 from pixnav_data.cli import nonneg_int, positive_int
-from pixnav_data.errors import ConfigError, PixNavDataError
+from pixnav_data.sim.errors import ConfigError, PixNavDataError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
                                  TrainError, TrainSettings, make_settings, resume_settings, train)

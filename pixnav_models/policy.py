@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 import torch
 import torch.nn as nn
 
-from pixnav_data.errors import ConfigError
+from pixnav_data.sim.errors import ConfigError
 
 #: number of discrete actions (DESIGN §3)
 NUM_ACTIONS = 6

@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from pixnav_data.errors import ConfigError, PixNavDataError, one_line
+from pixnav_data.sim.errors import ConfigError, PixNavDataError, one_line
 from pixnav_data.fileio import atomic_path
 
 from .ablations import AblationPolicy

@@ -51,7 +51,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from pixnav_data.batch import collate
-from pixnav_data.errors import ConfigError
+from pixnav_data.sim.errors import ConfigError
 from pixnav_data.fileio import atomic_path
 from pixnav_models.loss import DISTANCE_WEIGHT, TRACKING_WEIGHT, LossTerms, mask_tracking_loss, pixnav_loss
 

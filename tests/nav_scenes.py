@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from pixnav_data.agent import AgentState
-from pixnav_data.config import SimConfig
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.navmesh import NavMesh
+from pixnav_data.sim.agent import AgentState
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.navmesh import NavMesh
 
 
 def raycaster(mesh: SceneMesh) -> o3d.t.geometry.RaycastingScene:
@@ -83,7 +83,7 @@ _CACHE: dict = {}
 
 def shared_scene(scenes_dir, name: str, cfg: SimConfig | None = None):
     """(mesh, navmesh) of a shared scene, loaded and built once per test process."""
-    from pixnav_data.scenes import load_mesh
+    from pixnav_data.sim.scenes import load_mesh
 
     cfg = cfg or SimConfig()
     key = (name, cfg)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data.config import Difficulty, SimConfig
+from pixnav_data.sim.config import Difficulty, SimConfig
 from pixnav_data.manifest import add_split, new_manifest, write_manifest
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard

@@ -21,11 +21,11 @@ import pytest
 from conftest import REPO, SHARED_SCENES
 from pixnav_data import audit, generate as gen
 from pixnav_data.cli import build_parser, main
-from pixnav_data.config import Action, Difficulty, SimConfig
+from pixnav_data.sim.config import Action, Difficulty, SimConfig
 from pixnav_data.dataset import PixNavDataset
-from pixnav_data.errors import SceneError
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.scenes import resolve_scenes
+from pixnav_data.sim.errors import SceneError
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.scenes import resolve_scenes
 
 CFG = SimConfig()
 RECHECK = 300
@@ -159,7 +159,7 @@ def test_goal_surfaces_come_from_the_mesh_and_are_unknown_without_it(result, dat
     import open3d as o3d
 
     from pixnav_data.manifest import load_manifest
-    from pixnav_data.scenes import find_scene, load_scene
+    from pixnav_data.sim.scenes import find_scene, load_scene
     from pixnav_data.shards import ShardReader, EpisodeEntry
 
     m = load_manifest(dataset)

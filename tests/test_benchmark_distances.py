@@ -12,9 +12,9 @@ import pytest
 from pixnav_bench.agents import AgentSpec
 from pixnav_bench.benchmarks import BENCHMARKS_DIR, LEGACY_L_GENERATORS, load_benchmark, resolve_refs
 from pixnav_bench.rollout import RolloutSettings, rollout
-from pixnav_data.config import SimConfig
-from pixnav_data.navmesh import NavMesh
-from pixnav_data.scenes import load_scene
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.scenes import load_scene
 
 CURRENT = sorted(p for p in BENCHMARKS_DIR.glob("*.json")
                  if json.loads(p.read_text())["generator_version"] not in LEGACY_L_GENERATORS)
@@ -24,7 +24,7 @@ def test_there_are_current_benchmark_files():
     assert CURRENT, "no shipped benchmark file from the current sampler"
 
 
-@pytest.mark.parametrize("path", BENCHMARKS_DIR.glob("*.json"), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(BENCHMARKS_DIR.glob("*.json")), ids=lambda p: p.stem)
 def test_no_absolute_path_in_a_shipped_file(path):
     doc = json.loads(path.read_text())
     names = [s["id"] for s in doc["scenes"]] + list(doc["sampler"]["specs"])

@@ -11,7 +11,8 @@ from torch.utils.data import DataLoader
 
 from pixnav_data.batch import BATCH_KEYS, collate, episode_item
 from pixnav_data.dataset import PixNavDataset
-from pixnav_data.errors import ConfigError, ManifestError
+from pixnav_data.errors import ManifestError
+from pixnav_data.sim.errors import ConfigError
 from synthetic_episodes import SMALL, make_dataset
 
 

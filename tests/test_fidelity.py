@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy.stats import ks_2samp
 
-from pixnav_data import camera
-from pixnav_data.config import Difficulty, SimConfig
+from pixnav_data.sim import camera
+from pixnav_data.sim.config import Difficulty, SimConfig
 from pixnav_data.episodes import SceneContext, bin_mask, draft_episode, eye_of, sample_view, track_goal
-from pixnav_data.primitives import box_room, room_with_wall
-from pixnav_data.procgen import generate_apartment
+from pixnav_data.sim.primitives import box_room, room_with_wall
+from pixnav_data.sim.procgen import generate_apartment
 
 CFG = SimConfig()
 FIXTURE = Path(__file__).parent / "fixtures" / "v1-dataset"
@@ -174,7 +174,7 @@ def test_a_version_1_dataset_reads_with_one_warning(tmp_path, capfd):
 def test_a_new_dataset_is_version_2(tmp_path, capfd):
     from pixnav_data import generate as gen
     from pixnav_data.manifest import LABELS, load_manifest
-    from pixnav_data.scenes import resolve_scenes
+    from pixnav_data.sim.scenes import resolve_scenes
 
     out = tmp_path / "v2"
     gen.generate(out, resolve_scenes(["procedural:1:7"]), gen.GenSettings(episodes=2, episodes_per_shard=2,

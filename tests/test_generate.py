@@ -22,13 +22,14 @@ import numpy as np
 import pytest
 
 from conftest import require
-from pixnav_data import camera, generate as gen
-from pixnav_data.config import Action, Difficulty, SimConfig
+from pixnav_data import generate as gen
+from pixnav_data.sim import camera
+from pixnav_data.sim.config import Action, Difficulty, SimConfig
 from pixnav_data.episodes import bin_mask, eye_of, goal_mask
 from pixnav_data.errors import GenerationError
 from pixnav_data.executor import threads_per_worker
 from pixnav_data.manifest import load_manifest
-from pixnav_data.scenes import SceneRef, load_scene, resolve_scenes
+from pixnav_data.sim.scenes import SceneRef, load_scene, resolve_scenes
 from pixnav_data.verify import verify_dataset, verify_shard
 
 CFG = SimConfig()
@@ -200,8 +201,8 @@ def _scene_of(scene_id: str, scenes_dir: Path):
 
 def test_round_trip_simulator_shards_loader(big, scenes_dir):
     from pixnav_data.dataset import PixNavDataset
-    from pixnav_data.navmesh import NavMesh
-    from pixnav_data.render import Renderer
+    from pixnav_data.sim.navmesh import NavMesh
+    from pixnav_data.sim.render import Renderer
 
     out, _ = big
     ds = PixNavDataset(out, "train")

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import pixnav_models
-from pixnav_data.errors import ConfigError
+from pixnav_data.sim.errors import ConfigError
 from pixnav_models.encoders import ResNet18, sequential_backbone
 
 TSV = Path(__file__).resolve().parents[2] / "shared" / "reference" / "pixnav_original_state_dict.tsv"

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from nav_scenes import SHARED_AREAS, cast, raycaster, shared_scene
-from pixnav_data.config import SimConfig
-from pixnav_data.errors import NavmeshError
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.navmesh import NavMesh
-from pixnav_data.procgen import MeshBuilder, box_room, build_apartment, generate_apartment, room_with_wall, step_scene
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.errors import NavmeshError
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.procgen import MeshBuilder, box_room, build_apartment, generate_apartment, room_with_wall, step_scene
 
 CFG = SimConfig()
 ERODE = CFG.agent_radius + CFG.cell_size / 2  # documented erosion distance to a boundary edge

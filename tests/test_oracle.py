@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from nav_scenes import mesh_violations, random_pairs, raycaster, shared_scene
-from pixnav_data.agent import AgentState, step
-from pixnav_data.config import Action, SimConfig
-from pixnav_data.errors import NavmeshError
-from pixnav_data.navmesh import NavMesh
-from pixnav_data.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, habitat_turn_count, run_oracle
-from pixnav_data.procgen import box_room, generate_apartment, room_with_wall
+from pixnav_data.sim.agent import AgentState, step
+from pixnav_data.sim.config import Action, SimConfig
+from pixnav_data.sim.errors import NavmeshError
+from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, habitat_turn_count, run_oracle
+from pixnav_data.sim.procgen import box_room, generate_apartment, room_with_wall
 
 CFG = SimConfig()
 PAIRS = 200

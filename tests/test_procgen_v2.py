@@ -12,14 +12,14 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from pixnav_data import procedural, procgen, procgen_v2
-from pixnav_data.config import SimConfig
-from pixnav_data.errors import SceneError
+from pixnav_data.sim import procedural, procgen, procgen_v2
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.errors import SceneError
 from pixnav_data.generate import MIN_CAPACITY, probe_scene, ref_to_dict
-from pixnav_data.navmesh import NavMesh
-from pixnav_data.palette_v2 import FAMILIES
-from pixnav_data.scenes import find_scene, load_scene, resolve_scenes
-from pixnav_data.sceneqa import oracle_trials
+from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.palette_v2 import FAMILIES
+from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
+from pixnav_data.sim.sceneqa import oracle_trials
 
 SEEDS = range(200)
 NAV_SEEDS = range(200)
@@ -79,7 +79,7 @@ def test_specs_and_ids_name_their_version():
 
 def test_v2_same_seed_same_arrays_across_processes():
     here = digest(procgen_v2.generate_apartment(7))
-    code = ("import hashlib, numpy as np; from pixnav_data.procgen_v2 import generate_apartment as g; m = g(7)\n"
+    code = ("import hashlib, numpy as np; from pixnav_data.sim.procgen_v2 import generate_apartment as g; m = g(7)\n"
             "h = hashlib.sha256()\nfor a in (m.vertices, m.faces, m.corner_colors, m.face_texture, m.face_uv, *m.textures):"
             " h.update(np.ascontiguousarray(a).tobytes())\nprint(h.hexdigest())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import pixnav_models
-from pixnav_data.errors import ConfigError
+from pixnav_data.sim.errors import ConfigError
 from pixnav_models.registry import FILE_KEYS, MODELS, ModelFileError
 
 REPO = Path(__file__).resolve().parents[1]

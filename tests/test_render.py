@@ -1,4 +1,4 @@
-"""Camera geometry (pixnav_data.camera) and RGB-D rendering (pixnav_data.render).
+"""Camera geometry (pixnav_data.sim.camera) and RGB-D rendering (pixnav_data.sim.render).
 
 Scenes are built by hand where the expected image follows from geometry alone
 (a fronto-parallel wall, a floor, a textured quad, a colour-per-corner
@@ -11,12 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from pixnav_data import camera
-from pixnav_data.config import SimConfig
-from pixnav_data.errors import ConfigError, SceneError
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.render import Renderer, shade_reference
-from pixnav_data.scenes import load_mesh
+from pixnav_data.sim import camera
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.errors import ConfigError, SceneError
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.render import Renderer, shade_reference
+from pixnav_data.sim.scenes import load_mesh
 
 H, W = SimConfig().height, SimConfig().width
 HFOV = SimConfig().hfov

@@ -15,10 +15,10 @@ import pytest
 import trimesh
 from PIL import Image
 
-from pixnav_data.errors import SceneError
-from pixnav_data.procgen import procedural_hash
-from pixnav_data.procgen_v2 import procedural_hash as procedural_hash_v2
-from pixnav_data.scenes import find_scene, load_mesh, load_scene, resolve_scenes
+from pixnav_data.sim.errors import SceneError
+from pixnav_data.sim.procgen import procedural_hash
+from pixnav_data.sim.procgen_v2 import procedural_hash as procedural_hash_v2
+from pixnav_data.sim.scenes import find_scene, load_mesh, load_scene, resolve_scenes
 
 CHECKER = np.zeros((8, 8, 3), np.uint8)
 CHECKER[:4, :, 0] = 255  # top half red, bottom half blue
@@ -153,8 +153,8 @@ def write_dataset_layout(root, map_kd="../../texture/t.png"):
 
 
 def test_texture_climbing_out_of_the_obj_folder_loads_below_the_scene_root(tmp_path):
-    from pixnav_data.config import SimConfig
-    from pixnav_data.render import Renderer
+    from pixnav_data.sim.config import SimConfig
+    from pixnav_data.sim.render import Renderer
 
     obj = write_dataset_layout(tmp_path / "ds")
     m = load_mesh(obj, root=tmp_path / "ds")

@@ -21,7 +21,8 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from pixnav_data import shards
-from pixnav_data.errors import ConfigError, ShardError
+from pixnav_data.errors import ShardError
+from pixnav_data.sim.errors import ConfigError
 from pixnav_data.records import EpisodeRecord
 from pixnav_data.shards import ShardReader, iter_shard, read_episode, shard_file, write_shard
 from pixnav_data.verify import verify_shard
@@ -192,7 +193,7 @@ KILL_SCRIPT = """
 import sys
 sys.path.insert(0, {tests!r})
 from pathlib import Path
-from pixnav_data.config import SimConfig
+from pixnav_data.sim.config import SimConfig
 from pixnav_data.shards import shard_file, write_shard
 from synthetic_episodes import shard_records
 cfg = SimConfig(max_steps=16)

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from pixnav_data.dataset_spec import load_dataset_spec
-from pixnav_data.errors import ConfigError
-from pixnav_data.scenes import resolve_scenes
+from pixnav_data.sim.errors import ConfigError
+from pixnav_data.sim.scenes import resolve_scenes
 
 from conftest import REPO, SCENES_DIR, require
 

@@ -22,8 +22,8 @@ import pytest
 import torch
 
 import pixnav_models
-from pixnav_data.config import SimConfig
-from pixnav_data.errors import ConfigError
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.errors import ConfigError
 from pixnav_data.manifest import add_split, load_manifest, new_manifest, write_manifest
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard

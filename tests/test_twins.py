@@ -30,8 +30,8 @@ REAL = "tb3_house.glb"
 def bench(tmp_path_factory):
     """8 episodes (easy, medium) with twins, written and read back."""
     require((SCENES_DIR / REAL).is_file(), f"{SCENES_DIR / REAL}")
-    from pixnav_data.config import SimConfig
-    from pixnav_data.scenes import resolve_scenes
+    from pixnav_data.sim.config import SimConfig
+    from pixnav_data.sim.scenes import resolve_scenes
 
     refs = resolve_scenes(["procedural:1:0", str(SCENES_DIR / REAL)], root=SCENES_DIR)
     b = make_benchmark(refs, SimConfig(), 8, 3, bench_id="twins-8", twins=True, difficulties=("easy", "medium"))
@@ -56,7 +56,7 @@ def _result(bench, run):
 
 def test_twins_share_start_and_goal_image_and_lie_2m_apart(bench):
     from pixnav_data.episodes import SceneContext, goal_mask
-    from pixnav_data.scenes import load_scene
+    from pixnav_data.sim.scenes import load_scene
 
     assert bench.path.read_text().count(BENCHMARK_FORMAT_TWINS) == 1
     twinned = [e for e in bench.episodes if e.twin is not None]

@@ -1,7 +1,7 @@
 """Procedural furnished apartments, generator v1 (kept byte-identical; ``procgen_v2`` is the default).
 
 Scenes named ``procedural:1:SEED`` in benchmark files, manifests and shipped
-checkpoints' replays are these apartments; ``pixnav_data.procedural`` maps
+checkpoints' replays are these apartments; ``pixnav_data.sim.procedural`` maps
 specs and ids to a generator version. Do not change what this module builds.
 
 ``generate_apartment(seed)`` builds a deterministic multi-room apartment from
@@ -17,7 +17,7 @@ top is y = 0, the upper floor top y = ``UPPER_FLOOR_Y``. Walls are closed
 boxes ``WALL`` thick, centred on their plan lines.
 
 The test-room builders (``box_room``, ``room_with_wall``, ``step_scene``) and
-``MeshBuilder`` live in ``pixnav_data.primitives`` and are re-exported here.
+``MeshBuilder`` live in ``pixnav_data.sim.primitives`` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pixnav_data import textures as tx
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.primitives import Box, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
+from pixnav_data.sim import textures as tx
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.primitives import Box, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
 
 __all__ = [
     "Apartment", "Door", "Room", "Stair", "build_apartment", "generate_apartment", "procedural_hash", "procedural_id",

@@ -477,13 +477,15 @@ class NavMesh:
                 out.extend(int(q) for q in self.nbr[m] if q >= 0)
         return np.unique(out)
 
-    def geodesic(self, a, b) -> float:
-        """Geodesic distance from a (3,) to b (3,), inf across islands or off the mesh."""
+    def geodesic(self, a, b, max_distance: float | None = None) -> float:
+        """Geodesic distance from a (3,) to b (3,): the field from b read at a, marched only until
+        a is reached (or past ``max_distance``: inf); inf across islands or off the mesh. The same
+        number as ``distance_field(b, ...).distance(a)`` for any bound that reaches a."""
         a, b = self._point(a, "a"), self._point(b, "b")
         na, nb = self._locate(a), self._locate(b)
         if na < 0 or nb < 0 or self.island[na] != self.island[nb]:
             return math.inf
-        f = self.distance_field(b, _targets=self._quad(na))
+        f = self.distance_field(b, max_distance, _targets=self._quad(na))
         return f.node_distance(na, a[0], a[2])
 
     def shortest_path(self, a, b) -> np.ndarray:

@@ -14,8 +14,8 @@ import colorsys
 
 import numpy as np
 
-from pixnav_data import textures as tx
-from pixnav_data.primitives import Material
+from pixnav_data.sim import textures as tx
+from pixnav_data.sim.primitives import Material
 
 FAMILIES = ("wood", "laminate", "tile", "carpet", "plaster", "paint", "brick", "wallpaper", "concrete", "stone",
             "fabric")

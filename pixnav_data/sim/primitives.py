@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pixnav_data.mesh import SceneMesh
+from pixnav_data.sim.mesh import SceneMesh
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,7 +12,7 @@ Specs (``resolve_scenes``, DESIGN §2): a mesh file, a folder of meshes, a glob,
 (``ROOT/ID/ID.glb``, Z-up; LIST a text file of ids) and
 ``procedural:N[:SEED]`` (the latest generator, v2; ``procedural-v1:`` and
 ``procedural-v2:`` name a version, and recorded ``procedural:1:S`` ids are v1:
-see ``pixnav_data.procedural``). Each resolves to ``SceneRef`` records carrying the
+see ``pixnav_data.sim.procedural``). Each resolves to ``SceneRef`` records carrying the
 scene id, up axis and content hash that manifests and benchmark files store.
 
 Symbols: V vertices, F faces, h x w texture size.
@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data import fileio, procedural
-from pixnav_data.errors import SceneError, one_line
-from pixnav_data.mesh import SceneMesh
+from . import procedural
+from .errors import SceneError, one_line
+from .mesh import SceneMesh
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 """File name endings ``load_mesh`` reads (case-insensitive)."""
@@ -494,6 +494,8 @@ class SceneRef:
 
 
 _HASH_CACHE: dict[tuple, str] = {}
+#: bytes read at a time when hashing a scene file
+HASH_BLOCK = 1 << 20
 
 
 def file_sha256(path: Path) -> str:
@@ -501,7 +503,11 @@ def file_sha256(path: Path) -> str:
     st = path.stat()
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
     if key not in _HASH_CACHE:
-        _HASH_CACHE[key] = fileio.file_sha256(path)
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            while block := f.read(HASH_BLOCK):
+                h.update(block)
+        _HASH_CACHE[key] = h.hexdigest()
     return _HASH_CACHE[key]
 
 

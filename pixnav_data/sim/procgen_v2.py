@@ -29,11 +29,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pixnav_data import furniture_v2 as fu
-from pixnav_data.mesh import SceneMesh
-from pixnav_data.palette_v2 import Palette
-from pixnav_data.primitives import Box, MeshBuilder, add_wall
-from pixnav_data.procgen import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY, STAIR_MAX_RISE,
+from pixnav_data.sim import furniture_v2 as fu
+from pixnav_data.sim.mesh import SceneMesh
+from pixnav_data.sim.palette_v2 import Palette
+from pixnav_data.sim.primitives import Box, MeshBuilder, add_wall
+from pixnav_data.sim.procgen import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY, STAIR_MAX_RISE,
                                  STAIR_TREAD, STAIR_WIDTH, UPPER_CEILING, UPPER_FLOOR_Y, Stair, _emit, _minus, _q,
                                  _rect_gap, _try_place)
 

@@ -15,8 +15,8 @@ id the old v1 one. Two-storey variants (no spec names them) append ``:two-storey
 
 from __future__ import annotations
 
-from pixnav_data import procgen, procgen_v2
-from pixnav_data.mesh import SceneMesh
+from pixnav_data.sim import procgen, procgen_v2
+from pixnav_data.sim.mesh import SceneMesh
 
 VERSIONS = {"v1": procgen, "v2": procgen_v2}
 """generator version -> its module (``generate_apartment``, ``procedural_id``, ``procedural_hash``)"""
