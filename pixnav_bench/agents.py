@@ -13,8 +13,8 @@ a model reads only ``goal_rgb`` (H0, W0, 3), ``goal_mask`` (H0, W0) and ``goal_d
 (H0, W0) at start and the rendered observation ``obs`` {"rgb" (B, H0, W0, 3) uint8,
 "depth" (B, H0, W0) float32 metres} per step, through the one preprocessing of
 ``pixnav_data.batch`` (resized to the model's ``config.image_size``) — what a robot
-sees. The oracle is privileged by definition (it reads the navmesh, the navigable
-goal and the agent's pose); the other built-ins read nothing but the step count
+sees. The oracle is privileged by definition (it reads the navigable goal and asks
+the episode's ``Simulator`` for the SPF's action); the other built-ins read nothing but the step count
 (``random`` its own per-episode stream).
 
 Symbols: B episodes of a batch, H0 x W0 the simulator's image, H x W the model's input.
@@ -118,18 +118,12 @@ class OracleAgent:
         self.cfg = cfg
 
     def start(self, sims):
-        from pixnav_data.sim.oracle import ShortestPathFollower
-
-        out = []
-        for s in sims:
-            nav = s.ctx.navmesh
-            goal = np.asarray(s.ep.nav_goal)
-            field = nav.distance_field(goal, max_distance=s.ep.l + ORACLE_FIELD_MARGIN)
-            out.append(ShortestPathFollower(nav, self.cfg, goal, field=field))
-        return out
+        # the follower lives in each episode's Simulator; its field reaches ORACLE_FIELD_MARGIN beyond l
+        return [s.ep.l + ORACLE_FIELD_MARGIN for s in sims]
 
     def step(self, state, obs, sims):
-        actions = np.array([int(f.next_action(s.state)) if not s.done else 0 for f, s in zip(state, sims)])
+        actions = np.array([int(s.sim.oracle_action(s.ep.nav_goal, max_distance=reach)) if not s.done else 0
+                            for reach, s in zip(state, sims)])
         return state, actions, {}
 
 

@@ -97,8 +97,7 @@ class _Frames:
         self.goal_mask = goal_mask(ep.goal_pixel[0], ep.goal_pixel[1], cfg.height, cfg.width)
         n = len(traj["actions"])
         pos = np.asarray(traj["positions"][:n])
-        self.rgb, self.depth = ctx.renderer.render(pos + np.array([0.0, cfg.camera_height, 0.0]),
-                                                   np.asarray(traj["yaws"][:n]), np.asarray(traj["pitches"][:n]))
+        self.rgb, self.depth = ctx.render_poses(pos, traj["yaws"][:n], traj["pitches"][:n])
 
 
 def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episodes: int = 2,

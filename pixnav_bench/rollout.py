@@ -11,10 +11,12 @@ random choice (random agent, observation noise, goal shuffling, untrained weight
 comes from a stream keyed by (seed, episode or batch index), so the metrics and the
 trajectories are the same for 1 or W workers.
 
-Episodes of a batch may span scenes: a worker holds the ``SceneContext`` of every
+Episodes of a batch may span scenes: a worker holds the ``Simulator`` of every
 scene its batch needs (its own episodes' and, with a goal control, the goal
 donors') and keeps up to ``KEEP_SCENES`` more, least recently used dropped first. Benchmark files are
-grouped by scene, so a batch rarely needs more than two.
+grouped by scene, so a batch rarely needs more than two. Each episode drives its own agent
+on its scene (``Simulator.fork``), stepped by ``Simulator.move``; the active episodes of a
+scene are rendered in one ray cast (``Simulator.render_states``).
 
 Each episode, before its first step: l is recomputed and the goal view re-rendered
 from the stored start (``benchmarks.check_episode``); a mismatch stops the run.
@@ -56,8 +58,9 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from tqdm import tqdm
 
-from pixnav_data.sim.agent import AgentState, step as agent_step
+from pixnav_data.sim.agent import AgentState
 from pixnav_data.sim.config import Action, SimConfig
+from pixnav_data.sim.simulator import Simulator
 from pixnav_data.sim.errors import PixNavDataError
 from pixnav_data.executor import Executor
 
@@ -125,9 +128,8 @@ class EpisodeSim:
     ep: BenchEpisode
     index: int
     """position in the benchmark"""
-    ctx: object
-    """the scene's SceneContext"""
-    state: AgentState
+    sim: Simulator
+    """this episode's agent in its scene (a fork of the scene's simulator)"""
     goal_rgb: np.ndarray
     """(H0, W0, 3) uint8 goal image shown to the agent"""
     goal_depth: np.ndarray
@@ -144,6 +146,11 @@ class EpisodeSim:
     actions: list = field(default_factory=list)
     step_times: list = field(default_factory=list)
     outputs: dict = field(default_factory=dict)
+
+    @property
+    def state(self) -> AgentState:
+        """The agent's pose now."""
+        return self.sim.agent_state
 
 
 @dataclass
@@ -218,8 +225,7 @@ _MODELS: dict = {}
 
 
 def _contexts(refs: dict, needed: list[str], cfg: SimConfig, threads: int) -> dict:
-    """The SceneContext of each needed scene; contexts of other scenes are dropped."""
-    from pixnav_data.episodes import SceneContext
+    """The Simulator of each needed scene; those of other scenes beyond KEEP_SCENES are dropped."""
     from pixnav_data.generate import ref_from_dict
     from pixnav_data.sim.scenes import load_scene
 
@@ -231,7 +237,7 @@ def _contexts(refs: dict, needed: list[str], cfg: SimConfig, threads: int) -> di
         del _CONTEXTS[key]
     for sid, key in keys.items():
         if key not in _CONTEXTS:
-            _CONTEXTS[key] = SceneContext.build(load_scene(ref_from_dict(refs[sid])), cfg, n_threads=threads)
+            _CONTEXTS[key] = Simulator(load_scene(ref_from_dict(refs[sid])), cfg, n_threads=threads)
     return {sid: _CONTEXTS[key] for sid, key in keys.items()}
 
 
@@ -244,20 +250,14 @@ def _model(spec: AgentSpec):
 
 def _render(sims: list[EpisodeSim], cfg: SimConfig) -> dict[str, np.ndarray]:
     """Observations of the active episodes: rgb (B, H0, W0, 3) uint8, depth (B, H0, W0); zeros for ended ones."""
-    from pixnav_data.episodes import eye_of
-
     rgb = np.zeros((len(sims), cfg.height, cfg.width, 3), np.uint8)
     depth = np.zeros((len(sims), cfg.height, cfg.width), np.float32)
     groups: dict[int, list[int]] = {}
     for i, s in enumerate(sims):
         if not s.done:
-            groups.setdefault(id(s.ctx), []).append(i)
+            groups.setdefault(id(s.sim.renderer), []).append(i)  # one group per scene
     for idx in groups.values():
-        ctx = sims[idx[0]].ctx
-        eyes = np.stack([eye_of(sims[i].state.position, cfg) for i in idx])
-        r, d = ctx.renderer.render(eyes, np.array([sims[i].state.yaw for i in idx]),
-                                   np.array([sims[i].state.pitch for i in idx]))
-        rgb[idx], depth[idx] = r, d
+        rgb[idx], depth[idx] = sims[idx[0]].sim.render_states([sims[i].state for i in idx])
     return {"rgb": rgb, "depth": depth}
 
 
@@ -313,9 +313,9 @@ def _run_batch(job: dict, threads: int) -> dict:
         g_rgb, g_depth = check_episode(ctxs[ep.scene], ep, job["source"], job["l_from"])
         if donor is not ep:  # the donor's goal view, re-rendered (and checked) in its own scene
             g_rgb, g_depth = check_episode(ctxs[donor.scene], donor, job["source"], job["l_from"])
-        sim = EpisodeSim(ep=ep, index=idx, ctx=ctxs[ep.scene],
-                         state=AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0),
-                         goal_rgb=g_rgb, goal_depth=g_depth,
+        agent_sim = ctxs[ep.scene].fork()
+        agent_sim.place(AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0))
+        sim = EpisodeSim(ep=ep, index=idx, sim=agent_sim, goal_rgb=g_rgb, goal_depth=g_depth,
                          goal_mask=goal_mask(donor.goal_pixel[0], donor.goal_pixel[1], cfg.height, cfg.width),
                          goal_from=didx)
         sim.positions.append(sim.state.position.tolist())
@@ -349,7 +349,7 @@ def _run_batch(job: dict, threads: int) -> dict:
             if a == Action.STOP:
                 s.done = s.stop_called = True
                 continue
-            s.state, _ = agent_step(s.state, a, s.ctx.navmesh, cfg)
+            s.sim.move(a)
             s.positions.append(s.state.position.tolist())
             s.yaws.append(s.state.yaw)
             s.pitches.append(s.state.pitch)
@@ -361,20 +361,20 @@ def _run_batch(job: dict, threads: int) -> dict:
         nav_goal = np.asarray(s.ep.nav_goal)
         if best_k:
             pos = np.asarray(s.positions)
-            field_ = s.ctx.navmesh.distance_field(nav_goal)
+            field_ = s.sim.navmesh.distance_field(nav_goal)
             steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
             table = {"dtg": field_.distances(pos[:-1]).tolist(),
                      "path": np.concatenate([[0.0], np.cumsum(steps)[:-1]]).tolist(), "times": s.step_times}
             if other is not None:  # the other twin's goal, from the same kind of field as dtg
-                table["cross"] = s.ctx.navmesh.distance_field(np.asarray(other)).distances(pos[:-1]).tolist()
+                table["cross"] = s.sim.navmesh.distance_field(np.asarray(other)).distances(pos[:-1]).tolist()
             k_tables.append(table)
         else:
             end = np.asarray(s.positions[-1])
-            d_T = s.ctx.navmesh.geodesic(end, nav_goal)
+            d_T = s.sim.geodesic_distance(end, nav_goal)
             records.append(episode_record(s.ep.id, s.ep.l, walked_length(np.asarray(s.positions)), d_T,
                                           s.stop_called, len(s.actions), s.step_times,
                                           success_distance=cfg.success_distance, require_stop=st.require_stop))
-            cross.append(None if other is None else s.ctx.navmesh.geodesic(end, np.asarray(other)))
+            cross.append(None if other is None else s.sim.geodesic_distance(end, np.asarray(other)))
         trajs.append(_trajectory(s) if st.save_trajectories else None)
     t_end = time.perf_counter()
     params = None if model is None else int(sum(p.numel() for p in model.parameters()))
