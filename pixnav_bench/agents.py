@@ -33,8 +33,11 @@ from pixnav_data.sim.config import NUM_ACTIONS, Action
 from pixnav_data.sim.errors import PixNavDataError
 
 from .errors import BenchConfigError, CheckpointError
+from .plugins import PluginAgent, agent_kwargs, is_agent_path, load_factory, module_file
 
 BUILTIN = ("oracle", "random", "forward", "stop", "forward-stop")
+#: how a registry model's inputs and outputs are handled (AgentSpec.protocol)
+PROTOCOLS = ("toolkit", "authors")
 #: seed-key tags of the per-episode and per-batch random streams
 RANDOM_TAG, NOISE_TAG, WEIGHTS_TAG = 0x72616E64, 0x6E6F6973, 0x77656967
 #: the oracle's distance field reaches this far beyond l (as the generator's)
@@ -60,17 +63,37 @@ class AgentSpec:
     weights_seed: int = 0
     """torch seed of untrained weights, so every worker builds the same model"""
     device: str = "cpu"
+    agent_args: tuple = ()
+    """a user's agent (name ``package.module:factory``): the factory's keyword arguments,
+    ((key, value as JSON), ...) sorted by key"""
+    protocol: str = "toolkit"
+    """rgb-pixnav: ``toolkit`` (pixnav_data.batch preprocessing, arg-max) or ``authors`` (the original
+    rollout agent's inputs and outputs, ``AuthorsPixNavAgent``)"""
 
     @property
     def builtin(self) -> bool:
         return self.name in BUILTIN
+
+    @property
+    def plugin(self) -> bool:
+        """A user's agent given as an import path (``pixnav_bench.plugins``)."""
+        return is_agent_path(self.name)
+
+    @property
+    def registry(self) -> bool:
+        return not (self.builtin or self.plugin)
 
     def describe(self) -> dict:
         """Settings a result records for this agent."""
         d = {"agent": self.name}
         if self.name == "forward-stop":
             d["k"] = self.k
-        if not self.builtin:
+        if self.plugin:
+            f, sha = module_file(self.name)
+            d.update(agent_import_path=self.name, agent_args=agent_kwargs(self.agent_args), agent_module_file=f,
+                     agent_module_sha256=sha)
+        elif not self.builtin and self.protocol != "toolkit":
+            d["protocol"] = self.protocol
             d.update(checkpoint=self.checkpoint, preset=self.preset, history=self.history,
                      streaming=self.streaming,
                      weights=("checkpoint" if self.checkpoint else f"untrained {self.preset} (torch seed "
@@ -80,6 +103,19 @@ class AgentSpec:
 
 def check_spec(spec: AgentSpec, max_steps: int) -> None:
     """BenchConfigError for an agent spec that cannot run (unknown name, missing weights, bad k)."""
+    if spec.protocol not in PROTOCOLS:
+        raise BenchConfigError("--protocol", f"{spec.protocol!r} is not one of {', '.join(PROTOCOLS)}")
+    if spec.protocol == "authors" and spec.name != "rgb-pixnav":
+        raise BenchConfigError("--protocol", f"the authors' protocol is rgb-pixnav's, not {spec.name!r}'s")
+    if spec.agent_args and not spec.plugin:
+        raise BenchConfigError("--agent-arg", f"only an --agent package.module:factory takes arguments, "
+                                              f"not {spec.name!r}")
+    if spec.plugin:
+        if spec.checkpoint or spec.preset or spec.k is not None or spec.history is not None:
+            raise BenchConfigError("--agent", f"{spec.name}: --checkpoint, --preset, --k and --history are "
+                                              "registry models' and built-ins' options; pass --agent-arg")
+        load_factory(spec.name)
+        return
     if spec.builtin:
         if spec.checkpoint or spec.preset:
             raise BenchConfigError("--checkpoint/--preset", f"built-in agent {spec.name!r} has no weights")
@@ -171,7 +207,9 @@ def build_model(spec: AgentSpec):
             try:
                 model = pixnav_models.load(spec.checkpoint, map_location=spec.device)
             except PixNavDataError as exc:
-                raise CheckpointError(spec.checkpoint, str(exc).removeprefix(f"{spec.checkpoint}: ")) from None
+                model = _authors_file(spec) if spec.protocol == "authors" else None
+                if model is None:
+                    raise CheckpointError(spec.checkpoint, str(exc).removeprefix(f"{spec.checkpoint}: ")) from None
             if model.name != spec.name:
                 raise CheckpointError(spec.checkpoint, f"holds {model.name!r}, not --model {spec.name!r}")
             if spec.history is not None:
@@ -240,8 +278,95 @@ class ModelAgent:
         return {"policy": pstate, "gen": state["gen"]}, actions, outputs
 
 
+def _authors_file(spec: AgentSpec):
+    """rgb-pixnav (paper preset) with the weights of an authors' checkpoint (``navigator.ckpt``: a bare
+    ``PixelNav_Policy`` state dict, which our network matches name for name), or None when the file
+    is not one."""
+    import pixnav_models
+
+    try:
+        sd = torch.load(spec.checkpoint, map_location=spec.device, weights_only=True)
+    except Exception:
+        return None
+    if not (isinstance(sd, dict) and sd and all(isinstance(v, torch.Tensor) for v in sd.values())):
+        return None
+    model = pixnav_models.build("rgb-pixnav", preset="paper", streaming=spec.streaming)
+    try:
+        model.load_state_dict(sd, strict=True)
+    except RuntimeError as exc:
+        raise CheckpointError(spec.checkpoint, f"not an rgb-pixnav state dict of the authors' network: "
+                                               f"{' '.join(str(exc).split())[:200]}") from None
+    return model.to(spec.device)
+
+
+class AuthorsPixNavAgent:
+    """rgb-pixnav driven as the authors' rollout agent drives it (``Policy_Agent`` in
+    wzcai99/Pixel-Navigator ``policy_agent.py``, commit 2aa17f3; docs/models.md lists each line):
+
+    * frames and the goal image go through ``cv2.cvtColor(image, cv2.COLOR_BGR2RGB)`` on the
+      simulator's RGB frames, i.e. the network sees them in **BGR** order;
+    * they are resized with ``cv2.resize`` to the network's size with OpenCV's default bilinear
+      filter, the goal mask too (its ``cv2.INTER_NEAREST`` is passed where ``dst`` goes), as
+      0/255 uint8, then every input is divided by 255;
+    * after a step that collided, the forward logit is set to -1 (not -inf) before the arg-max;
+    * from the 33rd action on (``predict_length > 32``) the action is forced to STOP.
+
+    Depth is never read (the network is RGB only); no observation noise.
+    """
+
+    needs_observations = True
+    #: policy_agent.py: ``if early_stop and self.predict_length > 32: return_action = 0``
+    FORCED_STOP_AFTER = 32
+    #: policy_agent.py: ``action_pred[0][self.predict_length][1] = -1`` when ``collide``
+    COLLIDED_FORWARD_LOGIT = -1.0
+
+    def __init__(self, model, device: str = "cpu"):
+        self.model, self.device = model, device
+        self.image_size = tuple(model.config.image_size)
+
+    def _images(self, images: np.ndarray) -> torch.Tensor:
+        """(B, H0, W0, 3) uint8 RGB -> (B, 3, H, W) float32 in [0, 1], BGR, bilinear (the authors')."""
+        import cv2
+
+        h, w = self.image_size
+        out = np.stack([cv2.resize(cv2.cvtColor(np.ascontiguousarray(im), cv2.COLOR_BGR2RGB), (w, h))
+                        for im in images])  # (B, H, W, 3) uint8, channels now B, G, R
+        return torch.from_numpy(out.astype(np.float32) / 255.0).permute(0, 3, 1, 2).contiguous().to(self.device)
+
+    def _masks(self, masks: np.ndarray) -> torch.Tensor:
+        """(B, H0, W0) 0/1 -> (B, 1, H, W) float32: 0/255 uint8 resized bilinearly, / 255 (the authors')."""
+        import cv2
+
+        h, w = self.image_size
+        out = np.stack([cv2.resize((np.asarray(m) * 255).astype(np.uint8), (w, h)) for m in masks])
+        return torch.from_numpy(out.astype(np.float32) / 255.0)[:, None].to(self.device)
+
+    def start(self, sims, batch_index: int = 0):
+        goal = {"goal_rgb": self._images(np.stack([s.goal_rgb for s in sims])),
+                "goal_mask": self._masks(np.stack([s.goal_mask for s in sims]))}
+        return {"policy": self.model.start(goal), "t": 0}
+
+    def step(self, state, obs, sims):
+        with torch.no_grad():
+            pstate, out = self.model.step(state["policy"], {"obs_rgb": self._images(obs["rgb"])})
+        logits = out["action_logits"].float().cpu().clone()
+        for i, s in enumerate(sims):
+            if s.collided:
+                logits[i, int(Action.MOVE_FORWARD)] = self.COLLIDED_FORWARD_LOGIT
+        actions = logits.argmax(-1).numpy()
+        if state["t"] >= self.FORCED_STOP_AFTER:  # the action of call t + 1; predict_length = t + 1 > 32
+            actions[:] = int(Action.STOP)
+        outputs = {"goal_pixel": out["goal_pixel"].float().cpu().numpy(),
+                   "distance": out["distance"].float().cpu().numpy()}
+        return {"policy": pstate, "t": state["t"] + 1}, actions, outputs
+
+
 def make_agent(spec: AgentSpec, cfg, *, seed: int, noise_std: float = 0.0, model=None):
     """The agent of a spec. ``model`` reuses an already built registry model."""
+    if spec.plugin:
+        if noise_std:
+            raise BenchConfigError("--noise-std", f"{spec.name}: a user's agent gets the observations as they are")
+        return PluginAgent(spec, cfg)
     if spec.name == "oracle":
         return OracleAgent(cfg)
     if spec.name == "random":
@@ -254,7 +379,12 @@ def make_agent(spec: AgentSpec, cfg, *, seed: int, noise_std: float = 0.0, model
         return ForwardStopAgent(spec.k)
     if noise_std < 0 or not math.isfinite(noise_std):
         raise BenchConfigError("--noise-std", f"must be >= 0, got {noise_std}")
-    return ModelAgent(model if model is not None else build_model(spec), noise_std, seed, spec.device)
+    model = model if model is not None else build_model(spec)
+    if spec.protocol == "authors":
+        if noise_std:
+            raise BenchConfigError("--noise-std", "the authors' protocol adds no observation noise")
+        return AuthorsPixNavAgent(model, device=spec.device)
+    return ModelAgent(model, noise_std, seed, spec.device)
 
 
 @contextlib.contextmanager

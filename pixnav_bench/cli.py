@@ -88,8 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
     fmt = _Formatter
 
     p = sub.add_parser("eval", formatter_class=fmt, help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
-    p.add_argument("--model", required=True, metavar="NAME",
-                   help="registry model or built-in agent (oracle, random, forward, stop, forward-stop)")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--model", metavar="NAME",
+                     help="registry model or built-in agent (oracle, random, forward, stop, forward-stop)")
+    who.add_argument("--agent", metavar="MODULE:FACTORY",
+                     help="your own policy: package.module:factory returning a batched start/step or a "
+                          "per-episode reset/act policy (docs/simulator.md)")
+    p.add_argument("--agent-arg", action="append", metavar="KEY=VALUE",
+                   help="keyword argument of --agent's factory, the value read as JSON when it parses, else a "
+                        "string (repeatable)")
+    p.add_argument("--protocol", choices=("toolkit", "authors"), default="toolkit",
+                   help="rgb-pixnav only: authors = the original rollout agent's input channel order, resizing, "
+                        "collision rule and forced stop, and --checkpoint may be the authors' navigator.ckpt "
+                        "(docs/models.md)")
     _add_weights(p)
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenes", action="append", metavar="SPEC",
@@ -232,8 +243,8 @@ def _items(args, spec, base):
     noise, hist = args.noise_std, args.history
     if len(noise) > 1 and hist and len(hist) > 1:
         raise BenchConfigError("--noise-std/--history", "give a list to one of them at a time")
-    if hist and spec.builtin:
-        raise BenchConfigError("--history", f"built-in agent {spec.name!r} has no history")
+    if hist and not spec.registry:
+        raise BenchConfigError("--history", f"agent {spec.name!r} is not a registry model: it has no history")
     if any(v > 0 for v in noise) and spec.builtin:
         raise BenchConfigError("--noise-std", f"built-in agent {spec.name!r} sees no observations")
     hist = hist or [None]
@@ -308,8 +319,9 @@ def format_sweep(model: str, sweep: str, rows: list[tuple[object, dict]]) -> str
 
 def cmd_eval(args) -> int:
     from .agents import AgentSpec
-    from .results import new_result, write_result
-    from .rollout import RolloutSettings, result_settings, run_many
+    from .evaluation import run_results
+    from .results import write_result
+    from .rollout import RolloutSettings, run_many
     from .show import write_trajectories
 
     _check_device(args.device)
@@ -319,24 +331,28 @@ def cmd_eval(args) -> int:
             raise BenchConfigError("--shuffle-goals", f"is --goal-control cross-scene-shuffle; it conflicts with "
                                                       f"--goal-control {control}")
         control = "cross-scene-shuffle"
-    spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, k=args.k,
-                     weights_seed=args.seed, device=args.device)
+    from .plugins import check_agent_path, parse_agent_args
+
+    if args.agent is not None:
+        check_agent_path(args.agent)
+    elif args.agent_arg:
+        raise BenchConfigError("--agent-arg", "goes with --agent package.module:factory, not --model")
+    name = args.agent if args.agent is not None else args.model
+    spec = AgentSpec(name, checkpoint=args.checkpoint, preset=args.preset, k=args.k,
+                     weights_seed=args.seed, device=args.device, agent_args=parse_agent_args(args.agent_arg),
+                     protocol=args.protocol)
     base = RolloutSettings(max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed,
                            goal_control=control, require_stop=args.require_stop,
                            save_trajectories=args.save_trajectories, run_twins=not args.no_twins)
     items, sweep = _items(args, spec, base)
     bench = _benchmark_for(args)
-    _say(f"{args.model}: {len(bench.episodes)} episodes of {bench.id}, {len(items)} run(s), "
+    _say(f"{name}: {len(bench.episodes)} episodes of {bench.id}, {len(items)} run(s), "
          f"{args.workers} worker(s)")
     runs = run_many(bench, items, scenes_root=args.scenes_root, allow_untextured=args.allow_untextured,
                     workers=args.workers, executor=args.executor, threads=args.threads, progress=True)
     outputs = []
-    for run in runs:
-        settings = result_settings(run, bench, workers=args.workers, executor=args.executor,
-                                   scenes_root=args.scenes_root)
-        result = new_result(args.model, bench.id, bench.sha256, settings, run.records,
-                            checkpoint=args.checkpoint, parameters=run.parameters,
-                            twin_episodes=run.twin_records, cross=run.cross)
+    for run, result in zip(runs, run_results(runs, bench, workers=args.workers, executor=args.executor,
+                                             scenes_root=args.scenes_root)):
         path = write_result(args.out, result)
         doc = json.loads(path.read_text(encoding="utf-8"))
         if args.save_trajectories:
@@ -346,21 +362,21 @@ def cmd_eval(args) -> int:
     if sweep is None:
         run, doc, path = outputs[0]
         if args.json:
-            print(json.dumps({"model": args.model, "benchmark_id": bench.id, "benchmark_sha256": bench.sha256,
+            print(json.dumps({"model": name, "benchmark_id": bench.id, "benchmark_sha256": bench.sha256,
                               "run_id": doc["run_id"], "result_file": str(path), "settings": doc["settings"],
                               "parameters": doc["parameters"], **doc["metrics"],
                               "twins": None if doc["twins"] is None else doc["twins"]["metrics"]},
                              indent=1, allow_nan=False))
         else:
-            sys.stdout.write(format_run(args.model, bench, doc["metrics"], doc["settings"], path, doc["twins"]))
+            sys.stdout.write(format_run(name, bench, doc["metrics"], doc["settings"], path, doc["twins"]))
         return 0
     rows = [(doc["settings"][sweep], doc["metrics"]) for _, doc, _ in outputs]
     if args.json:
-        print(json.dumps({"model": args.model, "benchmark_id": bench.id, "sweep": sweep,
+        print(json.dumps({"model": name, "benchmark_id": bench.id, "sweep": sweep,
                           "runs": [{"value": v, "run_id": doc["run_id"], "result_file": str(path), **doc["metrics"]}
                                    for (v, _), (_, doc, path) in zip(rows, outputs)]}, indent=1, allow_nan=False))
     else:
-        sys.stdout.write(format_sweep(args.model, sweep, rows))
+        sys.stdout.write(format_sweep(name, sweep, rows))
         for _, _, path in outputs:
             sys.stdout.write(f"result: {path}\n")
     return 0

@@ -68,3 +68,17 @@ class CheckpointError(PixNavBenchError):
     def __init__(self, path: object, problem: str):
         self.path = str(path)
         super().__init__(f"{path}: {problem}")
+
+
+class AgentError(PixNavBenchError):
+    """A user's agent (``--agent package.module:factory``) that failed or answered wrongly; names the
+    agent, the episode and the step (None: before the first step, e.g. in its factory or ``start``)."""
+
+    def __init__(self, agent: str, problem: str, episode: str | None = None, step: int | None = None):
+        self.agent, self.episode, self.step = agent, episode, step
+        where = f"agent {agent}"
+        if episode is not None:
+            where += f" episode {episode}"
+        if step is not None:
+            where += f" step {step}"
+        super().__init__(f"{where}: {problem}")

@@ -61,12 +61,23 @@ def _mask_following(r: Mapping) -> tuple[float | None, list | None]:
     return g["mean"], g["ci95"]
 
 
+def run_source(settings: Mapping) -> str | None:
+    """Where a measured run's agent came from, when it is not a built-in or a plain registry model:
+    a user's agent (its import path's module hash) or the authors' protocol."""
+    sha = settings.get("agent_module_sha256")
+    if settings.get("agent_import_path"):
+        return f"agent plugin, module sha256 {sha[:12] if sha else '-'}"
+    if settings.get("protocol") == "authors":
+        return "authors' rollout protocol (policy_agent.py)"
+    return None
+
+
 def _measured_row(r: Mapping) -> dict:
     m = r["metrics"]
     o = m["overall"]
     lat = r.get("step_latency")
     row = {"section": "measured", "rank": None, "model": r["model"], "run_id": r["run_id"],
-           "source": None, "episodes": o["episodes"],
+           "source": run_source(r["settings"]), "episodes": o["episodes"],
            "sr": o["sr"]["mean"], "sr_ci95": o["sr"]["ci95"], "spl": o["spl"]["mean"],
            "spl_ci95": o["spl"]["ci95"], "soft_spl": o["soft_spl"]["mean"], "dtg": o["dtg"]["mean"],
            "dtg_infinite": o["dtg"]["infinite"], "parameters": r.get("parameters"),

@@ -64,7 +64,8 @@ from pixnav_data.sim.simulator import Simulator
 from pixnav_data.sim.errors import PixNavDataError
 from pixnav_data.executor import Executor
 
-from .agents import AgentSpec, ModelAgent, build_model, check_spec, make_agent, stream_seed, torch_threads
+from .agents import (AgentSpec, AuthorsPixNavAgent, ModelAgent, build_model, check_spec, make_agent, stream_seed,
+                     torch_threads)
 from .benchmarks import TWIN_SUFFIX, BenchEpisode, Benchmark, check_episode, resolve_refs
 from .errors import BenchConfigError, PixNavBenchError
 from .metrics import episode_metrics, episode_record, walked_length
@@ -140,6 +141,8 @@ class EpisodeSim:
     """index of the episode whose goal is shown (== index unless goals are shuffled)"""
     done: bool = False
     stop_called: bool = False
+    collided: bool = False
+    """the episode's last action collided (Simulator.move)"""
     positions: list = field(default_factory=list)
     yaws: list = field(default_factory=list)
     pitches: list = field(default_factory=list)
@@ -305,7 +308,7 @@ def _run_batch(job: dict, threads: int) -> dict:
     ctxs = _contexts(job["refs"], needed, cfg, threads)
     t_loaded = time.perf_counter()
     best_k = spec.name == "forward-stop" and spec.k is None
-    model = None if spec.builtin else _model(spec)
+    model = _model(spec) if spec.registry else None
     agent = make_agent(replace(spec, k=None) if best_k else spec, cfg, seed=st.seed, noise_std=st.noise_std,
                        model=model)
     sims = []
@@ -323,7 +326,8 @@ def _run_batch(job: dict, threads: int) -> dict:
         sim.pitches.append(sim.state.pitch)
         sims.append(sim)
     t_render = t_policy = 0.0
-    state = agent.start(sims, job["batch"]) if isinstance(agent, ModelAgent) else agent.start(sims)
+    batched_model = isinstance(agent, (ModelAgent, AuthorsPixNavAgent))
+    state = agent.start(sims, job["batch"]) if batched_model else agent.start(sims)
     for t in range(st.max_steps):
         active = [s for s in sims if not s.done]
         if not active:
@@ -349,7 +353,7 @@ def _run_batch(job: dict, threads: int) -> dict:
             if a == Action.STOP:
                 s.done = s.stop_called = True
                 continue
-            s.sim.move(a)
+            s.collided = s.sim.move(a)
             s.positions.append(s.state.position.tolist())
             s.yaws.append(s.state.yaw)
             s.pitches.append(s.state.pitch)
@@ -573,6 +577,6 @@ def result_settings(run: RolloutRun, bench: Benchmark, *, workers: int, executor
     if run.spec.name == "forward-stop":
         d["k"] = run.k
         d["k_selected"] = "given" if run.spec.k is not None else "best on this benchmark (upper bound)"
-    if not run.spec.builtin and d.get("history") is None:
+    if run.spec.registry and d.get("history") is None:
         d["history"] = 64
     return d
