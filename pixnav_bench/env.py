@@ -105,13 +105,14 @@ class PixNavEnv(gym.Env):
         self.reward_config = RewardConfig(**reward) if isinstance(reward, dict) else reward or RewardConfig()
         self.render_mode = render_mode
         H, W = self.cfg.height, self.cfg.width
+        far = float(np.finfo(np.float32).max)  # depth is not clipped; Box wants a finite bound
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self.observation_space = spaces.Dict({
             "goal_rgb": spaces.Box(0, 255, (H, W, 3), np.uint8),
             "goal_mask": spaces.Box(0, 1, (H, W), np.uint8),
-            "goal_depth": spaces.Box(0.0, np.inf, (H, W), np.float32),
+            "goal_depth": spaces.Box(0.0, far, (H, W), np.float32),
             "rgb": spaces.Box(0, 255, (H, W, 3), np.uint8),
-            "depth": spaces.Box(0.0, np.inf, (H, W), np.float32),
+            "depth": spaces.Box(0.0, far, (H, W), np.float32),
         })
         self._sims: dict = {}
         self._refs = None

@@ -66,7 +66,9 @@ def run_source(settings: Mapping) -> str | None:
     a user's agent (its import path's module hash) or the authors' protocol."""
     sha = settings.get("agent_module_sha256")
     if settings.get("agent_import_path"):
-        return f"agent plugin, module sha256 {sha[:12] if sha else '-'}"
+        args = settings.get("agent_args") or {}
+        given = f" ({', '.join(f'{k}={json.dumps(v)}' for k, v in args.items())})" if args else ""
+        return f"agent plugin{given}, module sha256 {sha[:12] if sha else '-'}"
     if settings.get("protocol") == "authors":
         return "authors' rollout protocol (policy_agent.py)"
     return None
