@@ -35,6 +35,34 @@ network's). Every variant is within 1 % of the paper's figure.
 """
 
 
+AUTHORS_PROTOCOL = """
+## The authors' released weights, evaluated as they ran them
+
+`pixnav-bench eval --model rgb-pixnav --checkpoint navigator.ckpt --protocol authors` runs the
+authors' checkpoint (a bare `PixelNav_Policy` state dict, which `rgb-pixnav` matches name for name)
+through `pixnav_bench.agents.AuthorsPixNavAgent`, which reproduces what their rollout agent
+`Policy_Agent` does to the network's inputs and outputs. Source: `policy_agent.py` of
+wzcai99/Pixel-Navigator at commit 2aa17f3 (line numbers of that file), with `policy_network.py` and
+`evaluate_policy.py` at 3665542. Without `--protocol authors` the toolkit's adapter (`ModelAgent`)
+runs: RGB order, `pixnav_data.batch` preprocessing, plain arg-max, no forced stop.
+
+| # | what the authors' agent does | source | the toolkit's adapter |
+|---|---|---|---|
+| 1 | feeds frames and the goal image through `cv2.cvtColor(image, cv2.COLOR_BGR2RGB)`; the simulator's frames are RGB, so the network sees **BGR** | `policy_agent.py` l. 18 (`reset`: goal image), l. 27 (`step`: observation) | RGB (DESIGN §2) |
+| 2 | resizes frames, goal image and goal mask to 224 x 224 (`image_size=224`) with `cv2.resize`'s default bilinear filter: for the mask `cv2.INTER_NEAREST` is passed as the third positional argument, which is `dst`, not `interpolation`, so the mask is bilinear too and its border pixels fractional | l. 9, l. 18, l. 20, l. 27 | the model's `image_size`; area filter for RGB, nearest for the mask |
+| 3 | the mask is 0/255 uint8 (`evaluate_policy.py`: `target_mask[...] = 255`); every input is divided by 255 in the network | `policy_network.py` `PixelNav_Policy.forward` (`goal_mask/255.0`, `goal_image/255.0`, `episode_image/255.0`) | 0/1 mask, RGB / 255: the same values before resizing |
+| 4 | after a step that collided (`collide = env.sim.previous_step_collided`), sets the forward logit to **-1** (not -inf) before the arg-max, so forward still wins when every other logit is below -1 | l. 31-35 (`action_pred[0][self.predict_length][1] = -1`) | plain arg-max |
+| 5 | forces **STOP** from the 33rd action on: `predict_length` counts calls and is incremented before `if early_stop and self.predict_length > 32: return_action = 0` | l. 43-45 | the policy's own action up to `--max-steps` |
+| 6 | re-runs the whole zero-padded 64-frame window at every step and reads the output at the current index | l. 17, l. 28-30 | the same outputs: the causal mask keeps the padding out of them (`streaming=True` caches the frames' features) |
+
+Not part of the agent, so not reproduced by the option (the benchmark's definitions apply, DESIGN §7):
+`evaluate_policy.py` draws its own goals (a 10 x 10 mask, depth 1-3 m "easy" / 3-5 m "medium"),
+renders 640 x 480 frames, counts success as the **Euclidean** distance from the agent to the goal
+point < 1 m without requiring stop, and SPL as `clip(success * l / (path + 1e-6), 0, 1)`. Depth is
+never read (the network is RGB only); the option takes no observation noise.
+"""
+
+
 def count(module: torch.nn.Module) -> int:
     """Number of parameters of a module."""
     return sum(p.numel() for p in module.parameters())
@@ -82,6 +110,7 @@ def render() -> str:
             for child_name, child in m.named_children():
                 lines.append(f"| `{child_name}` | {type(child).__name__} | {count(child):,} |")
             lines.append(f"| **total** | | **{count(m):,}** |")
+    lines.append(AUTHORS_PROTOCOL.rstrip("\n"))
     return "\n".join(lines) + "\n"
 
 

@@ -226,7 +226,28 @@ def build_model(spec: AgentSpec):
             model = model.to(spec.device)
     except PixNavDataError as exc:
         raise BenchConfigError("--model", f"{spec.name}: {exc}") from None
+    if spec.protocol == "authors":
+        model = _at_authors_size(model, spec.device)
     return model.eval()
+
+
+#: policy_agent.py: ``Policy_Agent(..., image_size=224)``, every frame resized to 224 x 224
+AUTHORS_IMAGE_SIZE = (224, 224)
+
+
+def _at_authors_size(model, device: str):
+    """The same network and weights taking AUTHORS_IMAGE_SIZE inputs (the ResNets pool adaptively,
+    so no weight depends on the image size)."""
+    import dataclasses
+
+    import pixnav_models
+
+    if tuple(model.config.image_size) == AUTHORS_IMAGE_SIZE:
+        return model
+    config = {**dataclasses.asdict(model.config), "image_size": AUTHORS_IMAGE_SIZE}
+    new = pixnav_models.build(model.name, **config)
+    new.load_state_dict(model.state_dict(), strict=True)
+    return new.to(device)
 
 
 class ModelAgent:
@@ -290,7 +311,7 @@ def _authors_file(spec: AgentSpec):
         return None
     if not (isinstance(sd, dict) and sd and all(isinstance(v, torch.Tensor) for v in sd.values())):
         return None
-    model = pixnav_models.build("rgb-pixnav", preset="paper", streaming=spec.streaming)
+    model = pixnav_models.build("rgb-pixnav", preset="paper", streaming=spec.streaming, image_size=AUTHORS_IMAGE_SIZE)
     try:
         model.load_state_dict(sd, strict=True)
     except RuntimeError as exc:
@@ -305,7 +326,7 @@ class AuthorsPixNavAgent:
 
     * frames and the goal image go through ``cv2.cvtColor(image, cv2.COLOR_BGR2RGB)`` on the
       simulator's RGB frames, i.e. the network sees them in **BGR** order;
-    * they are resized with ``cv2.resize`` to the network's size with OpenCV's default bilinear
+    * they are resized with ``cv2.resize`` to 224 x 224 with OpenCV's default bilinear
       filter, the goal mask too (its ``cv2.INTER_NEAREST`` is passed where ``dst`` goes), as
       0/255 uint8, then every input is divided by 255;
     * after a step that collided, the forward logit is set to -1 (not -inf) before the arg-max;
@@ -321,8 +342,11 @@ class AuthorsPixNavAgent:
     COLLIDED_FORWARD_LOGIT = -1.0
 
     def __init__(self, model, device: str = "cpu"):
+        if tuple(model.config.image_size) != AUTHORS_IMAGE_SIZE:
+            raise BenchConfigError("--protocol", f"the authors' agent feeds {AUTHORS_IMAGE_SIZE} images; the model "
+                                                 f"takes {tuple(model.config.image_size)}")
         self.model, self.device = model, device
-        self.image_size = tuple(model.config.image_size)
+        self.image_size = AUTHORS_IMAGE_SIZE
 
     def _images(self, images: np.ndarray) -> torch.Tensor:
         """(B, H0, W0, 3) uint8 RGB -> (B, 3, H, W) float32 in [0, 1], BGR, bilinear (the authors')."""
