@@ -92,8 +92,9 @@ class AgentSpec:
             f, sha = module_file(self.name)
             d.update(agent_import_path=self.name, agent_args=agent_kwargs(self.agent_args), agent_module_file=f,
                      agent_module_sha256=sha)
-        elif not self.builtin and self.protocol != "toolkit":
-            d["protocol"] = self.protocol
+        elif not self.builtin:
+            if self.protocol != "toolkit":  # toolkit runs record what they recorded before the option
+                d["protocol"] = self.protocol
             d.update(checkpoint=self.checkpoint, preset=self.preset, history=self.history,
                      streaming=self.streaming,
                      weights=("checkpoint" if self.checkpoint else f"untrained {self.preset} (torch seed "
