@@ -23,6 +23,7 @@ Symbols: B episodes of a batch, H0 x W0 the simulator's image, H x W the model's
 from __future__ import annotations
 
 import contextlib
+import enum
 import math
 from dataclasses import dataclass
 
@@ -36,8 +37,15 @@ from .errors import BenchConfigError, CheckpointError
 from .plugins import PluginAgent, agent_kwargs, is_agent_path, load_factory, module_file
 
 BUILTIN = ("oracle", "random", "forward", "stop", "forward-stop")
-#: how a registry model's inputs and outputs are handled (AgentSpec.protocol)
-PROTOCOLS = ("toolkit", "authors")
+
+
+class Protocol(str, enum.Enum):
+    """How a registry model's inputs and outputs are handled (``AgentSpec.protocol``)."""
+
+    TOOLKIT = "toolkit"
+    """pixnav_data.batch preprocessing, arg-max (ModelAgent)"""
+    AUTHORS = "authors"
+    """rgb-pixnav as the original rollout agent runs it (AuthorsPixNavAgent)"""
 #: seed-key tags of the per-episode and per-batch random streams
 RANDOM_TAG, NOISE_TAG, WEIGHTS_TAG = 0x72616E64, 0x6E6F6973, 0x77656967
 #: the oracle's distance field reaches this far beyond l (as the generator's)
@@ -66,9 +74,16 @@ class AgentSpec:
     agent_args: tuple = ()
     """a user's agent (name ``package.module:factory``): the factory's keyword arguments,
     ((key, value as JSON), ...) sorted by key"""
-    protocol: str = "toolkit"
+    protocol: Protocol = Protocol.TOOLKIT
     """rgb-pixnav: ``toolkit`` (pixnav_data.batch preprocessing, arg-max) or ``authors`` (the original
     rollout agent's inputs and outputs, ``AuthorsPixNavAgent``)"""
+
+    def __post_init__(self):
+        try:
+            object.__setattr__(self, "protocol", Protocol(self.protocol))
+        except ValueError:
+            raise BenchConfigError("--protocol", f"{self.protocol!r} is not one of "
+                                                 f"{', '.join(p.value for p in Protocol)}") from None
 
     @property
     def builtin(self) -> bool:
@@ -93,8 +108,8 @@ class AgentSpec:
             d.update(agent_import_path=self.name, agent_args=agent_kwargs(self.agent_args), agent_module_file=f,
                      agent_module_sha256=sha)
         elif not self.builtin:
-            if self.protocol != "toolkit":  # toolkit runs record what they recorded before the option
-                d["protocol"] = self.protocol
+            if self.protocol is not Protocol.TOOLKIT:  # toolkit runs record what they did before the option
+                d["protocol"] = Protocol(self.protocol).value
             d.update(checkpoint=self.checkpoint, preset=self.preset, history=self.history,
                      streaming=self.streaming,
                      weights=("checkpoint" if self.checkpoint else f"untrained {self.preset} (torch seed "
@@ -104,9 +119,7 @@ class AgentSpec:
 
 def check_spec(spec: AgentSpec, max_steps: int) -> None:
     """BenchConfigError for an agent spec that cannot run (unknown name, missing weights, bad k)."""
-    if spec.protocol not in PROTOCOLS:
-        raise BenchConfigError("--protocol", f"{spec.protocol!r} is not one of {', '.join(PROTOCOLS)}")
-    if spec.protocol == "authors" and spec.name != "rgb-pixnav":
+    if spec.protocol is Protocol.AUTHORS and spec.name != "rgb-pixnav":
         raise BenchConfigError("--protocol", f"the authors' protocol is rgb-pixnav's, not {spec.name!r}'s")
     if spec.agent_args and not spec.plugin:
         raise BenchConfigError("--agent-arg", f"only an --agent package.module:factory takes arguments, "
@@ -208,7 +221,7 @@ def build_model(spec: AgentSpec):
             try:
                 model = pixnav_models.load(spec.checkpoint, map_location=spec.device)
             except PixNavDataError as exc:
-                model = _authors_file(spec) if spec.protocol == "authors" else None
+                model = _authors_file(spec) if spec.protocol is Protocol.AUTHORS else None
                 if model is None:
                     raise CheckpointError(spec.checkpoint, str(exc).removeprefix(f"{spec.checkpoint}: ")) from None
             if model.name != spec.name:
@@ -227,7 +240,7 @@ def build_model(spec: AgentSpec):
             model = model.to(spec.device)
     except PixNavDataError as exc:
         raise BenchConfigError("--model", f"{spec.name}: {exc}") from None
-    if spec.protocol == "authors":
+    if spec.protocol is Protocol.AUTHORS:
         model = _at_authors_size(model, spec.device)
     return model.eval()
 
@@ -405,7 +418,7 @@ def make_agent(spec: AgentSpec, cfg, *, seed: int, noise_std: float = 0.0, model
     if noise_std < 0 or not math.isfinite(noise_std):
         raise BenchConfigError("--noise-std", f"must be >= 0, got {noise_std}")
     model = model if model is not None else build_model(spec)
-    if spec.protocol == "authors":
+    if spec.protocol is Protocol.AUTHORS:
         if noise_std:
             raise BenchConfigError("--noise-std", "the authors' protocol adds no observation noise")
         return AuthorsPixNavAgent(model, device=spec.device)

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-arg", action="append", metavar="KEY=VALUE",
                    help="keyword argument of --agent's factory, the value read as JSON when it parses, else a "
                         "string (repeatable)")
-    p.add_argument("--protocol", choices=("toolkit", "authors"), default="toolkit",
+    p.add_argument("--protocol", choices=("toolkit", "authors"), default="toolkit",  # agents.Protocol
                    help="rgb-pixnav only: authors = the original rollout agent's input channel order, resizing, "
                         "collision rule and forced stop, and --checkpoint may be the authors' navigator.ckpt "
                         "(docs/models.md)")

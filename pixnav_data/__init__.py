@@ -1,8 +1,10 @@
-"""pixnav_data: the simulator (scenes, RGB-D rendering, navmesh, geodesics, agent,
-SPF oracle) and the generator of balanced pixel-goal episodes in MCAP shards.
+"""pixnav_data: the simulator (``pixnav_data.sim``: scenes, RGB-D rendering, navmesh,
+geodesics, agent, SPF oracle, behind ``pixnav_data.sim.Simulator``) and, around it, the
+generator of balanced pixel-goal episodes in MCAP shards and their loader.
 
-Data flows one way: scene -> simulator -> episodes -> shards -> loader. This
-package imports neither ``pixnav_models`` nor ``pixnav_bench``.
+Data flows one way: scene -> simulator -> episodes -> shards -> loader. The dataset modules
+import the simulator, never the reverse; this package imports neither ``pixnav_models`` nor
+``pixnav_bench``.
 """
 
 __version__ = "0.1.0"

@@ -138,7 +138,8 @@ def test_queries_and_validation(recorded):
     a, b = np.asarray(rec.start_position), np.asarray(rec.nav_goal)
     l = sim.geodesic_distance(a, b)
     path = sim.shortest_path(a, b)
-    assert path.shape[1] == 3 and np.allclose(path[0], a) and l <= np.linalg.norm(np.diff(path, axis=0), axis=1).sum() + 0.1
+    walked = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()  # the polyline's length
+    assert path.shape[1] == 3 and np.allclose(path[0], a) and abs(walked - l) < 0.25, (walked, l)
     assert abs(l - rec.geodesic) < 0.05
     p = sim.sample_navigable_point(np.random.default_rng(0))
     assert sim.is_navigable(p) and np.allclose(sim.snap(p), p)
