@@ -2,6 +2,7 @@
 
     pixnav-train --model causal-ssm-rgb-pixnav --data DATA --out RUN [--preset cpu-small] ...
     pixnav-train --out RUN --resume
+    pixnav-train export --checkpoint MODEL.pt --format onnx --out policy.onnx
     torchrun --nproc_per_node 2 -m pixnav_models.cli --model ... --data DATA --out RUN
 
 Exit codes: 0 done, 1 a failure (one line on stderr: missing data, a run folder that
@@ -97,7 +98,44 @@ def _overrides(args: argparse.Namespace) -> dict:
     return {k: getattr(args, k) for k in keys}
 
 
+FORMATS = ("onnx",)
+
+
+def build_export_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pixnav-train export", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Export a model file's streaming policy for deployment without PyTorch: the step graph "
+                    "(explicit state in and out) to --out and the goal encoder's start graph beside it "
+                    "(policy.onnx -> policy.start.onnx); see pixnav_models/onnx_export.py. Needs the deploy "
+                    "extra (pip install 'pixnav[deploy]').")
+    p.add_argument("--checkpoint", required=True, metavar="MODEL.pt", help="model file (model-best.pt, ...)")
+    p.add_argument("--format", choices=FORMATS, default="onnx", help="export format")
+    p.add_argument("--out", required=True, metavar="FILE.onnx", help="step graph to write")
+    return p
+
+
+def export_main(argv: list[str]) -> int:
+    parser = build_export_parser()
+    args = parser.parse_args(argv)
+    from pixnav_models.onnx_export import export_checkpoint
+    from pixnav_models.registry import ModelFileError
+
+    try:
+        step, start = export_checkpoint(args.checkpoint, args.out)
+    except ConfigError as exc:
+        print(f"pixnav-train export: error: {exc}", file=sys.stderr)
+        return 1
+    except (ModelFileError, OSError) as exc:
+        print(f"pixnav-train export: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps({"step": str(step), "start": str(start), "format": args.format}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["export"]:
+        return export_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -317,8 +317,11 @@ class SSMPolicy(Policy):
         return () if self.mixer is None else self.mixer.init_carry(batch_size)  # () : nothing to carry, but O(1)
 
     def decode_step(self, goal: dict[str, torch.Tensor], feat: torch.Tensor, pos: int, carry: Any):
-        """One step: feat (B, F') at position ``pos`` -> (carry, outputs (B, ...)), equal to ``decode`` at ``pos``."""
-        x, gate = self.frame_tokens(feat[:, None], torch.tensor([pos], device=feat.device))
+        """One step: feat (B, F') at position ``pos`` -> (carry, outputs (B, ...)), equal to ``decode`` at ``pos``.
+
+        ``pos`` is an int, or an int64 tensor of shape (1,) (the ONNX step graph's step index input)."""
+        pos = pos.reshape(1) if isinstance(pos, torch.Tensor) else torch.tensor([pos], device=feat.device)
+        x, gate = self.frame_tokens(feat[:, None], pos)
         x = x[:, 0]  # (B, D); a streamed step is always valid, so the mask is 1
         if self.config.causal:
             x = x + goal["token"]
