@@ -174,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")
     p.add_argument("--seed", type=_nonneg, default=0, help="seed of untrained weights")
     p.add_argument("--threads", type=_positive, default=None, help="torch/Open3D threads (default: all)")
+    p.add_argument("--runtime", choices=("torch", "onnxruntime"), default="torch",
+                   help="onnxruntime: also time the streaming step exported to ONNX, beside PyTorch's "
+                        "(needs the deploy extra)")
     p.add_argument("--out", default="results", metavar="DIR", help="results folder")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
@@ -434,7 +437,7 @@ def cmd_latency(args) -> int:
     check_spec(spec, args.steps)
     bench = load_benchmark(args.benchmark or DEFAULT_BENCHMARK)
     lat, run = measure_latency(bench, spec, steps=args.steps, episodes=args.episodes, scenes_root=args.scenes_root,
-                               threads=args.threads)
+                               threads=args.threads, runtime=args.runtime)
     sub = bench.subset(args.episodes)
     settings = {**result_settings(run, sub, workers=1, executor="local", scenes_root=args.scenes_root),
                 "latency": lat}

@@ -15,6 +15,10 @@ CUDA synchronise on a GPU):
 Speed-up = (t_b - t_p) / t_b (equation (16)) with the mean step times. All three
 are timed in the same process, on the same device and frames, one after another.
 
+With ``runtime="onnxruntime"`` a fourth replay times the same streaming model exported to
+ONNX (``pixnav_models.onnx_export``) and run by onnxruntime on the CPU with the same thread
+count, beside PyTorch's streaming step; the ratio of their medians is reported.
+
 Symbols: S steps of an episode, H0 x W0 the simulator's image.
 """
 
@@ -32,6 +36,7 @@ from .errors import BenchConfigError
 from .rollout import RolloutSettings, _contexts, rollout
 
 BASELINE = "rgb-pixnav"
+RUNTIMES = ("torch", "onnxruntime")
 #: steps replayed before timing starts (allocator and kernel warm-up)
 WARMUP_STEPS = 3
 
@@ -71,6 +76,34 @@ def _replay(model, episodes: list[dict], device: str) -> list[float]:
     return times
 
 
+class _OnnxAsTorch:
+    """An ``OnnxPolicy`` behind the torch-tensor face ``ModelAgent`` drives (numpy in, torch out)."""
+
+    def __init__(self, policy):
+        self.policy, self.config = policy, policy.config
+
+    def start(self, goal):
+        return self.policy.start({k: v.cpu().numpy() for k, v in goal.items()})
+
+    def step(self, state, obs):
+        state, out = self.policy.step(state, {k: v.cpu().numpy() for k, v in obs.items()})
+        res = {k: torch.from_numpy(out[k]) for k in ("action_logits", "distance", "goal_pixel")}
+        res["extras"] = {k: torch.from_numpy(v) for k, v in out["extras"].items()}
+        return state, res
+
+
+def _onnx_model(model, threads: int):
+    """The streaming model exported to a temporary folder and loaded into onnxruntime."""
+    import tempfile
+
+    from pixnav_models.onnx_export import export_onnx
+    from pixnav_models.onnx_runtime import OnnxPolicy
+
+    with tempfile.TemporaryDirectory(prefix="pixnav-onnx-") as tmp:
+        step, _ = export_onnx(model, f"{tmp}/policy.onnx")
+        return _OnnxAsTorch(OnnxPolicy(step, threads=threads))  # the sessions hold the graphs in memory
+
+
 def _baseline_preset(model, preset: str | None) -> str:
     """The preset whose image size the model has (models from a checkpoint carry no preset name)."""
     if preset is not None:
@@ -101,9 +134,15 @@ class _Frames:
 
 
 def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episodes: int = 2,
-                    scenes_root=None, threads: int | None = None) -> tuple[dict, object]:
+                    scenes_root=None, threads: int | None = None, runtime: str = "torch") -> tuple[dict, object]:
     """Latency of a registry model: returns ({"streaming", "non_streaming", "baseline": stats,
-    "speed_up": {"streaming", "non_streaming"}, ...}, the rollout run of the real episodes)."""
+    "speed_up": {"streaming", "non_streaming"}, ...}, the rollout run of the real episodes).
+    With ``runtime="onnxruntime"`` also "onnxruntime" (stats of the exported streaming step) and
+    "onnxruntime_over_torch" (median onnxruntime step / median PyTorch streaming step)."""
+    if runtime not in RUNTIMES:
+        raise BenchConfigError("--runtime", f"must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if spec.device != "cpu" and runtime == "onnxruntime":
+        raise BenchConfigError("--runtime", "onnxruntime is timed on the CPU; use --device cpu")
     if spec.builtin:
         raise BenchConfigError("--model", f"latency needs a registry model, not the built-in {spec.name!r}")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps <= WARMUP_STEPS:
@@ -128,11 +167,20 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
         t_stream = _replay(model, recorded, spec.device)
         t_full = _replay(build_model(replace(spec, streaming=False)), recorded, spec.device)
         t_base = _replay(build_model(base_spec), recorded, spec.device)
+        t_onnx = None
+        if runtime == "onnxruntime":
+            if model.recurrent and steps > model.history:
+                raise BenchConfigError("--steps", f"the exported recurrent step holds for t < K = {model.history}; "
+                                                  f"use --steps <= {model.history}")
+            t_onnx = _replay(_onnx_model(model, threads or torch.get_num_threads()), recorded, spec.device)
     out = {"streaming": _stats(t_stream), "non_streaming": _stats(t_full), "baseline": _stats(t_base),
            "baseline_model": f"{BASELINE} ({base_spec.preset}, streaming=False)", "history": model.history,
            "device": spec.device, "episodes": len(recorded)}
     tb = out["baseline"]["mean_s"]
     out["speed_up"] = {k: (tb - out[k]["mean_s"]) / tb for k in ("streaming", "non_streaming")}
+    if t_onnx is not None:
+        out["onnxruntime"] = _stats(t_onnx)
+        out["onnxruntime_over_torch"] = out["onnxruntime"]["median_s"] / out["streaming"]["median_s"]
     return out, run
 
 
@@ -144,7 +192,12 @@ def format_latency(name: str, lat: dict) -> str:
     head = f"{'Model':52s} {'mean (s)':>10s} {'median (s)':>11s} {'p95 (s)':>10s} {'steps':>6s} {'Speed-up':>9s}"
     lines = [f"per-step inference time on {lat['device']}, K = {lat['history']}, batch 1, "
              f"{lat['episodes']} real rollout episodes", head]
+    if "onnxruntime" in lat:
+        tb = lat["baseline"]["mean_s"]
+        rows.append((f"{name} (streaming, onnxruntime)", lat["onnxruntime"], (tb - lat["onnxruntime"]["mean_s"]) / tb))
     for label, s, up in rows:
         lines.append(f"{label:52s} {s['mean_s']:10.4f} {s['median_s']:11.4f} {s['p95_s']:10.4f} {s['steps']:6d} "
                      f"{'-' if up is None else f'{up:.4f}':>9s}")
+    if "onnxruntime" in lat:
+        lines.append(f"onnxruntime / PyTorch streaming step (medians): {lat['onnxruntime_over_torch']:.3f}")
     return "\n".join(lines) + "\n"

@@ -145,6 +145,22 @@ def test_latency_writes_a_result(work):
     assert result["step_latency"]["source"] == "latency" and result["benchmark_id"] == "latency:b:first-1"
 
 
+def test_latency_onnxruntime_beside_pytorch(work):
+    """--runtime onnxruntime times the exported streaming step in the same run (issue 15)."""
+    import importlib.util
+
+    from conftest import require
+
+    require(importlib.util.find_spec("onnxruntime") is not None, "the deploy extra (onnxruntime)")
+    res = cli("latency", "--model", "causal-ssm-rgb-pixnav", "--preset", "cpu-small", "--steps", "6",
+              "--episodes", "1", "--history", "8", "--threads", "1", "--benchmark", str(work / "b.json"),
+              "--runtime", "onnxruntime", "--out", str(work / "lat-onnx"), "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["onnxruntime"]["steps"] == doc["streaming"]["steps"] >= 1
+    assert doc["onnxruntime_over_torch"] == pytest.approx(doc["onnxruntime"]["median_s"] / doc["streaming"]["median_s"])
+
+
 def test_validate_reports_table_1(tmp_path):
     sys.path.insert(0, str(REPO / "tests"))
     from synthetic_episodes import make_dataset
