@@ -8,7 +8,9 @@ closes the chunk at the end of each episode), so one episode is read by seeking
 to its chunks through the summary's chunk index, and damage to one chunk harms
 one episode only. Times are synthetic and deterministic: an episode starting at
 t0 logs its goal at t0 and step s at t0 + (s + 1) * STEP_NS; the next episode
-starts STEP_NS after the last step.
+starts STEP_NS after the last step. The first episode of a shard starts at EPOCH_NS
+(2024-01-01T00:00:00Z), so Foxglove's timeline shows real dates while the bytes stay
+a function of the records alone (format 1 started at 0).
 
 Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
 
@@ -19,9 +21,23 @@ Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
              /goal/rgb           foxglove.CompressedImage    PNG (lossless) or JPEG
              /goal/depth         foxglove.RawImage           16UC1, millimetres
              /goal/mask          foxglove.RawImage           mono8, 0/255
+             /tf_static          foxglove.FrameTransform     map->world (format 2)
+             /goal/annotations   foxglove.ImageAnnotations   the goal pixel and mask square (format 2)
+             /scene              foxglove.SceneUpdate        clears the last episode; goal point and
+                                                             navigable goal as spheres (format 2)
   each step  /camera/rgb, /camera/depth, /goal/tracked_mask  as above
              /tf                 world->base_link, base_link->camera
              /step               pixnav.Step (JSON)          action, distance, pose, tracked goal
+             /camera/annotations foxglove.ImageAnnotations   tracked goal: a circle at the tracked
+                                                             pixel and the mask's square; logged only
+                                                             on steps where it is visible (format 2)
+             /scene              foxglove.SceneUpdate        the agent's path so far, a line strip
+                                                             in ``world`` (format 2)
+
+Frames: ``world`` is Habitat's (Y up, -Z forward). ``map`` is a Z-up root (REP-103,
+so Foxglove's 3-D panel shows the floor flat): map->world is +90 degrees about X,
+(x, y, z)_world -> (x, -z, y)_map. Format 1 shards (no map frame, no annotations or
+scene, times from 0) stay readable; the writer writes format 2.
 
 Depth is stored as RawImage ``16UC1`` in millimetres (rounded, so within 0.5 mm;
 beyond 65.535 m clipped): zstd on the chunk compresses it about as well as a
@@ -56,7 +72,12 @@ import zstandard
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import DecodeError
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -81,13 +102,20 @@ CHUNK_SIZE = 8 * 1024 * 1024
 SHARDS_DIR = "shards"
 #: name of the MCAP metadata record holding the shard's own episode index
 INDEX_METADATA = "pixnav.index"
-SHARD_FORMAT_VERSION = 1
+#: format written; 2 added the map frame, annotations, the scene and EPOCH_NS times
+SHARD_FORMAT_VERSION = 2
+#: formats the reader and ``verify`` read
+READABLE_SHARD_VERSIONS = (1, 2)
+#: log_time of a format-2 shard's first message: 2024-01-01T00:00:00Z in ns since the Unix epoch
+EPOCH_NS = 1_704_067_200 * 1_000_000_000
 #: zlib level of PNG frames: on 120 x 160 frames level 1 is within 3 % of level 3's size at
 #: about 60 % of its encode time, and encoding is most of the writer's cost
 PNG_LEVEL = 1
 JPEG_QUALITY = 95
 MAX_DEPTH_MM = 65535
-WORLD, BASE, CAMERA, OPTICAL = "world", "base_link", "camera", "camera_optical"
+MAP, WORLD, BASE, CAMERA, OPTICAL = "map", "world", "base_link", "camera", "camera_optical"
+#: map <- world: +90 degrees about X takes Habitat's Y-up world to a Z-up map, as [x, y, z, w]
+MAP_FROM_WORLD = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
 MAGIC = b"\x89MCAP0\r\n"
 FOOTER_LEN = 1 + 8 + 20
 
@@ -133,11 +161,12 @@ STEP_SCHEMA = _json_schema("pixnav.Step", {
     "step": _INT, "action": _INT, "distance": _NUM, "position": _VEC3, "yaw": _NUM, "pitch": _NUM,
     "tracked_pixel": _PIX, "tracked_visible": _BOOL})
 
-_PROTO = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, RawImage, CameraCalibration, FrameTransform)}
+_PROTO = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, RawImage, CameraCalibration, FrameTransform,
+                                                    ImageAnnotations, SceneUpdate)}
 _JSON_SCHEMAS = {"pixnav.Episode": EPISODE_SCHEMA, "pixnav.Step": STEP_SCHEMA}
 
-#: topic -> schema name, in channel registration order; schema encoding follows from the name
-CHANNELS: dict[str, str] = {
+#: format 1's topics -> schema names, in channel registration order; schema encoding follows from the name
+CHANNELS_V1: dict[str, str] = {
     "/episode": "pixnav.Episode",
     "/camera/calibration": "foxglove.CameraCalibration",
     "/tf": "foxglove.FrameTransform",
@@ -149,6 +178,15 @@ CHANNELS: dict[str, str] = {
     "/goal/tracked_mask": "foxglove.RawImage",
     "/step": "pixnav.Step",
 }
+#: the topics format 2 adds (the Foxglove view), registered after format 1's
+FOXGLOVE_CHANNELS: dict[str, str] = {
+    "/tf_static": "foxglove.FrameTransform",
+    "/goal/annotations": "foxglove.ImageAnnotations",
+    "/camera/annotations": "foxglove.ImageAnnotations",
+    "/scene": "foxglove.SceneUpdate",
+}
+#: topic -> schema name of the format written
+CHANNELS: dict[str, str] = {**CHANNELS_V1, **FOXGLOVE_CHANNELS}
 
 
 def expected_schema(name: str) -> tuple[str, bytes, str]:
@@ -292,6 +330,75 @@ def _floats(a) -> list[float]:
     return [float(v) for v in a]
 
 
+def _color(c, rgba) -> None:
+    c.r, c.g, c.b, c.a = rgba
+
+
+GOAL_RGBA = (1.0, 0.2, 0.8, 1.0)
+PATH_RGBA = (0.1, 0.8, 1.0, 1.0)
+NAV_GOAL_RGBA = (0.2, 1.0, 0.3, 0.8)
+
+
+def _annotation_msg(t: int, pixel, height: int, width: int) -> bytes:
+    """The goal at pixel (r, c): a circle at the pixel's centre and the 8 x 8 mask window's square
+    (rows r-4 .. r+3, columns c-4 .. c+3, clipped; ``episodes.goal_mask``) in image coordinates."""
+    from .episodes import MASK_HALF
+
+    r, c = int(pixel[0]), int(pixel[1])
+    m = ImageAnnotations()
+    circle = m.circles.add()
+    _stamp(circle, t)
+    circle.position.x, circle.position.y = c + 0.5, r + 0.5
+    circle.diameter, circle.thickness = 2.0 * MASK_HALF + 4.0, 2.0
+    _color(circle.outline_color, GOAL_RGBA)
+    x0, x1 = max(c - MASK_HALF, 0), min(c + MASK_HALF, width)
+    y0, y1 = max(r - MASK_HALF, 0), min(r + MASK_HALF, height)
+    sq = m.points.add()
+    _stamp(sq, t)
+    sq.type = PointsAnnotation.LINE_LOOP
+    for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
+        p = sq.points.add()
+        p.x, p.y = float(x), float(y)
+    sq.thickness = 1.0
+    _color(sq.outline_color, GOAL_RGBA)
+    return m.SerializeToString(deterministic=True)
+
+
+def _scene_start_msg(t: int, rec: EpisodeRecord) -> bytes:
+    """Clear the previous episode's entities; the goal point and the navigable goal as spheres."""
+    m = SceneUpdate()
+    d = m.deletions.add()
+    _stamp(d, t)
+    d.type = SceneEntityDeletion.ALL
+    e = m.entities.add()
+    _stamp(e, t)
+    e.frame_id, e.id = WORLD, "goal"
+    for xyz, size, rgba in ((rec.goal_point, 0.25, GOAL_RGBA), (rec.nav_goal, 0.35, NAV_GOAL_RGBA)):
+        sp = e.spheres.add()
+        sp.pose.position.x, sp.pose.position.y, sp.pose.position.z = _floats(xyz)
+        sp.pose.orientation.w = 1.0
+        sp.size.x = sp.size.y = sp.size.z = size
+        _color(sp.color, rgba)
+    return m.SerializeToString(deterministic=True)
+
+
+def _path_msg(t: int, positions: np.ndarray) -> bytes:
+    """The agent's path so far (feet positions, (n, 3) in ``world``) as one line strip entity."""
+    m = SceneUpdate()
+    e = m.entities.add()
+    _stamp(e, t)
+    e.frame_id, e.id = WORLD, "path"
+    line = e.lines.add()
+    line.type = LinePrimitive.LINE_STRIP
+    line.pose.orientation.w = 1.0
+    line.thickness, line.scale_invariant = 3.0, True
+    _color(line.color, PATH_RGBA)
+    for xyz in positions:
+        p = line.points.add()
+        p.x, p.y, p.z = (float(v) for v in xyz)
+    return m.SerializeToString(deterministic=True)
+
+
 def episode_messages(rec: EpisodeRecord, codec: RgbCodec, t0: int,
                      camera_height: float) -> list[tuple[str, int, bytes]]:
     """The episode's MCAP messages, in file order: (topic, log_time, payload)."""
@@ -311,6 +418,10 @@ def episode_messages(rec: EpisodeRecord, codec: RgbCodec, t0: int,
     msgs += [("/goal/rgb", t0, _rgb_msg(t0, rec.goal_rgb, codec)),
              ("/goal/depth", t0, _depth_msg(t0, rec.goal_depth)),
              ("/goal/mask", t0, _mask_msg(t0, rec.goal_mask))]
+    h, w = rec.goal_mask.shape
+    msgs += [("/tf_static", t0, _tf_msg(t0, MAP, WORLD, (0.0, 0.0, 0.0), MAP_FROM_WORLD)),
+             ("/goal/annotations", t0, _annotation_msg(t0, rec.goal_pixel, h, w)),
+             ("/scene", t0, _scene_start_msg(t0, rec))]
     for s in range(rec.num_steps):
         t = t0 + (s + 1) * STEP_NS
         label = {"step": s, "action": int(rec.action[s]), "distance": float(rec.distance[s]),
@@ -322,6 +433,9 @@ def episode_messages(rec: EpisodeRecord, codec: RgbCodec, t0: int,
                  ("/goal/tracked_mask", t, _mask_msg(t, rec.tracked_mask[s]))]
         msgs += _pose_msgs(t, rec.position[s], float(rec.yaw[s]), float(rec.pitch[s]), camera_height)
         msgs.append(("/step", t, _canonical(label)))
+        if rec.tracked_visible[s]:
+            msgs.append(("/camera/annotations", t, _annotation_msg(t, rec.tracked_pixel[s], h, w)))
+        msgs.append(("/scene", t, _path_msg(t, rec.position[:s + 1])))  # where frames 0..s were seen
     return msgs
 
 
@@ -349,7 +463,7 @@ class ShardWriter:
         self.entries: list[EpisodeEntry] = []
         self.info: ShardInfo | None = None
         self._intrinsics = CameraIntrinsics.from_config(cfg)
-        self._t0 = 0
+        self._t0 = EPOCH_NS
         self._split, self._shard = "", -1
         self._file = AtomicFile(self.path)
         self._w = Writer(self._file.out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
@@ -502,12 +616,13 @@ def schema_problems(summary: ShardSummary) -> list[str]:
     """Channels whose topic, schema or encodings differ from this format's (empty if none)."""
     problems = []
     topics = {ch.topic: ch for ch in summary.channels.values()}
-    if set(topics) != set(CHANNELS):
-        problems.append(f"channels {sorted(set(topics) ^ set(CHANNELS))} missing or unexpected")
+    channels = CHANNELS_V1 if set(topics) == set(CHANNELS_V1) else CHANNELS  # format 1 or format 2
+    if set(topics) != set(channels):
+        problems.append(f"channels {sorted(set(topics) ^ set(channels))} missing or unexpected")
     for topic, ch in sorted(topics.items()):
-        if topic not in CHANNELS:
+        if topic not in channels:
             continue
-        name = CHANNELS[topic]
+        name = channels[topic]
         schema = summary.schemas.get(ch.schema_id)
         encoding, data, msg_encoding = expected_schema(name)
         if schema is None:
@@ -622,6 +737,14 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
     steps = [json.loads(d) for d in by_topic["/step"]]
     if [st["step"] for st in steps] != list(range(S)):
         raise ValueError("/step messages are not steps 0..S-1 in order")
+    if any(by_topic[t] for t in FOXGLOVE_CHANNELS):  # format 2: the Foxglove view, checked and decoded too
+        visible = sum(bool(st["tracked_visible"]) for st in steps)
+        view = {"/tf_static": 1, "/goal/annotations": 1, "/camera/annotations": visible, "/scene": S + 1}
+        for topic, n in view.items():
+            if len(by_topic[topic]) != n:
+                raise ValueError(f"{len(by_topic[topic])} messages on {topic}, expected {n} for {S} steps")
+            for data in by_topic[topic]:
+                _decode_proto(_PROTO[CHANNELS[topic]], data)
     rgb = np.stack([_rgb(_decode_proto(CompressedImage, d), h, w, f"/camera/rgb {s}")
                     for s, d in enumerate(by_topic["/camera/rgb"])])
     depth = np.stack([_depth(_decode_proto(RawImage, d), h, w, f"/camera/depth {s}")
@@ -658,8 +781,9 @@ def read_index(f, summary: ShardSummary, name: str) -> list[EpisodeEntry]:
         if opcode != Opcode.METADATA or length != len(raw) - 9:
             raise ValueError("not a metadata record")
         meta = Metadata.read(ReadDataStream(io.BytesIO(raw[9:]))).metadata
-        if meta.get("format_version") != str(SHARD_FORMAT_VERSION):
-            raise ValueError(f"shard format {meta.get('format_version')!r}, this reader reads {SHARD_FORMAT_VERSION}")
+        if meta.get("format_version") not in [str(v) for v in READABLE_SHARD_VERSIONS]:
+            raise ValueError(f"shard format {meta.get('format_version')!r}, this reader reads "
+                             f"{', '.join(map(str, READABLE_SHARD_VERSIONS))}")
         return [EpisodeEntry.from_dict(d) for d in json.loads(meta["episodes"])]
     except DECODE_ERRORS as e:
         raise ShardError(name, f"unreadable episode index ({e})", offset=at) from None

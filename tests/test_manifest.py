@@ -10,7 +10,7 @@ import pytest
 
 from pixnav_data import GENERATOR_VERSION
 from pixnav_data.errors import ManifestError
-from pixnav_data.manifest import (add_split, canonical_json, check_manifest, load_manifest, manifest_path,
+from pixnav_data.manifest import (FORMAT_VERSION, add_split, canonical_json, check_manifest, load_manifest, manifest_path,
                                   new_manifest, path_length_histogram, write_manifest)
 from pixnav_data.shards import shard_file, write_shard
 from synthetic_episodes import SMALL, make_dataset, make_record
@@ -23,7 +23,7 @@ def test_manifest_records_config_scenes_shards_index_and_statistics(tmp_path):
     m, recs = make_dataset(tmp_path, shards=2, per_shard=3)
     loaded = load_manifest(tmp_path)
     assert loaded == json.loads(manifest_path(tmp_path).read_text())
-    assert (loaded["format_version"], loaded["generator_version"]) == (1, GENERATOR_VERSION)
+    assert (loaded["format_version"], loaded["generator_version"]) == (FORMAT_VERSION, GENERATOR_VERSION)
     assert loaded["config"]["sim"] == SMALL.to_dict() and loaded["config"]["rgb_codec"] == "png"
     sp = loaded["splits"]["train"]
     assert (sp["seed"], sp["generation"], sp["episodes"], sp["shards"]) == (0, {"episodes": 6}, 6, 2)

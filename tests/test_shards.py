@@ -16,7 +16,9 @@ import pytest
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -30,7 +32,8 @@ from synthetic_episodes import SMALL, shard_records
 
 FOXGLOVE = {"/camera/calibration": CameraCalibration, "/tf": FrameTransform, "/goal/rgb": CompressedImage,
             "/camera/rgb": CompressedImage, "/goal/depth": RawImage, "/goal/mask": RawImage,
-            "/camera/depth": RawImage, "/goal/tracked_mask": RawImage}
+            "/camera/depth": RawImage, "/goal/tracked_mask": RawImage, "/tf_static": FrameTransform,
+            "/goal/annotations": ImageAnnotations, "/camera/annotations": ImageAnnotations, "/scene": SceneUpdate}
 
 
 @pytest.fixture
