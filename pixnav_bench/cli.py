@@ -196,6 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("b", metavar="B", help="result file of the same benchmark")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
+    p = sub.add_parser("export", formatter_class=fmt, help="a benchmark as a Habitat episode file",
+                       description="habitat-lab NavigationEpisode JSON, gzip (pixnav_data/habitat.py)")
+    p.add_argument("benchmark", metavar="BENCHMARK", help="benchmark file or shipped id")
+    p.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
+    p.add_argument("--out", required=True, metavar="FILE.json.gz", help="episode file to write")
+
+    p = sub.add_parser("import", formatter_class=fmt, help="a benchmark file from a Habitat episode file",
+                       description="episodes exported by pixnav-bench export (they carry our info) back into "
+                                   "a benchmark file that evaluates identically")
+    p.add_argument("file", metavar="FILE.json.gz", help="Habitat episode file")
+    p.add_argument("--format", choices=("habitat",), default="habitat", help="import format")
+    p.add_argument("--out", required=True, metavar="BENCH.json", help="benchmark file to write")
+
     p = sub.add_parser("leaderboard", formatter_class=fmt, help="rank the results per benchmark")
     p.add_argument("--results", default="results", metavar="DIR", help="results folder")
     p.add_argument("--benchmark", default=None, metavar="ID", help="only this benchmark id")
@@ -509,9 +522,27 @@ def cmd_leaderboard(args) -> int:
                            reported=args.reported)
 
 
+def cmd_export(args) -> int:
+    from .benchmarks import load_benchmark
+    from .habitat import export_benchmark
+
+    bench = load_benchmark(args.benchmark)
+    path = export_benchmark(bench, args.out)
+    print(f"{len(bench.episodes)} episodes of {bench.id} -> {path}", file=sys.stderr)
+    return 0
+
+
+def cmd_import(args) -> int:
+    from .habitat import import_benchmark
+
+    bench = import_benchmark(args.file, args.out)
+    print(f"{len(bench.episodes)} episodes -> {bench.path} (sha256 {bench.sha256[:12]})", file=sys.stderr)
+    return 0
+
+
 COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": cmd_validate,
             "latency": cmd_latency, "models": cmd_models, "show": cmd_show, "compare": cmd_compare,
-            "leaderboard": cmd_leaderboard}
+            "leaderboard": cmd_leaderboard, "export": cmd_export, "import": cmd_import}
 
 
 def main(argv: list[str] | None = None) -> int:

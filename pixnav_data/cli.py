@@ -21,7 +21,7 @@ from .errors import SpecError
 from .sim.errors import PixNavDataError
 from .executor import available_cores
 
-SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "audit", "show")
+SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "audit", "show", "export")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -176,6 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
     sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
     _add_scene_options(sh)
+
+    ex = sub.add_parser("export", formatter_class=HelpFormatter, help="a dataset as Habitat episode files",
+                        description="Every split as habitat-lab PointNav-v1 files (DIR/SPLIT/SPLIT.json.gz and "
+                                    "DIR/SPLIT/content/SCENE.json.gz, NavigationEpisode JSON, gzip) with the "
+                                    "oracle's shortest_paths and our labels in info (pixnav_data/habitat.py).")
+    ex.add_argument("dir", type=Path, help="dataset folder")
+    ex.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
+    ex.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
+    ex.add_argument("--split", action="append", default=None, help="only this split (repeatable; default: all)")
     return ap
 
 
@@ -471,8 +480,19 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .habitat import export_dataset
+
+    counts = export_dataset(args.dir, args.out, args.split)
+    for split, scenes in counts.items():
+        print(f"{split}: {sum(scenes.values())} episodes in {len(scenes)} scene files under {args.out / split}",
+              file=sys.stderr)
+    _print_json({"out": str(args.out), "episodes": counts})
+    return 0
+
+
 COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_info, "verify": cmd_verify,
-            "info": cmd_info, "audit": cmd_audit, "show": cmd_show}
+            "info": cmd_info, "audit": cmd_audit, "show": cmd_show, "export": cmd_export}
 
 
 def quiet_broken_pipe() -> int:
