@@ -59,7 +59,7 @@ def test_a_spec_is_checked_field_by_field(tmp_path):
     with pytest.raises(SpecError, match="no such dataset spec"):
         load_dataset_spec(tmp_path / "missing.json")
     with pytest.raises(SpecError, match="^paper: no such file nor shipped dataset spec; shipped: learning-study, "
-                                        "paper-hm3d$"):
+                                        "paper-hm3d, study-v2$"):
         load_dataset_spec("paper")
 
 

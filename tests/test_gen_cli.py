@@ -108,7 +108,7 @@ def test_info_json(tiny):
     assert p.returncode == 0, p.stderr[-800:]
     info = json.loads(p.stdout)
     sp = info["splits"]["train"]
-    assert sp["episodes"] == 3 and sp["shards"] == 2 and sp["scenes"] == ["procedural:1:5"]
+    assert sp["episodes"] == 3 and sp["shards"] == 2 and sp["scenes"] == ["procedural-v2:1:5"]
     assert sp["difficulty_counts"] == {"easy": 1, "medium": 1, "hard": 1}
     assert set(sp["oracle_success"]) == {"easy", "medium", "hard"}
     assert all(0.0 <= v <= 1.0 for v in sp["oracle_success"].values())
