@@ -252,6 +252,7 @@ class _SceneSampler:
         from pixnav_data.episodes import draft_episode
 
         need = {d: n for d, n in need.items() if n > 0 and d not in self.gave_up}
+        missing = {}
         since = {d: 0 for d in need}
         while need:
             rng = attempt_rng(self.seed, self.ref.id, self.attempt)
@@ -267,8 +268,8 @@ class _SceneSampler:
                 since[d] = 0 if d == got else since[d] + 1
                 if since[d] >= GIVE_UP:
                     self.gave_up.add(d)
-                    del need[d]
-        return need
+                    missing[d] = need.pop(d)
+        return missing
 
 
 def twin_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
