@@ -168,7 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_weights(p)
     p.add_argument("--history", type=_positive, default=64, help="K history frames")
     _add_device(p, "of the model")
-    p.add_argument("--steps", type=_positive, default=64, help="max steps of each timed rollout")
+    p.add_argument("--steps", type=_positive, default=64,
+                   help="steps timed per episode (a rollout that stops sooner is padded with its last frame)")
     p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
     p.add_argument("--benchmark", metavar="FILE|ID", help="benchmark file or shipped id (default: procedural-val-v2-90)")
     p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")

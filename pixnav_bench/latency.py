@@ -12,8 +12,15 @@ CUDA synchronise on a GPU):
   original PixNav does),
 - ``rgb-pixnav`` of the same preset with ``streaming=False``: the baseline t_b.
 
-Speed-up = (t_b - t_p) / t_b (equation (16)) with the mean step times. All three
-are timed in the same process, on the same device and frames, one after another.
+The speed-up is reported as a factor, t_b / t_p (how the README quotes it, "33 x"),
+and beside it as the paper's equation (16), (t_b - t_p) / t_b, a share; both with the mean
+step times. All three are timed in the same process, on the same device and frames, one
+after another.
+
+An episode whose rollout stopped before ``steps`` steps (an untrained model often stops at
+once) is padded with its last frame up to ``steps``: a step's cost does not depend on what
+it sees, and a short episode would time short windows only (and, by default, next to no
+steps at all).
 
 With ``runtime="onnxruntime"`` a fourth replay times the same streaming model exported to
 ONNX (``pixnav_models.onnx_export``) and run by onnxruntime on the CPU with the same thread
@@ -132,11 +139,20 @@ class _Frames:
         pos = np.asarray(traj["positions"][:n])
         self.rgb, self.depth = ctx.render_poses(pos, traj["yaws"][:n], traj["pitches"][:n])
 
+    def pad_to(self, steps: int) -> None:
+        """Repeat the last frame so the replay times ``steps`` steps of this episode (see the module doc)."""
+        short = steps - len(self.rgb)
+        if short > 0:
+            self.rgb = np.concatenate([self.rgb, np.repeat(self.rgb[-1:], short, axis=0)])  # (steps, H0, W0, 3)
+            self.depth = np.concatenate([self.depth, np.repeat(self.depth[-1:], short, axis=0)])
+
 
 def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episodes: int = 2,
                     scenes_root=None, threads: int | None = None, runtime: str = "torch") -> tuple[dict, object]:
     """Latency of a registry model: returns ({"streaming", "non_streaming", "baseline": stats,
-    "speed_up": {"streaming", "non_streaming"}, ...}, the rollout run of the real episodes).
+    "speed_up_factor": {"streaming", "non_streaming"} (t_b / t_p), "speed_up": the same as equation (16)'s
+    share (t_b - t_p) / t_b, ...}, the rollout run of the real episodes). Every episode is timed for
+    ``steps`` steps (``episodes * steps - WARMUP_STEPS`` timed steps per model).
     With ``runtime="onnxruntime"`` also "onnxruntime" (stats of the exported streaming step) and
     "onnxruntime_over_torch" (median onnxruntime step / median PyTorch streaming step)."""
     if runtime not in RUNTIMES:
@@ -159,6 +175,7 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
     recorded = []
     for ep, traj in zip(sub.episodes, run.trajectories):
         f = _Frames(ep, ctxs[ep.scene], traj, bench.l_from)
+        f.pad_to(steps)
         recorded.append({"sim": f, "rgb": f.rgb, "depth": f.depth})
     model = build_model(spec)
     base_spec = AgentSpec(BASELINE, preset=_baseline_preset(model, spec.preset), history=model.history,
@@ -178,6 +195,7 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
            "device": spec.device, "episodes": len(recorded)}
     tb = out["baseline"]["mean_s"]
     out["speed_up"] = {k: (tb - out[k]["mean_s"]) / tb for k in ("streaming", "non_streaming")}
+    out["speed_up_factor"] = {k: tb / out[k]["mean_s"] for k in ("streaming", "non_streaming")}
     if t_onnx is not None:
         out["onnxruntime"] = _stats(t_onnx)
         out["onnxruntime_over_torch"] = out["onnxruntime"]["median_s"] / out["streaming"]["median_s"]
@@ -185,19 +203,25 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
 
 
 def format_latency(name: str, lat: dict) -> str:
-    """Table 11's layout: mean step time and speed-up, plus median and p95."""
-    rows = [("Baseline " + lat["baseline_model"], lat["baseline"], None),
-            (f"{name} (streaming)", lat["streaming"], lat["speed_up"]["streaming"]),
-            (f"{name} (streaming=False)", lat["non_streaming"], lat["speed_up"]["non_streaming"])]
-    head = f"{'Model':52s} {'mean (s)':>10s} {'median (s)':>11s} {'p95 (s)':>10s} {'steps':>6s} {'Speed-up':>9s}"
+    """Table 11's layout: mean step time and speed-up (a factor, then equation (16)'s share), plus
+    median and p95."""
+    tb = lat["baseline"]["mean_s"]
+    rows = [("Baseline " + lat["baseline_model"], lat["baseline"]),
+            (f"{name} (streaming)", lat["streaming"]),
+            (f"{name} (streaming=False)", lat["non_streaming"])]
+    if "onnxruntime" in lat:
+        rows.append((f"{name} (streaming, onnxruntime)", lat["onnxruntime"]))
+    head = (f"{'Model':52s} {'mean (s)':>10s} {'median (s)':>11s} {'p95 (s)':>10s} {'steps':>6s} "
+            f"{'speed-up':>9s} {'eq. (16)':>9s}")
     lines = [f"per-step inference time on {lat['device']}, K = {lat['history']}, batch 1, "
              f"{lat['episodes']} real rollout episodes", head]
-    if "onnxruntime" in lat:
-        tb = lat["baseline"]["mean_s"]
-        rows.append((f"{name} (streaming, onnxruntime)", lat["onnxruntime"], (tb - lat["onnxruntime"]["mean_s"]) / tb))
-    for label, s, up in rows:
+    for i, (label, s) in enumerate(rows):
+        factor = "-" if i == 0 else f"{tb / s['mean_s']:.2f} ×"
+        share = "-" if i == 0 else f"{100 * (tb - s['mean_s']) / tb:.1f} %"
         lines.append(f"{label:52s} {s['mean_s']:10.4f} {s['median_s']:11.4f} {s['p95_s']:10.4f} {s['steps']:6d} "
-                     f"{'-' if up is None else f'{up:.4f}':>9s}")
+                     f"{factor:>9s} {share:>9s}")
+    lines.append("speed-up: baseline mean step time / this row's (× faster); eq. (16): the paper's "
+                 "(t_b - t_p) / t_b, as a percentage")
     if "onnxruntime" in lat:
         lines.append(f"onnxruntime / PyTorch streaming step (medians): {lat['onnxruntime_over_torch']:.3f}")
     return "\n".join(lines) + "\n"

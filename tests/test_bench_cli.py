@@ -145,6 +145,25 @@ def test_latency_writes_a_result(work):
     assert result["step_latency"]["source"] == "latency" and result["benchmark_id"] == "latency:b:first-1"
 
 
+def test_latency_times_enough_steps_by_default_and_labels_a_factor(work):
+    """Issue 16: without --steps every episode is timed for 64 steps even when its rollout stops at
+    once (an untrained model's), and the speed-up reads as a factor first, equation (16) second."""
+    res = cli("latency", "--model", "causal-ssm-rgb-pixnav", "--preset", "cpu-small", "--episodes", "2",
+              "--history", "8", "--threads", "1", "--seed", "1",  # these untrained weights stop at once
+              "--benchmark", str(work / "b.json"), "--out", str(work / "lat-d"))
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    head = lines[1].split()
+    assert head[-3:] == ["speed-up", "eq.", "(16)"]
+    stream = next(ln for ln in lines if "(streaming)" in ln).split()
+    assert stream[-5] == "125" and float(stream[-4]) > 0 and stream[-3] == "×"
+    assert stream[-1] == "%" and "eq. (16): the paper's" in res.stdout
+    doc = json.loads(Path(lines[-1].removeprefix("result: ")).read_text())
+    lat = doc["settings"]["latency"]
+    assert lat["speed_up_factor"]["streaming"] == pytest.approx(lat["baseline"]["mean_s"] / lat["streaming"]["mean_s"])
+    assert [r["steps"] for r in doc["episodes"]] == [1, 1]  # the rollouts stopped: padding did the rest
+
+
 def test_latency_onnxruntime_beside_pytorch(work):
     """--runtime onnxruntime times the exported streaming step in the same run (issue 15)."""
     import importlib.util
