@@ -70,6 +70,20 @@ class TrainError(Exception):
     not match the run, no GPU); the message is one line naming the file or setting."""
 
 
+class NothingToResume(TrainError):
+    """``--resume`` of a run that has already reached its ``max_steps`` or its last epoch."""
+
+    def __init__(self, out: Path, step: int, epochs_done: int, epochs: int, max_steps: int | None):
+        if max_steps is not None and step >= max_steps:
+            why = (f"already at its step limit (step {step} of --max-steps {max_steps}); "
+                   f"pass a larger --max-steps to extend it")
+        else:
+            why = (f"already finished all {epochs} epochs (step {step}); --epochs is fixed for a run "
+                   f"(it shapes the learning-rate schedule): start a new run to train longer")
+        super().__init__(f"{out}: nothing to do: the run is {why}")
+        self.step, self.epochs_done = step, epochs_done
+
+
 @dataclass(frozen=True)
 class Hyper:
     """Optimisation settings of a preset (one row of the paper's Table 7)."""
@@ -670,6 +684,7 @@ class _Run:
         self.elapsed = 0.0
         self.ddp = None
         self._rng_on_resume: dict | None = None
+        self.resumed = resume
         self.steps_csv = _Csv(self.out / "steps.csv", STEP_COLUMNS)
         self.batches_csv = _Csv(self.out / "batches.csv", BATCH_COLUMNS)
         self.metrics_csv = _Csv(self.out / "metrics.csv", METRIC_COLUMNS)
@@ -863,6 +878,8 @@ def _loop(run: _Run) -> TrainSummary:
     s, env = run.s, run.env
     # different dropout draws per rank, identical initial weights (seeded before building)
     torch.manual_seed(s.seed * 1_000_003 + 7919 * env.rank + 1)
+    if run.resumed and (run.epoch >= s.epochs or (s.max_steps is not None and run.step >= s.max_steps)):
+        raise NothingToResume(run.out, run.step, run.epoch, s.epochs, s.max_steps)
     run.restore_rng()
     t0 = time.monotonic()
     train_means, val_means = {}, {}

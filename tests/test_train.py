@@ -28,8 +28,8 @@ from pixnav_data.manifest import add_split, load_manifest, new_manifest, write_m
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard
 from pixnav_models.mamba import Mamba
-from pixnav_models.train import (PAPER_PRESETS, ResumableSampler, TrainError, make_settings, read_steps,
-                                 resume_settings, train)
+from pixnav_models.train import (PAPER_PRESETS, NothingToResume, ResumableSampler, TrainError, make_settings,
+                                 read_steps, resume_settings, train)
 
 REPO = Path(__file__).resolve().parents[1]
 PY = str(REPO / ".venv" / "bin" / "python") if (REPO / ".venv" / "bin" / "python").exists() else sys.executable
@@ -260,6 +260,23 @@ def test_resume_after_max_steps_equals_an_uninterrupted_run(data, full_run, tmp_
     a = torch.load(part / "state-last.pt", weights_only=True)["model_state"]
     b = torch.load(full / "state-last.pt", weights_only=True)["model_state"]
     assert all(torch.equal(a[k], b[k]) for k in b)
+
+
+def test_resume_of_a_run_at_its_limit_says_so_and_exits_1(data, full_run, tmp_path):
+    """Issue 16: --resume of a run that ended at --max-steps, or after its last epoch, does nothing:
+    it says why (and what to pass) and exits non-zero, leaving the run as it was."""
+    part = tmp_path / "part"
+    train(make_settings(MODEL, data, part, max_steps=1, **RUN_SETTINGS))
+    before = (part / "state-last.pt").read_bytes()
+    res = _cli("--out", part, "--resume")
+    assert res.returncode == 1 and res.stdout == ""
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"pixnav-train: error: {part}: nothing to do: the run is already at its step limit "
+        f"(step 1 of --max-steps 1); pass a larger --max-steps to extend it")
+    assert (part / "state-last.pt").read_bytes() == before
+    full, _ = full_run
+    with pytest.raises(NothingToResume, match="already finished all 2 epochs .step 8.*start a new run"):
+        train(resume_settings(full), resume=True)
 
 
 def test_resume_refuses_a_changed_dataset_or_setting_and_start_refuses_an_existing_run(data, tmp_path):
