@@ -80,7 +80,7 @@ def _add_scene_flags(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .leaderboard import FORMATS
+    from .leaderboard import COLUMNS, DEFAULT_COLUMNS, FORMATS
 
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                      formatter_class=_Formatter)
@@ -216,6 +216,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=FORMATS, default="table", help="output form")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the leaderboard")
     p.add_argument("--reported", action="store_true", help="show the paper's reported numbers beside (unranked)")
+    cols = p.add_mutually_exclusive_group()
+    cols.add_argument("--wide", action="store_true",
+                      help="every column (episodes, Soft SPL, DTG, per-difficulty SPL, mask-following, parameters, "
+                           "latency, run id); the default fits 100 characters")
+    cols.add_argument("--columns", metavar="LIST", default=None,
+                      help="comma-separated columns to show, from: " + ", ".join(COLUMNS)
+                           + " (default: " + ",".join(DEFAULT_COLUMNS) + ")")
     return parser
 
 
@@ -517,10 +524,11 @@ def cmd_compare(args) -> int:
 
 
 def cmd_leaderboard(args) -> int:
-    from .leaderboard import run_leaderboard
+    from .leaderboard import WIDE_COLUMNS, parse_columns, run_leaderboard
 
+    columns = WIDE_COLUMNS if args.wide else None if args.columns is None else parse_columns(args.columns)
     return run_leaderboard(args.results, benchmark=args.benchmark, fmt=args.format, plot=args.plot,
-                           reported=args.reported)
+                           reported=args.reported, columns=columns)
 
 
 def cmd_export(args) -> int:

@@ -153,7 +153,7 @@ def build_leaderboard(results: Sequence[Mapping], benchmark: str | None = None,
 
 # ---- formatting ----------------------------------------------------------
 
-def _f(v: float | None, digits: int = 4) -> str:
+def _f(v: float | None, digits: int = 3) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
@@ -165,34 +165,92 @@ def _params(n: int | None) -> str:
     return "-" if n is None else f"{n / 1e6:.3f} M"
 
 
-def _cells(row: Mapping) -> list[str]:
-    rank = "*reported*" if row["section"] == "reported" else str(row["rank"])
-    cells = [rank, row["model"], "-" if row["episodes"] is None else str(row["episodes"]),
-             _f(row["sr"]), _ci(row["sr_ci95"]), _f(row["spl"]), _f(row["soft_spl"]),
-             _f(row["dtg"], 2) + (f" ({row['dtg_infinite']} inf)" if row["dtg_infinite"] else "")]
-    for d in DIFFICULTIES:
-        cells.append(f"{_f(row[d]['sr'])} / {_f(row[d]['spl'])}")
-    cells.append(_f(row["mask_following"], 3))
-    latency = "-" if row["step_latency_ms"] is None else f"{row['step_latency_ms']:.2f} ({row['latency_device']})"
-    cells += [_params(row["parameters"]), latency, row["settings"] or "-",
-              row["run_id"] if row["section"] == "measured" else row["source"]]
-    return cells
+def _rank_cell(row: Mapping, tied: set[int]) -> str:
+    """The rank, with "=" when another row shares it (a tie); reported rows are never ranked."""
+    if row["section"] == "reported":
+        return "*reported*"
+    return f"{row['rank']}=" if row["rank"] in tied else str(row["rank"])
 
 
-HEADER = (["rank", "model", "episodes", "SR", "SR 95% CI", "SPL", "Soft SPL", "DTG (m)"]
-          + [f"{d} SR / SPL" for d in DIFFICULTIES]
-          + ["mask-following", "params", "step ms (device)", "settings", "run / source"])
+def _sr_ci(row: Mapping) -> str:
+    return _f(row["sr"]) + ("" if row["sr_ci95"] is None else " " + _ci(row["sr_ci95"]))
 
 
-def _text_table(rows: list[list[str]]) -> list[str]:
-    widths = [max(len(r[i]) for r in [HEADER] + rows) for i in range(len(HEADER))]
+def _latency(row: Mapping) -> str:
+    return "-" if row["step_latency_ms"] is None else f"{row['step_latency_ms']:.2f} ({row['latency_device']})"
+
+
+#: every column a table may show: name (for --columns) -> (header, cell of a row); the rank cell is
+#: filled in by ``_table_cells`` (it needs the group to show ties)
+COLUMNS: dict[str, tuple[str, object]] = {
+    "rank": ("rank", None),
+    "model": ("model", lambda r: r["model"]),
+    "settings": ("settings", lambda r: r["settings"] or "-"),
+    "episodes": ("episodes", lambda r: "-" if r["episodes"] is None else str(r["episodes"])),
+    "sr": ("SR [95% CI]", _sr_ci),
+    "spl": ("SPL", lambda r: _f(r["spl"])),
+    "spl-ci": ("SPL 95% CI", lambda r: _ci(r["spl_ci95"])),
+    "soft-spl": ("Soft SPL", lambda r: _f(r["soft_spl"])),
+    "dtg": ("DTG (m)", lambda r: _f(r["dtg"], 2) + (f" ({r['dtg_infinite']} inf)" if r["dtg_infinite"] else "")),
+    **{d: (f"{d} SR", (lambda d: lambda r: _f(r[d]["sr"]))(d)) for d in DIFFICULTIES},
+    **{f"{d}-spl": (f"{d} SPL", (lambda d: lambda r: _f(r[d]["spl"]))(d)) for d in DIFFICULTIES},
+    "mask-following": ("mask-following", lambda r: _f(r["mask_following"])),
+    "params": ("params", lambda r: _params(r["parameters"])),
+    "latency": ("step ms (device)", _latency),
+    "run": ("run / source", lambda r: r["run_id"] if r["section"] == "measured" else r["source"]),
+}
+#: the default table: fits DEFAULT_WIDTH columns of a terminal
+DEFAULT_COLUMNS = ("rank", "model", "settings", "sr", "spl", *DIFFICULTIES)
+#: ``--wide``: every column
+WIDE_COLUMNS = ("rank", "model", "episodes", "sr", "spl", "spl-ci", "soft-spl", "dtg",
+                *(c for d in DIFFICULTIES for c in (d, f"{d}-spl")), "mask-following", "params", "latency",
+                "settings", "run")
+DEFAULT_WIDTH = 100
+
+
+def parse_columns(text: str) -> tuple[str, ...]:
+    """``--columns`` text (comma-separated COLUMNS names) -> the names; BenchConfigError naming unknown ones."""
+    names = tuple(c.strip() for c in text.split(",") if c.strip())
+    unknown = [c for c in names if c not in COLUMNS]
+    if unknown or not names:
+        raise BenchConfigError("--columns", f"unknown column(s) {', '.join(unknown) or '(none given)'}; "
+                                            f"choose from {', '.join(COLUMNS)}")
+    return names
+
+
+def _table_cells(rows: Sequence[Mapping], columns: Sequence[str]) -> list[list[str]]:
+    ranks = [r["rank"] for r in rows if r["section"] == "measured"]
+    tied = {k for k in ranks if ranks.count(k) > 1}
+    return [[_rank_cell(r, tied) if c == "rank" else COLUMNS[c][1](r) for c in columns] for r in rows]
+
+
+def _fit(header: list[str], rows: list[list[str]], width: int) -> list[list[str]]:
+    """Shorten the settings cells, then the model cells (an ellipsis at the end), down to 12
+    characters, until a line fits ``width``."""
+    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+    excess = sum(widths) + 2 * (len(widths) - 1) - width
+    for name in ("settings", "model"):
+        if name in header and excess > 0:
+            i = header.index(name)
+            cut = min(excess, max(0, widths[i] - 12))
+            widths[i] -= cut
+            excess -= cut
+    for r in rows:
+        for i in range(len(header)):
+            if len(r[i]) > widths[i]:
+                r[i] = r[i][:widths[i] - 1] + "…"
+    return rows
+
+
+def _text_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
     line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()  # noqa: E731
-    return [line(HEADER), line(["-" * w for w in widths])] + [line(r) for r in rows]
+    return [line(header), line(["-" * w for w in widths])] + [line(r) for r in rows]
 
 
-def _md_table(rows: list[list[str]]) -> list[str]:
+def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
     esc = lambda c: c.replace("|", "\\|")  # noqa: E731
-    return (["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    return (["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
             + ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows])
 
 
@@ -227,8 +285,13 @@ def _csv(groups: Sequence[Mapping]) -> str:
     return buf.getvalue()
 
 
-def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table") -> str:
-    """Groups of ``build_leaderboard`` as text: "table" (aligned columns), "md", "csv" or "json"."""
+def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table", columns: Sequence[str] | None = None,
+                       width: int | None = DEFAULT_WIDTH) -> str:
+    """Groups of ``build_leaderboard`` as text: "table" (aligned columns), "md", "csv" or "json".
+
+    Tables show ``columns`` (names of COLUMNS; default DEFAULT_COLUMNS, whose text table is fitted to
+    ``width`` characters by shortening model and settings names; None: never shortened). CSV and JSON
+    always hold every field."""
     if fmt not in FORMATS:
         raise BenchConfigError("format", f"{fmt!r} is not one of {', '.join(FORMATS)}")
     if fmt == "json":
@@ -237,28 +300,33 @@ def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table") -> str:
         return _csv(groups)
     if not groups:
         return "no results\n"
+    fit = columns is None and fmt == "table" and width is not None
+    columns = DEFAULT_COLUMNS if columns is None else tuple(columns)
+    header = [COLUMNS[c][0] for c in columns]
     table = _md_table if fmt == "md" else _text_table
+    cells = lambda rows: _fit(header, _table_cells(rows, columns), width) if fit else _table_cells(rows, columns)  # noqa: E731
     lines: list[str] = []
     for g in groups:
         lines += [f"## {g['title']}" if fmt == "md" else g["title"], ""]
         if g["rows"]:
-            lines += table([_cells(r) for r in g["rows"]])
+            lines += table(header, cells(g["rows"]))
         else:
             lines.append("no measured results")
         if g["reported"]:
             lines += ["", f"### {REPORTED_NOTE}" if fmt == "md" else REPORTED_NOTE, ""]
-            lines += table([_cells(r) for r in g["reported"]])
+            lines += table(header, cells(g["reported"]))
         lines.append("")
     return "\n".join(lines)
 
 
 def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: str | None = None,
                     fmt: str = "table", plot: str | os.PathLike | None = None, reported: bool = False,
+                    columns: Sequence[str] | None = None,
                     reported_path: str | os.PathLike = DEFAULT_REPORTED, out: TextIO | None = None,
                     err: TextIO | None = None) -> int:
     """The ``pixnav-bench leaderboard`` command: load, rank, print, optionally plot.
 
-    Damaged result files are named on ``err`` and skipped; the exit code is then
+    ``columns``: the table's columns (``format_leaderboard``). Damaged result files are named on ``err`` and skipped; the exit code is then
     1 (the table is still printed), else 0.
     """
     out = sys.stdout if out is None else out
@@ -267,7 +335,7 @@ def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: 
     for p in problems:
         print(f"skipped damaged result {p}", file=err)
     groups = build_leaderboard(results, benchmark, load_reported(reported_path) if reported else None)
-    out.write(format_leaderboard(groups, fmt))
+    out.write(format_leaderboard(groups, fmt, columns))
     if plot is not None:
         from .plots import plot_leaderboard
         path = plot_leaderboard(groups, plot)

@@ -4,6 +4,7 @@ files, and its plot is a real PNG."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -13,7 +14,8 @@ import pytest
 from PIL import Image
 
 from pixnav_bench.errors import BenchConfigError
-from pixnav_bench.leaderboard import build_leaderboard, format_leaderboard, run_leaderboard
+from pixnav_bench.cli import main as bench_main
+from pixnav_bench.leaderboard import WIDE_COLUMNS, build_leaderboard, format_leaderboard, run_leaderboard
 from pixnav_bench.metrics import episode_record
 from pixnav_bench.plots import plot_leaderboard
 from pixnav_bench.results import load_reported, new_result, write_result
@@ -150,3 +152,35 @@ def test_plot_is_a_real_png(tmp_path):
         plot_leaderboard(build_leaderboard(results), tmp_path / "x.jpg")
     with pytest.raises(BenchConfigError, match="no rows"):
         plot_leaderboard([], tmp_path / "y.png")
+
+
+def test_default_table_fits_100_columns_with_ties_as_ties_and_wide_shows_the_rest(tmp_path):
+    """Issue 16: the default table (rank, model, settings, SR with CI, SPL, SR per difficulty) fits 100
+    characters even with long names and the reported rows; numbers to 3 decimals; a tie reads "2=";
+    --wide and --columns show the rest."""
+    long = {**SETTINGS, "noise_std": 0.05, "history": 32, "require_stop": True, "goal_control": "cross-scene-shuffle"}
+    results = [_result("causal-ssm-rgbd-pixnav-gate", 7, settings=long), _result("rgbd-pixnav", 5),
+               _result("transformer-rgbd-pixnav-gate", 5), _result("oracle", 3, detour=1.5)]
+    groups = build_leaderboard(results, reported=load_reported())
+    text = format_leaderboard(groups)
+    assert max(len(ln) for ln in text.splitlines()) <= 100
+    table = text.splitlines()
+    assert table[2].split() == ["rank", "model", "settings", "SR", "[95%", "CI]", "SPL", "easy", "SR", "medium", "SR",
+                                "hard", "SR"]
+    rows = [ln.split() for ln in table[4:8]]
+    assert [r[0] for r in rows] == ["1", "2=", "2=", "4"]
+    assert rows[0][1].startswith("causal-ssm-rgbd") and "…" in table[4]  # the long settings shortened
+    assert rows[1][1:4] == ["rgbd-pixnav", "-", "0.500"] and rows[1][-1] == "0.500"
+    assert "*reported*" in text and "run / source" not in text
+    wide = format_leaderboard(groups, columns=WIDE_COLUMNS)
+    assert max(len(ln) for ln in wide.splitlines()) > 100
+    assert "run / source" in wide and "cross-scene-shuffle" in wide and "Soft SPL" in wide
+    write_result(tmp_path, results[0])
+    write_result(tmp_path, results[1])
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--columns", "model,params,latency"]) == 0
+    assert buf.getvalue().splitlines()[2].split() == ["model", "params", "step", "ms", "(device)"]
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--columns", "model,bogus"]) == 1
+    assert "--columns: unknown column(s) bogus; choose from rank, model" in err.getvalue()
