@@ -105,6 +105,7 @@ def test_wheel_ships_the_manifests_and_finds_them_installed(tmp_path):
     shipped = sorted(p.relative_to(REPO / "manifests").as_posix() for p in (REPO / "manifests").rglob("*.json"))
     assert sorted(p.relative_to(tmp_path / "site" / "pixnav_data" / "manifests").as_posix()
                   for p in (tmp_path / "site" / "pixnav_data" / "manifests").rglob("*.json")) == shipped
+    assert (tmp_path / "site" / "pixnav_data" / "sim" / "simulator.py").is_file()  # the simulator subpackage ships
     probe = ("import pixnav_bench.benchmarks as b, pixnav_bench.results as r, pixnav_data.dataset_spec as d; "
              "print(b.__file__, b.load_benchmark('heldout-300').id, r.DEFAULT_REPORTED.is_file(), "
              "d.load_dataset_spec('learning-study').id)")
