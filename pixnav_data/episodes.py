@@ -118,14 +118,9 @@ def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.
     """
     cfg = ctx.cfg
     none = np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 3))
-    rows, cols = np.nonzero(depth > 0)
+    rows, cols, pts, keep = band_points(ctx, start, yaw, depth)
     if len(rows) == 0:
         return none
-    rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
-    pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
-                           cfg.height, cfg.width, cfg.hfov)
-    floor = start[1]
-    keep = (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
     if math.isfinite(max_l):
         # l >= |nav - start| >= |p - start|_xz - GOAL_SNAP_RADIUS (two cells of slack for the field's error)
         reach = max_l + GOAL_SNAP_RADIUS + 2 * cfg.cell_size
@@ -141,13 +136,30 @@ def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.
     rows, cols, pts = rows[idx], cols[idx], pts[idx]
     if len(pts) == 0:
         return none
+    nav, ok = snap_goals(ctx, island, pts)
+    return np.stack([rows[ok], cols[ok]], axis=1), pts[ok], nav[ok]
+
+
+def band_points(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray):
+    """The pixels of a start view that hit a surface, rows (K,) and cols (K,) in row-major order,
+    their points (K, 3) and which lie in PixNav's height band (K,) bool (DESIGN §4 step 3)."""
+    cfg = ctx.cfg
+    rows, cols = np.nonzero(depth > 0)
+    rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
+    pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
+                           cfg.height, cfg.width, cfg.hfov)
+    floor = start[1]
+    return rows, cols, pts, (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
+
+
+def snap_goals(ctx: SceneContext, island: int, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Navigable goals (K, 3) of surface points (K, 3) on ``island`` and which are candidates (K,):
+    the nearest walkable cell in 3-D (never a floor above or below), within GOAL_SNAP_RADIUS
+    horizontally."""
     tree, cells = ctx.island_tree(island)
-    # nearest cell in 3-D (so a point never snaps to a floor above or below it), then the horizontal rule
     _, near = tree.query(pts)
     nav = cells[near]
-    horiz = np.hypot(nav[:, 0] - pts[:, 0], nav[:, 2] - pts[:, 2])
-    ok = horiz <= GOAL_SNAP_RADIUS
-    return np.stack([rows[ok], cols[ok]], axis=1), pts[ok], nav[ok]
+    return nav, np.hypot(nav[:, 0] - pts[:, 0], nav[:, 2] - pts[:, 2]) <= GOAL_SNAP_RADIUS
 
 
 def stored_depth(depth) -> np.ndarray:
@@ -296,24 +308,15 @@ def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.n
     success of a uniform permutation is uniform over the successes. Returns ((r, c), point
     (3,), nav_goal (3,)) or None when the view has no candidate.
     """
-    cfg = ctx.cfg
-    rows, cols = np.nonzero(depth > 0)
-    if len(rows) == 0:
-        return None
-    rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
-    pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
-                           cfg.height, cfg.width, cfg.hfov)
-    floor = start[1]
-    band = np.flatnonzero((pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR))
+    rows, cols, pts, in_band = band_points(ctx, start, yaw, depth)
+    band = np.flatnonzero(in_band)
     if len(band) == 0:
         return None
     order = band[rng.permutation(len(band))]
-    tree, cells = ctx.island_tree(island)
     for lo in range(0, len(order), DRAW_BATCH):
         chunk = order[lo:lo + DRAW_BATCH]
-        _, near = tree.query(pts[chunk])
-        nav = cells[near]
-        ok = np.flatnonzero(np.hypot(nav[:, 0] - pts[chunk, 0], nav[:, 2] - pts[chunk, 2]) <= GOAL_SNAP_RADIUS)
+        nav, good = snap_goals(ctx, island, pts[chunk])
+        ok = np.flatnonzero(good)
         if len(ok):
             j, k = int(chunk[ok[0]]), int(ok[0])
             return (int(rows[j]), int(cols[j])), pts[j], nav[k]
