@@ -1,7 +1,7 @@
 """``pixnav-gen``: generate balanced PixNav datasets, and inspect scenes and datasets.
 
 Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (every split
-of a dataset spec), ``scene-info``, ``verify``, ``info``, ``audit``, ``show``. Exit codes: 0 success,
+of a dataset spec), ``scene-info``, ``verify``, ``info``, ``list``, ``audit``, ``show``, ``export``. Exit codes: 0 success,
 1 failure (one line on stderr naming the file or setting), 2 usage error. Machine output
 (``--json``) goes to stdout, progress and diagnostics to stderr.
 """
@@ -21,7 +21,14 @@ from .errors import SpecError
 from .sim.errors import PixNavDataError
 from .executor import available_cores
 
-SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "audit", "show", "export")
+SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "list", "audit", "show", "export")
+
+
+def natural_key(text: str) -> tuple:
+    """Sort key reading digit runs as numbers: ``procedural:1:2`` before ``procedural:1:10``."""
+    import re
+
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text))
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -142,14 +149,25 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("verify", formatter_class=HelpFormatter, help="check every shard, episode and count",
                        description="Recompute every checksum, decode every message, check counts, balance, "
                                    "schemas and time ranges. Exit 0 only when all hold.")
-    v.add_argument("dir", type=Path, help="dataset folder")
-    v.add_argument("--json", action="store_true", help="print the problems as JSON on stdout")
+    v.add_argument("dir", type=Path, metavar="DIR|SHARD",
+                   help="dataset folder (a single shard file is checked alone, against its own index)")
+    v.add_argument("--json", action="store_true", help="print the problems and what was checked as JSON on stdout")
 
     i = sub.add_parser("info", formatter_class=HelpFormatter, help="dataset statistics",
                        description="Counts per split and difficulty, oracle success, rejections, path lengths, "
                                    "bytes per frame, scenes.")
     i.add_argument("dir", type=Path, help="dataset folder")
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    ls = sub.add_parser("list", formatter_class=HelpFormatter, help="episode ids with scene, difficulty, l and steps",
+                        description="One line per episode of the manifest (id, split, scene, difficulty, geodesic "
+                                    "distance l in metres, oracle steps): the ids `show` takes.")
+    ls.add_argument("dir", type=Path, help="dataset folder")
+    ls.add_argument("--split", default=None, help="only this split (default: every split)")
+    ls.add_argument("--difficulty", choices=[d.value for d in Difficulty], default=None,
+                    help="only this difficulty (default: all)")
+    ls.add_argument("--scene", default=None, help="only episodes of this scene id (default: all)")
+    ls.add_argument("--json", action="store_true", help="print a JSON list on stdout")
 
     au = sub.add_parser("audit", formatter_class=HelpFormatter, help="label quality of a dataset, before training",
                         description="Per split, difficulty and scene: episodes, oracle success, histograms of l, "
@@ -377,15 +395,32 @@ def cmd_scene_info(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .verify import verify_dataset
+    from .generate import human_bytes
+    from .verify import verify_dataset, verify_shard
 
-    problems = verify_dataset(args.dir)
+    checked: dict = {}
+    if args.dir.is_file():
+        # a shard given where a dataset folder is expected: check it alone and say what was not checked
+        problems = verify_shard(args.dir, stats=checked)
+        note = (f"{args.dir} is a shard file, not a dataset folder: checked it alone, against its own index "
+                f"(give the dataset folder, {args.dir.parent.parent}, to check it against the manifest)")
+    else:
+        problems = verify_dataset(args.dir, stats=checked)
+        note = None
     if args.json:
-        _print_json({"ok": not problems, "problems": problems})
+        _print_json({"ok": not problems, "problems": problems, "checked": checked, "shard_only": note is not None})
+    if note:
+        print(f"pixnav-gen verify: {note}", file=sys.stderr)
     for p in problems:
         print(f"pixnav-gen verify: {p}", file=sys.stderr)
-    if not problems and not args.json:
-        print(f"{args.dir}: ok", file=sys.stderr)
+    if not args.json:
+        what = (f"{checked.get('shards', 0)} shard(s), {checked.get('episodes', 0)} episodes, "
+                f"{checked.get('messages', 0)} messages decoded, {human_bytes(checked.get('bytes', 0))} "
+                f"{'read' if note else 'hashed'}")
+        if problems:
+            print(f"{args.dir}: {len(problems)} problem(s) ({what})", file=sys.stderr)
+        else:
+            print(f"{args.dir}: ok: {what}", file=sys.stderr)
     return 0 if not problems else 1
 
 
@@ -396,6 +431,9 @@ def dataset_info(root: Path) -> dict:
     frames = {}
     for e in m["episodes"]:
         frames[e["shard"]] = frames.get(e["shard"], 0) + e["length"]
+    used: dict[str, set] = {}
+    for e in m["episodes"]:
+        used.setdefault(e["split"], set()).add(e["scene"])
     splits = {}
     for name, sp in m["splits"].items():
         shards = [s for s in m["shards"] if s["split"] == name]
@@ -407,7 +445,10 @@ def dataset_info(root: Path) -> dict:
                         "rejections": st["rejections"], "path_length_histogram": st["path_length_histogram"],
                         "bytes": nbytes, "frames": nframes,
                         "bytes_per_frame": nbytes / nframes if nframes else None,
-                        "scenes": [s["id"] for s in sp["scenes"]], "seed": sp["seed"]}
+                        "scenes": sorted(used.get(name, ()), key=natural_key),
+                        "scenes_planned": sorted((s["id"] for s in sp["scenes"]), key=natural_key),
+                        "seed": sp["seed"]}
+    # "scenes": the scenes the split's episodes use; "scenes_planned": those its plan drew from
     return {"root": str(root), "generator_version": m["generator_version"], "config": m["config"], "splits": splits}
 
 
@@ -421,8 +462,8 @@ def cmd_info(args) -> int:
     print(f"dataset {info['root']} ({info['generator_version']})")
     for name, sp in info["splits"].items():
         dc = {d.value: sp["difficulty_counts"][d.value] for d in Difficulty}
-        print(f"split {name}: {sp['episodes']} episodes in {sp['shards']} shards, {len(sp['scenes'])} scenes, "
-              f"seed {sp['seed']}")
+        print(f"split {name}: {sp['episodes']} episodes in {sp['shards']} shards, {len(sp['scenes'])} scenes used "
+              f"(of {len(sp['scenes_planned'])} planned), seed {sp['seed']}")
         print("  difficulty     " + "  ".join(f"{d:>8}" for d in dc))
         print("  episodes       " + "  ".join(f"{dc[d]:>8}" for d in dc))
         print("  oracle success " + "  ".join(
@@ -437,7 +478,34 @@ def cmd_info(args) -> int:
         bpf = sp["bytes_per_frame"]
         print(f"  bytes          {human_bytes(sp['bytes'])} total, {human_bytes(bpf) if bpf else '-'} per frame "
               f"({sp['frames']} frames)")
-        print("  scenes         " + ", ".join(sp["scenes"][:8]) + (" ..." if len(sp["scenes"]) > 8 else ""))
+        print("  scenes used    " + ", ".join(sp["scenes"][:8]) + (f" ... ({len(sp['scenes']) - 8} more)"
+                                                                      if len(sp["scenes"]) > 8 else ""))
+    return 0
+
+
+def cmd_list(args) -> int:
+    from .manifest import load_manifest
+
+    m = load_manifest(args.dir)
+    if args.split is not None and args.split not in m["splits"]:
+        raise PixNavDataError(f"{args.dir}: no split {args.split!r} (splits: {', '.join(m['splits'])})")
+    rows = [e for e in m["episodes"] if (args.split is None or e["split"] == args.split)
+            and (args.difficulty is None or e["difficulty"] == args.difficulty)
+            and (args.scene is None or e["scene"] == args.scene)]
+    if args.scene is not None and not rows and not any(e["scene"] == args.scene for e in m["episodes"]):
+        scenes = sorted({e["scene"] for e in m["episodes"]}, key=natural_key)
+        raise PixNavDataError(f"{args.dir}: no episode of scene {args.scene!r} (scenes: {', '.join(scenes[:8])}"
+                              f"{' ...' if len(scenes) > 8 else ''})")
+    rows.sort(key=lambda e: natural_key(e["id"]))
+    if args.json:
+        _print_json([{k: e[k] for k in ("id", "split", "scene", "difficulty", "geodesic", "length")} for e in rows])
+        return 0
+    width = max([len(e["scene"]) for e in rows] + [5])
+    print(f"{'episode':18s} {'split':6s} {'scene':{width}s} {'difficulty':10s} {'l (m)':>6s} {'steps':>5s}")
+    for e in rows:
+        print(f"{e['id']:18s} {e['split']:6s} {e['scene']:{width}s} {e['difficulty']:10s} {e['geodesic']:6.2f} "
+              f"{e['length']:5d}")
+    print(f"{len(rows)} episode(s)", file=sys.stderr)
     return 0
 
 
@@ -492,7 +560,7 @@ def cmd_export(args) -> int:
 
 
 COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_info, "verify": cmd_verify,
-            "info": cmd_info, "audit": cmd_audit, "show": cmd_show, "export": cmd_export}
+            "info": cmd_info, "list": cmd_list, "audit": cmd_audit, "show": cmd_show, "export": cmd_export}
 
 
 def quiet_broken_pipe() -> int:

@@ -129,16 +129,23 @@ def _check_episode(entry: EpisodeEntry, messages: list, report: _Report, at: int
 
 
 def verify_shard(path: str | Path, entries: list[EpisodeEntry] | None = None, size: int | None = None,
-                 sha256: str | None = None, deep: bool = True) -> list[str]:
+                 sha256: str | None = None, deep: bool = True, stats: dict | None = None) -> list[str]:
     """Problems of one shard (empty if none). ``entries``, ``size`` and ``sha256`` are what
     the manifest says; without ``entries`` the shard's own index is checked against itself.
-    ``deep=False`` stops after size, SHA-256, summary, schemas and index (no chunk is read)."""
+    ``deep=False`` stops after size, SHA-256, summary, schemas and index (no chunk is read).
+    ``stats``, when given, is added to: "shards", "episodes" (indexed), "messages" (decoded),
+    "bytes" (of the files read)."""
     path = Path(path)
     report = _Report(path.name)
+    stats = {} if stats is None else stats
+    for k in ("shards", "episodes", "messages", "bytes"):
+        stats.setdefault(k, 0)
     if not path.is_file():
         report("missing file")
         return report.lines
     actual = path.stat().st_size
+    stats["shards"] += 1
+    stats["bytes"] += actual
     if size is not None and actual != size:
         report(f"{actual} bytes, the manifest says {size}" + (" (truncated)" if actual < size else ""))
     if sha256 is not None and file_sha256(path) != sha256:
@@ -163,6 +170,7 @@ def verify_shard(path: str | Path, entries: list[EpisodeEntry] | None = None, si
             entries = own
         elif own is not None and [e.to_dict() for e in own] != [e.to_dict() for e in entries]:
             report(f"the shard's own {INDEX_METADATA} disagrees with the manifest's episode index")
+        stats["episodes"] += len(entries)
         if not deep:
             return report.lines
         entries = sorted(entries, key=lambda e: e.index)
@@ -171,11 +179,13 @@ def verify_shard(path: str | Path, entries: list[EpisodeEntry] | None = None, si
         missing = sorted({c.chunk_start_offset for c in summary.chunk_indexes} - set(seen))
         for off in missing:
             report("the chunk index points at no chunk", offset=off)
-    _check_messages(chunks, summary, entries, report)
+    stats["messages"] += _check_messages(chunks, summary, entries, report)
     return report.lines
 
 
-def _check_messages(chunks: list, summary: ShardSummary | None, entries: list[EpisodeEntry], report: _Report) -> None:
+def _check_messages(chunks: list, summary: ShardSummary | None, entries: list[EpisodeEntry],
+                    report: _Report) -> int:
+    """Check the decoded chunks' messages (order, channels, schemas, episodes); returns how many there were."""
     topic_of = summary.topic_of if summary else {}
     schemas_seen, channels_seen = {}, {}
     last_t = -1
@@ -237,6 +247,7 @@ def _check_messages(chunks: list, summary: ShardSummary | None, entries: list[Ep
             report(f"its chunks span [{min(t for t, _ in times)}, {max(t for _, t in times)}], "
                    f"the index says [{e.log_time_start}, {e.log_time_end}]", e.id, first_chunk[e.id])
         _check_episode(e, per_episode[e.id], report, first_chunk[e.id])
+    return n_messages
 
 
 def _lenient_manifest(path: Path) -> dict | None:
@@ -248,9 +259,9 @@ def _lenient_manifest(path: Path) -> dict | None:
     return m if isinstance(m, dict) and set(m) == set(TOP_KEYS) else None
 
 
-def verify_dataset(root: str | Path, deep: bool = True) -> list[str]:
+def verify_dataset(root: str | Path, deep: bool = True, stats: dict | None = None) -> list[str]:
     """Every problem of the dataset at ``root`` (empty if it is whole); ``deep=False``
-    skips reading the chunks (see ``verify_shard``)."""
+    skips reading the chunks (see ``verify_shard``, which adds to ``stats``)."""
     root = Path(root)
     mpath = manifest_path(root)
     problems: list[str] = []
@@ -271,7 +282,8 @@ def verify_dataset(root: str | Path, deep: bool = True) -> list[str]:
         problems.append(str(ManifestError(str(mpath), f"malformed ({type(e).__name__}: {e})")))
         return problems
     for file, row in sorted(rows.items()):
-        problems += verify_shard(shard_path(root, file), entries.get(file, []), row["bytes"], row["sha256"], deep)
+        problems += verify_shard(shard_path(root, file), entries.get(file, []), row["bytes"], row["sha256"], deep,
+                                 stats)
     shards_dir = root / SHARDS_DIR
     if shards_dir.is_dir():
         for p in sorted(shards_dir.glob("*.mcap")):

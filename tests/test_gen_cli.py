@@ -108,7 +108,7 @@ def test_info_json(tiny):
     assert p.returncode == 0, p.stderr[-800:]
     info = json.loads(p.stdout)
     sp = info["splits"]["train"]
-    assert sp["episodes"] == 3 and sp["shards"] == 2 and sp["scenes"] == ["procedural-v2:1:5"]
+    assert sp["episodes"] == 3 and sp["shards"] == 2 and sp["scenes"] == sp["scenes_planned"] == ["procedural-v2:1:5"]
     assert sp["difficulty_counts"] == {"easy": 1, "medium": 1, "hard": 1}
     assert set(sp["oracle_success"]) == {"easy", "medium", "hard"}
     assert all(0.0 <= v <= 1.0 for v in sp["oracle_success"].values())
@@ -125,3 +125,54 @@ def test_verify_and_show(tiny, tmp_path):
     assert (tmp_path / "sheet.png").read_bytes()[:8] == PNG and (tmp_path / "sheet.png").stat().st_size > 20_000
     line = _one_error_line(cli("show", tiny, "--episode", "train-09999-0000", "--out", tmp_path / "x.png"))
     assert "train-09999-0000" in line
+
+
+def test_info_counts_the_scenes_used_and_list_gives_the_ids(tmp_path):
+    """Issue 16: info says how many scenes the episodes use beside how many were planned, sorted
+    naturally; list prints the ids (with scene, difficulty, l, steps) that show takes, filtered."""
+    out = tmp_path / "ds"
+    p = cli("--episodes", "3", "--out", out, "--scenes", "procedural:12:0", "--workers", "1", "--quiet")
+    assert p.returncode == 0, p.stderr[-800:]
+    info = json.loads(cli("info", out, "--json").stdout)["splits"]["train"]
+    assert len(info["scenes_planned"]) == 12 and 1 <= len(info["scenes"]) <= 3
+    planned = info["scenes_planned"]
+    assert planned.index("procedural-v2:1:2") < planned.index("procedural-v2:1:10")  # natural order
+    text = cli("info", out).stdout
+    assert f"{len(info['scenes'])} scenes used (of 12 planned)" in text
+    p = cli("list", out)
+    assert p.returncode == 0, p.stderr[-800:]
+    lines = p.stdout.splitlines()
+    assert lines[0].split() == ["episode", "split", "scene", "difficulty", "l", "(m)", "steps"] and len(lines) == 4
+    ids = [ln.split()[0] for ln in lines[1:]]
+    assert all(i.startswith("train-") for i in ids) and "3 episode(s)" in p.stderr
+    hard = cli("list", out, "--difficulty", "hard", "--json")
+    (row,) = json.loads(hard.stdout)
+    assert row["difficulty"] == "hard" and row["id"] in ids and row["length"] >= 1
+    assert [r["scene"] for r in json.loads(cli("list", out, "--scene", row["scene"], "--json").stdout)].count(
+        row["scene"]) >= 1
+    assert "no split 'val'" in _one_error_line(cli("list", out, "--split", "val"))
+    assert "no episode of scene 'nope'" in _one_error_line(cli("list", out, "--scene", "nope"))
+
+
+def test_verify_summary_problem_count_and_a_shard_file(tiny, tmp_path):
+    """Issue 16: verify says what it checked on success, how many problems on failure, and that a
+    shard file given alone is checked against its own index only."""
+    p = cli("verify", tiny)
+    assert p.returncode == 0
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"{tiny}: ok: 2 shard(s), 3 episodes, ") and "messages decoded" in last and "hashed" in last
+    shard = sorted((tiny / "shards").glob("*.mcap"))[0]
+    p = cli("verify", shard)
+    assert p.returncode == 0, p.stderr
+    assert f"{shard} is a shard file, not a dataset folder: checked it alone" in p.stderr
+    assert p.stderr.strip().splitlines()[-1].startswith(f"{shard}: ok: 1 shard(s), 2 episodes")
+    broken = tmp_path / "ds"
+    shutil.copytree(tiny, broken)
+    victim = sorted((broken / "shards").glob("*.mcap"))[1]
+    data = bytearray(victim.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    victim.write_bytes(bytes(data))
+    p = cli("verify", broken)
+    assert p.returncode == 1
+    n = sum(ln.startswith("pixnav-gen verify: ") for ln in p.stderr.splitlines())
+    assert n >= 1 and p.stderr.strip().splitlines()[-1].startswith(f"{broken}: {n} problem(s) (2 shard(s)")
