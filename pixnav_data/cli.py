@@ -367,6 +367,7 @@ def cmd_scene_info(args) -> int:
                  goals=[goal] if goal is not None else [], starts=[traj.states[0].position] if traj else [],
                  title=f"{out['scene']}: {out['walkable_area_m2']:.1f} m² walkable, {len(out['islands'])} islands")
         out["map"] = str(args.map)
+        print(f"wrote the top-down map to {args.map}", file=sys.stderr)
     if args.views:
         from .sim.render import Renderer
         from .viz import save_views
@@ -377,6 +378,8 @@ def cmd_scene_info(args) -> int:
         yaws = rng.uniform(-math.pi, math.pi, len(pts))
         rgb, depth = Renderer(mesh, cfg).render(eyes, yaws, np.zeros(len(pts)))
         out["views"] = [str(p) for p in save_views(args.views, rgb, depth)]
+        print(f"wrote {len(pts)} first-person views (RGB and depth, {len(out['views'])} PNG files) to {args.views}",
+              file=sys.stderr)
     if args.json:
         _print_json(out)
     else:

@@ -17,8 +17,13 @@ ACTION_NAMES = {int(a): a.name.lower() for a in Action}
 ACTION_GLYPHS = {0: "■", 1: "↑", 2: "↺", 3: "↻", 4: "⤒", 5: "⤓"}
 
 
-def draw_map(ax, navmesh, level_y: float | None = None, paths=(), goals=(), starts=(), title: str | None = None):
-    """Walkable cells coloured by island, with paths (list of (K, 3) arrays, each (label, array) or array)."""
+def draw_map(ax, navmesh, level_y: float | None = None, paths=(), goals=(), starts=(), title: str | None = None,
+             margin: float = 0.5, legend: bool = True):
+    """Walkable cells coloured by island, with paths (list of (K, 3) arrays, each (label, array) or array),
+    cropped to the walkable cells, paths and marks (plus ``margin`` metres), with a legend."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     tdm = navmesh.top_down_map(level_y)
     isl = np.ma.masked_less(tdm.island.astype(float), 0)
     x0, z0 = tdm.origin
@@ -27,20 +32,40 @@ def draw_map(ax, navmesh, level_y: float | None = None, paths=(), goals=(), star
     ax.imshow(np.zeros_like(isl.filled(0)), cmap="Greys", vmin=0, vmax=1, extent=extent)
     ax.imshow(isl, cmap="tab20", interpolation="nearest", extent=extent, alpha=0.85)
     colors = ["tab:red", "tab:blue", "tab:orange", "tab:purple"]
+    handles = [Patch(color=plt.get_cmap("tab20")(0), alpha=0.85,
+                     label=f"walkable ({len(np.unique(tdm.island[tdm.island >= 0]))} island(s), one colour each)")]
+    pts = []
     for i, p in enumerate(paths):
         label, arr = p if isinstance(p, tuple) else (None, p)
         arr = np.asarray(arr)
         if len(arr):
-            ax.plot(arr[:, 0], arr[:, 2], "-", color=colors[i % len(colors)], lw=1.8, label=label)
+            ax.plot(arr[:, 0], arr[:, 2], "-", color=colors[i % len(colors)], lw=1.8)
+            handles.append(Line2D([], [], color=colors[i % len(colors)], lw=1.8, label=label or "path"))
+            pts.append(arr[:, [0, 2]])
     for s in starts:
         ax.plot(s[0], s[2], "o", color="lime", mec="k", ms=7)
+        pts.append(np.asarray(s)[None, [0, 2]])
     for g in goals:
         ax.plot(g[0], g[2], "*", color="gold", mec="k", ms=13)
+        pts.append(np.asarray(g)[None, [0, 2]])
+    if len(starts):
+        handles.append(Line2D([], [], marker="o", color="lime", mec="k", ls="", ms=7, label="start"))
+    if len(goals):
+        handles.append(Line2D([], [], marker="*", color="gold", mec="k", ls="", ms=13, label="goal"))
+    rows, cols = np.nonzero(tdm.island >= 0)
+    if len(rows):  # crop to the scene: the mesh's bounds often hold much empty space
+        pts.append(np.stack([x0 + (cols + 0.5) * tdm.cell_size, z0 + (rows + 0.5) * tdm.cell_size], axis=1))
+    if pts:
+        allp = np.concatenate(pts)  # (K, 2) x, z
+        lo, hi = allp.min(axis=0) - margin, allp.max(axis=0) + margin
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(hi[1], lo[1])  # z grows downwards, as the image is drawn
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
     ax.set_aspect("equal")
-    if any(isinstance(p, tuple) and p[0] for p in paths):
-        ax.legend(loc="best", fontsize=7)
+    if legend:
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=7,
+                  frameon=False)
     if title:
         ax.set_title(title, fontsize=9)
 

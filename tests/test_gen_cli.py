@@ -176,3 +176,33 @@ def test_verify_summary_problem_count_and_a_shard_file(tiny, tmp_path):
     assert p.returncode == 1
     n = sum(ln.startswith("pixnav-gen verify: ") for ln in p.stderr.splitlines())
     assert n >= 1 and p.stderr.strip().splitlines()[-1].startswith(f"{broken}: {n} problem(s) (2 shard(s)")
+
+
+def test_scene_info_says_where_it_wrote_and_the_map_is_cropped_with_a_legend(tmp_path):
+    """Issue 16: scene-info names the files it wrote; the map is cropped to the walkable cells (and the
+    marks) and its legend names walkable/islands, the path, start and goal."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from pixnav_data.sim.config import SimConfig
+    from pixnav_data.sim.navmesh import NavMesh
+    from pixnav_data.sim.scenes import load_scene, resolve_scenes
+    from pixnav_data.viz import draw_map
+
+    p = cli("scene-info", "procedural:1:3", "--map", tmp_path / "map.png", "--views", tmp_path / "views")
+    assert p.returncode == 0, p.stderr[-800:]
+    assert f"wrote the top-down map to {tmp_path / 'map.png'}" in p.stderr
+    assert f"wrote 4 first-person views (RGB and depth, 8 PNG files) to {tmp_path / 'views'}" in p.stderr
+    assert (tmp_path / "map.png").read_bytes()[:8] == PNG
+    nm = NavMesh.build(load_scene(resolve_scenes(["procedural:1:3"])[0]), SimConfig())
+    tdm = nm.top_down_map(None)
+    rows, cols = np.nonzero(tdm.island >= 0)
+    x = tdm.origin[0] + (cols + 0.5) * tdm.cell_size
+    fig, ax = plt.subplots()
+    start, goal = np.array([x.min() + 1, 0, tdm.origin[1] + 1]), np.array([x.max() - 1, 0, tdm.origin[1] + 2])
+    draw_map(ax, nm, paths=[("oracle", np.stack([start, goal]))], starts=[start], goals=[goal])
+    lo, hi = ax.get_xlim()
+    assert lo == pytest.approx(x.min() - 0.5) and hi == pytest.approx(x.max() + 0.5)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[0].startswith("walkable (") and "island" in labels[0] and labels[1:] == ["oracle", "start", "goal"]
+    plt.close(fig)
