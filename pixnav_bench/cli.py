@@ -21,13 +21,26 @@ import json
 import sys
 from pathlib import Path
 
-from pixnav_data.cli import (HelpFormatter as _Formatter, nonneg_int as _nonneg, positive_int as _positive,
-                             quiet_broken_pipe)
+from pixnav_data.cli import HelpFormatter, nonneg_int as _nonneg, positive_int as _positive, quiet_broken_pipe
 
 from .errors import BenchConfigError, PixNavBenchError
 from .paths import shipped_benchmarks
 
 PROG = "pixnav-bench"
+
+
+#: stands for the registry's names in help texts; filled in only when help is shown (it imports torch)
+MODEL_NAMES = "{MODEL_NAMES}"
+
+
+class _Formatter(HelpFormatter):
+    def _get_help_string(self, action):
+        text = super()._get_help_string(action)
+        if MODEL_NAMES in text:
+            import pixnav_models
+
+            text = text.replace(MODEL_NAMES, ", ".join(pixnav_models.names()))
+        return text
 
 
 def _floats(text: str) -> list[float]:
@@ -90,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", formatter_class=fmt, help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--model", metavar="NAME",
-                     help="registry model or built-in agent (oracle, random, forward, stop, forward-stop)")
+                     help=f"registry model ({MODEL_NAMES}) or built-in agent (oracle, random, forward, stop, "
+                          f"forward-stop)")
     who.add_argument("--agent", metavar="MODULE:FACTORY",
                      help="your own policy: package.module:factory returning a batched start/step or a "
                           "per-episode reset/act policy (docs/simulator.md)")
@@ -143,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, required=True, help="episodes, balanced by difficulty")
     p.add_argument("--difficulties", type=lambda t: tuple(d.strip() for d in t.split(",") if d.strip()),
-                   default=("easy", "medium", "hard"), help="comma-separated difficulties to sample")
+                   default="easy,medium,hard", help="comma-separated difficulties to sample")
     p.add_argument("--seed", type=_nonneg, default=0, help="sampler seed")
     p.add_argument("--out", required=True, metavar="FILE", help="benchmark file to write")
     p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
@@ -154,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "on another candidate >= 2 m away; DESIGN §6)")
 
     p = sub.add_parser("validate", formatter_class=fmt, help="losses and accuracy over a dataset split (Table 1)")
-    p.add_argument("--model", required=True, metavar="NAME", help="registry model name")
+    p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
     p.add_argument("--checkpoint", required=True, metavar="PATH", help="model file")
     p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (pixnav-gen output)")
     p.add_argument("--split", default="val", help="split to validate on")
@@ -164,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
     p = sub.add_parser("latency", formatter_class=fmt, help="per-step inference time along real rollouts (Table 11)")
-    p.add_argument("--model", required=True, metavar="NAME", help="registry model name")
+    p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
     _add_weights(p)
     p.add_argument("--history", type=_positive, default=64, help="K history frames")
     _add_device(p, "of the model")
@@ -223,6 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     cols.add_argument("--columns", metavar="LIST", default=None,
                       help="comma-separated columns to show, from: " + ", ".join(COLUMNS)
                            + " (default: " + ",".join(DEFAULT_COLUMNS) + ")")
+    for choice in sub._choices_actions:  # a description line for every subcommand: its summary, when it has none
+        sp = sub.choices[choice.dest]
+        sp.description = sp.description or choice.help[0].upper() + choice.help[1:] + "."
     return parser
 
 

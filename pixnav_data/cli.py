@@ -31,12 +31,30 @@ def natural_key(text: str) -> tuple:
     return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text))
 
 
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Shows each option's default once: help texts that state it themselves keep their own."""
+def typed_default(value) -> str:
+    """A default as a user would type it: lists comma-joined (``easy,medium,hard``, ``0``)."""
+    if isinstance(value, (list, tuple)):
+        return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+    return str(value)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Shows an option's default once, as it is typed: not for required options, flags, or options
+    without one (None), and help texts that state it themselves keep their own."""
 
     def _get_help_string(self, action):
         text = action.help or ""
-        return text if "default" in text else super()._get_help_string(action)
+        default = action.default
+        if ("default" in text or action.required or not action.option_strings or default is None
+                or default is False or default is argparse.SUPPRESS):
+            return text
+        return f"{text} (default: {typed_default(default).replace('%', '%%')})"
+
+    def _split_lines(self, text, width):
+        import textwrap
+
+        # names such as causal-ssm-rgb-pixnav stay whole on one line
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False)
 
 
 def _add_scene_options(p: argparse.ArgumentParser) -> None:
@@ -109,9 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=positive_int, default=available_cores(),
                    help="parallel worker processes (each gets cores / workers threads)")
     g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
-    g.add_argument("--difficulties", type=_difficulties, default=("easy", "medium", "hard"),
+    g.add_argument("--difficulties", type=_difficulties, default="easy,medium,hard",
                    help="comma-separated difficulties to generate")
-    g.add_argument("--resolution", type=_resolution, default=(120, 160), help="image size HxW")
+    g.add_argument("--resolution", type=_resolution, default="120x160", help="image size HxW")
     g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
     g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
     g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")

@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from pixnav_data.cli import nonneg_int, positive_int
+from pixnav_data.cli import HelpFormatter, nonneg_int, positive_int
 from pixnav_data.sim.errors import ConfigError, PixNavDataError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
@@ -103,7 +103,7 @@ FORMATS = ("onnx",)
 
 def build_export_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="pixnav-train export", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog="pixnav-train export", formatter_class=HelpFormatter,
         description="Export a model file's streaming policy for deployment without PyTorch: the step graph "
                     "(explicit state in and out) to --out and the goal encoder's start graph beside it "
                     "(policy.onnx -> policy.start.onnx); see pixnav_models/onnx_export.py. Needs the deploy "

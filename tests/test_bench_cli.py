@@ -42,6 +42,44 @@ def test_usage_errors_exit_2_and_failures_exit_1(tmp_path):
     assert res.returncode == 1 and "needs exactly one of --checkpoint PATH or --preset" in res.stderr
 
 
+def _subparsers(parser):
+    import argparse
+
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return sub.choices
+
+
+def test_help_texts_show_defaults_as_typed_and_describe_every_subcommand():
+    """Issue 16: no "(default: None)" (nor False) anywhere, defaults as users type them, a description
+    line under every pixnav-bench subcommand's usage, and --model's help lists the registry's names."""
+    import pixnav_bench.cli as bench
+    import pixnav_data.cli as gen
+    import pixnav_models
+    import pixnav_models.cli as train
+
+    helps = {f"pixnav-bench {n}": p.format_help() for n, p in _subparsers(bench.build_parser()).items()}
+    helps |= {f"pixnav-gen {n}": p.format_help() for n, p in _subparsers(gen.build_parser()).items()}
+    helps |= {"pixnav-train": train.build_parser().format_help(),
+              "pixnav-train export": train.build_export_parser().format_help()}
+    for name, text in helps.items():
+        flat = " ".join(text.split())
+        assert "(default: None)" not in flat and "(default: False)" not in flat, name
+        assert "(default: (" not in flat and "(default: [" not in flat, name
+    for name, text in helps.items():
+        if name.startswith("pixnav-bench"):
+            description = text.split("\n\n")[1]
+            assert description.strip() and not description.startswith(("options", "positional")), name
+    gen_help = " ".join(helps["pixnav-gen generate"].split())
+    assert "(default: easy,medium,hard)" in gen_help and "(default: 120x160)" in gen_help
+    assert "(default: easy,medium,hard)" in " ".join(helps["pixnav-bench make-benchmark"].split())
+    for cmd in ("eval", "latency", "validate"):
+        model_help = " ".join(helps[f"pixnav-bench {cmd}"].split())
+        assert all(f" {n}," in model_help or f" {n})" in model_help or f" {n} " in model_help
+                   for n in pixnav_models.names()), cmd
+    args = gen.build_parser().parse_args(["generate", "--episodes", "3", "--out", "x"])
+    assert args.difficulties == ("easy", "medium", "hard") and args.resolution == (120, 160)
+
+
 def test_models_lists_the_registry_with_measured_counts():
     res = cli("models", "--json")
     assert res.returncode == 0, res.stderr
