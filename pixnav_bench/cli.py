@@ -359,7 +359,7 @@ def format_sweep(model: str, sweep: str, rows: list[tuple[object, dict]]) -> str
 
 
 def cmd_eval(args) -> int:
-    from .agents import AgentSpec
+    from .agents import AgentSpec, build_model, check_spec
     from .evaluation import run_results
     from .results import write_result
     from .rollout import RolloutSettings, run_many
@@ -386,6 +386,10 @@ def cmd_eval(args) -> int:
                            goal_control=control, require_stop=args.require_stop,
                            save_trajectories=args.save_trajectories, run_twins=not args.no_twins)
     items, sweep = _items(args, spec, base)
+    # a wrong name or model file fails here, before any progress is printed (not in a worker, later)
+    check_spec(spec, args.max_steps)
+    if spec.checkpoint is not None:
+        build_model(spec)
     bench = _benchmark_for(args)
     _say(f"{name}: {len(bench.episodes)} episodes of {bench.id}, {len(items)} run(s), "
          f"{args.workers} worker(s)")

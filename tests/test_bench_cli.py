@@ -80,6 +80,19 @@ def test_help_texts_show_defaults_as_typed_and_describe_every_subcommand():
     assert args.difficulties == ("easy", "medium", "hard") and args.resolution == (120, 160)
 
 
+def test_eval_with_a_wrong_model_or_checkpoint_fails_before_any_progress(tmp_path):
+    """Issue 16: an unknown --model and a bad --checkpoint are one error line, and nothing else is printed."""
+    (tmp_path / "bad.pt").write_bytes(b"not a model file")
+    for argv, words in ((["--model", "nonexistent"], "--model: unknown agent 'nonexistent'"),
+                        (["--model", "rgb-pixnav", "--checkpoint", str(tmp_path / "bad.pt")], "bad.pt"),
+                        (["--model", "rgb-pixnav", "--checkpoint", str(tmp_path / "missing.pt")], "missing.pt")):
+        res = cli("eval", *argv, "--scenes", "procedural:1:100002", "--episodes", "3", "--out", str(tmp_path))
+        assert res.returncode == 1, res.stderr
+        (line,) = res.stderr.strip().splitlines()
+        assert line.startswith("pixnav-bench: error: ") and words in line, line
+    assert not list(tmp_path.glob("*.json"))
+
+
 def test_models_lists_the_registry_with_measured_counts():
     res = cli("models", "--json")
     assert res.returncode == 0, res.stderr
