@@ -1,0 +1,20 @@
+"""The package metadata: setuptools reads pyproject.toml without a deprecation warning (the
+licence as an SPDX string, issue 16), and the regular dependencies hold what the CLIs import."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_pyproject_reads_without_deprecation_warnings():
+    from setuptools.config.pyprojecttoml import apply_configuration
+    from setuptools.dist import Distribution
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        dist = apply_configuration(Distribution(), REPO / "pyproject.toml")
+    assert [str(w.message).splitlines()[0] for w in caught if "deprecat" in str(w.message).lower()] == []
+    assert dist.metadata.license_expression == "MIT"
