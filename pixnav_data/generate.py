@@ -675,6 +675,10 @@ def _probe_all(ex: Executor, refs, cfg: SimConfig, settings: GenSettings, cache:
             probes[r.id] = json.loads(f.read_text())
         else:
             todo.append(r)
+    if progress and todo and not done:  # the first probes take a while: say what they measure
+        print(f"capacity probes: measuring each scene's share of start/goal pairs per difficulty (every goal "
+              f"candidate of {PROBE_ATTEMPTS} random start views; it sets the quotas and attempt caps, and is "
+              f"cached for --resume)", file=sys.stderr, flush=True)
     bar = tqdm(total=len(refs), initial=len(probes), desc="capacity probes", unit="scene",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
     args = [(ref_to_dict(r), cfg.to_dict(), settings.seed, settings.difficulties) for r in todo]

@@ -100,6 +100,7 @@ def tiny(tmp_path_factory):
     p = cli("--episodes", "3", "--out", out, "--scenes", "procedural:1:5", "--workers", "1", "--episodes-per-shard", "2")
     assert p.returncode == 0, p.stderr[-800:]
     assert "ep/s" in p.stderr  # the per-episode progress bar
+    assert "capacity probes: measuring each scene's share of start/goal pairs per difficulty" in p.stderr  # issue 16
     return out
 
 
