@@ -6,7 +6,7 @@ validation, latency, the model table, episode figures and the leaderboard.
     pixnav-bench validate --model NAME --checkpoint PATH --data DIR [--split val]
     pixnav-bench latency --model NAME [--checkpoint PATH | --preset P] [--history 64] [--device cpu|cuda]
     pixnav-bench models [--json]
-    pixnav-bench show RESULT --episode I --out FILE.png
+    pixnav-bench show RESULT --episode I [--out FILE.png] [--video FILE.mp4|.gif] | --all-failures DIR
     pixnav-bench compare RESULT_A RESULT_B [--json]
     pixnav-bench leaderboard [--results DIR] [--benchmark ID] [--format table|md|csv|json] [--plot FILE]
 
@@ -198,12 +198,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("models", formatter_class=fmt, help="the registry with measured and paper parameter counts")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
-    p = sub.add_parser("show", formatter_class=fmt, help="draw a saved episode (map, frames, goal pixels, gate)")
+    p = sub.add_parser("show", formatter_class=fmt, help="draw a saved episode (map, frames, goal pixels, gate)",
+                       description="A saved episode (eval --save-trajectories) re-simulated: a figure (--out), a "
+                                   "video with a frame for the start and one per step (--video: RGB with the true "
+                                   "and predicted goal pixels, depth, the map with the path so far and the "
+                                   "oracle's; pixnav_data/video.py), or one video per failed episode "
+                                   "(--all-failures DIR).")
     p.add_argument("result", metavar="RESULT", help="result file written with --save-trajectories")
-    p.add_argument("--episode", required=True, metavar="I", help="episode position in the result, or its id")
-    p.add_argument("--out", required=True, metavar="FILE.png", help="image to write")
+    p.add_argument("--episode", default=None, metavar="I",
+                   help="episode position in the result, or its id (needed for --out and --video)")
+    p.add_argument("--out", default=None, metavar="FILE.png", help="figure to write")
+    p.add_argument("--video", default=None, metavar="FILE.mp4|FILE.gif", help="video to write (H.264 MP4 or GIF)")
+    p.add_argument("--all-failures", default=None, metavar="DIR",
+                   help="write DIR/<episode id>.mp4 for every failed episode of the result")
+    p.add_argument("--gif", action="store_true", help="--all-failures writes GIFs instead of MP4s")
+    p.add_argument("--fps", type=_positive, default=4, help="video frames per second")
+    p.add_argument("--scale", type=_positive, default=2, help="video pixels per image pixel")
     p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
-    p.add_argument("--max-frames", type=_positive, default=12, help="frames drawn")
+    p.add_argument("--max-frames", type=_positive, default=12, help="frames drawn in the figure")
 
     p = sub.add_parser("compare", formatter_class=fmt,
                        help="two results on the same benchmark, episode by episode (paired intervals, McNemar)")
@@ -529,10 +541,26 @@ def cmd_models(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from .show import show_episode
+    from .show import show_episode, video_episode, video_failures
 
-    path = show_episode(args.result, args.episode, args.out, scenes_root=args.scenes_root, max_frames=args.max_frames)
-    _say(f"wrote {path}")
+    if args.out is None and args.video is None and args.all_failures is None:
+        raise BenchConfigError("show", "give --out FILE.png, --video FILE.mp4|.gif or --all-failures DIR")
+    if (args.out is not None or args.video is not None) and args.episode is None:
+        raise BenchConfigError("--episode", "--out and --video draw one episode: give --episode I or ID")
+    if args.gif and args.all_failures is None:
+        raise BenchConfigError("--gif", "goes with --all-failures (for one video, name it FILE.gif)")
+    if args.out is not None:
+        path = show_episode(args.result, args.episode, args.out, scenes_root=args.scenes_root,
+                            max_frames=args.max_frames)
+        _say(f"wrote {path}")
+    if args.video is not None:
+        path, n, (w, h) = video_episode(args.result, args.episode, args.video, scenes_root=args.scenes_root,
+                                        fps=args.fps, scale=args.scale)
+        _say(f"wrote {path}: {n} frames (the start and {n - 1} steps), {w}x{h}, {args.fps} fps")
+    if args.all_failures is not None:
+        paths = video_failures(args.result, args.all_failures, suffix=".gif" if args.gif else ".mp4",
+                               scenes_root=args.scenes_root, fps=args.fps, scale=args.scale)
+        _say(f"wrote {len(paths)} video(s) of failed episodes to {args.all_failures}")
     return 0
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -90,32 +91,52 @@ def _episode_index(doc: dict, episode: str | int) -> int:
     return i
 
 
-def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | os.PathLike, *,
-                 scenes_root: str | os.PathLike | None = None, max_frames: int = 12) -> Path:
-    """Draw one saved episode: top-down map with the agent's and the oracle's paths, frames with
-    the true (re-projected) and the predicted goal pixel, and the model's per-step outputs."""
-    import matplotlib
+@dataclass
+class _View:
+    """One saved episode re-simulated: what the figure and the video draw."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    ep: BenchEpisode
+    traj: dict
+    cfg: object
+    ctx: object
+    opath: np.ndarray
+    """(K, 3) the oracle's path from the same start"""
+    pos: np.ndarray
+    """(S'+1, 3) the agent's poses"""
+    rgb: np.ndarray
+    """(S, H, W, 3) the frames seen, re-rendered"""
+    depth: np.ndarray
+    pixels: np.ndarray
+    """(S, 2) the true (re-projected) goal pixel"""
+    visible: np.ndarray
+    dist_true: np.ndarray
+    """(S,) geodesic at each frame"""
+    outputs: dict
+    g_rgb: np.ndarray
+    """(H, W, 3) the goal image (the start view)"""
+    record: dict
+    """the result's record of the episode"""
 
+
+def _view(result: dict, doc: dict, i: int, scenes_root=None, contexts: dict | None = None) -> _View:
+    """Re-simulate saved episode ``i``; ``contexts`` caches scene contexts across calls."""
+    from pixnav_data.episodes import SceneContext, track_goal
+    from pixnav_data.generate import ref_from_dict
     from pixnav_data.sim.agent import AgentState
     from pixnav_data.sim.config import SimConfig
-    from pixnav_data.episodes import SceneContext, goal_mask, track_goal
-    from pixnav_data.generate import ref_from_dict
     from pixnav_data.sim.oracle import run_oracle
     from pixnav_data.sim.scenes import find_scene, load_scene
-    from pixnav_data.viz import ACTION_NAMES, draw_map
 
-    result, doc = load_trajectories(result_path)
-    i = _episode_index(doc, episode)
     traj = doc["trajectories"][i]
     ep = BenchEpisode.from_dict(doc["episodes"][i])
     cfg = SimConfig.from_dict(doc["sim_config"])
-    ref_d = doc["scenes"][ep.scene]
-    ref = (find_scene(ep.scene, ep.scene_hash, scenes_root, ref_d["up"], ref_d["allow_untextured"])
-           if scenes_root is not None or ref_d["kind"] == "procedural" else ref_from_dict(ref_d))
-    ctx = SceneContext.build(load_scene(ref), cfg)
+    contexts = {} if contexts is None else contexts
+    if ep.scene not in contexts:
+        ref_d = doc["scenes"][ep.scene]
+        ref = (find_scene(ep.scene, ep.scene_hash, scenes_root, ref_d["up"], ref_d["allow_untextured"])
+               if scenes_root is not None or ref_d["kind"] == "procedural" else ref_from_dict(ref_d))
+        contexts[ep.scene] = SceneContext.build(load_scene(ref), cfg)
+    ctx = contexts[ep.scene]
     nav_goal = np.asarray(ep.nav_goal)
     start = AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0)
     oracle = run_oracle(ctx.navmesh, cfg, start, nav_goal, cfg.max_steps,
@@ -128,8 +149,29 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
     rgb, depth = ctx.renderer.render(seen_pos + np.array([0.0, cfg.camera_height, 0.0]), yaws, pitches)
     pixels, visible, _ = track_goal(ctx, np.asarray(ep.goal_point), seen_pos, yaws, pitches)
     dist_true = ctx.navmesh.distance_field(nav_goal).distances(seen_pos)
-    outputs = traj.get("outputs", {})
     g_rgb, _ = ctx.renderer.render_one(start.position + np.array([0.0, cfg.camera_height, 0.0]), ep.start_yaw, 0.0)
+    record = result["episodes"][[e["episode_id"] for e in result["episodes"]].index(ep.id)]
+    return _View(ep, traj, cfg, ctx, opath, pos, rgb, depth, pixels, visible, dist_true,
+                 traj.get("outputs", {}), g_rgb, record)
+
+
+def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | os.PathLike, *,
+                 scenes_root: str | os.PathLike | None = None, max_frames: int = 12) -> Path:
+    """Draw one saved episode: top-down map with the agent's and the oracle's paths, frames with
+    the true (re-projected) and the predicted goal pixel, and the model's per-step outputs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pixnav_data.episodes import goal_mask
+    from pixnav_data.viz import ACTION_NAMES, draw_map
+
+    result, doc = load_trajectories(result_path)
+    v = _view(result, doc, _episode_index(doc, episode), scenes_root)
+    ep, traj, cfg, ctx, opath, pos = v.ep, v.traj, v.cfg, v.ctx, v.opath, v.pos
+    rgb, pixels, visible, dist_true, outputs, g_rgb = v.rgb, v.pixels, v.visible, v.dist_true, v.outputs, v.g_rgb
+    nav_goal, n = np.asarray(ep.nav_goal), len(traj["actions"])
     frames = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
     ncol = 6
     nrow = 1 + int(np.ceil(len(frames) / ncol))
@@ -177,7 +219,7 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
         ax.set_ylim(cfg.height - 0.5, -0.5)
         ax.set_title(f"t={t} {ACTION_NAMES.get(int(traj['actions'][t]), '?')} d={dist_true[t]:.2f}", fontsize=7)
         ax.axis("off")
-    rec = result["episodes"][[e["episode_id"] for e in result["episodes"]].index(ep.id)]
+    rec = v.record
     fig.suptitle(f"{result['model']} on {result['benchmark_id']}, episode {ep.id} ({ep.scene}): "
                  f"{'success' if rec['success'] else 'failure'}, SPL {rec['spl']:.2f}, "
                  f"DTG {rec['dtg'] if rec['dtg'] is None else round(rec['dtg'], 2)} m; "
@@ -187,3 +229,66 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return out
+
+
+def _frames(result: dict, v: _View):
+    """A saved episode as ``pixnav_data.video.EpisodeFrames``."""
+    from pixnav_data.episodes import goal_mask
+    from pixnav_data.video import EpisodeFrames, collisions
+
+    ep, cfg, rec, out = v.ep, v.cfg, v.record, v.outputs
+    acts = np.asarray(v.traj["actions"])
+    # poses after each action: a stop adds none, so the pose list is padded with the last one
+    poses = np.concatenate([v.pos, np.repeat(v.pos[-1:], max(0, len(acts) + 1 - len(v.pos)), axis=0)])
+    shuffled = f", shown episode #{v.traj['goal_from']}'s goal" if v.traj["goal_from"] != v.traj["index"] else ""
+    dtg = "-" if rec["dtg"] is None else f"{rec['dtg']:.2f}"
+    return EpisodeFrames(
+        goal_rgb=v.g_rgb, goal_mask=goal_mask(ep.goal_pixel[0], ep.goal_pixel[1], cfg.height, cfg.width),
+        rgb=v.rgb, depth=v.depth, actions=acts, distance=v.dist_true, positions=poses,
+        yaws=np.asarray(v.traj["yaws"][:len(acts)]), tracked=np.where(v.visible[:, None], v.pixels, -1),
+        start=np.asarray(ep.start_position), nav_goal=np.asarray(ep.nav_goal),
+        title=f"{result['model']}  {ep.id}  {ep.scene}  {ep.difficulty}  l = {ep.l:.2f} m  "
+              f"{'success' if rec['success'] else 'failure'}, SPL {rec['spl']:.2f}, DTG {dtg} m{shuffled}",
+        collided=collisions(acts, poses, cfg.forward_step),
+        predicted=np.asarray(out["goal_pixel"]) if "goal_pixel" in out else None,
+        predicted_distance=np.asarray(out["distance"]) if "distance" in out else None, oracle_path=v.opath)
+
+
+def _video(result: dict, doc: dict, i: int, out, scenes_root, fps: int, scale: int,
+           contexts: dict | None) -> tuple[Path, int, tuple[int, int]]:
+    from pixnav_data.video import render_frames, write_video
+
+    v = _view(result, doc, i, scenes_root, contexts)
+    n, size = write_video(out, render_frames(_frames(result, v), v.ctx.navmesh, float(v.ep.start_position[1]),
+                                             scale), fps)
+    return Path(out), n, size
+
+
+def video_episode(result_path: str | os.PathLike, episode: str | int, out: str | os.PathLike, *,
+                  scenes_root: str | os.PathLike | None = None, fps: int = 4,
+                  scale: int = 2) -> tuple[Path, int, tuple[int, int]]:
+    """A video of one saved episode (``pixnav_data.video``): (path, frames, (width, height))."""
+    from pixnav_data.video import check_video_path
+
+    check_video_path(out)
+    result, doc = load_trajectories(result_path)
+    return _video(result, doc, _episode_index(doc, episode), out, scenes_root, fps, scale, None)
+
+
+def video_failures(result_path: str | os.PathLike, folder: str | os.PathLike, *, suffix: str = ".mp4",
+                   scenes_root: str | os.PathLike | None = None, fps: int = 4, scale: int = 2) -> list[Path]:
+    """One video per failed episode of a result, ``folder/<episode id><suffix>``; the paths written."""
+    from pixnav_data.video import check_video_path
+
+    result, doc = load_trajectories(result_path)
+    failed = {e["episode_id"] for e in result["episodes"] if not e["success"]}
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    check_video_path(folder / f"x{suffix}")
+    contexts: dict = {}  # one scene context per scene, across the episodes
+    paths = []
+    for i, t in enumerate(doc["trajectories"]):
+        if t["episode_id"] in failed:
+            out = folder / f"{t['episode_id'].replace('/', '_')}{suffix}"
+            paths.append(_video(result, doc, i, out, scenes_root, fps, scale, contexts)[0])
+    return paths

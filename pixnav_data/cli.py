@@ -203,12 +203,17 @@ def build_parser() -> argparse.ArgumentParser:
     au.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="draw the figures into one PNG")
     au.add_argument("--quiet", action="store_true", help="no progress bars")
 
-    sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet of one episode",
+    sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet or video of one episode",
                         description="Goal image with its mask, frames with the tracked goal, actions and a "
-                                    "top-down map of the path, as one PNG.")
+                                    "top-down map of the path, as one PNG (--out) and/or a video with a frame "
+                                    "for the start and one per step (--video, pixnav_data/video.py).")
     sh.add_argument("dir", type=Path, help="dataset folder")
-    sh.add_argument("--episode", required=True, help="episode id, e.g. train-00000-0003")
-    sh.add_argument("--out", type=Path, required=True, metavar="FILE.png", help="PNG to write")
+    sh.add_argument("--episode", required=True, help="episode id, e.g. train-00000-0003 (pixnav-gen list DIR)")
+    sh.add_argument("--out", type=Path, default=None, metavar="FILE.png", help="contact sheet to write")
+    sh.add_argument("--video", type=Path, default=None, metavar="FILE.mp4|FILE.gif",
+                    help="video to write: H.264 MP4, or a GIF for slides")
+    sh.add_argument("--fps", type=positive_int, default=4, help="video frames per second")
+    sh.add_argument("--scale", type=positive_int, default=2, help="video pixels per image pixel")
     sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
     sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
     _add_scene_options(sh)
@@ -554,19 +559,50 @@ def cmd_show(args) -> int:
     from .shards import read_episode
     from .viz import episode_sheet
 
+    if args.out is None and args.video is None:
+        raise PixNavDataError("show: give --out FILE.png, --video FILE.mp4|.gif, or both")
+    if args.video is not None:
+        from .video import check_video_path
+
+        check_video_path(args.video)
     m = load_manifest(args.dir)
     entry = next((e for e in m["episodes"] if e["id"] == args.episode), None)
     if entry is None:
-        raise PixNavDataError(f"{args.dir}: no episode {args.episode!r} in the manifest")
+        raise PixNavDataError(f"{args.dir}: no episode {args.episode!r} in the manifest (pixnav-gen list "
+                              f"{args.dir} prints the ids)")
     rec = read_episode(shard_path(args.dir, entry["shard"]), entry)
+    cfg = SimConfig.from_dict(m["config"]["sim"])
     nm = None
     if not args.no_map:
         ref = find_scene(rec.scene_id, rec.scene_hash, args.scenes_root, up=args.up,
                          allow_untextured=args.allow_untextured)
-        nm = NavMesh.build(load_scene(ref), SimConfig.from_dict(m["config"]["sim"]))
-    episode_sheet(args.out, rec, navmesh=nm)
-    print(f"wrote {args.out}", file=sys.stderr)
+        nm = NavMesh.build(load_scene(ref), cfg)
+    if args.out is not None:
+        episode_sheet(args.out, rec, navmesh=nm)
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.video is not None:
+        from .video import render_frames, write_video
+
+        n, (w, h) = write_video(args.video, render_frames(record_frames(rec, cfg), nm,
+                                                          float(rec.start_position[1]), args.scale), args.fps)
+        print(f"wrote {args.video}: {n} frames (the start and {n - 1} steps), {w}x{h}, {args.fps} fps",
+              file=sys.stderr)
     return 0
+
+
+def record_frames(rec, cfg: SimConfig):
+    """A dataset episode as ``video.EpisodeFrames``: the record is the oracle's own path."""
+    import numpy as np
+
+    from .video import EpisodeFrames, collisions
+
+    return EpisodeFrames(
+        goal_rgb=rec.goal_rgb, goal_mask=rec.goal_mask, rgb=rec.rgb, depth=rec.depth, actions=rec.action,
+        distance=rec.distance, positions=rec.position, yaws=rec.yaw, tracked=rec.tracked_pixel,
+        start=np.asarray(rec.start_position), nav_goal=np.asarray(rec.nav_goal),
+        title=f"{rec.episode_id}  {rec.scene_id}  {rec.difficulty}  l = {rec.geodesic:.2f} m  oracle "
+              f"{'success' if rec.oracle_success else 'failure'}",
+        collided=collisions(rec.action, rec.position, cfg.forward_step), oracle_path=rec.position)
 
 
 def cmd_export(args) -> int:
