@@ -8,6 +8,7 @@ validation, latency, the model table, episode figures and the leaderboard.
     pixnav-bench models [--json]
     pixnav-bench show RESULT --episode I [--out FILE.png] [--video FILE.mp4|.gif] | --all-failures DIR
     pixnav-bench compare RESULT_A RESULT_B [--json]
+    pixnav-bench report RESULTS... --out DIR
     pixnav-bench leaderboard [--results DIR] [--benchmark ID] [--format table|md|csv|json] [--plot FILE]
 
 Exit codes: 0 success, 1 a failure (one line on stderr), 2 a usage error.
@@ -249,6 +250,16 @@ def build_parser() -> argparse.ArgumentParser:
     cols.add_argument("--columns", metavar="LIST", default=None,
                       help="comma-separated columns to show, from: " + ", ".join(COLUMNS)
                            + " (default: " + ",".join(DEFAULT_COLUMNS) + ")")
+    p = sub.add_parser("report", formatter_class=fmt, help="the results as a static site (open DIR/index.html)",
+                       description="Per benchmark: the leaderboard (sortable), SR per difficulty with intervals, "
+                                   "paired comparisons with the top row and the paper's reported rows; per result a "
+                                   "page with its settings, metrics and a gallery of videos (results saved with "
+                                   "--save-trajectories). No server and nothing from the network.")
+    p.add_argument("results", nargs="+", metavar="RESULTS", help="result files or results folders")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the site into")
+    p.add_argument("--gallery", type=_nonneg, default=3, help="successes and failures each shown per result")
+    p.add_argument("--no-reported", action="store_true", help="leave out the paper's reported numbers")
+    p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
     for choice in sub._choices_actions:  # a description line for every subcommand: its summary, when it has none
         sp = sub.choices[choice.dest]
         sp.description = sp.description or choice.help[0].upper() + choice.help[1:] + "."
@@ -580,6 +591,15 @@ def cmd_leaderboard(args) -> int:
                            reported=args.reported, columns=columns)
 
 
+def cmd_report(args) -> int:
+    from .report import write_report
+
+    index = write_report(args.results, args.out, reported=not args.no_reported, gallery=args.gallery,
+                         scenes_root=args.scenes_root)
+    _say(f"wrote {index} (open it in a browser)")
+    return 0
+
+
 def cmd_export(args) -> int:
     from .benchmarks import load_benchmark
     from .habitat import export_benchmark
@@ -600,7 +620,7 @@ def cmd_import(args) -> int:
 
 COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": cmd_validate,
             "latency": cmd_latency, "models": cmd_models, "show": cmd_show, "compare": cmd_compare,
-            "leaderboard": cmd_leaderboard, "export": cmd_export, "import": cmd_import}
+            "leaderboard": cmd_leaderboard, "report": cmd_report, "export": cmd_export, "import": cmd_import}
 
 
 def main(argv: list[str] | None = None) -> int:
