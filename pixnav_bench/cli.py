@@ -186,7 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive, default=64,
                    help="steps timed per episode (a rollout that stops sooner is padded with its last frame)")
     p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
-    p.add_argument("--benchmark", metavar="FILE|ID", help="benchmark file or shipped id (default: procedural-val-v2-90)")
+    p.add_argument("--benchmark", metavar="FILE|ID",
+                   help="benchmark file or shipped id (default: procedural-val-v2-90)")
     p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")
     p.add_argument("--seed", type=_nonneg, default=0, help="seed of untrained weights")
     p.add_argument("--threads", type=_positive, default=None, help="torch/Open3D threads (default: all)")

@@ -304,7 +304,11 @@ def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table", columns: S
     columns = DEFAULT_COLUMNS if columns is None else tuple(columns)
     header = [COLUMNS[c][0] for c in columns]
     table = _md_table if fmt == "md" else _text_table
-    cells = lambda rows: _fit(header, _table_cells(rows, columns), width) if fit else _table_cells(rows, columns)  # noqa: E731
+
+    def cells(rows):
+        got = _table_cells(rows, columns)
+        return _fit(header, got, width) if fit else got
+
     lines: list[str] = []
     for g in groups:
         lines += [f"## {g['title']}" if fmt == "md" else g["title"], ""]
@@ -326,8 +330,8 @@ def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: 
                     err: TextIO | None = None) -> int:
     """The ``pixnav-bench leaderboard`` command: load, rank, print, optionally plot.
 
-    ``columns``: the table's columns (``format_leaderboard``). Damaged result files are named on ``err`` and skipped; the exit code is then
-    1 (the table is still printed), else 0.
+    ``columns``: the table's columns (``format_leaderboard``). Damaged result files are named on
+    ``err`` and skipped; the exit code is then 1 (the table is still printed), else 0.
     """
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err

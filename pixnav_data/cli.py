@@ -1,9 +1,9 @@
 """``pixnav-gen``: generate balanced PixNav datasets, and inspect scenes and datasets.
 
 Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (every split
-of a dataset spec), ``scene-info``, ``verify``, ``info``, ``list``, ``audit``, ``show``, ``export``. Exit codes: 0 success,
-1 failure (one line on stderr naming the file or setting), 2 usage error. Machine output
-(``--json``) goes to stdout, progress and diagnostics to stderr.
+of a dataset spec), ``scene-info``, ``verify``, ``info``, ``list``, ``audit``, ``show``, ``export``.
+Exit codes: 0 success, 1 failure (one line on stderr naming the file or setting), 2 usage
+error. Machine output (``--json``) goes to stdout, progress and diagnostics to stderr.
 """
 
 from __future__ import annotations
