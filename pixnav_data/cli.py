@@ -252,7 +252,8 @@ def cmd_generate(args) -> int:
         _print_json(res)
     else:
         print(report_generate(args, res), file=sys.stdout if args.dry_run else sys.stderr)
-    return 0
+    # a dry run whose plan the real run would refuse (disk) says so by its exit status too
+    return 1 if args.dry_run and res.get("fits") is False else 0
 
 
 def run_generate(args) -> dict:
@@ -342,7 +343,7 @@ def cmd_spec(args) -> int:
             print(report_generate(split_args, res), file=sys.stdout if args.dry_run else sys.stderr)
     if args.json:
         _print_json({"spec": spec.id, "file": str(spec.path), "splits": results})
-    return 0
+    return 1 if args.dry_run and any(r.get("fits") is False for r in results.values()) else 0
 
 
 def cmd_scene_info(args) -> int:

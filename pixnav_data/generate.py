@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import math
 import shutil
 import sys
@@ -392,8 +393,15 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
 # disk and time projection
 
 
+#: test hook: when set, the free bytes every disk check sees (a small disk without filling one)
+FREE_BYTES_ENV = "PIXNAV_FREE_BYTES"
+
+
 def free_bytes(path: Path) -> int:
-    """Free bytes on the file system that holds ``path`` (or its nearest existing parent)."""
+    """Free bytes on the file system that holds ``path`` (or its nearest existing parent), or the
+    value of the FREE_BYTES_ENV test hook."""
+    if os.environ.get(FREE_BYTES_ENV):
+        return int(os.environ[FREE_BYTES_ENV])
     p = Path(path).absolute()
     while not p.exists():
         p = p.parent
@@ -575,7 +583,8 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
         free = free_bytes(out)
         summary = {"plan": {"shards": len(plan.shards), "episodes": plan.episodes, "scenes": len(refs),
                             "quotas": difficulty_totals(settings.episodes, settings.difficulties)},
-                   "projection": proj, "free_bytes": free, "workers": ex.workers, "threads": ex.threads}
+                   "projection": proj, "free_bytes": free, "need_bytes": need, "fits": need <= free,
+                   "workers": ex.workers, "threads": ex.threads}
         if dry_run:
             return {"dry_run": True, **summary, "plan_detail": plan}
         if need > free:

@@ -16,8 +16,9 @@ FIREPLACE = "rendu_fireplace_room.glb"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def cli(*args: str, cwd: Path | None = None, timeout: int = 300) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+def cli(*args: str, cwd: Path | None = None, timeout: int = 300, env_extra: dict | None = None,
+        ) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **(env_extra or {})}
     return subprocess.run([sys.executable, "-m", "pixnav_data.cli", *map(str, args)], capture_output=True, text=True,
                           env=env, cwd=cwd, timeout=timeout)
 
@@ -85,13 +86,25 @@ def test_hard_episodes_from_the_fireplace_room_fail_at_once(tmp_path, scenes_dir
 def test_dry_run_of_300000_episodes_plans_and_writes_nothing(tmp_path):
     out = tmp_path / "ds"
     p = cli("--episodes", "300000", "--out", out, "--scenes", "procedural:2", "--workers", "2", "--dry-run",
-            "--quiet")
+            "--quiet", env_extra={"PIXNAV_FREE_BYTES": str(10**15)})  # a disk that holds it, whatever this one is
     assert p.returncode == 0, p.stderr[-800:]
     assert "300000 episodes in 3000 shards over 2 scenes" in p.stdout
     assert "'easy': 100000, 'medium': 100000, 'hard': 100000" in p.stdout
     assert "projected:" in p.stdout and " GB on disk" in p.stdout and " h on 2 workers" in p.stdout
     assert "shard 00000: procedural-v2:1:0" in p.stdout and "2988 more shards" in p.stdout
     assert not out.exists()
+
+
+def test_a_dry_run_that_would_not_fit_exits_non_zero_and_writes_nothing(tmp_path):
+    out = tmp_path / "ds"
+    p = cli("--episodes", "3000", "--out", out, "--scenes", "procedural:1", "--workers", "1", "--dry-run", "--quiet",
+            env_extra={"PIXNAV_FREE_BYTES": "1000000"})  # a 1 MB disk
+    assert p.returncode == 1, p.stderr[-800:]
+    assert "DOES NOT FIT on disk: the real run would refuse to start" in p.stdout and "1.0 MB free" in p.stdout
+    assert not out.exists()
+    j = cli("--episodes", "3000", "--out", out, "--scenes", "procedural:1", "--workers", "1", "--dry-run", "--quiet",
+            "--json", env_extra={"PIXNAV_FREE_BYTES": "1000000"})
+    assert j.returncode == 1 and json.loads(j.stdout)["fits"] is False and not out.exists()
 
 
 @pytest.fixture(scope="module")
