@@ -21,8 +21,6 @@ from .errors import SpecError
 from .sim.errors import PixNavDataError
 from .executor import available_cores
 
-SUBCOMMANDS = ("generate", "spec", "scene-info", "verify", "info", "list", "audit", "show", "export")
-
 
 def natural_key(text: str) -> tuple:
     """Sort key reading digit runs as numbers: ``procedural:1:2`` before ``procedural:1:10``."""
@@ -631,7 +629,9 @@ def quiet_broken_pipe() -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
+    # `pixnav-gen --episodes N ...` is `generate`; a bare word that is no subcommand (`verfy`) is
+    # left to argparse, which says "invalid choice" instead of asking for --episodes
+    if argv and argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
         argv = ["generate"] + argv
     args = build_parser().parse_args(argv)
     try:

@@ -95,6 +95,11 @@ def test_dry_run_of_300000_episodes_plans_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_a_mistyped_subcommand_is_an_invalid_choice(tmp_path):
+    p = cli("verfy", tmp_path)
+    assert p.returncode == 2 and "invalid choice: 'verfy'" in p.stderr and "--episodes" not in p.stderr
+
+
 def test_a_dry_run_that_would_not_fit_exits_non_zero_and_writes_nothing(tmp_path):
     out = tmp_path / "ds"
     p = cli("--episodes", "3000", "--out", out, "--scenes", "procedural:1", "--workers", "1", "--dry-run", "--quiet",
