@@ -30,3 +30,40 @@ if [[ $STEP == all || $STEP == bench ]]; then
     --scenes "$S/aws_small_house_nodoors.glb" --scenes "$S/tb3_house.glb" --scenes "$S/pal_home.glb" \
     --scenes-root "$S" --episodes 600 --seed 13 --twins --out $BENCH --id test-v2
 fi
+
+MODELS=(rgb-pixnav rgbd-pixnav ssm-rgb-pixnav causal-ssm-rgb-pixnav ssm-rgbd-pixnav causal-ssm-rgbd-pixnav
+        causal-ssm-rgbd-pixnav-gate causal-ssm-rgb-pixnav-nomamba causal-lstm-rgb-pixnav)
+# MODEL=name runs one of them (two at a time on two cores: one thread each)
+[[ -n ${MODEL:-} ]] && MODELS=("$MODEL")
+
+if [[ $STEP == all || $STEP == train ]]; then
+  # cpu-small, selected on val loss only; the learning study's budgets (8 epochs RGB, 4 RGB-D)
+  # kept each model under 2 CPU-hours on 4,500 episodes. Stop and rerun at will: --resume.
+  for m in "${MODELS[@]}"; do
+    epochs=8; [[ $m == *rgbd* ]] && epochs=4
+    if [[ -f $RUNS/$m/state-last.pt ]]; then
+      pixnav-train --out "$RUNS/$m" --resume --cache
+    else
+      pixnav-train --model "$m" --data "$DATA" --out "$RUNS/$m" --preset cpu-small --epochs $epochs --cache --seed 13
+    fi
+  done
+fi
+
+if [[ $STEP == all || $STEP == eval ]]; then
+  # plain, same-scene-shuffle and cross-scene-shuffle for every model; the built-in agents once
+  common=(--benchmark $BENCH --scenes-root "$S" --out "$RESULTS" --threads 1)
+  if [[ -z ${MODEL:-} ]]; then
+    for a in oracle random forward stop forward-stop; do pixnav-bench eval --model $a "${common[@]}"; done
+  fi
+  for m in "${MODELS[@]}"; do
+    ckpt=${CKPT_DIR:-checkpoints/study-v2}/$m.pt
+    pixnav-bench eval --model "$m" --checkpoint "$ckpt" "${common[@]}" --save-trajectories
+    for c in same-scene-shuffle cross-scene-shuffle; do
+      pixnav-bench eval --model "$m" --checkpoint "$ckpt" "${common[@]}" --goal-control $c
+    done
+  done
+fi
+
+if [[ $STEP == all || $STEP == board ]]; then
+  pixnav-bench leaderboard --results "$RESULTS" --benchmark test-v2 --format md --plot docs/results-leaderboard.png
+fi
