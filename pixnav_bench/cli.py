@@ -22,7 +22,8 @@ import json
 import sys
 from pathlib import Path
 
-from pixnav_data.cli import HelpFormatter, nonneg_int as _nonneg, positive_int as _positive, quiet_broken_pipe
+from pixnav_data.cli import (HelpFormatter, difficulty_list, nonneg_int as _nonneg, positive_int as _positive,
+                             quiet_broken_pipe)
 
 from .errors import BenchConfigError, PixNavBenchError
 from .paths import shipped_benchmarks
@@ -157,8 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", action="append", required=True, metavar="SPEC", help="scene specs (repeatable)")
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, required=True, help="episodes, balanced by difficulty")
-    p.add_argument("--difficulties", type=lambda t: tuple(d.strip() for d in t.split(",") if d.strip()),
-                   default="easy,medium,hard", help="comma-separated difficulties to sample")
+    p.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
+                   help="comma-separated difficulties to sample")
     p.add_argument("--seed", type=_nonneg, default=0, help="sampler seed")
     p.add_argument("--out", required=True, metavar="FILE", help="benchmark file to write")
     p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")

@@ -102,7 +102,8 @@ def _resolution(text: str) -> tuple[int, int]:
     return h, w
 
 
-def _difficulties(text: str) -> tuple[str, ...]:
+def difficulty_list(text: str) -> tuple[str, ...]:
+    """``easy,medium`` as ("easy", "medium"): the --difficulties of pixnav-gen and make-benchmark."""
     return tuple(d.strip() for d in text.split(",") if d.strip())
 
 
@@ -125,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=positive_int, default=available_cores(),
                    help="parallel worker processes (each gets cores / workers threads)")
     g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
-    g.add_argument("--difficulties", type=_difficulties, default="easy,medium,hard",
+    g.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
                    help="comma-separated difficulties to generate")
     g.add_argument("--resolution", type=_resolution, default="120x160", help="image size HxW")
     g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")

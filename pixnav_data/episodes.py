@@ -162,13 +162,6 @@ def snap_goals(ctx: SceneContext, island: int, pts: np.ndarray) -> tuple[np.ndar
     return nav, np.hypot(nav[:, 0] - pts[:, 0], nav[:, 2] - pts[:, 2]) <= GOAL_SNAP_RADIUS
 
 
-def stored_depth(depth) -> np.ndarray:
-    """Depth (metres) as a shard stores it and the loader returns it: whole millimetres up to
-    65.535 m, float32."""
-    mm = np.rint(np.minimum(np.asarray(depth, dtype=np.float64), 65.535) * 1000.0)
-    return (mm.astype(np.float32) / np.float32(1000.0))
-
-
 def visibility_tolerance(distance) -> np.ndarray:
     """How far short of the goal point (metres) a ray's first hit may stop and still count as
     reaching it: VISIBLE_SLACK + VISIBLE_SLACK_PER_M x distance, for the point lying on its own
@@ -204,7 +197,7 @@ def track_goal(ctx: SceneContext, goal_point: np.ndarray, positions: np.ndarray,
     cfg = ctx.cfg
     S = len(positions)
     goal_point = np.asarray(goal_point, dtype=np.float64)
-    eyes = np.asarray(positions, dtype=np.float64) + np.array([0.0, cfg.camera_height, 0.0])
+    eyes = eye_of(positions, cfg)
     pixels = np.full((S, 2), -1, dtype=np.int32)
     visible = np.zeros(S, dtype=bool)
     masks = np.zeros((S, cfg.height, cfg.width), dtype=np.uint8)

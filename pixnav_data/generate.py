@@ -213,7 +213,7 @@ class ShardPlan:
     def attempt_cap(self) -> int:
         """Attempts after which the shard fails: per episode ATTEMPT_CAP, or ATTEMPT_MARGIN times
         the plain rule's expected 1 / capacity where that is more."""
-        per = {d: max(ATTEMPT_CAP, ATTEMPT_MARGIN / max(self.capacity.get(d, MIN_CAPACITY), MIN_CAPACITY))
+        per = {d: max(ATTEMPT_CAP, ATTEMPT_MARGIN / max(self.capacity.get(d, 0.0), MIN_CAPACITY))
                for d in self.quotas}
         return int(math.ceil(sum(q * per[d] for d, q in self.quotas.items())))
 

@@ -91,3 +91,11 @@ def shared_scene(scenes_dir, name: str, cfg: SimConfig | None = None):
         mesh = load_mesh(scenes_dir / name)
         _CACHE[key] = (mesh, NavMesh.build(mesh, cfg))
     return _CACHE[key]
+
+
+def rotate_by_quaternion(q, v) -> np.ndarray:
+    """v (3,) rotated by the unit quaternion q = (x, y, z, w): the tests' own reference."""
+    x, y, z, w = q
+    u = np.array([x, y, z])
+    v = np.asarray(v, float)
+    return v + 2 * np.cross(u, np.cross(u, v) + w * v)

@@ -20,6 +20,7 @@ from pixnav_data.episodes import MASK_HALF
 from pixnav_data.shards import ShardReader, shard_file, write_shard
 from pixnav_data.verify import verify_shard
 from synthetic_episodes import SMALL, shard_records
+from nav_scenes import rotate_by_quaternion
 
 LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
 EPOCH = dt.datetime(2024, 1, 1, tzinfo=dt.timezone.utc)
@@ -45,14 +46,6 @@ def _decoded(path: Path):
     return out
 
 
-def _rotate(q, v):
-    """Rotate v by the unit quaternion q = (x, y, z, w)."""
-    x, y, z, w = q
-    u = np.array([x, y, z])
-    v = np.asarray(v, float)
-    return v + 2 * np.cross(u, np.cross(u, v) + w * v)
-
-
 def test_map_frame_is_z_up_above_world(shard):
     path, recs, _ = shard
     tfs = [(t, m) for topic, t, _, m in _decoded(path) if topic == "/tf_static"]
@@ -60,8 +53,8 @@ def test_map_frame_is_z_up_above_world(shard):
     for _, m in tfs:
         assert (m.parent_frame_id, m.child_frame_id) == ("map", "world")
         q = (m.rotation.x, m.rotation.y, m.rotation.z, m.rotation.w)
-        np.testing.assert_allclose(_rotate(q, [0, 1, 0]), [0, 0, 1], atol=1e-12)  # world up -> map up (REP-103)
-        np.testing.assert_allclose(_rotate(q, [0, 0, -1]), [0, 1, 0], atol=1e-12)  # Habitat forward -> map +Y
+        np.testing.assert_allclose(rotate_by_quaternion(q, [0, 1, 0]), [0, 0, 1], atol=1e-12)  # world up -> map up (REP-103)
+        np.testing.assert_allclose(rotate_by_quaternion(q, [0, 0, -1]), [0, 1, 0], atol=1e-12)  # Habitat forward -> map +Y
     frames = {(m.parent_frame_id, m.child_frame_id) for topic, _, _, m in _decoded(path) if topic == "/tf"}
     assert ("world", "base_link") in frames and not any(c == "map" for _, c in frames)  # map is the root
 

@@ -27,6 +27,7 @@ from pixnav_data.habitat import (HABITAT_EPISODE_FIELDS, HABITAT_GOAL_FIELDS, HA
 from pixnav_data.sim.agent import heading_vector
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import load_scene, resolve_scenes
+from nav_scenes import rotate_by_quaternion
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = "procedural-val-v2-90"
@@ -69,16 +70,9 @@ def _check_episode(ep: dict) -> None:
     assert abs(np.linalg.norm(q) - 1.0) < 1e-12
     assert set(ep["info"]) == set(INFO_KEYS)
     yaw = ep["info"]["pixnav"]["start_yaw"]
-    np.testing.assert_allclose(_rotate(q, [0.0, 0.0, -1.0]), heading_vector(yaw), atol=1e-12)
+    np.testing.assert_allclose(rotate_by_quaternion(q, [0.0, 0.0, -1.0]), heading_vector(yaw), atol=1e-12)
     assert ep["goals"][0]["position"] == ep["info"]["pixnav"]["nav_goal"]
     assert ep["info"]["geodesic_distance"] == ep["info"]["pixnav"]["l"]
-
-
-def _rotate(q, v):
-    x, y, z, w = q
-    u = np.array([x, y, z])
-    v = np.asarray(v, float)
-    return v + 2 * np.cross(u, np.cross(u, v) + w * v)
 
 
 def test_benchmark_export_fields_and_import_round_trip(tmp_path):
@@ -212,6 +206,6 @@ def test_dataset_export_layout_and_shortest_paths(tmp_path):
         assert path[-1]["action"] == Action.STOP or not rec.oracle_success
         np.testing.assert_allclose([p["position"] for p in path], rec.position)
         for p, yaw in zip(path, rec.yaw):
-            np.testing.assert_allclose(_rotate(p["rotation"], [0, 0, -1]), heading_vector(yaw), atol=1e-12)
+            np.testing.assert_allclose(rotate_by_quaternion(p["rotation"], [0, 0, -1]), heading_vector(yaw), atol=1e-12)
         assert ep["info"]["goal_view"]["pitch"] == float(rec.pitch[0])
         assert math.isfinite(ep["info"]["geodesic_distance"])
