@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from pixnav_data.sim.config import SimConfig  # noqa: E402
 from pixnav_data.dataset import PixNavDataset  # noqa: E402
 from pixnav_data.manifest import add_split, new_manifest, write_manifest  # noqa: E402
-from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard  # noqa: E402
+from pixnav_data.shards import RGB_CODECS, SHARDS_DIR, RgbCodec, shard_file, write_shard  # noqa: E402
 from pixnav_data.verify import verify_dataset  # noqa: E402
 from synthetic_episodes import make_record  # noqa: E402
 
@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=24, help="episodes, 64 steps each (default 24)")
     ap.add_argument("--per-shard", type=int, default=12, help="episodes per shard (default 12)")
-    ap.add_argument("--codec", default="png", choices=["png", "jpeg"], help="RGB codec (default png)")
+    ap.add_argument("--codec", default=RgbCodec.PNG.value, choices=RGB_CODECS, help="RGB codec (default png)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON on stdout")
     args = ap.parse_args(argv)
     cfg = SimConfig()

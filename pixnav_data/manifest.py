@@ -72,7 +72,7 @@ def manifest_sha256(manifest: dict) -> str:
     return hashlib.sha256(canonical_json({k: v for k, v in manifest.items() if k != "sha256"})).hexdigest()
 
 
-def new_manifest(cfg: SimConfig, rgb_codec: str = "png") -> dict:
+def new_manifest(cfg: SimConfig, rgb_codec: str = RgbCodec.PNG) -> dict:
     """An empty manifest (no splits) for datasets made with ``cfg``."""
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "generator_version": GENERATOR_VERSION,
             "config": {"sim": cfg.to_dict(), "rgb_codec": RgbCodec.parse(rgb_codec).value, "depth": DEPTH_STORAGE,

@@ -28,8 +28,9 @@ from mcap.records import Channel, Message, Metadata, Schema
 from .errors import ManifestError, ShardError
 from .fileio import file_sha256
 from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
-from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, SHARDS_DIR, EpisodeEntry, ShardSummary,
-                     assemble_episode, episode_checksum, parse_chunk, read_index, read_summary, schema_problems)
+from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, RECORD_HEADER, RECORD_HEADER_FMT, SHARDS_DIR,
+                     EpisodeEntry, ShardSummary, assemble_episode, episode_checksum, parse_chunk, read_index,
+                     read_summary, schema_problems)
 
 class _Report:
     """Collects problems about one shard as ShardError-formatted lines."""
@@ -61,16 +62,17 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
     pos = len(MAGIC)
     first = True
     while True:
-        head = f.read(9)
-        if len(head) < 9:
+        head = f.read(RECORD_HEADER)
+        if len(head) < RECORD_HEADER:
             report("truncated: the data section ends without its DataEnd record", offset=pos)
             return chunks, seen
-        opcode, length = struct.unpack("<BQ", head)
+        opcode, length = struct.unpack(RECORD_HEADER_FMT, head)
         ci = index_at.get(pos)
-        if ci is not None and (opcode != Opcode.CHUNK or length != ci.chunk_length - 9):
+        if ci is not None and (opcode != Opcode.CHUNK or length != ci.chunk_length - RECORD_HEADER):
             # A damaged chunk header: trust the (CRC-checked) index to find the next record.
-            length = ci.chunk_length - 9
-        if pos + 9 + length > size:
+            length = ci.chunk_length - RECORD_HEADER
+        end = pos + RECORD_HEADER + length
+        if end > size:
             report(f"truncated: record (opcode {opcode}) of {length} bytes runs past the end of the file", offset=pos)
             return chunks, seen
         body = f.read(length)
@@ -80,8 +82,8 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
         if opcode == Opcode.DATA_END:
             if len(body) < 4 or struct.unpack_from("<I", body)[0] != crc:
                 report("data section fails its CRC", offset=pos)
-            if summary is not None and summary.summary_start != pos + 9 + length:
-                report(f"summary starts at {summary.summary_start}, the data section ends at {pos + 9 + length}",
+            if summary is not None and summary.summary_start != end:
+                report(f"summary starts at {summary.summary_start}, the data section ends at {end}",
                        offset=pos)
             return chunks, seen
         crc = zlib.crc32(body, zlib.crc32(head, crc))
@@ -103,7 +105,7 @@ def _walk(f, size: int, summary: ShardSummary | None, entries: list[EpisodeEntry
                 report(f"unreadable metadata record ({type(e).__name__})", offset=pos)
         elif opcode not in (Opcode.HEADER, Opcode.MESSAGE_INDEX):
             report(f"unexpected record (opcode {opcode}) in the data section", offset=pos)
-        pos += 9 + length
+        pos = end
 
 
 def _chunk_times(body: bytes) -> tuple[int, int] | None:

@@ -22,7 +22,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from pixnav_data import shards
+from pixnav_data import shard_writer, shards
 from pixnav_data.errors import ShardError
 from pixnav_data.sim.errors import ConfigError
 from pixnav_data.records import EpisodeRecord
@@ -131,7 +131,7 @@ def test_tf_carries_the_pose(written):
 
 def test_each_episode_owns_its_chunks_and_a_disjoint_time_range(written, monkeypatch, tmp_path):
     path, recs, info = written
-    monkeypatch.setattr(shards, "CHUNK_SIZE", 20_000)  # force several chunks per episode
+    monkeypatch.setattr(shard_writer, "CHUNK_SIZE", 20_000)  # force several chunks per episode
     small = tmp_path / "many" / shard_file("train", 3)
     small.parent.mkdir()
     many = write_shard(small, recs, SMALL)
