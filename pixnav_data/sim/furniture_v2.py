@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pixnav_data.sim.palette_v2 import Palette
 from pixnav_data.sim.procgen import _Item, _q
+from pixnav_data.sim.room_kinds import RoomKind
 
 
 def _clutter(rng, m: Palette, parts: list, u0: float, u1: float, v0: float, v1: float, y: float, n: int) -> None:
@@ -332,18 +333,18 @@ def piano(rng, m):
                                      (1.44, 0, 0.35, 1.5, 0.65, 0.6, body)])
 
 
-def library(kind: str, rng, m: Palette) -> list[_Item]:
+def library(kind: RoomKind, rng, m: Palette) -> list[_Item]:
     """The pieces a room of ``kind`` asks for, largest first (placement is greedy), randomly thinned."""
     r = rng.random
     items: list[_Item] = []
-    if kind == "bedroom":
+    if kind == RoomKind.BEDROOM:
         items += [bed(rng, m), wardrobe(rng, m)]
         items += [nightstand(rng, m) for _ in range(int(rng.integers(1, 3)))]
         items += [dresser(rng, m)] if r() < 0.5 else []
         items += [desk(rng, m)] if r() < 0.3 else []
         items += [shelf(rng, m)] if r() < 0.5 else []
         items += [armchair(rng, m)] if r() < 0.25 else []
-    elif kind == "living":
+    elif kind == RoomKind.LIVING:
         items += [sofa(rng, m), tv_stand(rng, m)]
         items += [shelf(rng, m) for _ in range(int(rng.integers(0, 3)))]
         items += [coffee_table(rng, m)] if r() < 0.8 else []
@@ -352,39 +353,39 @@ def library(kind: str, rng, m: Palette) -> list[_Item]:
         items += [cabinet(rng, m)] if r() < 0.4 else []
         items += [side_table(rng, m)] if r() < 0.5 else []
         items += [floor_lamp(rng, m)] if r() < 0.5 else []
-    elif kind == "hall":
+    elif kind == RoomKind.HALL:
         items += [cabinet(rng, m, "shoe_cabinet")] if r() < 0.6 else []
         items += [bench(rng, m)] if r() < 0.4 else []
         items += [coat_rack(rng, m)] if r() < 0.5 else []
         items += [shelf(rng, m)] if r() < 0.3 else []
-    elif kind == "kitchen":
+    elif kind == RoomKind.KITCHEN:
         items += [counter(rng, m), fridge(rng, m)]
         items += [counter(rng, m)] if r() < 0.4 else []
         items += [kitchen_island(rng, m)] if r() < 0.3 else [dining_table(rng, m, int(rng.choice([2, 4])))] if r() < 0.6 else []
         items += [bin_box(rng, m)] if r() < 0.6 else []
-    elif kind == "dining":
+    elif kind == RoomKind.DINING:
         items += [dining_table(rng, m, int(rng.choice([4, 6, 8]))), cabinet(rng, m, "sideboard")]
         items += [shelf(rng, m)] if r() < 0.5 else []
-    elif kind == "office":
+    elif kind == RoomKind.OFFICE:
         items += [desk(rng, m), shelf(rng, m)]
         items += [filing_cabinet(rng, m) for _ in range(int(rng.integers(0, 3)))]
         items += [armchair(rng, m)] if r() < 0.3 else []
         items += [shelf(rng, m)] if r() < 0.4 else []
-    elif kind == "open_office":
+    elif kind == RoomKind.OPEN_OFFICE:
         items += [office_desks(rng, m) for _ in range(int(rng.integers(2, 6)))]
         items += [filing_cabinet(rng, m) for _ in range(int(rng.integers(1, 4)))]
         items += [shelf(rng, m)] if r() < 0.6 else []
         items += [cabinet(rng, m, "printer")] if r() < 0.5 else []
-    elif kind == "meeting":
+    elif kind == RoomKind.MEETING:
         items += [meeting_table(rng, m, int(rng.integers(2, 5))), cabinet(rng, m)]
-    elif kind == "bathroom":
+    elif kind == RoomKind.BATHROOM:
         items += [bathtub(rng, m), sink(rng, m), toilet(rng, m)]
         items += [cabinet(rng, m)] if r() < 0.3 else []
-    elif kind == "storage":
+    elif kind == RoomKind.STORAGE:
         items += [shelf(rng, m) for _ in range(int(rng.integers(1, 4)))]
         items += [boxes(rng, m) for _ in range(int(rng.integers(1, 3)))]
-    if kind not in ("bathroom", "storage") and r() < 0.6:
+    if kind not in (RoomKind.BATHROOM, RoomKind.STORAGE) and r() < 0.6:
         items += [plant(rng, m) for _ in range(int(rng.integers(1, 3)))]
-    if kind not in ("bathroom",) and r() < 0.5:
+    if kind != RoomKind.BATHROOM and r() < 0.5:
         items += [bin_box(rng, m) if r() < 0.5 else boxes(rng, m)]
     return items

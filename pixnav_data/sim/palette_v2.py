@@ -16,6 +16,7 @@ import numpy as np
 
 from pixnav_data.sim import textures as tx
 from pixnav_data.sim.primitives import Material
+from pixnav_data.sim.room_kinds import WET_KINDS, RoomKind
 
 FAMILIES = ("wood", "laminate", "tile", "carpet", "plaster", "paint", "brick", "wallpaper", "concrete", "stone",
             "fabric")
@@ -26,7 +27,6 @@ _FLOOR_WET = {"tile": 0.5, "stone": 0.2, "paint": 0.2, "concrete": 0.1}  # bathr
 _WALL = {"paint": 0.52, "plaster": 0.16, "wallpaper": 0.1, "brick": 0.07, "concrete": 0.06, "wood": 0.04, "tile": 0.05}
 _WALL_WET = {"tile": 0.5, "paint": 0.35, "plaster": 0.15}
 _CEILING = {"paint": 0.75, "plaster": 0.15, "tile": 0.1}
-WET_ROOMS = ("bathroom", "kitchen")
 
 
 def _hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
@@ -76,9 +76,9 @@ class Palette:
         r = self.rng
         return _hsv(r.uniform(0.05, 0.1), r.uniform(0.3, 0.65), r.uniform(0.3, 0.85))
 
-    def draw(self, surface: str, kind: str = "") -> Material:
+    def draw(self, surface: str, kind: RoomKind = RoomKind.UNASSIGNED) -> Material:
         """A material for ``surface`` ("floor", "wall", "ceiling") of a room of ``kind``."""
-        wet = kind in WET_ROOMS
+        wet = kind in WET_KINDS
         table = {"floor": _FLOOR_WET if wet else _FLOOR, "wall": _WALL_WET if wet else _WALL,
                  "ceiling": _CEILING}[surface]
         table = dict(table)

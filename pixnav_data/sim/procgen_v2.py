@@ -36,6 +36,7 @@ from pixnav_data.sim.primitives import Box, MeshBuilder, add_wall
 from pixnav_data.sim.procgen import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY, STAIR_MAX_RISE,
                                  STAIR_TREAD, STAIR_WIDTH, UPPER_CEILING, UPPER_FLOOR_Y, Stair, _emit, _minus, _q,
                                  _rect_gap, _try_place)
+from pixnav_data.sim.room_kinds import HOME_ROOMS, OFFICE_ROOMS, OPEN_KINDS, RUG_KINDS, WINDOWLESS_KINDS, RoomKind
 
 HASH_VERSION = "pixnav-gen/procgen-v2.0"
 """generator string in v2's content hashes: bump it whenever v2's output changes"""
@@ -50,8 +51,6 @@ ARCHETYPES = {  # name: (probability, rooms range, area range m²)
     "large": (0.15, (7, 12), (150.0, 400.0)),
     "office": (0.25, (4, 12), (80.0, 400.0)),
 }
-OPEN_KINDS = ("living", "kitchen", "dining", "hall", "open_office", "corridor")
-"""room kinds that may join without a wall (open plan)"""
 SHADING = {1: 1.0, -1: 0.8, 0: 0.95, 2: 0.88}
 """baked light term per face normal: +y (floor tops), -y (ceilings), ±x, ±z"""
 
@@ -61,7 +60,7 @@ class Room:
     """One plan rectangle on wall centre lines; rooms of one ``group`` are one open-plan space."""
 
     name: str
-    kind: str
+    kind: RoomKind
     x0: float
     z0: float
     x1: float
@@ -113,7 +112,7 @@ class Apartment:
     mesh: SceneMesh = field(repr=False, default=None)
 
     def rooms_on(self, level: int, corridor: bool = False) -> list[Room]:
-        return [r for r in self.rooms if r.level == level and (corridor or r.kind != "corridor")]
+        return [r for r in self.rooms if r.level == level and (corridor or r.kind != RoomKind.CORRIDOR)]
 
     def families(self, role_prefix: str = "") -> Counter:
         """How many boxes (with a role starting ``role_prefix``) use each material family."""
@@ -178,7 +177,7 @@ def build_apartment(seed: int, two_storey: bool = False, shading: bool = False) 
         zones = keepout[level] + [_door_zone(d, lv_rooms) for d in lv_doors]
         placed: list = []
         for room in lv_rooms:
-            if room.kind != "corridor":
+            if room.kind != RoomKind.CORRIDOR:
                 _furnish(b, pal, frng, room, fy, zones, placed)
     if stair is not None:
         _build_stair(b, pal, stair)
@@ -226,9 +225,9 @@ def _plan_level(rng, arch, asked, W, D, level, head_w):
     if corridor:
         rooms = _corridor_rooms(rng, arch, asked, W, D, level, head_w)
     else:
-        rooms = [Room("r", "", 0.0, 0.0, W, D, level)]
+        rooms = [Room("r", RoomKind.UNASSIGNED, 0.0, 0.0, W, D, level)]
     ends = ["lo", "hi"] if arch == "studio" else []  # a studio's bathroom and kitchen: small, at the two ends
-    while len([r for r in rooms if r.kind != "corridor"]) < asked:
+    while len([r for r in rooms if r.kind != RoomKind.CORRIDOR]) < asked:
         if not _split_largest(rng, rooms, protect=rooms[0] if head_w is not None else None,
                               small_end=ends.pop(0) if ends else None):
             break
@@ -245,7 +244,8 @@ def _corridor_rooms(rng, arch, asked, W, D, level, head_w):
     zc1 = zc0 + cw
     end = _q(rng.uniform(2.6, 4.5)) if rng.random() < 0.4 and W - head > 8.0 else 0.0
     xs, xe = head, W - end
-    rooms = [Room("head", "", 0.0, 0.0, head, D, level), Room("corridor", "corridor", xs, zc0, xe, zc1, level)]
+    rooms = [Room("head", RoomKind.UNASSIGNED, 0.0, 0.0, head, D, level),
+             Room("corridor", RoomKind.CORRIDOR, xs, zc0, xe, zc1, level)]
     left = max(2, asked - 1 - (1 if end else 0))
     L = xe - xs
     kmax = max(1, int(L // 2.2))
@@ -256,16 +256,17 @@ def _corridor_rooms(rng, arch, asked, W, D, level, head_w):
         widths = base + (L - base * k) * rng.dirichlet(np.ones(k))
         edges = [xs] + [_q(xs + c) for c in np.cumsum(widths)[:-1]] + [xe]
         for i in range(k):
-            rooms.append(Room(f"{side}{i}", "", edges[i], z0, edges[i + 1], z1, level))
+            rooms.append(Room(f"{side}{i}", RoomKind.UNASSIGNED, edges[i], z0, edges[i + 1], z1, level))
     if end:
-        rooms.append(Room("end", "", xe, 0.0, W, D, level))
+        rooms.append(Room("end", RoomKind.UNASSIGNED, xe, 0.0, W, D, level))
     return rooms
 
 
 def _split_largest(rng, rooms, protect=None, small_end: str | None = None) -> bool:
     """Cut the largest splittable room in two across its longer side (``small_end`` "lo"/"hi": a 2-2.6 m
     piece off that end); False when none can be cut."""
-    cand = [r for r in rooms if r.kind != "corridor" and r is not protect and max(r.x1 - r.x0, r.z1 - r.z0) >= 2 * MIN_SIDE]
+    cand = [r for r in rooms
+            if r.kind != RoomKind.CORRIDOR and r is not protect and max(r.x1 - r.x0, r.z1 - r.z0) >= 2 * MIN_SIDE]
     if not cand:
         return False
     r = max(cand, key=lambda q: (q.x1 - q.x0) * (q.z1 - q.z0))
@@ -276,10 +277,10 @@ def _split_largest(rng, rooms, protect=None, small_end: str | None = None) -> bo
         piece = rng.uniform(MIN_SIDE, 2.6)
         cut = _q(lo + piece if small_end == "lo" else hi - piece)
     if along_x:
-        new = Room(r.name + "b", "", cut, r.z0, r.x1, r.z1, r.level)
+        new = Room(r.name + "b", RoomKind.UNASSIGNED, cut, r.z0, r.x1, r.z1, r.level)
         r.x1 = cut
     else:
-        new = Room(r.name + "b", "", r.x0, cut, r.x1, r.z1, r.level)
+        new = Room(r.name + "b", RoomKind.UNASSIGNED, r.x0, cut, r.x1, r.z1, r.level)
         r.z1 = cut
     r.name += "a"
     rooms.append(new)
@@ -288,22 +289,22 @@ def _split_largest(rng, rooms, protect=None, small_end: str | None = None) -> bo
 
 def _assign_kinds(rng, arch, rooms, level):
     """Largest room first: living / open office, then kitchen, bathroom for the smallest, the rest by archetype."""
-    free = sorted((r for r in rooms if r.kind != "corridor"), key=lambda r: -r.area)
+    free = sorted((r for r in rooms if r.kind != RoomKind.CORRIDOR), key=lambda r: -r.area)
     if arch == "office":
-        first, rest = "open_office", ["meeting", "office", "kitchen", "office", "storage", "office", "meeting", "office"]
+        first, rest = RoomKind.OPEN_OFFICE, list(OFFICE_ROOMS)
     else:
-        first = "living" if level == 0 else "hall"
-        rest = ["kitchen", "bedroom", "dining", "bedroom", "office", "bedroom", "storage", "hall", "bedroom", "office"]
-    rest = [rest[0]] + [str(k) for k in rng.permutation(rest[1:])]
+        first = RoomKind.LIVING if level == 0 else RoomKind.HALL
+        rest = list(HOME_ROOMS)
+    rest = [rest[0]] + [RoomKind(str(k)) for k in rng.permutation(rest[1:])]  # numpy permutes the values as strings
     free[0].kind = first
     if len(free) >= 2:
-        free[-1].kind = "bathroom"
+        free[-1].kind = RoomKind.BATHROOM
     for r in free[1:-1] if len(free) >= 3 else []:
-        r.kind = rest.pop(0) if rest else "bedroom"
-        if r.kind == "storage" and r.area > 10:
-            r.kind = "office" if arch == "office" else "bedroom"
+        r.kind = rest.pop(0) if rest else RoomKind.BEDROOM
+        if r.kind == RoomKind.STORAGE and r.area > 10:
+            r.kind = RoomKind.OFFICE if arch == "office" else RoomKind.BEDROOM
     if len(free) == 2 and arch != "office":
-        free[0].kind = "living"
+        free[0].kind = RoomKind.LIVING
     for i, r in enumerate(rooms):
         r.name = f"{r.kind}-{level}-{i}"
 
@@ -330,7 +331,7 @@ def _connect(rng, rooms, level, open_share: float) -> list[Door]:
             s = _shared(rooms[i], rooms[j])
             if s is not None and s[3] - s[2] >= 1.2:
                 links[(i, j)] = s
-    hub = next((i for i, r in enumerate(rooms) if r.kind == "corridor"), 0)
+    hub = next((i for i, r in enumerate(rooms) if r.kind == RoomKind.CORRIDOR), 0)
     seen, tree = {hub}, []
     while len(seen) < n:
         frontier = [(k, v) for k, v in links.items() if (k[0] in seen) != (k[1] in seen)]
@@ -358,7 +359,7 @@ def _connect(rng, rooms, level, open_share: float) -> list[Door]:
         u = rng.random()
         if both_open and u < open_share:
             kind, width = "open", L
-        elif u < 0.7 and L >= WIDE_WIDTH[0] + 0.4 and "bathroom" not in (a.kind, b.kind) and \
+        elif u < 0.7 and L >= WIDE_WIDTH[0] + 0.4 and RoomKind.BATHROOM not in (a.kind, b.kind) and \
                 (both_open or rng.random() < 0.3):
             kind, width = "wide", _q(rng.uniform(WIDE_WIDTH[0], min(WIDE_WIDTH[1], L - 0.4)), 0.01)
         else:
@@ -405,7 +406,7 @@ def _room_materials(pal: Palette, rooms) -> dict:
         if r.group not in group_wall:
             group_wall[r.group] = pal.draw("wall", r.kind)
             group_ceiling[r.group] = pal.draw("ceiling", r.kind)
-        floor = pal.draw("floor", r.kind) if r.kind != "corridor" or r.group not in out else out[r.group]
+        floor = pal.draw("floor", r.kind) if r.kind != RoomKind.CORRIDOR or r.group not in out else out[r.group]
         out[r.name] = {"floor": floor, "wall": group_wall[r.group], "ceiling": group_ceiling[r.group]}
         out.setdefault(r.group, floor)
     out["outer"] = pal.family("paint")
@@ -501,7 +502,7 @@ def _frame(b, along, face, side, centre, width, fy, dh, height, mat) -> None:
 
 def _windows(b, rng, pal, along, face, side, a0, a1, fy, height, room, ops, a0e) -> None:
     """Zero to two windows on an outer wall: a sky panel in a frame, on the inner face (no hole)."""
-    if room.kind in ("corridor", "storage") or a1 - a0 < 1.6 or rng.random() < 0.35:
+    if room.kind in WINDOWLESS_KINDS or a1 - a0 < 1.6 or rng.random() < 0.35:
         return
     for _ in range(int(rng.integers(1, 3))):
         w = rng.uniform(0.8, min(2.4, a1 - a0 - 0.6))
@@ -550,7 +551,7 @@ def _furnish(b, pal, rng, room: Room, fy: float, zones, placed: list) -> None:
             placed.append(rect)
             _emit(b, item, rect, rot, fy)
             break
-    if room.kind in ("living", "bedroom", "hall", "dining", "office") and room.area > 8 and rng.random() < 0.6:
+    if room.kind in RUG_KINDS and room.area > 8 and rng.random() < 0.6:
         rw, rd = min(2.4, (ix1 - ix0) * rng.uniform(0.3, 0.6)), min(1.8, (iz1 - iz0) * rng.uniform(0.3, 0.5))
         cx, cz = (ix0 + ix1) / 2, (iz0 + iz1) / 2
         rug = pal.family("carpet" if rng.random() < 0.6 else "fabric", "floor")
