@@ -32,7 +32,7 @@ import numpy as np
 
 from pixnav_data.sim import procedural
 from pixnav_data.sim.config import SimConfig
-from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import load_mesh
 
@@ -48,8 +48,7 @@ NAV_CFG = SimConfig(cell_size=0.1)
 def sample_views(mesh, n: int, rng: np.random.Generator, cfg: SimConfig):
     """``n`` renders (RGB (n, H, W, 3) uint8, depth (n, H, W) float32) from random walkable poses."""
     nm = NavMesh.build(mesh, NAV_CFG)
-    main = int(np.argmax(nm.islands))
-    eyes = np.array([nm.sample(rng, island=main) for _ in range(n)]) + [0.0, cfg.camera_height, 0.0]
+    eyes = np.array([nm.sample(rng, island=MAIN_ISLAND) for _ in range(n)]) + [0.0, cfg.camera_height, 0.0]
     yaws = rng.uniform(-np.pi, np.pi, n)
     return Renderer(mesh, cfg, n_threads=1).render(eyes, yaws, np.zeros(n))
 

@@ -13,7 +13,7 @@ from nav_scenes import SHARED_AREAS, cast, raycaster, shared_scene
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.errors import NavmeshError
 from pixnav_data.sim.mesh import SceneMesh
-from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.procgen import MeshBuilder, box_room, build_apartment, generate_apartment, room_with_wall, step_scene
 
 CFG = SimConfig()
@@ -107,6 +107,12 @@ def test_islands_are_infinitely_far():
     assert nm.geodesic(a, b) == math.inf
     assert nm.distance_field(a).distance(b) == math.inf
     assert nm.shortest_path(a, b).shape == (0, 3)
+    assert nm.islands[MAIN_ISLAND] == max(nm.islands)
+    for bad in (-1, 2):  # one island check for every method that takes an island id
+        for call in (lambda: nm.island_points(bad), lambda: nm.snap(a, island=bad),
+                     lambda: nm.sample(np.random.default_rng(0), island=bad)):
+            with pytest.raises(NavmeshError, match=f"island {bad} does not exist \\(2 islands\\)"):
+                call()
 
 
 def test_two_storey_floors_joined_by_the_stair(two_storey):

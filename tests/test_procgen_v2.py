@@ -16,7 +16,7 @@ from pixnav_data.sim import procedural, procgen, procgen_v2
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.errors import SceneError
 from pixnav_data.generate import MIN_CAPACITY, probe_scene, ref_to_dict
-from pixnav_data.sim.navmesh import NavMesh
+from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.palette_v2 import FAMILIES
 from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
 from pixnav_data.sim.sceneqa import oracle_trials
@@ -127,12 +127,11 @@ def test_material_families_and_flat_colours_all_occur(apartments):
 def test_one_main_island_hard_pairs_and_oracle(apartments, seed):
     apt = apartments[seed]
     nm = NavMesh.build(apt.mesh, COARSE)
-    main = int(np.argmax(nm.islands))
-    others = [a for i, a in enumerate(nm.islands) if i != main]
+    others = [a for i, a in enumerate(nm.islands) if i != MAIN_ISLAND]  # the main island is the largest
     assert max(others, default=0.0) < 4.0, (seed, sorted(nm.islands)[-5:])  # furniture tops at most
     for r in apt.rooms_on(0, corridor=True):
         x0, z0, x1, z1 = r.interior()
-        pts = nm.island_points(main)
+        pts = nm.island_points(MAIN_ISLAND)
         inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 2] > z0) & (pts[:, 2] < z1)
         assert inside.sum() * nm.cell_area > 0.5, (seed, r.name)
     ref = resolve_scenes([f"procedural:1:{seed}"])[0]
@@ -147,7 +146,6 @@ def test_two_storey_v2_connects_both_levels():
         apt = procgen_v2.build_apartment(seed, two_storey=True)
         assert apt.stair is not None and len(apt.rooms_on(1)) >= 2
         nm = NavMesh.build(apt.mesh, COARSE)
-        main = int(np.argmax(nm.islands))
-        ys = nm.island_points(main)[:, 1]
-        others = [a for i, a in enumerate(nm.islands) if i != main]
+        ys = nm.island_points(MAIN_ISLAND)[:, 1]
+        others = [a for i, a in enumerate(nm.islands) if i != MAIN_ISLAND]
         assert max(others, default=0.0) < 4.0 and ys.min() < 0.1 and ys.max() > 2.7, (seed, sorted(nm.islands)[-4:])

@@ -56,6 +56,8 @@ _SAME_SURFACE = 1e-4
 ROOF_OPEN_SHARE = 0.9
 #: ... and this share lies over another floor at least agent_height below
 ROOF_STACKED_SHARE = 0.5
+#: id of the largest island: ids are ranked by area, largest first (ties in component order)
+MAIN_ISLAND = 0
 #: height slack of the climb test (float32 heights: a 0.2 m step must pass a 0.2 m max climb)
 _CLIMB_SLACK = 1e-4
 #: radius (in cells) of exact Euclidean seeding around a goal
@@ -384,10 +386,18 @@ class NavMesh:
         return np.stack([self.x0 + (self.ix[n] + 0.5) * self.cell_size, self.h[n].astype(np.float64),
                          self.z0 + (self.iz[n] + 0.5) * self.cell_size], axis=-1)
 
-    def island_points(self, island: int) -> np.ndarray:
-        """(K, 3) cell-centre positions of the nodes of one island."""
+    def _check_island(self, island: int) -> None:
+        """NavmeshError unless ``island`` is an island id of this navmesh."""
         if not 0 <= island < len(self.island_cells):
             raise NavmeshError(self.scene_id, f"island {island} does not exist ({len(self.island_cells)} islands)")
+
+    def _same_island(self, na: int, nb: int) -> bool:
+        """Whether nodes na and nb (-1: off the mesh) are both on the navmesh and on one island."""
+        return na >= 0 and nb >= 0 and bool(self.island[na] == self.island[nb])
+
+    def island_points(self, island: int) -> np.ndarray:
+        """(K, 3) cell-centre positions of the nodes of one island."""
+        self._check_island(island)
         return self.node_position(np.flatnonzero(self.island == island))
 
     def _point(self, p, what: str) -> np.ndarray:
@@ -429,8 +439,8 @@ class NavMesh:
     def snap(self, p, island: int | None = None) -> np.ndarray:
         """Nearest walkable point to p (3,), optionally on one island; feet on the floor."""
         p = self._point(p, "p")
-        if island is not None and not 0 <= island < len(self.island_cells):
-            raise NavmeshError(self.scene_id, f"island {island} does not exist ({len(self.island_cells)} islands)")
+        if island is not None:
+            self._check_island(island)
         n = self._locate(p)
         if n < 0 or (island is not None and self.island[n] != island):
             tree, idx = self._tree(island)
@@ -445,8 +455,7 @@ class NavMesh:
         if island is None:
             n = int(rng.integers(self.num_nodes))
         else:
-            if not 0 <= island < len(self.island_cells):
-                raise NavmeshError(self.scene_id, f"island {island} does not exist ({len(self.island_cells)} islands)")
+            self._check_island(island)
             idx = np.flatnonzero(self.island == island)
             n = int(idx[rng.integers(len(idx))])
         u = rng.random(2)
@@ -483,7 +492,7 @@ class NavMesh:
         number as ``distance_field(b, ...).distance(a)`` for any bound that reaches a."""
         a, b = self._point(a, "a"), self._point(b, "b")
         na, nb = self._locate(a), self._locate(b)
-        if na < 0 or nb < 0 or self.island[na] != self.island[nb]:
+        if not self._same_island(na, nb):
             return math.inf
         f = self.distance_field(b, max_distance, _targets=self._quad(na))
         return f.node_distance(na, a[0], a[2])
@@ -493,7 +502,7 @@ class NavMesh:
         the distance field, then string-pulled; empty (0, 3) across islands."""
         a, b = self._point(a, "a"), self._point(b, "b")
         na, nb = self._locate(a), self._locate(b)
-        if na < 0 or nb < 0 or self.island[na] != self.island[nb]:
+        if not self._same_island(na, nb):
             return np.zeros((0, 3))
         f = self.distance_field(b, _targets=self._quad(na))
         c = self.cell_size
