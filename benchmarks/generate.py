@@ -71,15 +71,15 @@ def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficul
     (out / "shards").mkdir(parents=True, exist_ok=True)
     rows = []
     for k in range(repeats):
-        shard = gen.ShardPlan(index=k, scene=gen.ref_to_dict(ref), quotas={d: per_difficulty for d in difficulties})
+        shard = gen.ShardPlan(index=k, ref=ref, quotas={d: per_difficulty for d in difficulties})
         with RenderTimer() as rt:
             t0 = time.perf_counter()
-            res = gen.run_shard(gen.asdict(shard), gen.asdict(settings), cfg.to_dict(), str(out), threads=1)
-            total = time.perf_counter() - t0 - res["load_seconds"]
-        info = res["info"]
-        rows.append({"seconds": total, "render": rt.seconds, "episodes": info["episodes"],
-                     "frames": sum(e["length"] for e in info["entries"]), "rendered": rt.frames,
-                     "bytes": info["bytes"], "attempts": res["attempts"]})
+            res = gen.run_shard(shard, settings, cfg, str(out), threads=1)
+            total = time.perf_counter() - t0 - res.load_seconds
+        info = res.info
+        rows.append({"seconds": total, "render": rt.seconds, "episodes": info.episodes,
+                     "frames": sum(e.length for e in info.entries), "rendered": rt.frames,
+                     "bytes": info.bytes, "attempts": res.attempts})
     return rows
 
 
@@ -154,7 +154,7 @@ def main() -> None:
 
 def _able(ref, cfg: SimConfig) -> tuple[str, ...]:
     """Difficulties the scene's capacity probe gives a quota to (the fireplace room: no hard)."""
-    probe = gen.probe_scene(gen.ref_to_dict(ref), cfg.to_dict(), 0, ("easy", "medium", "hard"), threads=1)
+    probe = gen.probe_scene(ref, cfg, 0, ("easy", "medium", "hard"), threads=1)
     return tuple(d for d, v in probe["capacity"].items() if v >= gen.MIN_CAPACITY)
 
 

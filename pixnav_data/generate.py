@@ -1,4 +1,4 @@
-"""Dataset generation: planning, shard work units, executors, resume (DESIGN §4–5).
+"""Dataset generation: capacity probes, shard work units, executors, resume (DESIGN §4–5).
 
 A run writes one split of a dataset folder::
 
@@ -21,6 +21,14 @@ seed gives the same bytes whatever the executor or number of workers. Progress
 
 Threads: with W workers on C cores each worker gives Open3D, numba and torch
 max(1, C // W) threads (DESIGN §10: processes times threads must not exceed cores).
+
+A run has two halves: ``plan_split`` fixes the plan (``pixnav_data.planning``: settings,
+quotas, shard plans; re-exported here) from the capacity probes, or reads it back on
+``--resume``; ``run_split`` calibrates, checks the disk and runs the shards. The work units
+(``probe_scene``, ``calibrate``, ``run_shard``) take and return frozen dataclasses
+(``SceneRef``, ``SimConfig``, ``GenSettings``, ``ShardPlan``, ``Calibration``, ``ShardResult``),
+which pickle to worker processes and Ray tasks as they are; dicts are for the files only
+(plan, probe cache, shard sidecars, manifest).
 """
 
 from __future__ import annotations
@@ -28,75 +36,29 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import math
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .sim.config import Difficulty, SimConfig
 from .errors import GenerationError
 from .executor import Executor, available_cores, set_threads
+from .planning import (ATTEMPT_CAP, ATTEMPT_MARGIN, MIN_CAPACITY, PROBE_ATTEMPTS, PROBE_STEP,  # noqa: F401
+                       GenSettings, Plan, ShardPlan, capacities, difficulty_totals, make_plan, probe_needed)
 from .sim.scenes import SceneRef, load_scene
 
-#: start views drawn per scene to measure its capacity per difficulty
-PROBE_ATTEMPTS = 64
-#: a difficulty with under this share of a scene's probe start/goal pairs gets no quota in that scene
-MIN_CAPACITY = 0.01
-#: scenes probed at a time beyond the first ceil(N / E) while a difficulty lacks a capable scene
-PROBE_STEP = 8
-#: a shard fails after this many attempts per episode of its quota ...
-ATTEMPT_CAP = 50
-#: ... or, for a difficulty its scene supplies rarely, this many times the attempts the plain
-#: rule needs on average (1 / capacity an episode): exact draws keep 1 % capacity = 100 attempts
-ATTEMPT_MARGIN = 5.0
+if TYPE_CHECKING:
+    from .shards import ShardInfo
+
 #: episodes drawn for the disk and time calibration
 CALIBRATION_EPISODES = 3
 #: head-room on the disk projection
 DISK_MARGIN = 1.05
-
-
-@dataclass
-class GenSettings:
-    """What a generation run was asked for; recorded in the plan and the manifest."""
-
-    episodes: int
-    """episodes to keep, N/k per difficulty"""
-    split: str = "train"
-    """split name (letters, digits, _)"""
-    seed: int = 0
-    """dataset seed, root of every random choice"""
-    episodes_per_shard: int = 100
-    """shard size; the plan has ceil(episodes / episodes_per_shard) shards"""
-    difficulties: tuple[str, ...] = ("easy", "medium", "hard")
-    """difficulties to generate, stored in easy/medium/hard order"""
-    rgb_codec: str = "png"
-    """png (lossless) or jpeg"""
-
-    def __post_init__(self):
-        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
-            raise GenerationError(f"--episodes must be an integer >= 1, got {self.episodes!r}")
-        if self.episodes_per_shard < 1:
-            raise GenerationError(f"--episodes-per-shard must be at least 1, got {self.episodes_per_shard}")
-        if self.seed < 0:
-            raise GenerationError(f"--seed must be >= 0, got {self.seed}")
-        if not self.split or not self.split.replace("_", "").isalnum():
-            raise GenerationError(f"--split must be a plain name (letters, digits, _), got {self.split!r}")
-        valid = {d.value for d in Difficulty}
-        diffs = tuple(self.difficulties)
-        if not diffs or any(d not in valid for d in diffs) or len(set(diffs)) != len(diffs):
-            raise GenerationError(f"--difficulties must be distinct names from easy,medium,hard, got {','.join(diffs)}")
-        order = [d.value for d in Difficulty]
-        self.difficulties = tuple(sorted(diffs, key=order.index))
-        if self.rgb_codec not in ("png", "jpeg"):
-            raise GenerationError(f"--rgb-codec must be png or jpeg, got {self.rgb_codec!r}")
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "GenSettings":
-        return cls(**{**d, "difficulties": tuple(d["difficulties"])})
 
 
 def split_key(split: str) -> int:
@@ -113,20 +75,6 @@ def probe_rng(seed: int, scene_hash: str) -> np.random.Generator:
     """The random stream of a scene's capacity probe."""
     key = int.from_bytes(bytes.fromhex(scene_hash[:8]), "little") if scene_hash else 0
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x70726F62, key)))
-
-
-# ---------------------------------------------------------------------------
-# scene references on the wire (plan files, worker tasks)
-
-
-def ref_to_dict(ref: SceneRef) -> dict:
-    return {"id": ref.id, "kind": ref.kind, "path": str(ref.path) if ref.path else None, "seed": ref.seed,
-            "up": ref.up, "content_hash": ref.content_hash, "allow_untextured": ref.allow_untextured}
-
-
-def ref_from_dict(d: dict) -> SceneRef:
-    return SceneRef(id=d["id"], kind=d["kind"], path=Path(d["path"]) if d["path"] else None, seed=d["seed"],
-                    up=d["up"], content_hash=d["content_hash"], allow_untextured=d.get("allow_untextured", False))
 
 
 # ---------------------------------------------------------------------------
@@ -159,20 +107,19 @@ def probe_key(ref: SceneRef, cfg: SimConfig, seed: int, difficulties) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
-def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ...], threads: int = 1,
+def probe_scene(ref: SceneRef, cfg: SimConfig, seed: int, difficulties: tuple[str, ...], threads: int = 1,
                 progress=None) -> dict:
     """Measure a scene's capacity per difficulty on a fixed sample of start/goal pairs: every
     goal candidate of PROBE_ATTEMPTS random start views. A difficulty's capacity is the chance
     that a random start and a random candidate of its view fall in the difficulty's bin (the
     mean over views of the share of the view's candidates in the bin; 0 for a view without
     candidates) -- what PixNav's draw-and-check accepts. Returns {"scene", "content_hash",
-    "attempts", "capacity": {d: share}, "views": {d: views with a candidate in d}, "seconds"}.
-    ``progress`` is unused (executor symmetry)."""
+    "attempts", "capacity": {d: share}, "views": {d: views with a candidate in d}, "seconds"}
+    (the probe cache's file form). ``progress`` is unused (executor symmetry)."""
     from .episodes import bin_mask, sample_view
 
     set_threads(threads, env=False)
     t0 = time.perf_counter()
-    ref, cfg = ref_from_dict(ref_d), SimConfig.from_dict(cfg_d)
     ctx = scene_context(ref, cfg, threads)
     rng = probe_rng(seed, ref.content_hash)
     top = max(Difficulty(d).bounds[1] for d in difficulties)
@@ -192,152 +139,40 @@ def probe_scene(ref_d: dict, cfg_d: dict, seed: int, difficulties: tuple[str, ..
 
 
 # ---------------------------------------------------------------------------
-# the plan
-
-
-@dataclass
-class ShardPlan:
-    """One unit of work: one scene, fixed quotas per difficulty, its own seed key (its index)."""
-
-    index: int
-    scene: dict
-    quotas: dict
-    capacity: dict = field(default_factory=dict)
-    """{difficulty: the scene's probed capacity}, which sets the attempt cap"""
-
-    @property
-    def total(self) -> int:
-        return sum(self.quotas.values())
-
-    @property
-    def attempt_cap(self) -> int:
-        """Attempts after which the shard fails: per episode ATTEMPT_CAP, or ATTEMPT_MARGIN times
-        the plain rule's expected 1 / capacity where that is more."""
-        per = {d: max(ATTEMPT_CAP, ATTEMPT_MARGIN / max(self.capacity.get(d, 0.0), MIN_CAPACITY))
-               for d in self.quotas}
-        return int(math.ceil(sum(q * per[d] for d, q in self.quotas.items())))
-
-
-@dataclass
-class Plan:
-    """Every shard of a run, fixed before the first episode; saved so --resume continues it."""
-
-    settings: dict
-    config: dict
-    scenes: list
-    capacity: dict
-    """{scene id: {difficulty: share of probes with a candidate}}"""
-    shards: list = field(default_factory=list)
-
-    @property
-    def episodes(self) -> int:
-        return sum(s.total for s in self.shards)
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True, indent=1)
-
-    @classmethod
-    def from_json(cls, text: str) -> "Plan":
-        d = json.loads(text)
-        d["shards"] = [ShardPlan(**s) for s in d["shards"]]
-        return cls(**d)
-
-
-def difficulty_totals(n: int, difficulties: tuple[str, ...]) -> dict[str, int]:
-    """N kept episodes as N/k per difficulty, the remainder (at most 1 each) to the first ones."""
-    k = len(difficulties)
-    return {d: n // k + (1 if i < n % k else 0) for i, d in enumerate(difficulties)}
-
-
-def capacities(refs: list[SceneRef], probes: dict[str, dict], difficulties) -> dict[str, dict[str, float]]:
-    """{scene id: {difficulty: share of probe pairs in the difficulty's bin}} from the probes."""
-    return {r.id: {d: float(probes[r.id]["capacity"][d]) for d in difficulties} for r in refs}
-
-
-def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probes: dict[str, dict]) -> Plan:
-    """ceil(N / episodes_per_shard) shards dealt over the scenes as evenly as possible, a
-    scene's shards consecutive (so a worker loads each scene about once); each difficulty's
-    total spread over the shards whose scene can supply it (capacity >= MIN_CAPACITY), the
-    remainders to the shards with the fewest episodes so far. Raises GenerationError, naming
-    the scenes and the difficulty, when no scene can supply a difficulty asked for."""
-    totals = difficulty_totals(settings.episodes, settings.difficulties)
-    listed = refs
-    refs = [r for r in refs if r.id in probes]  # a prefix of the scenes: see probe_needed
-    capacity = capacities(refs, probes, settings.difficulties)
-    for d in settings.difficulties:
-        if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in refs):
-            names = ", ".join(r.id for r in refs[:5]) + (" …" if len(refs) > 5 else "")
-            best = max(capacity[r.id][d] for r in refs)
-            raise GenerationError(
-                f"scene{'s' if len(refs) > 1 else ''} {names} of split {settings.split!r} cannot supply {d} "
-                f"episodes: {Difficulty(d).interval} in {best:.2%} of the start/goal pairs of {PROBE_ATTEMPTS} "
-                f"probe views{' at best' if len(refs) > 1 else ''}, under the {MIN_CAPACITY:.0%} needed; "
-                f"add larger scenes or drop {d} from --difficulties")
-    n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
-    per_scene = [n_shards // len(refs) + (1 if i < n_shards % len(refs) else 0) for i in range(len(refs))]
-    shards = [ShardPlan(index=0, scene=ref_to_dict(r), quotas={d: 0 for d in settings.difficulties},
-                        capacity=capacity[r.id])
-              for r, k in zip(refs, per_scene) for _ in range(k)]
-    for d in settings.difficulties:
-        able = [s for s in shards if capacity[s.scene["id"]][d] >= MIN_CAPACITY]
-        if not able:  # fewer shards than scenes, and none of the scenes that got one supplies d
-            capable = [r for r in refs if capacity[r.id][d] >= MIN_CAPACITY]
-            able = [ShardPlan(index=0, scene=ref_to_dict(capable[i % len(capable)]),
-                              quotas={x: 0 for x in settings.difficulties},
-                              capacity=capacity[capable[i % len(capable)].id])
-                    for i in range(_extra_shards(totals[d], settings.episodes_per_shard))]
-            shards.extend(able)
-        q, rem = divmod(totals[d], len(able))
-        extra = set(sorted(range(len(able)), key=lambda i: (able[i].total, i))[:rem])
-        for i, s in enumerate(able):
-            s.quotas[d] += q + (1 if i in extra else 0)
-    order = {r.id: i for i, r in enumerate(refs)}
-    shards = sorted((s for s in shards if s.total > 0), key=lambda s: order[s.scene["id"]])
-    for i, s in enumerate(shards):
-        s.index = i
-    return Plan(settings=asdict(settings), config=cfg.to_dict(), scenes=[ref_to_dict(r) for r in listed],
-                capacity=capacity, shards=shards)
-
-
-def _extra_shards(total: int, episodes_per_shard: int) -> int:
-    """Shards added for a difficulty none of the shard-holding scenes can supply: enough to keep
-    each within episodes_per_shard, dealt one a scene over the first capable scenes."""
-    return max(1, math.ceil(total / episodes_per_shard))
-
-
-def probe_needed(settings: GenSettings, refs: list[SceneRef], probes: dict[str, dict]) -> int:
-    """How many leading scenes the plan needs probed, given the probes so far (0: enough).
-
-    With fewer shards than scenes only the first ceil(N / E) scenes get shards, so probing
-    the rest would change nothing; more are probed only while some difficulty asked for has
-    no capable scene among those and fewer capable ones probed than the extra shards it needs
-    (``_extra_shards``). The plan is the one probing every scene would give."""
-    n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
-    have = 0
-    while have < len(refs) and refs[have].id in probes:
-        have += 1
-    want = min(len(refs), n_shards)
-    if have < want:
-        return want
-    totals = difficulty_totals(settings.episodes, settings.difficulties)
-    probed = refs[:have]
-    capacity = capacities(probed, probes, settings.difficulties)
-    holders = probed[:want]
-    short = [d for d in settings.difficulties
-             if totals[d] and not any(capacity[r.id][d] >= MIN_CAPACITY for r in holders)
-             and sum(capacity[r.id][d] >= MIN_CAPACITY for r in probed)
-             < _extra_shards(totals[d], settings.episodes_per_shard)]
-    if not short or have == len(refs):
-        return 0
-    return min(len(refs), have + PROBE_STEP)
-
-
-# ---------------------------------------------------------------------------
 # one shard
 
 
-def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, threads: int = 1,
-              progress=None) -> dict:
+@dataclass(frozen=True)
+class ShardResult:
+    """What ``run_shard`` made of one shard; ``to_dict`` is its sidecar ``.work/<split>/NNNNN.json``."""
+
+    index: int
+    info: "ShardInfo"
+    """the manifest's shard row and the shard's episode index (``ShardWriter.info``)"""
+    rejections: dict[str, int]
+    """{rejection reason: attempts rejected for it}"""
+    attempts: int
+    seconds: float
+    load_seconds: float
+    """of ``seconds``, loading the scene (0 when this process had it already)"""
+
+    def to_dict(self) -> dict:
+        row = {**self.info.to_dict(), "entries": [e.to_dict() for e in self.info.entries]}
+        return {"index": self.index, "info": row, "rejections": self.rejections, "attempts": self.attempts,
+                "seconds": self.seconds, "load_seconds": self.load_seconds}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ShardResult":
+        from .shards import EpisodeEntry, ShardInfo
+
+        row = {k: v for k, v in d["info"].items() if k != "entries"}
+        info = ShardInfo(**row, entries=[EpisodeEntry.from_dict(e) for e in d["info"]["entries"]])
+        return cls(index=d["index"], info=info, rejections=d["rejections"], attempts=d["attempts"],
+                   seconds=d["seconds"], load_seconds=d["load_seconds"])
+
+
+def run_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: str, threads: int = 1,
+              progress=None) -> ShardResult:
     """Generate one shard and stream it to ``out_dir/shards`` (renamed into place when
     complete); returns its index row, rejection counts, attempts and seconds.
 
@@ -348,10 +183,7 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
     from .shards import ShardWriter, shard_file
 
     set_threads(threads, env=False)
-    shard = ShardPlan(**shard_d)
-    settings = GenSettings.from_dict(plan_settings)
-    cfg = SimConfig.from_dict(cfg_d)
-    ref = ref_from_dict(shard.scene)
+    ref = shard.ref
     t0 = time.perf_counter()
     ctx = scene_context(ref, cfg, threads)
     t_load = time.perf_counter() - t0
@@ -383,10 +215,8 @@ def run_shard(shard_d: dict, plan_settings: dict, cfg_d: dict, out_dir: str, thr
                 if progress is not None:
                     progress.put(1)
             attempt += 1
-    info = writer.info
-    row = {**info.to_dict(), "entries": [e.to_dict() for e in info.entries]}
-    return {"index": shard.index, "info": row, "rejections": rejections, "attempts": attempt,
-            "seconds": time.perf_counter() - t0, "load_seconds": t_load}
+    return ShardResult(index=shard.index, info=writer.info, rejections=rejections, attempts=attempt,
+                       seconds=time.perf_counter() - t0, load_seconds=t_load)
 
 
 # ---------------------------------------------------------------------------
@@ -408,7 +238,19 @@ def free_bytes(path: Path) -> int:
     return shutil.disk_usage(p).free
 
 
-def calibrate(shard_d: dict, plan_settings: dict, cfg_d: dict, threads: int = 1, progress=None) -> dict:
+@dataclass(frozen=True)
+class Calibration:
+    """Per-episode costs measured by ``calibrate`` on one worker."""
+
+    bytes_per_episode: float
+    seconds_per_episode: float
+    frames_per_episode: float
+    load_seconds: float
+    """loading the scene, not in seconds_per_episode"""
+
+
+def calibrate(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, threads: int = 1,
+              progress=None) -> Calibration:
     """Generate CALIBRATION_EPISODES episodes of a shard's scene from a stream of their own
     (not the dataset's) and measure bytes, seconds and frames per episode, in memory."""
     import tempfile
@@ -417,10 +259,7 @@ def calibrate(shard_d: dict, plan_settings: dict, cfg_d: dict, threads: int = 1,
     from .shards import shard_file, write_shard
 
     set_threads(threads, env=False)
-    cfg = SimConfig.from_dict(cfg_d)
-    settings = GenSettings.from_dict(plan_settings)
-    shard = ShardPlan(**shard_d)
-    ref = ref_from_dict(shard.scene)
+    ref = shard.ref
     t_load = time.perf_counter()
     ctx = scene_context(ref, cfg, threads)
     t0 = time.perf_counter()
@@ -441,16 +280,16 @@ def calibrate(shard_d: dict, plan_settings: dict, cfg_d: dict, threads: int = 1,
                              rgb_codec=settings.rgb_codec).bytes / len(records)
     seconds = (time.perf_counter() - t0) / len(records)
     frames = sum(r.num_steps for r in records) / len(records)
-    return {"bytes_per_episode": nbytes, "seconds_per_episode": seconds, "frames_per_episode": frames,
-            "load_seconds": t_load}
+    return Calibration(bytes_per_episode=nbytes, seconds_per_episode=seconds, frames_per_episode=frames,
+                       load_seconds=t_load)
 
 
-def projection(episodes: int, shards: int, calib: dict, workers: int) -> dict:
+def projection(episodes: int, shards: int, calib: Calibration, workers: int) -> dict:
     """Projected bytes (with DISK_MARGIN), frames and hours of ``episodes`` on ``workers`` workers."""
     return {"episodes": episodes, "shards": shards,
-            "bytes": int(episodes * calib["bytes_per_episode"] * DISK_MARGIN),
-            "hours": episodes * calib["seconds_per_episode"] / max(1, workers) / 3600.0,
-            "frames": int(episodes * calib["frames_per_episode"]), **calib}
+            "bytes": int(episodes * calib.bytes_per_episode * DISK_MARGIN),
+            "hours": episodes * calib.seconds_per_episode / max(1, workers) / 3600.0,
+            "frames": int(episodes * calib.frames_per_episode), **asdict(calib)}
 
 
 def human_bytes(n: float) -> str:
@@ -477,7 +316,7 @@ def _write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, sort_keys=True, indent=1) + "\n").encode())
 
 
-def _shard_done(out: Path, split: str, shard: ShardPlan) -> dict | None:
+def _shard_done(out: Path, split: str, shard: ShardPlan) -> ShardResult | None:
     """The sidecar of a finished shard whose file is present and matches it, else None."""
     from .sim.scenes import file_sha256
     from .shards import shard_file
@@ -493,7 +332,7 @@ def _shard_done(out: Path, split: str, shard: ShardPlan) -> dict | None:
     row = done.get("info", {})
     if row.get("bytes") != path.stat().st_size or row.get("sha256") != file_sha256(path):
         return None
-    return done
+    return ShardResult.from_dict(done)
 
 
 def _say(msg: str) -> None:
@@ -536,8 +375,6 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     failed) and the package's other errors for bad scenes or manifests. Finished shards
     survive any failure; ``resume=True`` continues a stopped run from its saved plan.
     """
-    from tqdm import tqdm
-
     out = Path(out)
     workers = workers or available_cores()
     if not refs:
@@ -556,68 +393,21 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     existed = out.exists()
     ex = Executor(executor, workers, ray_address)
     try:
-        if resume and plan_file.is_file():
-            plan = Plan.from_json(plan_file.read_text())
-            asked = json.loads(json.dumps([asdict(settings), cfg.to_dict(), [ref_to_dict(r) for r in refs]]))
-            if [plan.settings, plan.config, plan.scenes] != asked:
-                raise GenerationError(f"{plan_file}: --resume with other settings or scenes than the run it "
-                                      f"continues; repeat the original command with --resume")
-        else:
-            probes: dict[str, dict] = {}
-            while (k := probe_needed(settings, refs, probes)):
-                probes = _probe_all(ex, refs[:k], cfg, settings, None if dry_run else wdir / "probes",
-                                    progress, done=probes)
-            plan = make_plan(settings, cfg, refs, probes)
-        results = {}
-        if resume:
-            for s in plan.shards:
-                done = _shard_done(out, settings.split, s)
-                if done is not None:
-                    results[s.index] = done
+        plan = plan_split(ex, refs, settings, cfg, saved=plan_file if resume else None,
+                          cache=None if dry_run else wdir / "probes", progress=progress)
+        results = _finished_shards(out, settings.split, plan) if resume else {}
         todo = [s for s in plan.shards if s.index not in results]
-        args_of = lambda s: (asdict(s), asdict(settings), cfg.to_dict())  # noqa: E731
-        calib = [r for _, r in ex.map(calibrate, [args_of(todo[0] if todo else plan.shards[0])])][0]
-        left = sum(s.total for s in todo)
-        proj = projection(plan.episodes, len(plan.shards), calib, ex.workers)
-        need = int(left * calib["bytes_per_episode"] * DISK_MARGIN)
-        free = free_bytes(out)
-        summary = {"plan": {"shards": len(plan.shards), "episodes": plan.episodes, "scenes": len(refs),
-                            "quotas": difficulty_totals(settings.episodes, settings.difficulties)},
-                   "projection": proj, "free_bytes": free, "need_bytes": need, "fits": need <= free,
-                   "workers": ex.workers, "threads": ex.threads}
+        summary = _budget(ex, out, plan, todo, settings, cfg, len(refs))
         if dry_run:
             return {"dry_run": True, **summary, "plan_detail": plan}
-        if need > free:
-            raise GenerationError(f"{out}: the run needs about {human_bytes(need)} ({left} episodes x "
-                                  f"{human_bytes(calib['bytes_per_episode'])}) but only {human_bytes(free)} is "
-                                  f"free; free space or ask for fewer --episodes")
+        if not summary["fits"]:
+            per = summary["projection"]["bytes_per_episode"]
+            raise GenerationError(f"{out}: the run needs about {human_bytes(summary['need_bytes'])} "
+                                  f"({sum(s.total for s in todo)} episodes x {human_bytes(per)}) but only "
+                                  f"{human_bytes(summary['free_bytes'])} is free; free space or ask for fewer "
+                                  f"--episodes")
         fresh = False
-        (out / "shards").mkdir(parents=True, exist_ok=True)
-        if not plan_file.is_file():
-            _write_json(plan_file, json.loads(plan.to_json()))
-        for stale in (out / "shards").glob(f".{settings.split}-*.tmp"):
-            stale.unlink()
-        bar = tqdm(total=plan.episodes, initial=plan.episodes - left, desc=f"pixnav-gen {settings.split}",
-                   unit="ep", disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
-        written = sum(r["info"]["bytes"] for r in results.values())
-        try:
-            for pos, res in ex.map(run_shard, [(*args_of(s), str(out)) for s in todo], on_progress=bar.update):
-                shard = todo[pos]
-                _write_json(wdir / f"{shard.index:05d}.json", res)
-                results[shard.index] = res
-                written += res["info"]["bytes"]
-                left -= shard.total
-                done_eps = plan.episodes - left
-                need = int(left * written / max(1, done_eps) * DISK_MARGIN)
-                free = free_bytes(out)
-                if need > free:
-                    raise GenerationError(
-                        f"{out}: stopping cleanly: the {left} episodes left need about {human_bytes(need)}, "
-                        f"more than the {human_bytes(free)} free; {len(results)} of {len(plan.shards)} shards are "
-                        f"done — free space and rerun with --resume")
-            bar.update(plan.episodes - bar.n)  # progress still in flight when the last shard returned
-        finally:
-            bar.close()
+        run_split(ex, out, plan, todo, results, settings, cfg, progress)
     except BaseException:
         if fresh:  # refused before the first shard: leave nothing behind
             _tidy(out, wdir, existed)
@@ -633,6 +423,86 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
             "attempts": sp["generation"]["attempts"], **summary}
 
 
+def plan_split(ex: Executor, refs: list[SceneRef], settings: GenSettings, cfg: SimConfig, *,
+               saved: Path | None = None, cache: Path | None = None, progress: bool = False) -> Plan:
+    """The plan of a run: the one in ``saved`` (a plan.json; GenerationError when it was made for
+    other settings or scenes), else a fresh one from as many capacity probes as it needs
+    (``probe_needed``), run on ``ex`` and cached under ``cache``."""
+    if saved is not None and saved.is_file():
+        plan = Plan.from_json(saved.read_text())
+        asked = json.loads(json.dumps([settings.to_dict(), cfg.to_dict(), [r.to_dict() for r in refs]]))
+        if [plan.settings, plan.config, plan.scenes] != asked:
+            raise GenerationError(f"{saved}: --resume with other settings or scenes than the run it "
+                                  f"continues; repeat the original command with --resume")
+        return plan
+    probes: dict[str, dict] = {}
+    while (k := probe_needed(settings, refs, probes)):
+        probes = _probe_all(ex, refs[:k], cfg, settings, cache, progress, done=probes)
+    return make_plan(settings, cfg, refs, probes)
+
+
+def _finished_shards(out: Path, split: str, plan: Plan) -> dict[int, ShardResult]:
+    """{index: result} of the plan's shards a stopped run finished (file present and matching)."""
+    results = {}
+    for s in plan.shards:
+        done = _shard_done(out, split, s)
+        if done is not None:
+            results[s.index] = done
+    return results
+
+
+def _budget(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], settings: GenSettings, cfg: SimConfig,
+            n_scenes: int) -> dict:
+    """The run's summary before its first shard: the plan in numbers, the calibrated projection,
+    and whether the episodes still to make fit on the disk of ``out``."""
+    calib = [r for _, r in ex.map(calibrate, [(todo[0] if todo else plan.shards[0], settings, cfg)])][0]
+    left = sum(s.total for s in todo)
+    need = int(left * calib.bytes_per_episode * DISK_MARGIN)
+    free = free_bytes(out)
+    return {"plan": {"shards": len(plan.shards), "episodes": plan.episodes, "scenes": n_scenes,
+                     "quotas": difficulty_totals(settings.episodes, settings.difficulties)},
+            "projection": projection(plan.episodes, len(plan.shards), calib, ex.workers),
+            "free_bytes": free, "need_bytes": need, "fits": need <= free,
+            "workers": ex.workers, "threads": ex.threads}
+
+
+def run_split(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], results: dict[int, ShardResult],
+              settings: GenSettings, cfg: SimConfig, progress: bool = False) -> None:
+    """Run the shards ``todo`` of ``plan`` on ``ex`` into ``out``, each one's sidecar written as it
+    finishes and its result added to ``results``; stops cleanly (GenerationError) when the episodes
+    left would no longer fit on the disk, projected from the bytes written so far."""
+    from tqdm import tqdm
+
+    wdir = work_dir(out, settings.split)
+    (out / "shards").mkdir(parents=True, exist_ok=True)
+    if not (wdir / "plan.json").is_file():
+        _write_json(wdir / "plan.json", json.loads(plan.to_json()))
+    for stale in (out / "shards").glob(f".{settings.split}-*.tmp"):
+        stale.unlink()
+    left = sum(s.total for s in todo)
+    bar = tqdm(total=plan.episodes, initial=plan.episodes - left, desc=f"pixnav-gen {settings.split}",
+               unit="ep", disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+    written = sum(r.info.bytes for r in results.values())
+    try:
+        for pos, res in ex.map(run_shard, [(s, settings, cfg, str(out)) for s in todo], on_progress=bar.update):
+            shard = todo[pos]
+            _write_json(wdir / f"{shard.index:05d}.json", res.to_dict())
+            results[shard.index] = res
+            written += res.info.bytes
+            left -= shard.total
+            done_eps = plan.episodes - left
+            need = int(left * written / max(1, done_eps) * DISK_MARGIN)
+            free = free_bytes(out)
+            if need > free:
+                raise GenerationError(
+                    f"{out}: stopping cleanly: the {left} episodes left need about {human_bytes(need)}, "
+                    f"more than the {human_bytes(free)} free; {len(results)} of {len(plan.shards)} shards are "
+                    f"done — free space and rerun with --resume")
+        bar.update(plan.episodes - bar.n)  # progress still in flight when the last shard returned
+    finally:
+        bar.close()
+
+
 def _tidy(out: Path, wdir: Path, keep_out: bool) -> None:
     """Remove a run's work folder, and ``out`` itself when this run created it and it is empty."""
     shutil.rmtree(wdir, ignore_errors=True)
@@ -641,23 +511,20 @@ def _tidy(out: Path, wdir: Path, keep_out: bool) -> None:
             d.rmdir()
 
 
-def _finish_split(out: Path, plan: Plan, results: dict, settings: GenSettings, cfg: SimConfig,
+def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settings: GenSettings, cfg: SimConfig,
                   refs: list[SceneRef], manifest: dict | None) -> dict:
     """Add the split made of ``results`` (every shard of ``plan``) to the manifest and write it."""
     from .manifest import add_split, manifest_path, new_manifest, write_manifest
-    from .shards import EpisodeEntry, ShardInfo
 
     infos, rejections = [], {}
     for idx in sorted(results):
         res = results[idx]
-        entries = [EpisodeEntry.from_dict(e) for e in res["info"]["entries"]]
-        row = {k: v for k, v in res["info"].items() if k != "entries"}
-        infos.append(ShardInfo(**row, entries=entries))
-        for k, v in res["rejections"].items():
+        infos.append(res.info)
+        for k, v in res.rejections.items():
             rejections[k] = rejections.get(k, 0) + v
     generation = {"episodes": settings.episodes, "episodes_per_shard": settings.episodes_per_shard,
                   "difficulties": list(settings.difficulties), "rgb_codec": settings.rgb_codec,
-                  "attempts": sum(r["attempts"] for r in results.values()),
+                  "attempts": sum(r.attempts for r in results.values()),
                   "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS,
                   "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards}}
     base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec)
@@ -690,7 +557,7 @@ def _probe_all(ex: Executor, refs, cfg: SimConfig, settings: GenSettings, cache:
               f"cached for --resume)", file=sys.stderr, flush=True)
     bar = tqdm(total=len(refs), initial=len(probes), desc="capacity probes", unit="scene",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
-    args = [(ref_to_dict(r), cfg.to_dict(), settings.seed, settings.difficulties) for r in todo]
+    args = [(r, cfg, settings.seed, settings.difficulties) for r in todo]
     try:
         for pos, res in ex.map(probe_scene, args):
             r = todo[pos]
