@@ -36,7 +36,24 @@ from pixnav_data.sim.errors import PixNavDataError
 from .errors import BenchConfigError, CheckpointError
 from .plugins import PluginAgent, agent_kwargs, is_agent_path, load_factory, module_file
 
-BUILTIN = ("oracle", "random", "forward", "stop", "forward-stop")
+
+class BuiltinAgent(enum.StrEnum):
+    """The built-in agents (``--model NAME``); members compare equal to, and serialise as, their names."""
+
+    ORACLE = "oracle"
+    """the SPF oracle (privileged: reads the navigable goal)"""
+    RANDOM = "random"
+    """uniform random actions, its own per-episode stream"""
+    FORWARD = "forward"
+    """move forward every step"""
+    STOP = "stop"
+    """stop at once"""
+    FORWARD_STOP = "forward-stop"
+    """k forward steps, then stop (``--k``; none: the best k on the benchmark)"""
+
+
+#: the built-in agents' names, in their order
+BUILTIN = tuple(a.value for a in BuiltinAgent)
 
 
 class Protocol(str, enum.Enum):
@@ -101,7 +118,7 @@ class AgentSpec:
     def describe(self) -> dict:
         """Settings a result records for this agent."""
         d = {"agent": self.name}
-        if self.name == "forward-stop":
+        if self.name == BuiltinAgent.FORWARD_STOP:
             d["k"] = self.k
         if self.plugin:
             f, sha = module_file(self.name)
@@ -133,7 +150,7 @@ def check_spec(spec: AgentSpec, max_steps: int) -> None:
     if spec.builtin:
         if spec.checkpoint or spec.preset:
             raise BenchConfigError("--checkpoint/--preset", f"built-in agent {spec.name!r} has no weights")
-        if spec.k is not None and spec.name != "forward-stop":
+        if spec.k is not None and spec.name != BuiltinAgent.FORWARD_STOP:
             raise BenchConfigError("--k", f"only forward-stop takes --k, not {spec.name!r}")
         if spec.k is not None and not 0 <= spec.k < max_steps:
             raise BenchConfigError("--k", f"must be in 0..{max_steps - 1} (max steps {max_steps}), got {spec.k}")
@@ -405,16 +422,17 @@ def make_agent(spec: AgentSpec, cfg, *, seed: int, noise_std: float = 0.0, model
         if noise_std:
             raise BenchConfigError("--noise-std", f"{spec.name}: a user's agent gets the observations as they are")
         return PluginAgent(spec, cfg)
-    if spec.name == "oracle":
-        return OracleAgent(cfg)
-    if spec.name == "random":
-        return RandomAgent(seed)
-    if spec.name == "forward":
-        return ForwardStopAgent(None)
-    if spec.name == "stop":
-        return ForwardStopAgent(0)
-    if spec.name == "forward-stop":
-        return ForwardStopAgent(spec.k)
+    match spec.name:
+        case BuiltinAgent.ORACLE:
+            return OracleAgent(cfg)
+        case BuiltinAgent.RANDOM:
+            return RandomAgent(seed)
+        case BuiltinAgent.FORWARD:
+            return ForwardStopAgent(None)
+        case BuiltinAgent.STOP:
+            return ForwardStopAgent(0)
+        case BuiltinAgent.FORWARD_STOP:
+            return ForwardStopAgent(spec.k)
     if noise_std < 0 or not math.isfinite(noise_std):
         raise BenchConfigError("--noise-std", f"must be >= 0, got {noise_std}")
     model = model if model is not None else build_model(spec)
