@@ -2,22 +2,8 @@
 with the generator's sampler, written atomically with a SHA-256 of their own
 canonical JSON, and checked on load and again against the simulator at evaluation.
 
-One file (``BENCHMARK_FORMAT``; ``manifests/benchmarks/<id>.json``)::
-
-    format             "pixnav-benchmark/1", or "pixnav-benchmark/2" when an episode has a twin
-    id, version        the benchmark's name and version (results record both and the hash)
-    generator_version  pixnav_data.GENERATOR_VERSION of the sampler
-    sim_config         SimConfig.to_dict(): camera, agent, action and navmesh settings
-    sampler            {"specs", "seed", "episodes", "difficulties": {name: count}}
-    scenes             [{"id", "content_hash", "kind", "up", "allow_untextured"}]
-    notes              free text (e.g. which scene supplies no hard episode)
-    episodes           [{"id", "scene", "scene_hash", "start_position" [x, y, z], "start_yaw",
-                         "goal_pixel" [r, c], "goal_point" [x, y, z], "nav_goal" [x, y, z],
-                         "difficulty", "l",
-                         "twin" (format 2 only, optional): {"goal_pixel" [r, c], "goal_point" [x, y, z],
-                                  "nav_goal" [x, y, z], "difficulty", "l", "separation"}}]
-                       grouped by scene, in sampling order
-    sha256             SHA-256 of the canonical JSON without this field
+The file format (layout, keys and the document check) is ``benchmark_format``'s; its
+names are re-exported here.
 
 Twin goals (DESIGN §6; ``make-benchmark --twins``): an episode's twin shares its start pose and so
 its goal image, byte for byte (the image is rendered from the start), and puts the mask on another
@@ -59,17 +45,13 @@ from pixnav_data.fileio import atomic_write_bytes, read_json
 from pixnav_data.paths import shipped_or_path
 from pixnav_data.sim.scenes import SceneRef, find_scene
 
+from .benchmark_format import (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS, EPISODE_KEYS, FILE_KEYS,  # noqa: F401
+                               FORMATS, TWIN_KEYS, TWIN_MIN_SEPARATION, check_doc, masks_overlap)  # (re-exported)
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
 from .metrics import TWIN_SUFFIX  # the id of an episode's twin: the episode's id with this suffix
 from .paths import BENCHMARKS_DIR, shipped_benchmarks
-from .results import canonical_json, check_fields, self_hash
+from .results import canonical_json, self_hash
 
-BENCHMARK_FORMAT = "pixnav-benchmark/1"
-#: the format of a file whose episodes carry twins (format 1 files stay readable and are still written)
-BENCHMARK_FORMAT_TWINS = "pixnav-benchmark/2"
-FORMATS = (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS)
-#: a twin's navigable goal lies at least this far (metres, geodesic) from its episode's
-TWIN_MIN_SEPARATION = 2.0
 #: candidate pixels verified (one distance field each) before an episode is left without a twin
 TWIN_TRIES = 16
 DEFAULT_BENCHMARK = BENCHMARKS_DIR / "procedural-val-v2-90.json"
@@ -81,11 +63,6 @@ GIVE_UP = 400
 _SAMPLER_TAG = 0x62656E63
 #: seed-key tag of the twin draws
 _TWIN_TAG = 0x7477696E
-FILE_KEYS = ("format", "id", "version", "generator_version", "sim_config", "sampler", "scenes", "notes",
-             "episodes", "sha256")
-EPISODE_KEYS = ("id", "scene", "scene_hash", "start_position", "start_yaw", "goal_pixel", "goal_point",
-                "nav_goal", "difficulty", "l")
-TWIN_KEYS = ("goal_pixel", "goal_point", "nav_goal", "difficulty", "l", "separation")
 DIFFICULTIES = tuple(d.value for d in Difficulty)
 #: samplers whose l came from a field from the start (checked that way, so their files still replay)
 LEGACY_L_GENERATORS = frozenset({"pixnav-gen/0.1.0"})
@@ -277,13 +254,6 @@ def twin_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_TWIN_TAG, _scene_key(scene_id), attempt)))
 
 
-def masks_overlap(a: tuple[int, int], b: tuple[int, int]) -> bool:
-    """Whether the 8 x 8 goal masks of pixels a and b (rows r-4 .. r+3, columns c-4 .. c+3) share a pixel."""
-    from pixnav_data.episodes import MASK_HALF
-
-    return abs(a[0] - b[0]) < 2 * MASK_HALF and abs(a[1] - b[1]) < 2 * MASK_HALF
-
-
 def draw_twin(ctx, ep: BenchEpisode, depth: np.ndarray, rng: np.random.Generator) -> Twin | None:
     """A twin goal for ``ep`` (DESIGN §6), or None when its view allows none.
 
@@ -424,108 +394,12 @@ def write_benchmark(path: str | os.PathLike, bench: Benchmark) -> Path:
     """Write a benchmark file atomically (temporary name, then rename) with its self-hash."""
     path = Path(path)
     doc = bench.to_doc()
-    _check_doc(path, doc)
+    check_doc(path, doc)
     doc["sha256"] = self_hash(doc)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, (json.dumps(doc, sort_keys=True, indent=1, allow_nan=False) + "\n").encode())
     bench.sha256, bench.path = doc["sha256"], path
     return path
-
-
-def _num(path, where: str, v, episode=None) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise BenchmarkFileError(path, f"{where}: must be a finite number, got {v!r:.60}", episode)
-    return float(v)
-
-
-def _vec(path, where: str, v, n: int, episode=None) -> None:
-    if not isinstance(v, list) or len(v) != n:
-        raise BenchmarkFileError(path, f"{where}: must be a list of {n} numbers, got {v!r:.60}", episode)
-    for x in v:
-        _num(path, where, x, episode)
-
-
-def _check_doc(path, doc: object) -> None:
-    """Schema and consistency of a benchmark document (everything but the self-hash)."""
-    fmt = doc.get("format") if isinstance(doc, dict) and doc.get("format") in FORMATS else BENCHMARK_FORMAT
-    check_fields(doc, FILE_KEYS, fmt, lambda problem: BenchmarkFileError(path, problem))
-    if not isinstance(doc["id"], str) or not doc["id"]:
-        raise BenchmarkFileError(path, "id: must be a non-empty string")
-    if isinstance(doc["version"], bool) or not isinstance(doc["version"], int) or doc["version"] < 1:
-        raise BenchmarkFileError(path, f"version: must be an integer >= 1, got {doc['version']!r}")
-    if not isinstance(doc["sim_config"], dict):
-        raise BenchmarkFileError(path, "sim_config: must be an object")
-    try:
-        SimConfig.from_dict(doc["sim_config"])
-    except (PixNavDataError, TypeError) as exc:
-        raise BenchmarkFileError(path, f"sim_config: {exc}") from None
-    scenes = doc["scenes"]
-    if not isinstance(scenes, list) or not scenes:
-        raise BenchmarkFileError(path, "scenes: must be a non-empty list")
-    hashes = {}
-    for s in scenes:
-        if not (isinstance(s, dict) and isinstance(s.get("id"), str) and isinstance(s.get("content_hash"), str)
-                and s.get("kind") in ("file", "procedural") and s.get("up") in ("y", "z")
-                and isinstance(s.get("allow_untextured"), bool)):
-            raise BenchmarkFileError(path, f"scenes: bad entry {s!r:.80}")
-        hashes[s["id"]] = s["content_hash"]
-    eps = doc["episodes"]
-    if not isinstance(eps, list) or not eps:
-        raise BenchmarkFileError(path, "episodes: must be a non-empty list")
-    seen = set()
-    for i, e in enumerate(eps):
-        if not isinstance(e, dict):
-            raise BenchmarkFileError(path, f"episodes[{i}]: must be an object")
-        eid = e.get("id")
-        if not isinstance(eid, str) or not eid or eid in seen:
-            raise BenchmarkFileError(path, f"episodes[{i}].id: missing or repeated ({eid!r})")
-        seen.add(eid)
-        bad = sorted(set(EPISODE_KEYS) ^ (set(e) - ({"twin"} if fmt == BENCHMARK_FORMAT_TWINS else set())))
-        if bad:
-            raise BenchmarkFileError(path, f"field {bad[0]!r} missing or unknown"
-                                           + (f" (twins need format {BENCHMARK_FORMAT_TWINS})" if "twin" in bad else ""),
-                                     eid)
-        if hashes.get(e["scene"]) != e["scene_hash"]:
-            raise BenchmarkFileError(path, f"scene {e['scene']!r} with hash {str(e['scene_hash'])[:12]} "
-                                           "is not in the file's scene list", eid)
-        for k in ("start_position", "goal_point", "nav_goal"):
-            _vec(path, k, e[k], 3, eid)
-        _num(path, "start_yaw", e["start_yaw"], eid)
-        gp = e["goal_pixel"]
-        cfg = doc["sim_config"]
-        if not (isinstance(gp, list) and len(gp) == 2 and all(isinstance(v, int) and not isinstance(v, bool)
-                                                              for v in gp)
-                and 0 <= gp[0] < cfg["height"] and 0 <= gp[1] < cfg["width"]):
-            raise BenchmarkFileError(path, f"goal_pixel: must be [row, col] inside the image, got {gp!r}", eid)
-        l = _num(path, "l", e["l"], eid)
-        d = Difficulty.of(l)
-        if d is None or d.value != e["difficulty"]:
-            raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m", eid)
-        if e.get("twin") is not None:
-            _check_twin(path, e, doc["sim_config"], eid)
-
-
-def _check_twin(path, e: dict, cfg: dict, eid: str) -> None:
-    t = e["twin"]
-    if not isinstance(t, dict) or set(t) != set(TWIN_KEYS):
-        raise BenchmarkFileError(path, f"twin: must hold exactly {', '.join(TWIN_KEYS)}", eid)
-    for k in ("goal_point", "nav_goal"):
-        _vec(path, f"twin.{k}", t[k], 3, eid)
-    gp = t["goal_pixel"]
-    if not (isinstance(gp, list) and len(gp) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in gp)
-            and 0 <= gp[0] < cfg["height"] and 0 <= gp[1] < cfg["width"]):
-        raise BenchmarkFileError(path, f"twin.goal_pixel: must be [row, col] inside the image, got {gp!r}", eid)
-    if masks_overlap(tuple(gp), tuple(e["goal_pixel"])):
-        raise BenchmarkFileError(path, f"twin.goal_pixel {gp} : its mask overlaps the episode's "
-                                       f"(goal pixel {e['goal_pixel']})", eid)
-    l = _num(path, "twin.l", t["l"], eid)
-    d = Difficulty.of(l)
-    if d is None or d.value != t["difficulty"] or t["difficulty"] != e["difficulty"]:
-        raise BenchmarkFileError(path, f"twin.difficulty {t['difficulty']!r}: must hold twin l = {l} m and be the "
-                                       f"episode's ({e['difficulty']!r})", eid)
-    sep = _num(path, "twin.separation", t["separation"], eid)
-    if sep < TWIN_MIN_SEPARATION:
-        raise BenchmarkFileError(path, f"twin.separation {sep} m: must be >= {TWIN_MIN_SEPARATION} m", eid)
 
 
 def benchmark_path(name: str | os.PathLike) -> Path:
@@ -548,7 +422,7 @@ def load_benchmark(path: str | os.PathLike) -> Benchmark:
     if actual != doc["sha256"]:
         raise BenchmarkFileError(path, f"sha256 mismatch (stored {doc['sha256'][:12]}..., content {actual[:12]}...): "
                                        "the file was damaged or edited")
-    _check_doc(path, doc)
+    check_doc(path, doc)
     return Benchmark(id=doc["id"], version=doc["version"], sim_config=SimConfig.from_dict(doc["sim_config"]),
                      episodes=[BenchEpisode.from_dict(e) for e in doc["episodes"]], scenes=doc["scenes"],
                      sampler=doc["sampler"], notes=doc["notes"], generator_version=doc["generator_version"],
