@@ -21,6 +21,7 @@ import time
 import torch
 
 import pixnav_models
+from pixnav_data import DEFAULT_HISTORY
 from pixnav_models.loss import pixnav_loss
 
 
@@ -76,7 +77,7 @@ def train_steps(name: str, scan: str | None, args, device) -> dict:
 @torch.no_grad()
 def latency(name: str, streaming: bool, args, device) -> float:
     """Median time of the 64th step (63 frames of history) over a few rollouts."""
-    model = pixnav_models.build(name, preset="paper", history=64, streaming=streaming).to(device).eval()
+    model = pixnav_models.build(name, preset="paper", history=DEFAULT_HISTORY, streaming=streaming).to(device).eval()
     b = synthetic_batch(model, 1, args.latency_steps, device)
     goal = {k: b[k] for k in ("goal_rgb", "goal_mask", "goal_depth")}
     last = []

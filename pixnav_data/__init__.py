@@ -9,3 +9,6 @@ import the simulator, never the reverse; this package imports neither ``pixnav_m
 
 __version__ = "0.1.0"
 GENERATOR_VERSION = "pixnav-gen/0.2.0"
+DEFAULT_HISTORY = 64
+"""K, the frames of history a model sees unless told otherwise (the paper's 64-step window):
+the loader's window, ``PolicyConfig.history`` and what a result records for a registry model"""

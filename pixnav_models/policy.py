@@ -36,6 +36,7 @@ from typing import Any, ClassVar
 import torch
 import torch.nn as nn
 
+from pixnav_data import DEFAULT_HISTORY
 from pixnav_data.sim.errors import ConfigError
 
 #: number of discrete actions (DESIGN §3)
@@ -57,7 +58,7 @@ class PolicyConfig:
     """ResNet-18 stage widths as a multiple of torchvision's 64/128/256/512"""
     max_len: int = 64
     """longest window the model embeds positions for (paper: 64 steps)"""
-    history: int = 64
+    history: int = DEFAULT_HISTORY
     """K: step() sees only the last K frames, positions counted from the window start"""
     streaming: bool = True
     """step(): cache per-frame work (True) or re-encode the window, zero-padded to K, every step (False, original)"""
