@@ -9,71 +9,24 @@ validation, latency, the model table, episode figures and the leaderboard.
     pixnav-bench show RESULT --episode I [--out FILE.png] [--video FILE.mp4|.gif] | --all-failures DIR
     pixnav-bench compare RESULT_A RESULT_B [--json]
     pixnav-bench report RESULTS... --out DIR
-    pixnav-bench leaderboard [--results DIR] [--benchmark ID] [--format table|md|csv|json] [--plot FILE]
 
-Exit codes: 0 success, 1 a failure (one line on stderr), 2 a usage error.
-Machine output (``--json``) on stdout, progress on stderr.
+The parser is ``pixnav_bench/cli_parser.py``; this module holds the subcommands and ``main``.
+The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 success, 1 a
+failure (the toolkit's error or an OSError: one line on stderr), 2 a usage error or an
+impossible setting (``BenchConfigError``), 130 Ctrl-C. Results (tables, reports, ``--json``)
+on stdout; progress, notes of the files written and warnings on stderr.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-from pixnav_data.cli import (HelpFormatter, difficulty_list, nonneg_int as _nonneg, positive_int as _positive,
-                             quiet_broken_pipe)
+from pixnav_data.cli_run import print_json, run_command
 
+from .cli_parser import PROG, build_parser
 from .errors import BenchConfigError, PixNavBenchError
-from .paths import shipped_benchmarks
-
-PROG = "pixnav-bench"
-
-
-#: stands for the registry's names in help texts; filled in only when help is shown (it imports torch)
-MODEL_NAMES = "{MODEL_NAMES}"
-
-
-class _Formatter(HelpFormatter):
-    def _get_help_string(self, action):
-        text = super()._get_help_string(action)
-        if MODEL_NAMES in text:
-            import pixnav_models
-
-            text = text.replace(MODEL_NAMES, ", ".join(pixnav_models.names()))
-        return text
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not vals or any(not (v >= 0) for v in vals):
-        raise argparse.ArgumentTypeError(f"expected numbers >= 0, got {text!r}")
-    return vals
-
-
-def _ints(text: str) -> list[int]:
-    try:
-        vals = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not vals or any(v < 1 for v in vals):
-        raise argparse.ArgumentTypeError(f"expected integers >= 1, got {text!r}")
-    return vals
-
-
-def _add_weights(p: argparse.ArgumentParser) -> None:
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--checkpoint", metavar="PATH", help="model file of a registry model (default: none)")
-    g.add_argument("--preset", choices=("paper", "cpu-small"),
-                   help="untrained weights of this preset of a registry model, seeded by --seed (default: none)")
-
-
-def _add_device(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help=f"torch device {what}")
 
 
 def _check_device(device: str) -> None:
@@ -83,189 +36,6 @@ def _check_device(device: str) -> None:
 
         if not torch.cuda.is_available():
             raise BenchConfigError("--device", "cuda asked for, but torch sees no CUDA device")
-
-
-def _add_scene_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are found under "
-                                                        "(default: none; needed for file scenes)")
-    p.add_argument("--up", choices=("y", "z"), default=None,
-                   help="up axis of mesh files of --scenes (default: y; a benchmark file records its own)")
-    p.add_argument("--allow-untextured", action="store_true",
-                   help="load meshes whose textures cannot be decoded, grey (default: off)")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from .leaderboard import COLUMNS, DEFAULT_COLUMNS, FORMATS
-
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
-                                     formatter_class=_Formatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    fmt = _Formatter
-
-    p = sub.add_parser("eval", formatter_class=fmt, help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
-    who = p.add_mutually_exclusive_group(required=True)
-    who.add_argument("--model", metavar="NAME",
-                     help=f"registry model ({MODEL_NAMES}) or built-in agent (oracle, random, forward, stop, "
-                          f"forward-stop)")
-    who.add_argument("--agent", metavar="MODULE:FACTORY",
-                     help="your own policy: package.module:factory returning a batched start/step or a "
-                          "per-episode reset/act policy (docs/simulator.md)")
-    p.add_argument("--agent-arg", action="append", metavar="KEY=VALUE",
-                   help="keyword argument of --agent's factory, the value read as JSON when it parses, else a "
-                        "string (repeatable)")
-    p.add_argument("--protocol", choices=("toolkit", "authors"), default="toolkit",  # agents.Protocol
-                   help="rgb-pixnav only: authors = the original rollout agent's input channel order, resizing, "
-                        "collision rule and forced stop, and --checkpoint may be the authors' navigator.ckpt "
-                        "(docs/models.md)")
-    _add_weights(p)
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--scenes", action="append", metavar="SPEC",
-                     help="sample episodes on the fly from these scene specs (repeatable)")
-    src.add_argument("--benchmark", metavar="FILE|ID",
-                     help=f"benchmark file, or the id of a shipped one ({', '.join(shipped_benchmarks())}) "
-                          "(default: procedural-val-v2-90)")
-    _add_scene_flags(p)
-    p.add_argument("--episodes", type=_positive, default=None,
-                   help="first N episodes of the benchmark, or N sampled with --scenes (default: all / 90)")
-    p.add_argument("--seed", type=_nonneg, default=0, help="seed of every random stream of the run")
-    p.add_argument("--noise-std", type=_floats, default=[0.0], metavar="LIST",
-                   help="std of Gaussian noise on the [0, 1] RGB and depth inputs; a list runs Table 5's sweep")
-    p.add_argument("--history", type=_ints, default=None, metavar="LIST",
-                   help="K history frames of a registry model; a list runs Table 6's sweep (default: the model's)")
-    p.add_argument("--goal-control", choices=("none", "same-scene-shuffle", "cross-scene-shuffle"), default=None,
-                   help="show each episode another episode's goal image and mask: one of its own scene "
-                        "(same-scene-shuffle; the only episode of a scene keeps its own) or of the whole benchmark "
-                        "(cross-scene-shuffle), by a seeded derangement (default: none)")
-    p.add_argument("--shuffle-goals", action="store_true", help="the same as --goal-control cross-scene-shuffle")
-    p.add_argument("--no-twins", action="store_true",
-                   help="on a benchmark with twin goals, do not roll the twins out (no mask-following metrics)")
-    p.add_argument("--require-stop", action="store_true", help="success needs stop to be called (Habitat's rule)")
-    p.add_argument("--max-steps", type=_positive, default=64, help="steps per episode")
-    p.add_argument("--batch-size", type=_positive, default=8, help="episodes per policy batch (fixed groups)")
-    p.add_argument("--workers", type=_positive, default=1, help="worker processes (whole batches each)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local", help="where workers run")
-    p.add_argument("--threads", type=_positive, default=None,
-                   help="torch/Open3D threads per worker (default: cores / workers)")
-    _add_device(p, "of a registry model's forward passes (rendering and built-in agents stay on the CPU)")
-    p.add_argument("--k", type=_nonneg, default=None,
-                   help="forward-stop: forward steps before stop (default: the best k on the benchmark)")
-    p.add_argument("--out", default="results", metavar="DIR", help="results folder")
-    p.add_argument("--json", action="store_true", help="metrics as JSON on stdout")
-    p.add_argument("--save-trajectories", action="store_true",
-                   help="save positions, actions and model outputs beside the result, for show")
-
-    p = sub.add_parser("make-benchmark", formatter_class=fmt, help="sample a benchmark file")
-    p.add_argument("--scenes", action="append", required=True, metavar="SPEC", help="scene specs (repeatable)")
-    _add_scene_flags(p)
-    p.add_argument("--episodes", type=_positive, required=True, help="episodes, balanced by difficulty")
-    p.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
-                   help="comma-separated difficulties to sample")
-    p.add_argument("--seed", type=_nonneg, default=0, help="sampler seed")
-    p.add_argument("--out", required=True, metavar="FILE", help="benchmark file to write")
-    p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
-    p.add_argument("--version", type=_positive, default=1, help="benchmark version")
-    p.add_argument("--notes", default="", help="notes stored in the file")
-    p.add_argument("--twins", action="store_true",
-                   help="give each episode whose view allows it a twin goal (same start and goal image, the mask "
-                        "on another candidate >= 2 m away; DESIGN §6)")
-
-    p = sub.add_parser("validate", formatter_class=fmt, help="losses and accuracy over a dataset split (Table 1)")
-    p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
-    p.add_argument("--checkpoint", required=True, metavar="PATH", help="model file")
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (pixnav-gen output)")
-    p.add_argument("--split", default="val", help="split to validate on")
-    p.add_argument("--batch-size", type=_positive, default=8, help="episodes per batch")
-    p.add_argument("--loader-workers", type=_nonneg, default=0, help="DataLoader worker processes")
-    _add_device(p, "of the model")
-    p.add_argument("--json", action="store_true", help="JSON on stdout")
-
-    p = sub.add_parser("latency", formatter_class=fmt, help="per-step inference time along real rollouts (Table 11)")
-    p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
-    _add_weights(p)
-    p.add_argument("--history", type=_positive, default=64, help="K history frames")
-    _add_device(p, "of the model")
-    p.add_argument("--steps", type=_positive, default=64,
-                   help="steps timed per episode (a rollout that stops sooner is padded with its last frame)")
-    p.add_argument("--episodes", type=_positive, default=2, help="rollout episodes to time")
-    p.add_argument("--benchmark", metavar="FILE|ID",
-                   help="benchmark file or shipped id (default: procedural-val-v2-90)")
-    p.add_argument("--scenes-root", metavar="DIR", help="folder the benchmark's mesh files are under")
-    p.add_argument("--seed", type=_nonneg, default=0, help="seed of untrained weights")
-    p.add_argument("--threads", type=_positive, default=None, help="torch/Open3D threads (default: all)")
-    p.add_argument("--runtime", choices=("torch", "onnxruntime"), default="torch",
-                   help="onnxruntime: also time the streaming step exported to ONNX, beside PyTorch's "
-                        "(needs the deploy extra)")
-    p.add_argument("--out", default="results", metavar="DIR", help="results folder")
-    p.add_argument("--json", action="store_true", help="JSON on stdout")
-
-    p = sub.add_parser("models", formatter_class=fmt, help="the registry with measured and paper parameter counts")
-    p.add_argument("--json", action="store_true", help="JSON on stdout")
-
-    p = sub.add_parser("show", formatter_class=fmt, help="draw a saved episode (map, frames, goal pixels, gate)",
-                       description="A saved episode (eval --save-trajectories) re-simulated: a figure (--out), a "
-                                   "video with a frame for the start and one per step (--video: RGB with the true "
-                                   "and predicted goal pixels, depth, the map with the path so far and the "
-                                   "oracle's; pixnav_data/video.py), or one video per failed episode "
-                                   "(--all-failures DIR).")
-    p.add_argument("result", metavar="RESULT", help="result file written with --save-trajectories")
-    p.add_argument("--episode", default=None, metavar="I",
-                   help="episode position in the result, or its id (needed for --out and --video)")
-    p.add_argument("--out", default=None, metavar="FILE.png", help="figure to write")
-    p.add_argument("--video", default=None, metavar="FILE.mp4|FILE.gif", help="video to write (H.264 MP4 or GIF)")
-    p.add_argument("--all-failures", default=None, metavar="DIR",
-                   help="write DIR/<episode id>.mp4 for every failed episode of the result")
-    p.add_argument("--gif", action="store_true", help="--all-failures writes GIFs instead of MP4s")
-    p.add_argument("--fps", type=_positive, default=4, help="video frames per second")
-    p.add_argument("--scale", type=_positive, default=2, help="video pixels per image pixel")
-    p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
-    p.add_argument("--max-frames", type=_positive, default=12, help="frames drawn in the figure")
-
-    p = sub.add_parser("compare", formatter_class=fmt,
-                       help="two results on the same benchmark, episode by episode (paired intervals, McNemar)")
-    p.add_argument("a", metavar="A", help="result file")
-    p.add_argument("b", metavar="B", help="result file of the same benchmark")
-    p.add_argument("--json", action="store_true", help="JSON on stdout")
-
-    p = sub.add_parser("export", formatter_class=fmt, help="a benchmark as a Habitat episode file",
-                       description="habitat-lab NavigationEpisode JSON, gzip (pixnav_data/habitat.py)")
-    p.add_argument("benchmark", metavar="BENCHMARK", help="benchmark file or shipped id")
-    p.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
-    p.add_argument("--out", required=True, metavar="FILE.json.gz", help="episode file to write")
-
-    p = sub.add_parser("import", formatter_class=fmt, help="a benchmark file from a Habitat episode file",
-                       description="episodes exported by pixnav-bench export (they carry our info) back into "
-                                   "a benchmark file that evaluates identically")
-    p.add_argument("file", metavar="FILE.json.gz", help="Habitat episode file")
-    p.add_argument("--format", choices=("habitat",), default="habitat", help="import format")
-    p.add_argument("--out", required=True, metavar="BENCH.json", help="benchmark file to write")
-
-    p = sub.add_parser("leaderboard", formatter_class=fmt, help="rank the results per benchmark")
-    p.add_argument("--results", default="results", metavar="DIR", help="results folder")
-    p.add_argument("--benchmark", default=None, metavar="ID", help="only this benchmark id")
-    p.add_argument("--format", choices=FORMATS, default="table", help="output form")
-    p.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the leaderboard")
-    p.add_argument("--reported", action="store_true", help="show the paper's reported numbers beside (unranked)")
-    cols = p.add_mutually_exclusive_group()
-    cols.add_argument("--wide", action="store_true",
-                      help="every column (episodes, Soft SPL, DTG, per-difficulty SPL, mask-following, parameters, "
-                           "latency, run id); the default fits 100 characters")
-    cols.add_argument("--columns", metavar="LIST", default=None,
-                      help="comma-separated columns to show, from: " + ", ".join(COLUMNS)
-                           + " (default: " + ",".join(DEFAULT_COLUMNS) + ")")
-    p = sub.add_parser("report", formatter_class=fmt, help="the results as a static site (open DIR/index.html)",
-                       description="Per benchmark: the leaderboard (sortable), SR per difficulty with intervals, "
-                                   "paired comparisons with the top row and the paper's reported rows; per result a "
-                                   "page with its settings, metrics and a gallery of videos (results saved with "
-                                   "--save-trajectories). No server and nothing from the network.")
-    p.add_argument("results", nargs="+", metavar="RESULTS", help="result files or results folders")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the site into")
-    p.add_argument("--gallery", type=_nonneg, default=3, help="successes and failures each shown per result")
-    p.add_argument("--no-reported", action="store_true", help="leave out the paper's reported numbers")
-    p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
-    for choice in sub._choices_actions:  # a description line for every subcommand: its summary, when it has none
-        sp = sub.choices[choice.dest]
-        sp.description = sp.description or choice.help[0].upper() + choice.help[1:] + "."
-    return parser
 
 
 # ---------------------------------------------------------------------------
@@ -432,19 +202,18 @@ def cmd_eval(args) -> int:
     if sweep is None:
         run, doc, path = outputs[0]
         if args.json:
-            print(json.dumps({"model": name, "benchmark_id": bench.id, "benchmark_sha256": bench.sha256,
-                              "run_id": doc["run_id"], "result_file": str(path), "settings": doc["settings"],
-                              "parameters": doc["parameters"], **doc["metrics"],
-                              "twins": None if doc["twins"] is None else doc["twins"]["metrics"]},
-                             indent=1, allow_nan=False))
+            print_json({"model": name, "benchmark_id": bench.id, "benchmark_sha256": bench.sha256,
+                        "run_id": doc["run_id"], "result_file": str(path), "settings": doc["settings"],
+                        "parameters": doc["parameters"], **doc["metrics"],
+                        "twins": None if doc["twins"] is None else doc["twins"]["metrics"]})
         else:
             sys.stdout.write(format_run(name, bench, doc["metrics"], doc["settings"], path, doc["twins"]))
         return 0
     rows = [(doc["settings"][sweep], doc["metrics"]) for _, doc, _ in outputs]
     if args.json:
-        print(json.dumps({"model": name, "benchmark_id": bench.id, "sweep": sweep,
-                          "runs": [{"value": v, "run_id": doc["run_id"], "result_file": str(path), **doc["metrics"]}
-                                   for (v, _), (_, doc, path) in zip(rows, outputs)]}, indent=1, allow_nan=False))
+        print_json({"model": name, "benchmark_id": bench.id, "sweep": sweep,
+                    "runs": [{"value": v, "run_id": doc["run_id"], "result_file": str(path), **doc["metrics"]}
+                             for (v, _), (_, doc, path) in zip(rows, outputs)]})
     else:
         sys.stdout.write(format_sweep(name, sweep, rows))
         for _, _, path in outputs:
@@ -485,7 +254,7 @@ def cmd_validate(args) -> int:
     res = validate_model(model, args.data, args.split, batch_size=args.batch_size, num_workers=args.loader_workers,
                          device=args.device)
     if args.json:
-        print(json.dumps({"model": args.model, "checkpoint": args.checkpoint, "split": args.split, **res}, indent=1))
+        print_json({"model": args.model, "checkpoint": args.checkpoint, "split": args.split, **res})
     else:
         sys.stdout.write(format_table1(args.model, res))
     return 0
@@ -516,7 +285,7 @@ def cmd_latency(args) -> int:
                         checkpoint=args.checkpoint, parameters=run.parameters, step_latency=step_latency)
     path = write_result(args.out, result)
     if args.json:
-        print(json.dumps({"model": args.model, "result_file": str(path), **lat}, indent=1))
+        print_json({"model": args.model, "result_file": str(path), **lat})
     else:
         sys.stdout.write(format_latency(args.model, lat) + f"result: {path}\n")
     return 0
@@ -544,7 +313,7 @@ def model_table() -> list[dict]:
 def cmd_models(args) -> int:
     rows = model_table()
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print_json(rows)
         return 0
     print(f"{'name':32s} {'params (paper preset)':>22s} {'paper':>12s} {'diff':>10s}  modalities  title")
     for r in rows:
@@ -581,7 +350,10 @@ def cmd_compare(args) -> int:
     from .compare import compare_results, format_comparison
 
     c = compare_results(args.a, args.b)
-    print(json.dumps(c, indent=1) if args.json else format_comparison(c), end="\n" if args.json else "")
+    if args.json:
+        print_json(c)
+    else:
+        print(format_comparison(c), end="")
     return 0
 
 
@@ -626,20 +398,13 @@ COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pixnav-bench``; returns the exit code."""
-    from pixnav_data.sim.errors import PixNavDataError
+    """Entry point of ``pixnav-bench``; returns the exit status (``pixnav_data/cli_run.py``)."""
+    return run_command(PROG, lambda: _dispatch(argv), errors=(PixNavBenchError,), usage_errors=(BenchConfigError,))
 
+
+def _dispatch(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return COMMANDS[args.command](args)
-    except (PixNavBenchError, PixNavDataError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 1
-    except BrokenPipeError:
-        return quiet_broken_pipe()
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+    return COMMANDS[args.command](args)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import TextIO
 
+from pixnav_data.cli_run import to_json
+
 from .errors import BenchConfigError
 from .metrics import GROUPS
 from .results import DEFAULT_OUT, DEFAULT_REPORTED, goal_control_of, load_reported, load_results
@@ -295,7 +297,7 @@ def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table", columns: S
     if fmt not in FORMATS:
         raise BenchConfigError("format", f"{fmt!r} is not one of {', '.join(FORMATS)}")
     if fmt == "json":
-        return json.dumps(list(groups), indent=1, allow_nan=False) + "\n"
+        return to_json(list(groups)) + "\n"
     if fmt == "csv":
         return _csv(groups)
     if not groups:

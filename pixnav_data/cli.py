@@ -2,24 +2,28 @@
 
 Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (every split
 of a dataset spec), ``scene-info``, ``verify``, ``info``, ``list``, ``audit``, ``show``, ``export``.
-Exit codes: 0 success, 1 failure (one line on stderr naming the file or setting), 2 usage
-error. Machine output (``--json``) goes to stdout, progress and diagnostics to stderr.
+Their parser is ``pixnav_data/cli_parser.py``; this module holds the subcommands and ``main``.
+
+The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 success,
+1 a failure (the toolkit's error or an OSError: one line on stderr naming the file or
+setting), 2 a usage error or an impossible setting, 130 Ctrl-C. Results (reports, tables,
+``verify``'s verdict, ``--json``) go to stdout; progress, notes of the files written and
+warnings to stderr. ``export`` prints what it wrote as JSON on stdout.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
-from .sim.config import Difficulty, SimConfig
+from .cli_args import HelpFormatter, difficulty_list, nonneg_int, positive_int  # noqa: F401  (re-exported)
+from .cli_parser import PROG, build_parser
+from .cli_run import print_json, quiet_broken_pipe, run_command  # noqa: F401  (quiet_broken_pipe re-exported)
 from .errors import SpecError
-from .sim.errors import PixNavDataError
-from .executor import available_cores
+from .sim.config import Difficulty, SimConfig
+from .sim.errors import ConfigError, PixNavDataError
 
 
 def natural_key(text: str) -> tuple:
@@ -29,228 +33,12 @@ def natural_key(text: str) -> tuple:
     return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text))
 
 
-def typed_default(value) -> str:
-    """A default as a user would type it: lists comma-joined (``easy,medium,hard``, ``0``)."""
-    if isinstance(value, (list, tuple)):
-        return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
-    return str(value)
-
-
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Shows an option's default once, as it is typed: not for required options, flags, or options
-    without one (None), and help texts that state it themselves keep their own."""
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        default = action.default
-        if ("default" in text or action.required or not action.option_strings or default is None
-                or default is False or default is argparse.SUPPRESS):
-            return text
-        return f"{text} (default: {typed_default(default).replace('%', '%%')})"
-
-    def _split_lines(self, text, width):
-        import textwrap
-
-        # names such as causal-ssm-rgb-pixnav stay whole on one line
-        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False)
-
-
-def _add_scene_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--up", choices=("y", "z"), default="y", help="up axis of plain mesh files (MP3D specs are z)")
-    p.add_argument("--allow-untextured", action="store_true",
-                   help="load meshes whose textures cannot be decoded (HM3D *.basis.glb) as geometry only")
-
-
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    """How and where a generation runs: the options ``generate`` and ``spec`` share."""
-    p.add_argument("--resume", action="store_true",
-                   help="continue a stopped run from its saved plan (a finished split is left as it is)")
-    p.add_argument("--dry-run", action="store_true", help="print the plan and projected disk and hours; write nothing")
-    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
-    p.add_argument("--ray-address", default=None,
-                   help="Ray cluster address, e.g. ray://head:10001 (default: a local Ray runtime); --out must be "
-                        "on a file system every node sees")
-    p.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-
-
-def int_at_least(minimum: int):
-    """argparse type for an integer >= ``minimum``: anything else is a usage error (exit 2)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
-        return value
-
-    return parse
-
-
-positive_int, nonneg_int = int_at_least(1), int_at_least(0)
-
-
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW such as 120x160, got {text!r}") from None
-    if h <= 0 or w <= 0:
-        raise argparse.ArgumentTypeError(f"resolution must be positive, got {text!r}")
-    return h, w
-
-
-def difficulty_list(text: str) -> tuple[str, ...]:
-    """``easy,medium`` as ("easy", "medium"): the --difficulties of pixnav-gen and make-benchmark."""
-    return tuple(d.strip() for d in text.split(",") if d.strip())
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="pixnav-gen", formatter_class=HelpFormatter,
-        description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
-                    "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",
-                       description="Generate N kept episodes (N/3 per difficulty) of one split into DIR.")
-    g.add_argument("--episodes", type=positive_int, required=True, help="episodes to keep (split evenly by difficulty)")
-    g.add_argument("--out", type=Path, required=True, help="dataset folder (a second split may be added)")
-    g.add_argument("--scenes", action="append", default=None, metavar="SPEC",
-                   help="scene spec (file, folder, glob, hm3d:ROOT[:SPLIT], mp3d:ROOT[:LIST], procedural:N[:SEED]); "
-                        "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
-    g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
-    g.add_argument("--seed", type=nonneg_int, default=0, help="dataset seed")
-    g.add_argument("--workers", type=positive_int, default=available_cores(),
-                   help="parallel worker processes (each gets cores / workers threads)")
-    g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
-    g.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
-                   help="comma-separated difficulties to generate")
-    g.add_argument("--resolution", type=_resolution, default="120x160", help="image size HxW")
-    g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
-    g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
-    g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")
-    g.add_argument("--rgb-codec", choices=("png", "jpeg"), default="png", help="RGB compression (png is lossless)")
-    _add_scene_options(g)
-    _add_run_options(g)
-
-    d = sub.add_parser("spec", formatter_class=HelpFormatter, help="generate every split of a dataset spec",
-                       description="Run a dataset spec (manifests/datasets/*.json): each split as `generate` "
-                                   "with the spec's options, in file order, into one dataset folder.")
-    d.add_argument("file", type=Path, metavar="FILE|ID",
-                   help="dataset spec file, or the id of a shipped one (learning-study, paper-hm3d)")
-    d.add_argument("--out", type=Path, required=True, help="dataset folder")
-    d.add_argument("--scenes-root", type=Path, default=None,
-                   help="folder the spec's scene files and scan roots are relative to (default: none; "
-                        "needed unless every scene is procedural)")
-    d.add_argument("--only", action="append", default=None, metavar="SPLIT",
-                   help="run only this split (repeatable; default: every split)")
-    d.add_argument("--workers", type=positive_int, default=available_cores(),
-                   help="parallel worker processes (each gets cores / workers threads)")
-    _add_run_options(d)
-
-    s = sub.add_parser("scene-info", formatter_class=HelpFormatter, help="scene QA: geometry, navmesh, oracle",
-                       description="Triangles, bounds, walkable area and islands of one scene; with "
-                                   "--oracle-trials N, the SPF oracle's success and SPL over N random pairs "
-                                   "(geodesic 1-8 m, 500 steps).")
-    s.add_argument("scene", help="a mesh file or procedural:1:SEED")
-    _add_scene_options(s)
-    s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    s.add_argument("--map", type=Path, default=None, metavar="FILE.png", help="write a top-down map")
-    s.add_argument("--views", type=Path, default=None, metavar="DIR", help="write first-person RGB and depth images")
-    s.add_argument("--oracle-trials", type=nonneg_int, default=0, metavar="N", help="oracle trials to run")
-    s.add_argument("--seed", type=nonneg_int, default=0, help="seed of the trial pairs and views")
-
-    v = sub.add_parser("verify", formatter_class=HelpFormatter, help="check every shard, episode and count",
-                       description="Recompute every checksum, decode every message, check counts, balance, "
-                                   "schemas and time ranges. Exit 0 only when all hold.")
-    v.add_argument("dir", type=Path, metavar="DIR|SHARD",
-                   help="dataset folder (a single shard file is checked alone, against its own index)")
-    v.add_argument("--json", action="store_true", help="print the problems and what was checked as JSON on stdout")
-
-    i = sub.add_parser("info", formatter_class=HelpFormatter, help="dataset statistics",
-                       description="Counts per split and difficulty, oracle success, rejections, path lengths, "
-                                   "bytes per frame, scenes.")
-    i.add_argument("dir", type=Path, help="dataset folder")
-    i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-
-    ls = sub.add_parser("list", formatter_class=HelpFormatter, help="episode ids with scene, difficulty, l and steps",
-                        description="One line per episode of the manifest (id, split, scene, difficulty, geodesic "
-                                    "distance l in metres, oracle steps): the ids `show` takes.")
-    ls.add_argument("dir", type=Path, help="dataset folder")
-    ls.add_argument("--split", default=None, help="only this split (default: every split)")
-    ls.add_argument("--difficulty", choices=[d.value for d in Difficulty], default=None,
-                    help="only this difficulty (default: all)")
-    ls.add_argument("--scene", default=None, help="only episodes of this scene id (default: all)")
-    ls.add_argument("--json", action="store_true", help="print a JSON list on stdout")
-
-    au = sub.add_parser("audit", formatter_class=HelpFormatter, help="label quality of a dataset, before training",
-                        description="Per split, difficulty and scene: episodes, oracle success, histograms of l, "
-                                    "steps, path/l and goal height, goal surfaces, goal visibility by distance, "
-                                    "actions, collisions, rejections. With --recheck N, the visibility of N sampled "
-                                    "steps re-derived by an independent ray cast (needs the scenes).")
-    au.add_argument("dir", type=Path, help="dataset folder")
-    au.add_argument("--split", default=None, help="audit this split only (default: every split)")
-    au.add_argument("--scenes-root", type=Path, default=None,
-                    help="where the dataset's mesh files are (default: none; file scenes' goal surfaces are then "
-                         "unknown and --recheck refuses them; procedural scenes are rebuilt)")
-    au.add_argument("--recheck", type=nonneg_int, default=0, metavar="N",
-                    help="steps whose visibility to re-derive by ray casting (a fixed-seed sample)")
-    au.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    au.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="draw the figures into one PNG")
-    au.add_argument("--quiet", action="store_true", help="no progress bars")
-
-    sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet or video of one episode",
-                        description="Goal image with its mask, frames with the tracked goal, actions and a "
-                                    "top-down map of the path, as one PNG (--out) and/or a video with a frame "
-                                    "for the start and one per step (--video, pixnav_data/video.py).")
-    sh.add_argument("dir", type=Path, help="dataset folder")
-    sh.add_argument("--episode", required=True, help="episode id, e.g. train-00000-0003 (pixnav-gen list DIR)")
-    sh.add_argument("--out", type=Path, default=None, metavar="FILE.png", help="contact sheet to write")
-    sh.add_argument("--video", type=Path, default=None, metavar="FILE.mp4|FILE.gif",
-                    help="video to write: H.264 MP4, or a GIF for slides")
-    sh.add_argument("--fps", type=positive_int, default=4, help="video frames per second")
-    sh.add_argument("--scale", type=positive_int, default=2, help="video pixels per image pixel")
-    sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
-    sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
-    _add_scene_options(sh)
-
-    ex = sub.add_parser("export", formatter_class=HelpFormatter, help="a dataset as Habitat episode files",
-                        description="Every split as habitat-lab PointNav-v1 files (DIR/SPLIT/SPLIT.json.gz and "
-                                    "DIR/SPLIT/content/SCENE.json.gz, NavigationEpisode JSON, gzip) with the "
-                                    "oracle's shortest_paths and our labels in info (pixnav_data/habitat.py).")
-    ex.add_argument("dir", type=Path, help="dataset folder")
-    ex.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
-    ex.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
-    ex.add_argument("--split", action="append", default=None, help="only this split (repeatable; default: all)")
-    return ap
-
-
-# ---------------------------------------------------------------------------
-
-
-def _print_json(obj) -> None:
-    print(json.dumps(obj, indent=1, sort_keys=True, default=_json_default))
-
-
-def _json_default(o):
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    if hasattr(o, "__dataclass_fields__"):
-        from dataclasses import asdict
-
-        return asdict(o)
-    return str(o)
-
-
 def cmd_generate(args) -> int:
     res = run_generate(args)
     if args.json:
-        _print_json(res)
+        print_json(res)
     else:
-        print(report_generate(args, res), file=sys.stdout if args.dry_run else sys.stderr)
+        print(report_generate(args, res))
     # a dry run whose plan the real run would refuse (disk) says so by its exit status too
     return 1 if args.dry_run and res.get("fits") is False else 0
 
@@ -261,7 +49,7 @@ def run_generate(args) -> dict:
     from .sim.scenes import resolve_scenes
 
     if args.ray_address and args.executor != "ray":
-        raise PixNavDataError("--ray-address needs --executor ray")
+        raise ConfigError("--ray-address", "needs --executor ray")
     specs = args.scenes
     split = args.split
     if specs is None:
@@ -270,8 +58,8 @@ def run_generate(args) -> dict:
     hints = {r.split_hint for r in refs if r.split_hint}
     if split is None:
         if len(hints) > 1:
-            raise PixNavDataError(f"--scenes: the specs name several splits ({', '.join(sorted(hints))}); "
-                                  f"give one split per run")
+            raise ConfigError("--scenes", f"the specs name several splits ({', '.join(sorted(hints))}); "
+                                          f"give one split per run")
         split = hints.pop() if hints else "train"
     h, w = args.resolution
     cfg = SimConfig(height=h, width=w, hfov_deg=args.hfov, camera_height=args.camera_height, max_steps=args.max_steps)
@@ -339,9 +127,9 @@ def cmd_spec(args) -> int:
         split_args = build_parser().parse_args(["generate", *generate_argv(sp, args.scenes_root), *run_opts])
         results[sp["split"]] = res = run_generate(split_args)
         if not args.json:
-            print(report_generate(split_args, res), file=sys.stdout if args.dry_run else sys.stderr)
+            print(report_generate(split_args, res))
     if args.json:
-        _print_json({"spec": spec.id, "file": str(spec.path), "splits": results})
+        print_json({"spec": spec.id, "file": str(spec.path), "splits": results})
     return 1 if args.dry_run and any(r.get("fits") is False for r in results.values()) else 0
 
 
@@ -354,9 +142,7 @@ def cmd_scene_info(args) -> int:
 
     refs = resolve_scenes([args.scene], up=args.up, allow_untextured=args.allow_untextured)
     if len(refs) != 1:
-        raise PixNavDataError(f"{args.scene}: scene-info takes one scene, the spec names {len(refs)}")
-    if args.oracle_trials < 0:
-        raise PixNavDataError(f"--oracle-trials must be >= 0, got {args.oracle_trials}")
+        raise ConfigError(args.scene, f"scene-info takes one scene, the spec names {len(refs)}")
     cfg = SimConfig()
     mesh = load_scene(refs[0])
     t0 = time.perf_counter()
@@ -404,7 +190,7 @@ def cmd_scene_info(args) -> int:
         print(f"wrote {len(pts)} first-person views (RGB and depth, {len(out['views'])} PNG files) to {args.views}",
               file=sys.stderr)
     if args.json:
-        _print_json(out)
+        print_json(out)
     else:
         b = out["bounds"]
         print(f"scene            {out['scene']}")
@@ -434,19 +220,19 @@ def cmd_verify(args) -> int:
         problems = verify_dataset(args.dir, stats=checked)
         note = None
     if args.json:
-        _print_json({"ok": not problems, "problems": problems, "checked": checked, "shard_only": note is not None})
+        print_json({"ok": not problems, "problems": problems, "checked": checked, "shard_only": note is not None})
     if note:
-        print(f"pixnav-gen verify: {note}", file=sys.stderr)
+        print(f"{PROG} verify: {note}", file=sys.stderr)
     for p in problems:
-        print(f"pixnav-gen verify: {p}", file=sys.stderr)
+        print(f"{PROG} verify: {p}", file=sys.stderr)
     if not args.json:
         what = (f"{checked.get('shards', 0)} shard(s), {checked.get('episodes', 0)} episodes, "
                 f"{checked.get('messages', 0)} messages decoded, {human_bytes(checked.get('bytes', 0))} "
                 f"{'read' if note else 'hashed'}")
         if problems:
-            print(f"{args.dir}: {len(problems)} problem(s) ({what})", file=sys.stderr)
+            print(f"{args.dir}: {len(problems)} problem(s) ({what})")
         else:
-            print(f"{args.dir}: ok: {what}", file=sys.stderr)
+            print(f"{args.dir}: ok: {what}")
     return 0 if not problems else 1
 
 
@@ -483,7 +269,7 @@ def cmd_info(args) -> int:
 
     info = dataset_info(args.dir)
     if args.json:
-        _print_json(info)
+        print_json(info)
         return 0
     print(f"dataset {info['root']} ({info['generator_version']})")
     for name, sp in info["splits"].items():
@@ -524,7 +310,7 @@ def cmd_list(args) -> int:
                               f"{' ...' if len(scenes) > 8 else ''})")
     rows.sort(key=lambda e: natural_key(e["id"]))
     if args.json:
-        _print_json([{k: e[k] for k in ("id", "split", "scene", "difficulty", "geodesic", "length")} for e in rows])
+        print_json([{k: e[k] for k in ("id", "split", "scene", "difficulty", "geodesic", "length")} for e in rows])
         return 0
     width = max([len(e["scene"]) for e in rows] + [5])
     print(f"{'episode':18s} {'split':6s} {'scene':{width}s} {'difficulty':10s} {'l (m)':>6s} {'steps':>5s}")
@@ -546,7 +332,7 @@ def cmd_audit(args) -> int:
         plot_audit(res, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
     if args.json:
-        _print_json(res)
+        print_json(res)
     else:
         print(report_audit(res))
     return 0
@@ -560,7 +346,7 @@ def cmd_show(args) -> int:
     from .viz import episode_sheet
 
     if args.out is None and args.video is None:
-        raise PixNavDataError("show: give --out FILE.png, --video FILE.mp4|.gif, or both")
+        raise ConfigError("show", "give --out FILE.png, --video FILE.mp4|.gif, or both")
     if args.video is not None:
         from .video import check_video_path
 
@@ -568,7 +354,7 @@ def cmd_show(args) -> int:
     m = load_manifest(args.dir)
     entry = next((e for e in m["episodes"] if e["id"] == args.episode), None)
     if entry is None:
-        raise PixNavDataError(f"{args.dir}: no episode {args.episode!r} in the manifest (pixnav-gen list "
+        raise PixNavDataError(f"{args.dir}: no episode {args.episode!r} in the manifest ({PROG} list "
                               f"{args.dir} prints the ids)")
     rec = read_episode(shard_path(args.dir, entry["shard"]), entry)
     cfg = SimConfig.from_dict(m["config"]["sim"])
@@ -612,7 +398,7 @@ def cmd_export(args) -> int:
     for split, scenes in counts.items():
         print(f"{split}: {sum(scenes.values())} episodes in {len(scenes)} scene files under {args.out / split}",
               file=sys.stderr)
-    _print_json({"out": str(args.out), "episodes": counts})
+    print_json({"out": str(args.out), "episodes": counts})
     return 0
 
 
@@ -620,31 +406,27 @@ COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_
             "info": cmd_info, "list": cmd_list, "audit": cmd_audit, "show": cmd_show, "export": cmd_export}
 
 
-def quiet_broken_pipe() -> int:
-    """After stdout's reader went away (``pixnav-gen info DIR | head``): no traceback, and no
-    second error when Python flushes stdout at exit. Returns the exit code, 1."""
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, sys.stdout.fileno())
-    return 1
-
-
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``pixnav-gen``; returns the exit status (``pixnav_data/cli_run.py``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     # `pixnav-gen --episodes N ...` is `generate`; a bare word that is no subcommand (`verfy`) is
     # left to argparse, which says "invalid choice" instead of asking for --episodes
     if argv and argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
         argv = ["generate"] + argv
-    args = build_parser().parse_args(argv)
-    try:
-        return COMMANDS[args.command](args)
-    except PixNavDataError as e:
-        print(f"pixnav-gen: error: {e}", file=sys.stderr)
-        return 1
-    except BrokenPipeError:
-        return quiet_broken_pipe()
-    except KeyboardInterrupt:
-        print("pixnav-gen: interrupted; finished shards are kept (rerun with --resume)", file=sys.stderr)
-        return 1
+    command = None
+
+    def dispatch() -> int:
+        nonlocal command
+        args = build_parser().parse_args(argv)
+        command = args.command
+        return COMMANDS[command](args)
+
+    def interrupted() -> str:
+        if command in ("generate", "spec"):
+            return "interrupted; finished shards are kept (rerun with --resume)"
+        return "interrupted"
+
+    return run_command(PROG, dispatch, interrupted=interrupted)
 
 
 if __name__ == "__main__":

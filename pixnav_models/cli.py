@@ -5,19 +5,23 @@
     pixnav-train export --checkpoint MODEL.pt --format onnx --out policy.onnx
     torchrun --nproc_per_node 2 -m pixnav_models.cli --model ... --data DATA --out RUN
 
-Exit codes: 0 done, 1 a failure (one line on stderr: missing data, a run folder that
-already holds a run, a state that does not match), 2 a usage error (argparse's).
-Progress goes to stderr (tqdm); the final summary is one JSON line on stdout.
+The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 done, 1 a
+failure (one line on stderr: missing data, a run folder that already holds a run, a state
+that does not match, an OSError), 2 a usage error or an impossible setting (a bad setting
+is named by its flag, with the usage), 130 Ctrl-C (the run continues with --resume).
+Progress goes to stderr (tqdm); the final summary to stdout, readable, or with --json as one
+JSON object (``print_json``). ``export`` prints the files it wrote as JSON on stdout.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import sys
 
-from pixnav_data.cli import HelpFormatter, nonneg_int, positive_int
-from pixnav_data.sim.errors import ConfigError, PixNavDataError
+from pixnav_data.cli_args import HelpFormatter, nonneg_int, positive_int
+from pixnav_data.cli_run import print_json, run_command
+from pixnav_data.sim.errors import ConfigError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
                                  TrainError, TrainSettings, make_settings, resume_settings, train)
@@ -25,6 +29,9 @@ from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PR
 #: options whose default comes from the preset (None on the command line = the preset's)
 _PRESET_OPTIONS = ("epochs", "batch_size", "lr", "weight_decay", "optimizer", "scheduler", "grad_clip")
 _DEFAULTS = TrainSettings(model="", data="", out="")
+PROG = "pixnav-train"
+#: the subcommands beside the implicit train form (``pixnav-train --model ... --out RUN``)
+SUBCOMMANDS = ("export",)
 
 
 def _presets_help() -> str:
@@ -40,7 +47,7 @@ def _presets_help() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="pixnav-train", formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train a PixNav policy (loss of paper eq. (6)) and write a run folder: model-last.pt, "
                     "model-best.pt, state-last.pt, steps.csv, batches.csv, metrics.csv, loss.png. "
                     "Under torchrun it trains with DDP (gloo on the CPU, nccl on CUDA).",
@@ -89,6 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(benchmarks/mamba_scan.py) (default: auto)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out exactly where its last save left it (default: off)")
+    p.add_argument("--json", action="store_true",
+                   help="print the final summary as one JSON object on stdout (default: readable lines)")
     return p
 
 
@@ -103,7 +112,7 @@ FORMATS = ("onnx",)
 
 def build_export_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="pixnav-train export", formatter_class=HelpFormatter,
+        prog=f"{PROG} export", formatter_class=HelpFormatter,
         description="Export a model file's streaming policy for deployment without PyTorch: the step graph "
                     "(explicit state in and out) to --out and the goal encoder's start graph beside it "
                     "(policy.onnx -> policy.start.onnx); see pixnav_models/onnx_export.py. Needs the deploy "
@@ -115,28 +124,22 @@ def build_export_parser() -> argparse.ArgumentParser:
 
 
 def export_main(argv: list[str]) -> int:
-    parser = build_export_parser()
-    args = parser.parse_args(argv)
+    """``pixnav-train export``: the files written, as JSON on stdout (kept as the default: scripts read it)."""
+    args = build_export_parser().parse_args(argv)
     from pixnav_models.onnx_export import export_checkpoint
-    from pixnav_models.registry import ModelFileError
 
-    try:
-        step, start = export_checkpoint(args.checkpoint, args.out)
-    except ConfigError as exc:
-        print(f"pixnav-train export: error: {exc}", file=sys.stderr)
-        return 1
-    except (ModelFileError, OSError) as exc:
-        print(f"pixnav-train export: error: {exc}", file=sys.stderr)
-        return 1
-    print(json.dumps({"step": str(step), "start": str(start), "format": args.format}))
+    step, start = export_checkpoint(args.checkpoint, args.out)
+    print_json({"step": str(step), "start": str(start), "format": args.format})
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["export"]:
-        return export_main(argv[1:])
+def train_main(argv: list[str], stopped: dict) -> int:
+    """The implicit train form; ``stopped["out"]`` is the run folder once there is a run to continue."""
     parser = build_parser()
+    if argv and not argv[0].startswith("-"):
+        # no positional arguments here: a bare first word is a mistyped subcommand (`exprot`), not a run
+        parser.error(f"argument COMMAND: invalid choice: {argv[0]!r} (choose from "
+                     f"{', '.join(map(repr, SUBCOMMANDS))}, or options to train)")
     args = parser.parse_args(argv)
     try:
         if args.resume:
@@ -153,20 +156,42 @@ def main(argv: list[str] | None = None) -> int:
                                      **_overrides(args))
     except ConfigError as exc:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
-    except TrainError as exc:
-        print(f"pixnav-train: error: {exc}", file=sys.stderr)
-        return 1
-    try:
-        summary = train(settings, resume=args.resume)
-    except (TrainError, PixNavDataError, OSError) as exc:
-        print(f"pixnav-train: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"pixnav-train: interrupted; continue with: pixnav-train --out {settings.out} --resume", file=sys.stderr)
-        return 130
-    print(json.dumps({"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch,
-                      "best": summary.best, "train": summary.last_train, "val": summary.last_val}))
+    stopped["out"] = settings.out
+    summary = train(settings, resume=args.resume)
+    doc = {"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch, "best": summary.best,
+           "train": summary.last_train, "val": summary.last_val}
+    if args.json:
+        print_json(doc)
+    else:
+        print(format_summary(doc))
     return 0
+
+
+def format_summary(doc: dict) -> str:
+    """The readable final summary: where the run is, the best epoch loss, the last epoch's means."""
+    best = doc["best"]
+    best = f"{best:.4f}" if isinstance(best, float) and math.isfinite(best) else "-"
+    lines = [f"{doc['out']}: step {doc['step']}, {doc['epochs_done']} epoch(s) done, best epoch loss {best}"]
+    for name in ("train", "val"):
+        if doc[name]:
+            lines.append(f"  {name:5s} " + ", ".join(f"{k} {v:.4f}" if isinstance(v, float) else f"{k} {v}"
+                                                    for k, v in doc[name].items()))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``pixnav-train``; returns the exit status (``pixnav_data/cli_run.py``)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    stopped: dict = {}
+
+    def interrupted() -> str:
+        if "out" in stopped:
+            return f"interrupted; continue with: {PROG} --out {stopped['out']} --resume"
+        return "interrupted"
+
+    if argv[:1] == ["export"]:
+        return run_command(f"{PROG} export", lambda: export_main(argv[1:]), errors=(TrainError,))
+    return run_command(PROG, lambda: train_main(argv, stopped), errors=(TrainError,), interrupted=interrupted)
 
 
 if __name__ == "__main__":

@@ -153,7 +153,7 @@ def test_bad_agent_paths_and_arguments_are_usage_errors(agents, tmp_path, capsys
                       (["--agent", f"{mod}:Forward", "--agent-arg", "k"], "expected key=value"),
                       (["--model", "oracle", "--agent-arg", "k=1"], "goes with --agent")]:
         rc, _, err = run(["eval", *argv, *BENCH, "--out", str(tmp_path / "r")], capsys)
-        assert rc == 1 and msg in err, (argv, err)
+        assert rc == 2 and msg in err, (argv, err)
     assert not (tmp_path / "r").exists()
 
 

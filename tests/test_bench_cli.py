@@ -35,11 +35,15 @@ def work(tmp_path_factory):
 def test_usage_errors_exit_2_and_failures_exit_1(tmp_path):
     assert cli("eval").returncode == 2
     assert cli("eval", "--model", "oracle", "--max-steps", "0").returncode == 2
+    # an impossible setting is a usage error too (issue 17: one convention for the three commands)
     res = cli("eval", "--model", "no-such-agent", "--episodes", "1", "--out", str(tmp_path))
-    assert res.returncode == 1
+    assert res.returncode == 2
     assert res.stderr.strip().splitlines()[-1].startswith("pixnav-bench: error: --model: unknown agent")
     res = cli("eval", "--model", MODEL, "--episodes", "1", "--out", str(tmp_path))
-    assert res.returncode == 1 and "needs exactly one of --checkpoint PATH or --preset" in res.stderr
+    assert res.returncode == 2 and "needs exactly one of --checkpoint PATH or --preset" in res.stderr
+    res = cli("eval", "--model", MODEL, "--checkpoint", str(tmp_path / "missing.pt"), "--episodes", "1",
+              "--out", str(tmp_path))
+    assert res.returncode == 1 and "missing.pt" in res.stderr
 
 
 def _subparsers(parser):
@@ -83,11 +87,12 @@ def test_help_texts_show_defaults_as_typed_and_describe_every_subcommand():
 def test_eval_with_a_wrong_model_or_checkpoint_fails_before_any_progress(tmp_path):
     """Issue 16: an unknown --model and a bad --checkpoint are one error line, and nothing else is printed."""
     (tmp_path / "bad.pt").write_bytes(b"not a model file")
-    for argv, words in ((["--model", "nonexistent"], "--model: unknown agent 'nonexistent'"),
-                        (["--model", "rgb-pixnav", "--checkpoint", str(tmp_path / "bad.pt")], "bad.pt"),
-                        (["--model", "rgb-pixnav", "--checkpoint", str(tmp_path / "missing.pt")], "missing.pt")):
+    rgb = ["--model", "rgb-pixnav", "--checkpoint"]
+    for argv, words, code in ((["--model", "nonexistent"], "--model: unknown agent 'nonexistent'", 2),  # a setting
+                              ([*rgb, str(tmp_path / "bad.pt")], "bad.pt", 1),
+                              ([*rgb, str(tmp_path / "missing.pt")], "missing.pt", 1)):
         res = cli("eval", *argv, "--scenes", "procedural:1:100002", "--episodes", "3", "--out", str(tmp_path))
-        assert res.returncode == 1, res.stderr
+        assert res.returncode == code, res.stderr
         (line,) = res.stderr.strip().splitlines()
         assert line.startswith("pixnav-bench: error: ") and words in line, line
     assert not list(tmp_path.glob("*.json"))
@@ -129,7 +134,7 @@ def test_eval_table_and_random_with_k_refused(work):
     assert lines[0].startswith("forward-stop, k = 3 on b")
     assert [ln.split()[0] for ln in lines[2:6]] == ["easy", "medium", "hard", "overall"]
     res = cli("eval", "--model", "random", "--k", "3", "--benchmark", str(work / "b.json"), "--out", str(work))
-    assert res.returncode == 1 and "only forward-stop takes --k" in res.stderr
+    assert res.returncode == 2 and "only forward-stop takes --k" in res.stderr
 
 
 def test_noise_and_history_sweeps_print_tables_5_and_6(work):
@@ -154,7 +159,7 @@ def test_eval_device_cuda_is_refused_without_a_gpu(work, tmp_path):
         pytest.skip("this machine has CUDA: test_eval_on_cuda_matches_cpu covers --device cuda")
     res = cli("eval", "--model", MODEL, "--preset", "cpu-small", "--benchmark", str(work / "b.json"),
               "--episodes", "1", "--device", "cuda", "--out", str(tmp_path))
-    assert res.returncode == 1
+    assert res.returncode == 2
     assert res.stderr.strip().splitlines()[-1] == ("pixnav-bench: error: --device: cuda asked for, "
                                                     "but torch sees no CUDA device")
     assert not any(tmp_path.iterdir())

@@ -138,7 +138,7 @@ def test_info_json(tiny):
 
 def test_verify_and_show(tiny, tmp_path):
     p = cli("verify", tiny)
-    assert p.returncode == 0 and "ok" in p.stderr
+    assert p.returncode == 0 and "ok" in p.stdout  # the verdict is the result: stdout (issue 17)
     p = cli("show", tiny, "--episode", "train-00000-0000", "--out", tmp_path / "sheet.png")
     assert p.returncode == 0, p.stderr[-800:]
     assert (tmp_path / "sheet.png").read_bytes()[:8] == PNG and (tmp_path / "sheet.png").stat().st_size > 20_000
@@ -178,13 +178,13 @@ def test_verify_summary_problem_count_and_a_shard_file(tiny, tmp_path):
     shard file given alone is checked against its own index only."""
     p = cli("verify", tiny)
     assert p.returncode == 0
-    last = p.stderr.strip().splitlines()[-1]
+    last = p.stdout.strip().splitlines()[-1]  # the verdict on stdout, notes and problems on stderr (issue 17)
     assert last.startswith(f"{tiny}: ok: 2 shard(s), 3 episodes, ") and "messages decoded" in last and "hashed" in last
     shard = sorted((tiny / "shards").glob("*.mcap"))[0]
     p = cli("verify", shard)
     assert p.returncode == 0, p.stderr
     assert f"{shard} is a shard file, not a dataset folder: checked it alone" in p.stderr
-    assert p.stderr.strip().splitlines()[-1].startswith(f"{shard}: ok: 1 shard(s), 2 episodes")
+    assert p.stdout.strip().splitlines()[-1].startswith(f"{shard}: ok: 1 shard(s), 2 episodes")
     broken = tmp_path / "ds"
     shutil.copytree(tiny, broken)
     victim = sorted((broken / "shards").glob("*.mcap"))[1]
@@ -194,7 +194,7 @@ def test_verify_summary_problem_count_and_a_shard_file(tiny, tmp_path):
     p = cli("verify", broken)
     assert p.returncode == 1
     n = sum(ln.startswith("pixnav-gen verify: ") for ln in p.stderr.splitlines())
-    assert n >= 1 and p.stderr.strip().splitlines()[-1].startswith(f"{broken}: {n} problem(s) (2 shard(s)")
+    assert n >= 1 and p.stdout.strip().splitlines()[-1].startswith(f"{broken}: {n} problem(s) (2 shard(s)")
 
 
 def test_scene_info_says_where_it_wrote_and_the_map_is_cropped_with_a_legend(tmp_path):

@@ -65,6 +65,6 @@ def test_shuffle_goals_is_an_alias_of_cross_scene_shuffle(tmp_path, capsys):
     assert cli.main(args + ["--shuffle-goals"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["settings"]["goal_control"] == "cross-scene-shuffle" and "shuffle_goals" not in out["settings"]
-    assert cli.main(args + ["--shuffle-goals", "--goal-control", "same-scene-shuffle"]) == 1
+    assert cli.main(args + ["--shuffle-goals", "--goal-control", "same-scene-shuffle"]) == 2  # a usage error
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--shuffle-goals" in err[0]

@@ -182,5 +182,5 @@ def test_default_table_fits_100_columns_with_ties_as_ties_and_wide_shows_the_res
         assert bench_main(["leaderboard", "--results", str(tmp_path), "--columns", "model,params,latency"]) == 0
     assert buf.getvalue().splitlines()[2].split() == ["model", "params", "step", "ms", "(device)"]
     with contextlib.redirect_stderr(io.StringIO()) as err:
-        assert bench_main(["leaderboard", "--results", str(tmp_path), "--columns", "model,bogus"]) == 1
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--columns", "model,bogus"]) == 2
     assert "--columns: unknown column(s) bogus; choose from rank, model" in err.getvalue()

@@ -1,0 +1,66 @@
+"""argparse pieces the three commands share: the help formatter (defaults shown once, as
+typed) and the argument types whose refusals are usage errors (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def typed_default(value) -> str:
+    """A default as a user would type it: lists comma-joined (``easy,medium,hard``, ``0``)."""
+    if isinstance(value, (list, tuple)):
+        return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+    return str(value)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Shows an option's default once, as it is typed: not for required options, flags, or options
+    without one (None), and help texts that state it themselves keep their own."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or action.required or not action.option_strings or default is None
+                or default is False or default is argparse.SUPPRESS):
+            return text
+        return f"{text} (default: {typed_default(default).replace('%', '%%')})"
+
+    def _split_lines(self, text, width):
+        import textwrap
+
+        # names such as causal-ssm-rgb-pixnav stay whole on one line
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False)
+
+
+def int_at_least(minimum: int):
+    """argparse type for an integer >= ``minimum``: anything else is a usage error (exit 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+positive_int, nonneg_int = int_at_least(1), int_at_least(0)
+
+
+def resolution(text: str) -> tuple[int, int]:
+    """argparse type for ``HxW`` (``120x160``) as (H, W), both positive."""
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW such as 120x160, got {text!r}") from None
+    if h <= 0 or w <= 0:
+        raise argparse.ArgumentTypeError(f"resolution must be positive, got {text!r}")
+    return h, w
+
+
+def difficulty_list(text: str) -> tuple[str, ...]:
+    """``easy,medium`` as ("easy", "medium"): the --difficulties of pixnav-gen and make-benchmark."""
+    return tuple(d.strip() for d in text.split(",") if d.strip())

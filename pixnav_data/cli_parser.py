@@ -1,0 +1,154 @@
+"""The ``pixnav-gen`` command line: the parser of every subcommand and its options
+(``pixnav_data/cli.py`` holds the subcommands themselves and ``main``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .cli_args import HelpFormatter, difficulty_list, nonneg_int, positive_int, resolution
+from .executor import available_cores
+from .sim.config import Difficulty
+
+PROG = "pixnav-gen"
+
+
+def _add_scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--up", choices=("y", "z"), default="y", help="up axis of plain mesh files (MP3D specs are z)")
+    p.add_argument("--allow-untextured", action="store_true",
+                   help="load meshes whose textures cannot be decoded (HM3D *.basis.glb) as geometry only")
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """How and where a generation runs: the options ``generate`` and ``spec`` share."""
+    p.add_argument("--resume", action="store_true",
+                   help="continue a stopped run from its saved plan (a finished split is left as it is)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and projected disk and hours; write nothing")
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or a Ray cluster")
+    p.add_argument("--ray-address", default=None,
+                   help="Ray cluster address, e.g. ray://head:10001 (default: a local Ray runtime); --out must be "
+                        "on a file system every node sees")
+    p.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog=PROG, formatter_class=HelpFormatter,
+        description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
+                    "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",
+                       description="Generate N kept episodes (N/3 per difficulty) of one split into DIR.")
+    g.add_argument("--episodes", type=positive_int, required=True, help="episodes to keep (split evenly by difficulty)")
+    g.add_argument("--out", type=Path, required=True, help="dataset folder (a second split may be added)")
+    g.add_argument("--scenes", action="append", default=None, metavar="SPEC",
+                   help="scene spec (file, folder, glob, hm3d:ROOT[:SPLIT], mp3d:ROOT[:LIST], procedural:N[:SEED]); "
+                        "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
+    g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
+    g.add_argument("--seed", type=nonneg_int, default=0, help="dataset seed")
+    g.add_argument("--workers", type=positive_int, default=available_cores(),
+                   help="parallel worker processes (each gets cores / workers threads)")
+    g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
+    g.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
+                   help="comma-separated difficulties to generate")
+    g.add_argument("--resolution", type=resolution, default="120x160", help="image size HxW")
+    g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
+    g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
+    g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")
+    g.add_argument("--rgb-codec", choices=("png", "jpeg"), default="png", help="RGB compression (png is lossless)")
+    _add_scene_options(g)
+    _add_run_options(g)
+
+    d = sub.add_parser("spec", formatter_class=HelpFormatter, help="generate every split of a dataset spec",
+                       description="Run a dataset spec (manifests/datasets/*.json): each split as `generate` "
+                                   "with the spec's options, in file order, into one dataset folder.")
+    d.add_argument("file", type=Path, metavar="FILE|ID",
+                   help="dataset spec file, or the id of a shipped one (learning-study, paper-hm3d)")
+    d.add_argument("--out", type=Path, required=True, help="dataset folder")
+    d.add_argument("--scenes-root", type=Path, default=None,
+                   help="folder the spec's scene files and scan roots are relative to (default: none; "
+                        "needed unless every scene is procedural)")
+    d.add_argument("--only", action="append", default=None, metavar="SPLIT",
+                   help="run only this split (repeatable; default: every split)")
+    d.add_argument("--workers", type=positive_int, default=available_cores(),
+                   help="parallel worker processes (each gets cores / workers threads)")
+    _add_run_options(d)
+
+    s = sub.add_parser("scene-info", formatter_class=HelpFormatter, help="scene QA: geometry, navmesh, oracle",
+                       description="Triangles, bounds, walkable area and islands of one scene; with "
+                                   "--oracle-trials N, the SPF oracle's success and SPL over N random pairs "
+                                   "(geodesic 1-8 m, 500 steps).")
+    s.add_argument("scene", help="a mesh file or procedural:1:SEED")
+    _add_scene_options(s)
+    s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    s.add_argument("--map", type=Path, default=None, metavar="FILE.png", help="write a top-down map")
+    s.add_argument("--views", type=Path, default=None, metavar="DIR", help="write first-person RGB and depth images")
+    s.add_argument("--oracle-trials", type=nonneg_int, default=0, metavar="N", help="oracle trials to run")
+    s.add_argument("--seed", type=nonneg_int, default=0, help="seed of the trial pairs and views")
+
+    v = sub.add_parser("verify", formatter_class=HelpFormatter, help="check every shard, episode and count",
+                       description="Recompute every checksum, decode every message, check counts, balance, "
+                                   "schemas and time ranges. Exit 0 only when all hold.")
+    v.add_argument("dir", type=Path, metavar="DIR|SHARD",
+                   help="dataset folder (a single shard file is checked alone, against its own index)")
+    v.add_argument("--json", action="store_true", help="print the problems and what was checked as JSON on stdout")
+
+    i = sub.add_parser("info", formatter_class=HelpFormatter, help="dataset statistics",
+                       description="Counts per split and difficulty, oracle success, rejections, path lengths, "
+                                   "bytes per frame, scenes.")
+    i.add_argument("dir", type=Path, help="dataset folder")
+    i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    ls = sub.add_parser("list", formatter_class=HelpFormatter, help="episode ids with scene, difficulty, l and steps",
+                        description="One line per episode of the manifest (id, split, scene, difficulty, geodesic "
+                                    "distance l in metres, oracle steps): the ids `show` takes.")
+    ls.add_argument("dir", type=Path, help="dataset folder")
+    ls.add_argument("--split", default=None, help="only this split (default: every split)")
+    ls.add_argument("--difficulty", choices=[d.value for d in Difficulty], default=None,
+                    help="only this difficulty (default: all)")
+    ls.add_argument("--scene", default=None, help="only episodes of this scene id (default: all)")
+    ls.add_argument("--json", action="store_true", help="print a JSON list on stdout")
+
+    au = sub.add_parser("audit", formatter_class=HelpFormatter, help="label quality of a dataset, before training",
+                        description="Per split, difficulty and scene: episodes, oracle success, histograms of l, "
+                                    "steps, path/l and goal height, goal surfaces, goal visibility by distance, "
+                                    "actions, collisions, rejections. With --recheck N, the visibility of N sampled "
+                                    "steps re-derived by an independent ray cast (needs the scenes).")
+    au.add_argument("dir", type=Path, help="dataset folder")
+    au.add_argument("--split", default=None, help="audit this split only (default: every split)")
+    au.add_argument("--scenes-root", type=Path, default=None,
+                    help="where the dataset's mesh files are (default: none; file scenes' goal surfaces are then "
+                         "unknown and --recheck refuses them; procedural scenes are rebuilt)")
+    au.add_argument("--recheck", type=nonneg_int, default=0, metavar="N",
+                    help="steps whose visibility to re-derive by ray casting (a fixed-seed sample)")
+    au.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    au.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="draw the figures into one PNG")
+    au.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet or video of one episode",
+                        description="Goal image with its mask, frames with the tracked goal, actions and a "
+                                    "top-down map of the path, as one PNG (--out) and/or a video with a frame "
+                                    "for the start and one per step (--video, pixnav_data/video.py).")
+    sh.add_argument("dir", type=Path, help="dataset folder")
+    sh.add_argument("--episode", required=True, help="episode id, e.g. train-00000-0003 (pixnav-gen list DIR)")
+    sh.add_argument("--out", type=Path, default=None, metavar="FILE.png", help="contact sheet to write")
+    sh.add_argument("--video", type=Path, default=None, metavar="FILE.mp4|FILE.gif",
+                    help="video to write: H.264 MP4, or a GIF for slides")
+    sh.add_argument("--fps", type=positive_int, default=4, help="video frames per second")
+    sh.add_argument("--scale", type=positive_int, default=2, help="video pixels per image pixel")
+    sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
+    sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
+    _add_scene_options(sh)
+
+    ex = sub.add_parser("export", formatter_class=HelpFormatter, help="a dataset as Habitat episode files",
+                        description="Every split as habitat-lab PointNav-v1 files (DIR/SPLIT/SPLIT.json.gz and "
+                                    "DIR/SPLIT/content/SCENE.json.gz, NavigationEpisode JSON, gzip) with the "
+                                    "oracle's shortest_paths and our labels in info (pixnav_data/habitat.py).")
+    ex.add_argument("dir", type=Path, help="dataset folder")
+    ex.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
+    ex.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
+    ex.add_argument("--split", action="append", default=None, help="only this split (repeatable; default: all)")
+    return ap
+
