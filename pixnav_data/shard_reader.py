@@ -251,6 +251,22 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
         rgb=rgb, depth=depth, tracked_mask=tracked_mask, intrinsics=intrinsics)
 
 
+def decode_episode(entry: EpisodeEntry, messages: list[tuple[str, int, bytes]],
+                   verify_checksum: bool = True) -> tuple[EpisodeRecord | None, list[str]]:
+    """Hold one episode's messages (file order) to its index entry and decode them: (the record, None
+    when it does not decode; the problems in the order found: message count, checksum, decoding).
+    The reader raises the first problem, ``verify`` reports them all."""
+    problems = []
+    if len(messages) != entry.messages:
+        problems.append(f"{len(messages)} messages, the index says {entry.messages}")
+    if verify_checksum and episode_checksum(messages) != entry.checksum:
+        problems.append("episode checksum mismatch (content changed)")
+    try:
+        return assemble_episode(messages), problems
+    except DECODE_ERRORS as e:
+        return None, problems + [f"undecodable episode ({e})"]
+
+
 def read_index(f, summary: ShardSummary, name: str) -> list[EpisodeEntry]:
     """The shard's own episode index, from the ``pixnav.index`` metadata record."""
     found = [m for m in summary.metadata_indexes if m.name == INDEX_METADATA]
@@ -359,14 +375,9 @@ class ShardReader:
         messages = self.episode_messages(entry)
         at = next(c.chunk_start_offset for c in self.summary.chunk_indexes
                   if c.message_end_time >= entry.log_time_start)
-        if len(messages) != entry.messages:
-            raise ShardError(self.name, f"{len(messages)} messages, index says {entry.messages}", entry.id, at)
-        if verify_checksum and episode_checksum(messages) != entry.checksum:
-            raise ShardError(self.name, "episode checksum mismatch (content changed)", entry.id, at)
-        try:
-            rec = assemble_episode(messages)
-        except DECODE_ERRORS as e:
-            raise ShardError(self.name, f"undecodable episode ({e})", entry.id, at) from None
+        rec, problems = decode_episode(entry, messages, verify_checksum)
+        if problems:
+            raise ShardError(self.name, problems[0], entry.id, at)
         if rec.episode_id != entry.id:
             raise ShardError(self.name, f"holds episode {rec.episode_id!r} where the index says {entry.id!r}",
                              entry.id, at)

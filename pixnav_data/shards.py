@@ -19,8 +19,8 @@ from .shard_format import (BASE, CAMERA, CHANNELS, CHANNELS_V1, EPISODE_EXTRA, E
                            RECORD_HEADER, RECORD_HEADER_FMT, RGB_CODECS, SHARD_FORMAT_VERSION, SHARDS_DIR, STEP_FIELDS,
                            STEP_NS, STEP_SCHEMA, WORLD, EpisodeEntry, RgbCodec, ShardInfo, canonical_json,
                            difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
-from .shard_reader import (DECODE_ERRORS, ShardReader, ShardSummary, assemble_episode, iter_shard, parse_chunk,
-                           read_episode, read_index, read_summary, schema_problems)
+from .shard_reader import (DECODE_ERRORS, ShardReader, ShardSummary, assemble_episode, decode_episode, iter_shard,
+                           parse_chunk, read_episode, read_index, read_summary, schema_problems)
 from .shard_writer import CHUNK_SIZE, GOAL_RGBA, NAV_GOAL_RGBA, PATH_RGBA, ShardWriter, encode_episode, write_shard
 
 __all__ = [
@@ -32,7 +32,7 @@ __all__ = [
     "STEP_SCHEMA", "WORLD", "EpisodeEntry", "RgbCodec", "ShardInfo", "canonical_json", "difficulty_counts",
     "episode_checksum", "expected_schema", "json_value", "shard_file",
     # shard_reader
-    "DECODE_ERRORS", "ShardReader", "ShardSummary", "assemble_episode", "iter_shard", "parse_chunk",
+    "DECODE_ERRORS", "ShardReader", "ShardSummary", "assemble_episode", "decode_episode", "iter_shard", "parse_chunk",
     "read_episode", "read_index", "read_summary", "schema_problems",
     # shard_writer
     "CHUNK_SIZE", "GOAL_RGBA", "NAV_GOAL_RGBA", "PATH_RGBA", "ShardWriter", "encode_episode", "write_shard",

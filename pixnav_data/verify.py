@@ -29,8 +29,8 @@ from .errors import ManifestError, ShardError
 from .fileio import file_sha256
 from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
 from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, RECORD_HEADER, RECORD_HEADER_FMT, SHARDS_DIR,
-                     EpisodeEntry, ShardSummary, assemble_episode, episode_checksum, parse_chunk, read_index,
-                     read_summary, schema_problems)
+                     EpisodeEntry, ShardSummary, decode_episode, parse_chunk, read_index, read_summary,
+                     schema_problems)
 
 class _Report:
     """Collects problems about one shard as ShardError-formatted lines."""
@@ -113,14 +113,10 @@ def _chunk_times(body: bytes) -> tuple[int, int] | None:
 
 
 def _check_episode(entry: EpisodeEntry, messages: list, report: _Report, at: int | None) -> None:
-    if len(messages) != entry.messages:
-        report(f"{len(messages)} messages, the index says {entry.messages}", entry.id, at)
-    if episode_checksum(messages) != entry.checksum:
-        report("episode checksum mismatch (content changed)", entry.id, at)
-    try:
-        rec = assemble_episode(messages)
-    except DECODE_ERRORS as e:
-        report(f"undecodable episode ({e})", entry.id, at)
+    rec, problems = decode_episode(entry, messages)
+    for problem in problems:
+        report(problem, entry.id, at)
+    if rec is None:
         return
     got = {"id": rec.episode_id, "split": rec.split, "index": rec.index_in_shard, "scene": rec.scene_id,
            "difficulty": rec.difficulty, "geodesic": rec.geodesic, "length": rec.num_steps,

@@ -3,6 +3,7 @@ record validation, and atomic writes under SIGKILL."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -151,6 +152,17 @@ def test_each_episode_owns_its_chunks_and_a_disjoint_time_range(written, monkeyp
     for rec, entry in zip(recs, many.entries):
         assert_same(read_episode(small, entry), rec)
     assert verify_shard(small, many.entries) == []
+
+
+def test_reader_and_verify_hold_an_episode_to_its_entry_alike(written):
+    path, recs, info = written
+    e = info.entries[1]
+    off = dataclasses.replace(e, messages=e.messages + 1)
+    with pytest.raises(ShardError, match=f"{e.messages} messages, the index says {e.messages + 1}"):
+        read_episode(path, off)
+    problems = verify_shard(path, [off if x.index == 1 else x for x in info.entries])
+    assert any(f"{e.messages} messages, the index says {e.messages + 1}" in p for p in problems), problems
+    assert read_episode(path, off.to_dict() | {"messages": e.messages}).episode_id == e.id
 
 
 def test_same_records_give_byte_identical_shards(tmp_path):
