@@ -40,7 +40,8 @@ import torch
 from .agents import AgentSpec, ModelAgent, build_model, torch_threads
 from .benchmarks import Benchmark, check_episode, resolve_refs
 from .errors import BenchConfigError
-from .rollout import RolloutSettings, _contexts, rollout
+from .rollout import RolloutSettings, rollout
+from .rollout_batch import _contexts
 
 BASELINE = "rgb-pixnav"
 RUNTIMES = ("torch", "onnxruntime")
@@ -167,9 +168,7 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
     run = rollout(sub, spec, RolloutSettings(max_steps=steps, batch_size=1, seed=spec.weights_seed,
                                              save_trajectories=True, run_twins=False),  # timing only
                   scenes_root=scenes_root, threads=threads)
-    from pixnav_data.generate import ref_to_dict
-
-    refs = {sid: ref_to_dict(r) for sid, r in resolve_refs(sub, scenes_root).items()}
+    refs = resolve_refs(sub, scenes_root)
     n_threads = threads or 1
     ctxs = _contexts(refs, list(dict.fromkeys(e.scene for e in sub.episodes)), sub.sim_config, n_threads)
     recorded = []

@@ -43,6 +43,10 @@ read from the same distance fields d_T is, for ``metrics.twin_metrics``.
 
 Threads: each worker gets cores / W threads for torch and Open3D (or ``threads``).
 
+This module is the parent side (settings, goal donors, the batch jobs, gathering the runs);
+one batch on a worker (``BatchJob`` in, ``BatchResult`` out, both frozen dataclasses that
+pickle as they are) is ``pixnav_bench.rollout_batch``.
+
 Symbols: B episodes of a batch, S steps of an episode, H0 x W0 the simulator's image.
 """
 
@@ -58,17 +62,16 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from tqdm import tqdm
 
-from pixnav_data.sim.agent import AgentState
 from pixnav_data.sim.config import Action, SimConfig
-from pixnav_data.sim.simulator import Simulator
 from pixnav_data.sim.errors import PixNavDataError
 from pixnav_data.executor import Executor
 
-from .agents import (AgentSpec, AuthorsPixNavAgent, ModelAgent, build_model, check_spec, make_agent, stream_seed,
-                     torch_threads)
-from .benchmarks import TWIN_SUFFIX, BenchEpisode, Benchmark, check_episode, resolve_refs
+from .agents import AgentSpec, check_spec, stream_seed
+from .benchmarks import TWIN_SUFFIX, BenchEpisode, Benchmark, resolve_refs
 from .errors import BenchConfigError, PixNavBenchError
-from .metrics import episode_metrics, episode_record, walked_length
+from .metrics import episode_metrics, episode_record
+from .rollout_batch import (KEEP_SCENES, BatchFailure, BatchJob, BatchResult, EpisodeSim,  # noqa: F401 (re-exported)
+                            StopTable, run_batch)
 
 #: seed-key tag of the goal derangement (cross-scene) and of the per-scene ones (same-scene)
 SHUFFLE_TAG = 0x73687566
@@ -81,8 +84,6 @@ class GoalControl(str, enum.Enum):
     NONE = "none"
     SAME_SCENE = "same-scene-shuffle"
     CROSS_SCENE = "cross-scene-shuffle"
-#: scene contexts a worker keeps beyond the ones its current batch needs
-KEEP_SCENES = 3
 
 
 @dataclass(frozen=True)
@@ -120,40 +121,6 @@ class RolloutSettings:
             raise BenchConfigError("--seed", f"must be an integer >= 0, got {self.seed!r}")
         if not (isinstance(self.noise_std, (int, float)) and math.isfinite(self.noise_std) and self.noise_std >= 0):
             raise BenchConfigError("--noise-std", f"must be a number >= 0, got {self.noise_std!r}")
-
-
-@dataclass
-class EpisodeSim:
-    """One episode being simulated: what the harness tracks, and what agents may read (see ``agents``)."""
-
-    ep: BenchEpisode
-    index: int
-    """position in the benchmark"""
-    sim: Simulator
-    """this episode's agent in its scene (a fork of the scene's simulator)"""
-    goal_rgb: np.ndarray
-    """(H0, W0, 3) uint8 goal image shown to the agent"""
-    goal_depth: np.ndarray
-    """(H0, W0) float32 metres"""
-    goal_mask: np.ndarray
-    """(H0, W0) uint8 0/1"""
-    goal_from: int
-    """index of the episode whose goal is shown (== index unless goals are shuffled)"""
-    done: bool = False
-    stop_called: bool = False
-    collided: bool = False
-    """the episode's last action collided (Simulator.move)"""
-    positions: list = field(default_factory=list)
-    yaws: list = field(default_factory=list)
-    pitches: list = field(default_factory=list)
-    actions: list = field(default_factory=list)
-    step_times: list = field(default_factory=list)
-    outputs: dict = field(default_factory=dict)
-
-    @property
-    def state(self) -> AgentState:
-        """The agent's pose now."""
-        return self.sim.agent_state
 
 
 @dataclass
@@ -221,201 +188,26 @@ def goal_donors(eps: list[BenchEpisode], st: RolloutSettings) -> tuple[list[int]
 
 
 # ---------------------------------------------------------------------------
-# worker side (one batch)
-
-_CONTEXTS: dict = {}
-_MODELS: dict = {}
-
-
-def _contexts(refs: dict, needed: list[str], cfg: SimConfig, threads: int) -> dict:
-    """The Simulator of each needed scene; those of other scenes beyond KEEP_SCENES are dropped."""
-    from pixnav_data.generate import ref_from_dict
-    from pixnav_data.sim.scenes import load_scene
-
-    keys = {sid: (sid, refs[sid]["content_hash"], cfg, threads) for sid in needed}
-    for key in keys.values():  # most recently used last
-        if key in _CONTEXTS:
-            _CONTEXTS[key] = _CONTEXTS.pop(key)
-    for key in [k for k in _CONTEXTS if k not in keys.values()][:max(0, len(_CONTEXTS) - KEEP_SCENES)]:
-        del _CONTEXTS[key]
-    for sid, key in keys.items():
-        if key not in _CONTEXTS:
-            _CONTEXTS[key] = Simulator(load_scene(ref_from_dict(refs[sid])), cfg, n_threads=threads)
-    return {sid: _CONTEXTS[key] for sid, key in keys.items()}
-
-
-def _model(spec: AgentSpec):
-    if spec not in _MODELS:
-        _MODELS.clear()
-        _MODELS[spec] = build_model(spec)
-    return _MODELS[spec]
-
-
-def _render(sims: list[EpisodeSim], cfg: SimConfig) -> dict[str, np.ndarray]:
-    """Observations of the active episodes: rgb (B, H0, W0, 3) uint8, depth (B, H0, W0); zeros for ended ones."""
-    rgb = np.zeros((len(sims), cfg.height, cfg.width, 3), np.uint8)
-    depth = np.zeros((len(sims), cfg.height, cfg.width), np.float32)
-    groups: dict[int, list[int]] = {}
-    for i, s in enumerate(sims):
-        if not s.done:
-            groups.setdefault(id(s.sim.renderer), []).append(i)  # one group per scene
-    for idx in groups.values():
-        rgb[idx], depth[idx] = sims[idx[0]].sim.render_states([sims[i].state for i in idx])
-    return {"rgb": rgb, "depth": depth}
-
-
-def _error_payload(exc: BaseException) -> dict:
-    return {"module": type(exc).__module__, "qualname": type(exc).__qualname__, "message": str(exc),
-            "attrs": dict(getattr(exc, "__dict__", {}))}
-
-
-def _reraise(payload: dict):
-    """Raise, in the parent, the error a worker met (same class, message and attributes)."""
-    import importlib
-
-    cls = getattr(importlib.import_module(payload["module"]), payload["qualname"], None)
-    if not (isinstance(cls, type) and issubclass(cls, Exception)):
-        raise PixNavBenchError(payload["message"])
-    exc = cls.__new__(cls)
-    Exception.__init__(exc, payload["message"])
-    exc.__dict__.update(payload["attrs"])
-    raise exc
-
-
-def run_batch(job: dict, threads: int = 1, progress=None) -> dict:
-    """Run one batch in this process with ``threads`` threads (the executor's per-worker count);
-    returns its records and trajectories, or the error met. (``progress``: the executor's
-    queue, unused: progress is counted per batch by the caller.)"""
-    try:
-        with torch_threads(threads):
-            return _run_batch(job, threads)
-    except Exception as exc:  # carried to the parent whole: custom exceptions do not unpickle
-        if job.get("in_process"):
-            raise
-        return {"error": _error_payload(exc)}
-
-
-def _run_batch(job: dict, threads: int) -> dict:
-    from pixnav_data.episodes import goal_mask
-
-    t_start = time.perf_counter()
-    cfg: SimConfig = job["cfg"]
-    spec: AgentSpec = job["spec"]
-    st: RolloutSettings = job["settings"]
-    eps = [BenchEpisode.from_dict(e) for e in job["episodes"]]
-    donors = [BenchEpisode.from_dict(e) for e in job["donors"]] if job["donors"] else eps
-    needed = list(dict.fromkeys([e.scene for e in eps] + [e.scene for e in donors]))
-    ctxs = _contexts(job["refs"], needed, cfg, threads)
-    t_loaded = time.perf_counter()
-    best_k = spec.name == "forward-stop" and spec.k is None
-    model = _model(spec) if spec.registry else None
-    agent = make_agent(replace(spec, k=None) if best_k else spec, cfg, seed=st.seed, noise_std=st.noise_std,
-                       model=model)
-    sims = []
-    for ep, donor, idx, didx in zip(eps, donors, job["indices"], job["donor_indices"]):
-        g_rgb, g_depth = check_episode(ctxs[ep.scene], ep, job["source"], job["l_from"])
-        if donor is not ep:  # the donor's goal view, re-rendered (and checked) in its own scene
-            g_rgb, g_depth = check_episode(ctxs[donor.scene], donor, job["source"], job["l_from"])
-        agent_sim = ctxs[ep.scene].fork()
-        agent_sim.place(AgentState(np.asarray(ep.start_position), ep.start_yaw, 0.0))
-        sim = EpisodeSim(ep=ep, index=idx, sim=agent_sim, goal_rgb=g_rgb, goal_depth=g_depth,
-                         goal_mask=goal_mask(donor.goal_pixel[0], donor.goal_pixel[1], cfg.height, cfg.width),
-                         goal_from=didx)
-        sim.positions.append(sim.state.position.tolist())
-        sim.yaws.append(sim.state.yaw)
-        sim.pitches.append(sim.state.pitch)
-        sims.append(sim)
-    t_render = t_policy = 0.0
-    batched_model = isinstance(agent, (ModelAgent, AuthorsPixNavAgent))
-    state = agent.start(sims, job["batch"]) if batched_model else agent.start(sims)
-    for t in range(st.max_steps):
-        active = [s for s in sims if not s.done]
-        if not active:
-            break
-        obs = None
-        if agent.needs_observations:
-            t0 = time.perf_counter()
-            obs = _render(sims, cfg)
-            t_render += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        state, actions, outputs = agent.step(state, obs, sims)
-        dt = time.perf_counter() - t0
-        t_policy += dt
-        for i, s in enumerate(sims):
-            if s.done:
-                continue
-            a = int(actions[i])
-            s.actions.append(a)
-            s.step_times.append(dt / len(active))
-            if st.save_trajectories:
-                for k, v in outputs.items():
-                    s.outputs.setdefault(k, []).append(np.asarray(v[i]).tolist())
-            if a == Action.STOP:
-                s.done = s.stop_called = True
-                continue
-            s.collided = s.sim.move(a)
-            s.positions.append(s.state.position.tolist())
-            s.yaws.append(s.state.yaw)
-            s.pitches.append(s.state.pitch)
-            if len(s.actions) >= st.max_steps:
-                s.done = True
-    records, trajs, k_tables, cross = [], [], [], []
-    others = job.get("others") or [None] * len(sims)
-    for s, other in zip(sims, others):
-        nav_goal = np.asarray(s.ep.nav_goal)
-        if best_k:
-            pos = np.asarray(s.positions)
-            field_ = s.sim.navmesh.distance_field(nav_goal)
-            steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
-            table = {"dtg": field_.distances(pos[:-1]).tolist(),
-                     "path": np.concatenate([[0.0], np.cumsum(steps)[:-1]]).tolist(), "times": s.step_times}
-            if other is not None:  # the other twin's goal, from the same kind of field as dtg
-                table["cross"] = s.sim.navmesh.distance_field(np.asarray(other)).distances(pos[:-1]).tolist()
-            k_tables.append(table)
-        else:
-            end = np.asarray(s.positions[-1])
-            d_T = s.sim.geodesic_distance(end, nav_goal)
-            records.append(episode_record(s.ep.id, s.ep.l, walked_length(np.asarray(s.positions)), d_T,
-                                          s.stop_called, len(s.actions), s.step_times,
-                                          success_distance=cfg.success_distance, require_stop=st.require_stop))
-            cross.append(None if other is None else s.sim.geodesic_distance(end, np.asarray(other)))
-        trajs.append(_trajectory(s) if st.save_trajectories else None)
-    t_end = time.perf_counter()
-    params = None if model is None else int(sum(p.numel() for p in model.parameters()))
-    return {"batch": job["batch"], "run": job["run"], "twin": job.get("twin", False), "records": records,
-            "trajectories": trajs, "k_tables": k_tables, "cross": cross, "parameters": params,
-            "timing": {"load_s": t_loaded - t_start, "render_s": t_render, "policy_s": t_policy,
-                       "harness_s": (t_end - t_loaded) - t_render - t_policy,
-                       "steps": sum(len(s.actions) for s in sims)}}
-
-
-def _trajectory(s: EpisodeSim) -> dict:
-    return {"episode_id": s.ep.id, "index": s.index, "scene": s.ep.scene, "goal_from": s.goal_from,
-            "positions": s.positions, "yaws": s.yaws, "pitches": s.pitches, "actions": s.actions,
-            "stop_called": s.stop_called, "outputs": s.outputs}
-
-
-# ---------------------------------------------------------------------------
 # parent side
 
 
-def _best_k(run_items: list[dict], eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
+def _best_k(run_items: list[BatchResult], eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
     """forward-stop without k: the k in 0 .. max_steps-1 with the best overall SR, then SPL (ties: smaller k)."""
-    tables = [t for item in run_items for t in item["k_tables"]]
+    tables = [t for item in run_items for t in item.k_tables]
     best, best_key = 0, None
     for k in range(st.max_steps):
         sr = spl = 0.0
         for ep, t in zip(eps, tables):
-            if k >= len(t["dtg"]):
+            if k >= len(t.dtg):
                 continue
-            m = episode_metrics(ep.l, t["path"][k], t["dtg"][k], True, cfg.success_distance, st.require_stop)
+            m = episode_metrics(ep.l, t.path[k], t.dtg[k], True, cfg.success_distance, st.require_stop)
             sr += m["success"]
             spl += m["spl"]
         key = (sr, spl)
         if best_key is None or key > best_key:
             best, best_key = k, key
-    records = [episode_record(ep.id, ep.l, t["path"][best], t["dtg"][best], True, best + 1,
-                              t["times"][:best + 1], success_distance=cfg.success_distance,
+    records = [episode_record(ep.id, ep.l, t.path[best], t.dtg[best], True, best + 1,
+                              t.times[:best + 1], success_distance=cfg.success_distance,
                               require_stop=st.require_stop) for ep, t in zip(eps, tables)]
     return best, records
 
@@ -439,53 +231,32 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
     Raises GeodesicMismatchError / BenchmarkFileError when the benchmark no longer
     matches the simulator or its scenes, BenchConfigError for impossible settings.
     """
-    from pixnav_data.generate import ref_to_dict
-
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise BenchConfigError("--workers", f"must be an integer >= 1, got {workers!r}")
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise BenchConfigError("--threads", f"must be an integer >= 1, got {threads!r}")
     for spec, st in items:
         check_spec(spec, st.max_steps)
-    refs = {sid: ref_to_dict(r) for sid, r in resolve_refs(bench, scenes_root, allow_untextured).items()}
+    refs = resolve_refs(bench, scenes_root, allow_untextured)
     eps = bench.episodes
-    jobs, kept = [], {}
+    kept = {}
+    jobs = []
     for run, (spec, st) in enumerate(items):
         donors, kept[run] = goal_donors(eps, st)
-        twins = twins_run(bench, st)
-        for b, lo in enumerate(range(0, len(eps), st.batch_size)):
-            idx = list(range(lo, min(lo + st.batch_size, len(eps))))
-            job = {"run": run, "batch": b, "cfg": bench.sim_config, "spec": spec, "settings": st,
-                   "episodes": [eps[i].to_dict() for i in idx], "indices": idx,
-                   "donors": [eps[donors[i]].to_dict() for i in idx] if donors else None,
-                   "donor_indices": [donors[i] for i in idx] if donors else idx,
-                   "refs": refs, "source": bench.source, "l_from": bench.l_from,
-                   "in_process": workers == 1 and executor == "local"}
-            if twins:
-                job["others"] = [None if eps[i].twin is None else list(eps[i].twin.nav_goal) for i in idx]
-                jobs.append(job)
-                if any(eps[i].twin is not None for i in idx):
-                    # the same batch with each twinned episode swapped for its twin (same indices, same streams)
-                    jobs.append({**job, "twin": True,
-                                 "episodes": [(eps[i].twin_episode() if eps[i].twin else eps[i]).to_dict()
-                                              for i in idx],
-                                 "others": [list(eps[i].nav_goal) if eps[i].twin else None for i in idx],
-                                 "keep": [eps[i].twin is not None for i in idx]})
-            else:
-                jobs.append(job)
+        jobs += batch_jobs(bench, run, spec, st, donors, refs, in_process=workers == 1 and executor == "local")
     # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
-    jobs.sort(key=lambda j: (j["batch"], j["run"], j.get("twin", False)))
+    jobs.sort(key=lambda j: (j.batch, j.run, j.twin))
     ex = Executor(executor, workers, threads=threads, passthrough=(PixNavDataError, PixNavBenchError))
-    out: dict[tuple[int, int, bool], dict] = {}
+    out: dict[tuple[int, int, bool], BatchResult] = {}
     t0 = time.perf_counter()
-    bar = tqdm(total=sum(len(j["episodes"]) for j in jobs), unit="ep", desc="episodes", disable=not progress,
+    bar = tqdm(total=sum(len(j.episodes) for j in jobs), unit="ep", desc="episodes", disable=not progress,
                file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
     try:
         for _, res in ex.map(run_batch, [(j,) for j in jobs]):
-            if "error" in res:
-                _reraise(res["error"])
-            out[(res["run"], res["batch"], res["twin"])] = res
-            bar.update(len(res["records"]) or len(res["k_tables"]))
+            if isinstance(res, BatchFailure):
+                res.reraise()
+            out[(res.run, res.batch, res.twin)] = res
+            bar.update(len(res.records) or len(res.k_tables))
     finally:
         bar.close()
         ex.close()
@@ -494,8 +265,8 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
     for run, (spec, st) in enumerate(items):
         parts = [out[k] for k in sorted(k for k in out if k[0] == run and not k[2])]
         twin_parts = {k[1]: out[k] for k in out if k[0] == run and k[2]}
-        records = [r for p in parts for r in p["records"]]
-        trajs = [t for p in parts for t in p["trajectories"]] if st.save_trajectories else []
+        records = [r for p in parts for r in p.records]
+        trajs = [t for p in parts for t in p.trajectories] if st.save_trajectories else []
         k = spec.k
         if spec.name == "forward-stop" and spec.k is None:
             k, records = _best_k(parts, eps, bench.sim_config, st)
@@ -504,14 +275,42 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
                                               and spec.k is None else None, eps, bench.sim_config, st)
                                if twins_run(bench, st) else (None, None))
         every = parts + [twin_parts[b] for b in sorted(twin_parts)]  # twin rollouts cost time too
-        timing = {key: float(sum(p["timing"][key] for p in every))
+        timing = {key: float(sum(getattr(p.timing, key) for p in every))
                   for key in ("load_s", "render_s", "policy_s", "harness_s")}
-        timing.update(steps=int(sum(p["timing"]["steps"] for p in every)), episodes=len(records),
+        timing.update(steps=int(sum(p.timing.steps for p in every)), episodes=len(records),
                       wall_s=wall, workers=workers, threads=ex.threads)
         runs.append(RolloutRun(spec=spec, settings=st, records=records, trajectories=trajs, timing=timing,
-                               parameters=parts[0]["parameters"], k=k, twin_records=twin_records, cross=cross,
+                               parameters=parts[0].parameters, k=k, twin_records=twin_records, cross=cross,
                                unshuffled=kept[run]))
     return runs
+
+
+def batch_jobs(bench: Benchmark, run: int, spec: AgentSpec, st: RolloutSettings, donors: list[int] | None,
+               refs: dict, *, in_process: bool) -> list[BatchJob]:
+    """The fixed batches of one (agent, settings) pair: episodes [b * B, (b + 1) * B), each shown
+    its donor's goal under a goal control; with twins, after each batch that has one its twin job
+    (each twinned episode swapped for its twin, same indices and so the same random streams)."""
+    eps = bench.episodes
+    twins = twins_run(bench, st)
+    jobs = []
+    for b, lo in enumerate(range(0, len(eps), st.batch_size)):
+        idx = tuple(range(lo, min(lo + st.batch_size, len(eps))))
+        job = BatchJob(run=run, batch=b, cfg=bench.sim_config, spec=spec, settings=st,
+                       episodes=tuple(eps[i] for i in idx), indices=idx,
+                       donors=tuple(eps[donors[i]] for i in idx) if donors else None,
+                       donor_indices=tuple(donors[i] for i in idx) if donors else idx,
+                       refs=refs, source=bench.source, l_from=bench.l_from, in_process=in_process)
+        if not twins:
+            jobs.append(job)
+            continue
+        job = replace(job, others=tuple(None if eps[i].twin is None else eps[i].twin.nav_goal for i in idx))
+        jobs.append(job)
+        if any(eps[i].twin is not None for i in idx):
+            jobs.append(replace(job, twin=True,
+                                episodes=tuple(eps[i].twin_episode() if eps[i].twin else eps[i] for i in idx),
+                                others=tuple(eps[i].nav_goal if eps[i].twin else None for i in idx),
+                                keep=tuple(eps[i].twin is not None for i in idx)))
+    return jobs
 
 
 def twins_run(bench: Benchmark, st: RolloutSettings) -> bool:
@@ -523,16 +322,16 @@ def _finite_or_none(d: float) -> float | None:
     return float(d) if math.isfinite(d) else None
 
 
-def _twin_outcomes(parts: list[dict], twin_parts: dict[int, dict], jobs: list[dict], run: int, best_k: int | None,
-                   eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
+def _twin_outcomes(parts: list[BatchResult], twin_parts: dict[int, BatchResult], jobs: list[BatchJob], run: int,
+                   best_k: int | None, eps: list[BenchEpisode], cfg: SimConfig, st: RolloutSettings):
     """(records of the twins' rollouts in benchmark order, {primary id: [cross of its rollout, cross of the
     twin's]}); with forward-stop's best k both read at that k."""
-    keep = {j["batch"]: j["keep"] for j in jobs if j["run"] == run and j.get("twin")}
+    keep = {j.batch: j.keep for j in jobs if j.run == run and j.twin}
     # every primary rollout's cross distance, in benchmark order
     if best_k is None:
-        primary_cross = [c for p in parts for c in p["cross"]]
+        primary_cross = [c for p in parts for c in p.cross]
     else:
-        primary_cross = [t["cross"][best_k] if "cross" in t else None for p in parts for t in p["k_tables"]]
+        primary_cross = [t.cross[best_k] if t.cross is not None else None for p in parts for t in p.k_tables]
     twin_records, twin_cross = [], {}
     for b in sorted(twin_parts):
         part = twin_parts[b]
@@ -542,15 +341,15 @@ def _twin_outcomes(parts: list[dict], twin_parts: dict[int, dict], jobs: list[di
                 continue
             twin = eps[lo + j].twin_episode()
             if best_k is None:
-                twin_records.append(part["records"][j])
-                twin_cross[lo + j] = part["cross"][j]
+                twin_records.append(part.records[j])
+                twin_cross[lo + j] = part.cross[j]
             else:
-                t = part["k_tables"][j]
-                twin_records.append(episode_record(twin.id, twin.l, t["path"][best_k], t["dtg"][best_k], True,
-                                                   best_k + 1, t["times"][:best_k + 1],
+                t = part.k_tables[j]
+                twin_records.append(episode_record(twin.id, twin.l, t.path[best_k], t.dtg[best_k], True,
+                                                   best_k + 1, t.times[:best_k + 1],
                                                    success_distance=cfg.success_distance,
                                                    require_stop=st.require_stop))
-                twin_cross[lo + j] = t["cross"][best_k]
+                twin_cross[lo + j] = t.cross[best_k]
     cross = {eps[i].id: [_finite_or_none(primary_cross[i]), _finite_or_none(c)] for i, c in sorted(twin_cross.items())}
     return twin_records, cross
 

@@ -45,13 +45,11 @@ def trajectories_path(result_path: str | os.PathLike) -> Path:
 
 def write_trajectories(result_path: Path, result: dict, bench: Benchmark, trajectories: list[dict]) -> Path:
     """Write the sidecar of a written result (atomically)."""
-    from pixnav_data.generate import ref_to_dict
-
     by_id = {e.id: e for e in bench.episodes}
     doc = {"format": TRAJ_FORMAT, "run_id": result["run_id"], "result_sha256": result["sha256"],
            "model": result["model"], "benchmark_id": result["benchmark_id"],
            "sim_config": bench.sim_config.to_dict(),
-           "scenes": {sid: ref_to_dict(r) for sid, r in bench.refs.items()},
+           "scenes": {sid: r.to_dict() for sid, r in bench.refs.items()},
            "episodes": [by_id[t["episode_id"]].to_dict() for t in trajectories],
            "trajectories": trajectories}
     path = trajectories_path(result_path)
@@ -121,11 +119,10 @@ class _View:
 def _view(result: dict, doc: dict, i: int, scenes_root=None, contexts: dict | None = None) -> _View:
     """Re-simulate saved episode ``i``; ``contexts`` caches scene contexts across calls."""
     from pixnav_data.episodes import SceneContext, track_goal
-    from pixnav_data.generate import ref_from_dict
     from pixnav_data.sim.agent import AgentState
     from pixnav_data.sim.config import SimConfig
     from pixnav_data.sim.oracle import run_oracle
-    from pixnav_data.sim.scenes import find_scene, load_scene
+    from pixnav_data.sim.scenes import SceneRef, find_scene, load_scene
 
     traj = doc["trajectories"][i]
     ep = BenchEpisode.from_dict(doc["episodes"][i])
@@ -134,7 +131,7 @@ def _view(result: dict, doc: dict, i: int, scenes_root=None, contexts: dict | No
     if ep.scene not in contexts:
         ref_d = doc["scenes"][ep.scene]
         ref = (find_scene(ep.scene, ep.scene_hash, scenes_root, ref_d["up"], ref_d["allow_untextured"])
-               if scenes_root is not None or ref_d["kind"] == "procedural" else ref_from_dict(ref_d))
+               if scenes_root is not None or ref_d["kind"] == "procedural" else SceneRef.from_dict(ref_d))
         contexts[ep.scene] = SceneContext.build(load_scene(ref), cfg)
     ctx = contexts[ep.scene]
     nav_goal = np.asarray(ep.nav_goal)
