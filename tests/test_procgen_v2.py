@@ -15,7 +15,7 @@ import pytest
 from pixnav_data.sim import procedural, procgen, procgen_v2
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.errors import SceneError
-from pixnav_data.generate import MIN_CAPACITY, probe_scene, ref_to_dict
+from pixnav_data.generate import MIN_CAPACITY, probe_scene
 from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.palette_v2 import FAMILIES
 from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
@@ -135,7 +135,7 @@ def test_one_main_island_hard_pairs_and_oracle(apartments, seed):
         inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 2] > z0) & (pts[:, 2] < z1)
         assert inside.sum() * nm.cell_area > 0.5, (seed, r.name)
     ref = resolve_scenes([f"procedural:1:{seed}"])[0]
-    probe = probe_scene(ref_to_dict(ref), COARSE.to_dict(), 0, ("hard",))
+    probe = probe_scene(ref, COARSE, 0, ("hard",))
     assert probe["capacity"]["hard"] >= MIN_CAPACITY, (seed, probe["capacity"])
     trials = oracle_trials(nm, COARSE, 20, seed=seed)
     assert len(trials.trajectories) == 20 and trials.success >= 0.98, (seed, trials.success)
