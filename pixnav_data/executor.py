@@ -3,7 +3,12 @@ and how many compute threads each worker gets (DESIGN §10: workers and threads 
 
 Used by ``pixnav-gen`` (capacity probes, shards) and ``pixnav-bench`` (rollout batches). Results
 come back in completion order with their position, so callers order them themselves: output
-never depends on which worker finished first.
+never depends on which worker finished first. A unit's arguments and result travel to and from
+spawned processes and Ray tasks by pickle: frozen dataclasses (``planning.ShardPlan``,
+``rollout_batch.BatchJob``, ...), never dicts to rebuild.
+
+Thread counts: ``available_cores`` and ``threads_per_worker`` say how many, ``set_threads`` gives
+them to a process; ``pixnav-train`` takes its per-process count from the same two helpers.
 """
 
 from __future__ import annotations
