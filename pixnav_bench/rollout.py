@@ -206,10 +206,13 @@ def _best_k(run_items: list[BatchResult], eps: list[BenchEpisode], cfg: SimConfi
         key = (sr, spl)
         if best_key is None or key > best_key:
             best, best_key = k, key
-    records = [episode_record(ep.id, ep.l, t.path[best], t.dtg[best], True, best + 1,
-                              t.times[:best + 1], success_distance=cfg.success_distance,
-                              require_stop=st.require_stop) for ep, t in zip(eps, tables)]
-    return best, records
+    return best, [_stopped_at(ep, t, best, cfg, st) for ep, t in zip(eps, tables)]
+
+
+def _stopped_at(ep: BenchEpisode, t: StopTable, k: int, cfg: SimConfig, st: RolloutSettings) -> dict:
+    """The record of an episode that stops after its first k forward steps (forward-stop's best k)."""
+    return episode_record(ep.id, ep.l, t.path[k], t.dtg[k], True, k + 1, t.times[:k + 1],
+                          success_distance=cfg.success_distance, require_stop=st.require_stop)
 
 
 def _cut_trajectory(traj: dict, k: int) -> dict:
@@ -345,10 +348,7 @@ def _twin_outcomes(parts: list[BatchResult], twin_parts: dict[int, BatchResult],
                 twin_cross[lo + j] = part.cross[j]
             else:
                 t = part.k_tables[j]
-                twin_records.append(episode_record(twin.id, twin.l, t.path[best_k], t.dtg[best_k], True,
-                                                   best_k + 1, t.times[:best_k + 1],
-                                                   success_distance=cfg.success_distance,
-                                                   require_stop=st.require_stop))
+                twin_records.append(_stopped_at(twin, t, best_k, cfg, st))
                 twin_cross[lo + j] = t.cross[best_k]
     cross = {eps[i].id: [_finite_or_none(primary_cross[i]), _finite_or_none(c)] for i, c in sorted(twin_cross.items())}
     return twin_records, cross
