@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from pixnav_data.executor import set_threads
 from pixnav_data.sim.config import NUM_ACTIONS, Action
 from pixnav_data.sim.errors import PixNavDataError
 
@@ -447,7 +448,7 @@ def make_agent(spec: AgentSpec, cfg, *, seed: int, noise_std: float = 0.0, model
 def torch_threads(n: int):
     """Run with torch limited to n intra-op threads, restoring the previous setting."""
     before = torch.get_num_threads()
-    torch.set_num_threads(max(1, n))
+    set_threads(n, env=False)
     try:
         yield
     finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from pixnav_data import DEFAULT_HISTORY
 from pixnav_data.cli_args import HelpFormatter, difficulty_list, nonneg_int as _nonneg, positive_int as _positive
 
 from .paths import shipped_benchmarks
@@ -156,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("latency", formatter_class=fmt, help="per-step inference time along real rollouts (Table 11)")
     p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
     _add_weights(p)
-    p.add_argument("--history", type=_positive, default=64, help="K history frames")
+    p.add_argument("--history", type=_positive, default=DEFAULT_HISTORY, help="K history frames")
     _add_device(p, "of the model")
     p.add_argument("--steps", type=_positive, default=64,
                    help="steps timed per episode (a rollout that stops sooner is padded with its last frame)")

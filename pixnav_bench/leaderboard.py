@@ -21,6 +21,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import TextIO
 
+from pixnav_data import DEFAULT_HISTORY
 from pixnav_data.cli_run import to_json
 
 from .errors import BenchConfigError
@@ -31,7 +32,7 @@ FORMATS = ("table", "md", "csv", "json")
 DIFFICULTIES = tuple(g for g in GROUPS if g != "overall")
 #: settings worth showing beside a row when they differ from the plain run
 _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
-                   ("history", lambda v: f"K {v}" if v not in (None, 64) else None),
+                   ("history", lambda v: f"K {v}" if v not in (None, DEFAULT_HISTORY) else None),
                    ("require_stop", lambda v: "require-stop" if v else None),
                    ("k", lambda v: f"k {v}" if v is not None else None),
                    ("streaming", lambda v: "non-streaming" if v is False else None))

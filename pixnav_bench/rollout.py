@@ -64,9 +64,10 @@ from tqdm import tqdm
 
 from pixnav_data.sim.config import Action, SimConfig
 from pixnav_data.sim.errors import PixNavDataError
+from pixnav_data import DEFAULT_HISTORY
 from pixnav_data.executor import Executor
 
-from .agents import AgentSpec, check_spec, stream_seed
+from .agents import AgentSpec, BuiltinAgent, check_spec, stream_seed
 from .benchmarks import TWIN_SUFFIX, BenchEpisode, Benchmark, resolve_refs
 from .errors import BenchConfigError, PixNavBenchError
 from .metrics import episode_metrics, episode_record
@@ -271,10 +272,10 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
         records = [r for p in parts for r in p.records]
         trajs = [t for p in parts for t in p.trajectories] if st.save_trajectories else []
         k = spec.k
-        if spec.name == "forward-stop" and spec.k is None:
+        if spec.name == BuiltinAgent.FORWARD_STOP and spec.k is None:
             k, records = _best_k(parts, eps, bench.sim_config, st)
             trajs = [_cut_trajectory(t, k) for t in trajs]
-        twin_records, cross = (_twin_outcomes(parts, twin_parts, jobs, run, k if spec.name == "forward-stop"
+        twin_records, cross = (_twin_outcomes(parts, twin_parts, jobs, run, k if spec.name == BuiltinAgent.FORWARD_STOP
                                               and spec.k is None else None, eps, bench.sim_config, st)
                                if twins_run(bench, st) else (None, None))
         every = parts + [twin_parts[b] for b in sorted(twin_parts)]  # twin rollouts cost time too
@@ -373,9 +374,9 @@ def result_settings(run: RolloutRun, bench: Benchmark, *, workers: int, executor
         d["goal_control_unshuffled"] = list(run.unshuffled)
     if run.twin_records is not None:
         d["twins"] = {"pairs": len(run.twin_records), "twin_suffix": TWIN_SUFFIX}
-    if run.spec.name == "forward-stop":
+    if run.spec.name == BuiltinAgent.FORWARD_STOP:
         d["k"] = run.k
         d["k_selected"] = "given" if run.spec.k is not None else "best on this benchmark (upper bound)"
     if run.spec.registry and d.get("history") is None:
-        d["history"] = 64
+        d["history"] = DEFAULT_HISTORY
     return d

@@ -27,7 +27,7 @@ from pixnav_data.sim.config import Action, SimConfig
 from pixnav_data.sim.scenes import SceneRef
 from pixnav_data.sim.simulator import Simulator
 
-from .agents import AgentSpec, AuthorsPixNavAgent, ModelAgent, build_model, make_agent, torch_threads
+from .agents import AgentSpec, AuthorsPixNavAgent, BuiltinAgent, ModelAgent, build_model, make_agent, torch_threads
 from .benchmarks import BenchEpisode, check_episode
 from .errors import PixNavBenchError
 from .metrics import episode_record, walked_length
@@ -237,7 +237,7 @@ def _run_batch(job: BatchJob, threads: int) -> BatchResult:
     ctxs = _contexts(job.refs, _scenes_needed(job), job.cfg, threads)
     t_loaded = time.perf_counter()
     spec, st = job.spec, job.settings
-    best_k = spec.name == "forward-stop" and spec.k is None
+    best_k = spec.name == BuiltinAgent.FORWARD_STOP and spec.k is None
     model = _model(spec) if spec.registry else None
     agent = make_agent(replace(spec, k=None) if best_k else spec, job.cfg, seed=st.seed, noise_std=st.noise_std,
                        model=model)

@@ -15,6 +15,8 @@ import cv2
 import numpy as np
 import torch
 
+from . import DEFAULT_HISTORY
+
 #: depth is fed to models as metres / DEPTH_SCALE clipped to [0, 1]
 DEPTH_SCALE = 10.0
 #: label for steps after the end of an episode (ignored by cross-entropy)
@@ -90,7 +92,7 @@ def observation_inputs(rgb: np.ndarray, depth: np.ndarray | None = None,
     return out
 
 
-def episode_item(episode: dict, history: int = 64,
+def episode_item(episode: dict, history: int = DEFAULT_HISTORY,
                  image_size: tuple[int, int] | None = None,
                  modalities: tuple[str, ...] = ("rgb", "depth")) -> dict[str, torch.Tensor]:
     """One episode's raw arrays -> the contract's keys without the B dimension.

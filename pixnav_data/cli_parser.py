@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from .cli_args import HelpFormatter, difficulty_list, nonneg_int, positive_int, resolution
+from .codecs import RGB_CODECS, RgbCodec
 from .executor import available_cores
 from .sim.config import Difficulty
 
@@ -57,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
     g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
     g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")
-    g.add_argument("--rgb-codec", choices=("png", "jpeg"), default="png", help="RGB compression (png is lossless)")
+    g.add_argument("--rgb-codec", choices=RGB_CODECS, default=RgbCodec.PNG.value, help="RGB compression (png is lossless)")
     _add_scene_options(g)
     _add_run_options(g)
 

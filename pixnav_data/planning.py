@@ -18,6 +18,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 
+from .codecs import RGB_CODECS
 from .errors import GenerationError
 from .sim.config import Difficulty, SimConfig
 from .sim.scenes import SceneRef
@@ -67,8 +68,8 @@ class GenSettings:
             raise GenerationError(f"--difficulties must be distinct names from easy,medium,hard, got {','.join(diffs)}")
         order = [d.value for d in Difficulty]
         object.__setattr__(self, "difficulties", tuple(sorted(diffs, key=order.index)))
-        if self.rgb_codec not in ("png", "jpeg"):
-            raise GenerationError(f"--rgb-codec must be png or jpeg, got {self.rgb_codec!r}")
+        if self.rgb_codec not in RGB_CODECS:
+            raise GenerationError(f"--rgb-codec must be {' or '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
 
     def to_dict(self) -> dict:
         """The settings as the plan and the manifest record them."""

@@ -54,7 +54,6 @@ Symbols: S steps, H x W image rows x columns.
 
 from __future__ import annotations
 
-import enum
 import hashlib
 import json
 import math
@@ -69,8 +68,8 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from .codecs import RGB_CODECS, RgbCodec  # noqa: F401  (re-exported: part of the format)
 from .sim.config import Difficulty
-from .sim.errors import ConfigError
 
 #: synthetic step period of log_time, nanoseconds (a nominal 10 Hz)
 STEP_NS = 100_000_000
@@ -101,22 +100,6 @@ RECORD_HEADER_FMT = "<BQ"
 FOOTER_LEN = RECORD_HEADER + 8 + 8 + 4
 
 
-class RgbCodec(enum.StrEnum):
-    """How RGB frames are compressed inside ``foxglove.CompressedImage``."""
-
-    PNG = "png"
-    JPEG = "jpeg"
-
-    @classmethod
-    def parse(cls, value: "str | RgbCodec") -> "RgbCodec":
-        try:
-            return cls(value)
-        except ValueError:
-            raise ConfigError("rgb_codec", f"{value!r} is not one of {list(RGB_CODECS)}") from None
-
-
-#: the codec names, for a command line's choices
-RGB_CODECS = tuple(c.value for c in RgbCodec)
 
 
 def canonical_json(obj) -> bytes:
