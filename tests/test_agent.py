@@ -78,7 +78,8 @@ def test_forward_in_the_open_moves_one_step(room):
     s = AgentState(np.zeros(3), yaw=math.radians(30))
     new, hit = step(s, Action.MOVE_FORWARD, room, CFG)
     assert not hit
-    assert np.allclose(new.position, s.position + CFG.forward_step * heading_vector(s.yaw))
+    # the floor height under the new position comes from a float32 ray cast (Open3D): exact to ~1e-7 m
+    assert np.allclose(new.position, s.position + CFG.forward_step * heading_vector(s.yaw), rtol=0, atol=1e-6)
 
 
 def test_walking_into_a_wall_stops_at_the_radius(room):
