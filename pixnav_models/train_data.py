@@ -13,7 +13,7 @@ from typing import Iterator
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from pixnav_data.batch import collate
+from pixnav_data.dataset import collate_compact, to_float
 from pixnav_data.sim.errors import ConfigError
 from pixnav_models.train_settings import DEFAULT_VAL_SPLIT, TrainError, TrainSettings
 
@@ -75,7 +75,10 @@ def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | No
     window = settings.window or int(cfg.max_len)
     if window > cfg.max_len:
         raise ConfigError("window", f"must be at most the model's max_len {cfg.max_len}, got {window}")
-    kwargs = dict(modalities=tuple(cfg.modalities), history=window, image_size=tuple(cfg.image_size))
+    # workers hand over compact items (uint8 images, uint16 depth) and the float conversion happens
+    # once per batch in _to_device; the in-memory cache re-packs float items and runs without workers
+    kwargs = dict(modalities=tuple(cfg.modalities), history=window, image_size=tuple(cfg.image_size),
+                  compact=not settings.cache)
     train_set = PixNavDataset(root, "train", **kwargs)
     if len(train_set) == 0:
         raise TrainError(f"{root}: the train split has no episodes")
@@ -168,8 +171,9 @@ class _Indexed(Dataset):
 
 def _collate_indexed(items: list[tuple[int, dict]]) -> tuple[list[int], dict[str, torch.Tensor]]:
     """(indices, batch of the DESIGN §6 contract)."""
-    return [i for i, _ in items], collate([item for _, item in items])
+    return [i for i, _ in items], collate_compact([item for _, item in items])
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
-    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    """The batch on ``device`` as float tensors (compact batches converted once, here)."""
+    return to_float(batch, device, non_blocking=True)
