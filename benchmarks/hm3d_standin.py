@@ -206,10 +206,13 @@ def measure(glb: Path, episodes: int, frames: int, reduce: int, views: Path | No
     from pixnav_data.sim.scenes import load_scene, resolve_scenes
     from pixnav_data.sim.simulator import Simulator
 
+    from pixnav_data.executor import return_freed_memory
+
     if reduce > 1:
         reduced_decoding(reduce)
     cfg = SimConfig()
-    res = {"imported": status()}
+    # as a spawned pixnav-gen worker does in its initializer (executor._init_worker)
+    res = {"imported": status(), "returns_freed_memory": return_freed_memory()}
     ref = resolve_scenes([str(glb)])[0]
     with tempfile.TemporaryDirectory() as tmp:
         settings = gen.GenSettings(episodes=episodes, episodes_per_shard=episodes)

@@ -13,6 +13,7 @@ them to a process; ``pixnav-train`` takes its per-process count from the same tw
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 
@@ -63,10 +64,29 @@ class _Callback:
 _WORKER_QUEUE = None
 
 
+#: glibc's M_MMAP_THRESHOLD (mallopt): allocations of this many bytes or more get pages of
+#: their own, which go back to the system when freed
+MMAP_THRESHOLD = 1 << 20
+
+
+def return_freed_memory() -> bool:
+    """Have glibc map every allocation of 1 MiB or more on its own (a fixed M_MMAP_THRESHOLD).
+    By default the threshold grows to 32 MiB after the first large free, so a worker that
+    decoded a scene's textures and packed them keeps the freed decodes as resident memory.
+    Worker processes only; False where the C library is not glibc."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(-3, MMAP_THRESHOLD))  # M_MMAP_THRESHOLD = -3
+    except (OSError, AttributeError):
+        return False
+
+
 def _init_worker(threads: int, queue) -> None:
-    """Pool initializer: thread counts before any heavy import, and the progress queue."""
+    """Pool initializer: thread counts before any heavy import, freed memory returned to the
+    system, and the progress queue."""
     global _WORKER_QUEUE
     set_threads(threads, env=True)
+    return_freed_memory()
     _WORKER_QUEUE = queue
 
 

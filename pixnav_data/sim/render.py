@@ -98,8 +98,9 @@ class ShadingTables:
         self.uv[textured] = np.stack([uv[:, 0], uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]], 1)
         used = np.unique(scene.face_texture[textured])
         # Textures shared between materials are packed once (the real scenes reuse images).
-        packed: dict[int, int] = {}
-        chunks, offset = [np.full((1, 3), 255, dtype=np.uint8)], 1
+        first: dict[int, int] = {}  # id of an image -> its offset in texels
+        sharing: dict[int, list[int]] = {}  # id of an image -> the texture slots that hold it
+        offset = 1
         table = np.zeros((len(scene.textures), 3), dtype=np.int64)
         for t in used:
             img = scene.textures[t]
@@ -107,18 +108,24 @@ class ShadingTables:
                 raise SceneError(scene.source, f"texture {t} must be a non-empty (h, w, 3) uint8 "
                                                f"array, got {img.dtype} {img.shape}")
             h, w = img.shape[:2]
-            if id(img) not in packed:
-                packed[id(img)] = offset
-                chunks.append(img.reshape(-1, 3))
+            if id(img) not in first:
+                first[id(img)] = offset
                 offset += h * w
-            table[t] = (packed[id(img)], w, h)
-        self.texels = np.concatenate(chunks)
+            sharing.setdefault(id(img), []).append(int(t))
+            table[t] = (first[id(img)], w, h)
+        # One allocation, filled a texture at a time; each texture slot is rebound to its view at
+        # once, so the decoded original can go before the next is copied: the scene and its
+        # renderer hold one copy of the texels, and building them never needs two (an HM3D-sized
+        # scene's 60 textures of 2048 x 2048 are 0.75 GB).
+        self.texels = np.empty((offset, 3), dtype=np.uint8)
+        self.texels[0] = 255
+        for slots in sharing.values():
+            start, w, h = (int(v) for v in table[slots[0]])
+            view = self.texels[start:start + h * w].reshape(h, w, 3)
+            view[...] = scene.textures[slots[0]]
+            for t in slots:
+                scene.textures[t] = view
         self.tex[textured] = table[scene.face_texture[textured]]
-        # The scene's used textures become views into texels (same values), so the scene and its
-        # renderer hold one copy, not two (96 MB for the hospital, 155 MB for the small house).
-        for t in used:
-            start, w, h = (int(v) for v in table[t])
-            scene.textures[t] = self.texels[start:start + h * w].reshape(h, w, 3)
 
 
 @numba.njit(cache=True, nogil=True)
