@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from pixnav_data import DEFAULT_HISTORY
-from pixnav_data.cli_args import HelpFormatter, difficulty_list, nonneg_int as _nonneg, positive_int as _positive
+from pixnav_data.cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int as _nonneg, positive_int as _positive
 
 from .paths import shipped_benchmarks
 
@@ -72,7 +72,7 @@ def _add_scene_flags(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from .leaderboard import COLUMNS, DEFAULT_COLUMNS, FORMATS
 
-    parser = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION,
+    parser = Parser(prog=PROG, description=DESCRIPTION,
                                      formatter_class=_Formatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     fmt = _Formatter

@@ -1,9 +1,11 @@
-"""argparse pieces the three commands share: the help formatter (defaults shown once, as
-typed) and the argument types whose refusals are usage errors (exit 2)."""
+"""argparse pieces the three commands share: the parser (a usage error is one line), the help
+formatter (defaults shown once, as typed) and the argument types whose refusals are usage
+errors (exit 2)."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def typed_default(value) -> str:
@@ -11,6 +13,17 @@ def typed_default(value) -> str:
     if isinstance(value, (list, tuple)):
         return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
     return str(value)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse's parser with the toolkit's usage error: one line on stderr, ``PROG: error:
+    MESSAGE (PROG --help: usage)``, exit 2, as every other error of the commands is one line
+    (``cli_run``). Subcommand parsers are of the same class."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {' '.join(message.split())} ({self.prog} --help: usage)",
+              file=sys.stderr, flush=True)
+        sys.exit(2)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli_args import HelpFormatter, difficulty_list, nonneg_int, positive_int, resolution
+from .cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int, positive_int, resolution
 from .codecs import RGB_CODECS, RgbCodec
 from .executor import available_cores
 from .sim.config import Difficulty
@@ -34,7 +34,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         prog=PROG, formatter_class=HelpFormatter,
         description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
                     "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")

@@ -19,7 +19,7 @@ import argparse
 import math
 import sys
 
-from pixnav_data.cli_args import HelpFormatter, nonneg_int, positive_int
+from pixnav_data.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
 from pixnav_data.cli_run import print_json, run_command
 from pixnav_data.sim.errors import ConfigError
 from pixnav_models.mamba import SCANS
@@ -46,7 +46,7 @@ def _presets_help() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train a PixNav policy (loss of paper eq. (6)) and write a run folder: model-last.pt, "
                     "model-best.pt, state-last.pt, steps.csv, batches.csv, metrics.csv, loss.png. "
@@ -111,7 +111,7 @@ FORMATS = ("onnx",)
 
 
 def build_export_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog=f"{PROG} export", formatter_class=HelpFormatter,
         description="Export a model file's streaming policy for deployment without PyTorch: the step graph "
                     "(explicit state in and out) to --out and the goal encoder's start graph beside it "

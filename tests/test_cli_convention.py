@@ -35,16 +35,14 @@ def run(prog: str, *args) -> subprocess.CompletedProcess:
 
 
 def one_error_line(prog: str, stderr: str, *, usage: bool = False) -> str:
-    """The one ``PROG...: error:`` line of stderr. A toolkit error is the whole of stderr; an
-    argparse error (``usage``) is argparse's usage lines and then that line."""
+    """The one ``PROG...: error:`` line that is the whole of stderr; an argparse error (``usage``)
+    points at ``--help`` for the usage instead of printing it."""
     assert "Traceback" not in stderr, stderr[-2000:]
     lines = stderr.strip().splitlines()
     errors = [ln for ln in lines if ": error: " in ln]
     assert len(errors) == 1 and errors[0].startswith(prog), stderr[-2000:]
-    if usage:
-        assert lines[0].startswith("usage: ") and lines[-1] == errors[0], stderr[-2000:]
-    else:
-        assert lines == errors, stderr[-2000:]
+    assert lines == errors, stderr[-2000:]
+    assert errors[0].endswith("--help: usage)") == usage, errors[0]
     return errors[0]
 
 

@@ -345,7 +345,8 @@ def test_usage_errors_exit_2(data, tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2, argv
-        assert "usage: pixnav-train" in capsys.readouterr().err
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("pixnav-train: error: ") and "--help" in err[0], (argv, err)
     assert not (tmp_path / "r").exists()
 
 
