@@ -119,6 +119,23 @@ def episode_item(episode: dict, history: int = DEFAULT_HISTORY,
     obs_depth = torch.zeros(history, 1, h, w)
     if use_depth:
         obs_depth[:S] = obs["depth"]
+    labels = step_labels(episode, S, history, H0, W0)
+    if not use_depth:
+        goal["goal_depth"] = torch.zeros_like(goal["goal_mask"])
+    return {
+        "goal_rgb": goal["goal_rgb"][0], "goal_mask": goal["goal_mask"][0], "goal_depth": goal["goal_depth"][0],
+        "obs_rgb": obs_rgb, "obs_depth": obs_depth, **labels,
+    }
+
+
+def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Stack per-episode items into a batch (B, ...)."""
+    return {k: torch.stack([it[k] for it in items]) for k in BATCH_KEYS}
+
+
+def step_labels(episode: dict, S: int, history: int, H0: int, W0: int) -> dict[str, torch.Tensor]:
+    """The labels of an item, (T, ...) each: valid, action, distance, goal_pixel, goal_visible; the
+    first ``S`` steps of the episode (frames H0 x W0), the rest padding."""
     valid = torch.zeros(history, dtype=torch.bool)
     valid[:S] = True
     action = torch.full((history,), IGNORE_ACTION, dtype=torch.int64)
@@ -132,15 +149,5 @@ def episode_item(episode: dict, history: int = DEFAULT_HISTORY,
     goal_pixel[:S] = torch.from_numpy(norm.astype(np.float32))
     goal_visible = torch.zeros(history, dtype=torch.bool)
     goal_visible[:S] = torch.from_numpy(vis)
-    if not use_depth:
-        goal["goal_depth"] = torch.zeros_like(goal["goal_mask"])
-    return {
-        "goal_rgb": goal["goal_rgb"][0], "goal_mask": goal["goal_mask"][0], "goal_depth": goal["goal_depth"][0],
-        "obs_rgb": obs_rgb, "obs_depth": obs_depth, "valid": valid, "action": action,
-        "distance": distance, "goal_pixel": goal_pixel, "goal_visible": goal_visible,
-    }
-
-
-def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
-    """Stack per-episode items into a batch (B, ...)."""
-    return {k: torch.stack([it[k] for it in items]) for k in BATCH_KEYS}
+    return {"valid": valid, "action": action, "distance": distance, "goal_pixel": goal_pixel,
+            "goal_visible": goal_visible}

@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, default_collate
 
-from .batch import BATCH_KEYS, DEPTH_SCALE, IGNORE_ACTION, episode_item
+from .batch import BATCH_KEYS, DEPTH_SCALE, episode_item, step_labels
 from .errors import ManifestError
 from .sim.errors import ConfigError
 from .manifest import load_manifest, manifest_path, shard_path
@@ -185,27 +185,8 @@ def compact_item(episode: dict, history: int = 64, image_size: tuple[int, int] |
         "obs_rgb": torch.from_numpy(np.ascontiguousarray(obs_rgb)).permute(0, 3, 1, 2),  # (S, 3, H, W)
         "obs_depth": torch.from_numpy(np.ascontiguousarray(obs_depth))[:, None],  # (S, 1, H, W)
     }
-    item.update(_labels(episode, S, history, H0, W0))
+    item.update(step_labels(episode, S, history, H0, W0))
     return item
-
-
-def _labels(episode: dict, S: int, history: int, H0: int, W0: int) -> dict[str, torch.Tensor]:
-    """valid, action, distance, goal_pixel, goal_visible (T, ...), as ``episode_item`` makes them."""
-    valid = torch.zeros(history, dtype=torch.bool)
-    valid[:S] = True
-    action = torch.full((history,), IGNORE_ACTION, dtype=torch.int64)
-    action[:S] = torch.as_tensor(np.asarray(episode["action"][:S], dtype=np.int64))
-    distance = torch.zeros(history)
-    distance[:S] = torch.as_tensor(np.asarray(episode["distance"][:S], dtype=np.float32))
-    vis = np.asarray(episode["tracked_visible"][:S], dtype=bool)
-    px = np.asarray(episode["tracked_pixel"][:S], dtype=np.float32).reshape(S, 2)
-    norm = np.stack([(px[:, 0] + 0.5) / H0, (px[:, 1] + 0.5) / W0], axis=-1) * vis[:, None]
-    goal_pixel = torch.zeros(history, 2)
-    goal_pixel[:S] = torch.from_numpy(norm.astype(np.float32))
-    goal_visible = torch.zeros(history, dtype=torch.bool)
-    goal_visible[:S] = torch.from_numpy(vis)
-    return {"valid": valid, "action": action, "distance": distance, "goal_pixel": goal_pixel,
-            "goal_visible": goal_visible}
 
 
 def collate_compact(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
