@@ -63,13 +63,23 @@ def mesh_violations(scene, positions: np.ndarray, cfg: SimConfig) -> list[str]:
     moved = L > 1e-6
     base = np.maximum(floor_y[:-1], floor_y[1:])[moved]
     a, b, seg, L = a[moved], b[moved], seg[moved], L[moved]
+    d = seg / L[:, None]
     for lift in (0.1, 0.5):
         o = a.copy()
         o[:, 1] = base + lift
-        t = cast(scene, o, seg / L[:, None])
+        t = cast(scene, o, d)
         for k in np.flatnonzero(t < L):
+            if lift < cfg.max_climb and _climbable(scene, o[k] + d[k] * (t[k] + 0.01), base[k], cfg):
+                continue  # a step within max climb crossed between two floors (a stair's first riser)
             bad.append(f"segment {a[k].round(3).tolist()} -> {b[k].round(3).tolist()} hits geometry at {lift} m")
     return bad
+
+
+def _climbable(scene, point: np.ndarray, base: float, cfg: SimConfig) -> bool:
+    """Whether the surface just past a hit is a top no higher than max climb above ``base``."""
+    top = np.array([[point[0], base + cfg.max_climb + 1e-3, point[2]]])
+    t = cast(scene, top, np.array([[0.0, -1.0, 0.0]]))[0]
+    return bool(np.isfinite(t)) and top[0, 1] - t <= base + cfg.max_climb + 1e-3
 
 
 SHARED_AREAS = {  # walkable floor (m²) an agent of radius 0.18 m can use (scenes/SOURCES.md), with a tolerance
