@@ -6,12 +6,10 @@ exactly on the first 16 episodes of test-v2 (procedural test apartments: no shar
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from replay import assert_replays
 
 from pixnav_data.fileio import file_sha256
 from pixnav_models import names
@@ -22,8 +20,6 @@ CHECKPOINTS = REPO / "checkpoints" / "study-v2"
 RESULTS = REPO / "docs" / "results" / "study-v2"
 SHIPPED = sorted(p.stem for p in CHECKPOINTS.glob("*.pt"))
 EPISODES = 16
-EXACT = ("episode_id", "difficulty", "steps", "success", "stop_called")
-CLOSE = ("dtg", "path_length", "spl", "soft_spl")
 
 
 def plain_result(model: str) -> dict:
@@ -56,17 +52,4 @@ def test_study_v2_checkpoint_is_the_evaluated_one(model):
 @pytest.mark.parametrize("model", SHIPPED)
 def test_study_v2_checkpoint_replays_its_first_test_episodes(model, tmp_path):
     result = plain_result(model)
-    res = subprocess.run([sys.executable, "-m", "pixnav_bench.cli", "eval", "--model", model,
-                          "--checkpoint", f"checkpoints/study-v2/{model}.pt", "--benchmark", str(BENCHMARK),
-                          "--episodes", str(EPISODES), "--threads", "1", "--out", str(tmp_path), "--json"],
-                         capture_output=True, text=True, cwd=REPO, timeout=600,
-                         env={**os.environ, "OMP_NUM_THREADS": "1"})
-    assert res.returncode == 0, res.stderr
-    again = json.loads(Path(json.loads(res.stdout)["result_file"]).read_text())
-    assert again["checkpoint_sha256"] == result["checkpoint_sha256"]
-    want = {e["episode_id"]: e for e in result["episodes"]}
-    assert len(again["episodes"]) == EPISODES
-    for ep in again["episodes"]:
-        ref = want[ep["episode_id"]]
-        assert {k: ep[k] for k in EXACT} == {k: ref[k] for k in EXACT}
-        assert [ep[k] for k in CLOSE] == pytest.approx([ref[k] for k in CLOSE], abs=1e-9)
+    assert_replays(result, model, f"checkpoints/study-v2/{model}.pt", BENCHMARK, EPISODES, tmp_path)
