@@ -26,11 +26,19 @@ BATCH_KEYS = ("goal_rgb", "goal_mask", "goal_depth", "obs_rgb", "obs_depth",
               "valid", "action", "distance", "goal_pixel", "goal_visible")
 
 
-def _resize(img: np.ndarray, size: tuple[int, int] | None, interp: int) -> np.ndarray:
+def resize_frame(img: np.ndarray, size: tuple[int, int] | None, interp: int) -> np.ndarray:
+    """(H0, W0[, C]) -> (H, W[, C]), same dtype; the frame itself when no resize is needed."""
     if size is None or img.shape[:2] == tuple(size):
         return img
     h, w = size
     return cv2.resize(img, (w, h), interpolation=interp)
+
+
+def resize_frames(stack: np.ndarray, size: tuple[int, int] | None, interp: int) -> np.ndarray:
+    """(S, H0, W0[, C]) -> (S, H, W[, C]), same dtype; the stack itself when no resize is needed."""
+    if size is None or stack.shape[1:3] == tuple(size) or not len(stack):
+        return stack
+    return np.stack([resize_frame(f, size, interp) for f in stack])
 
 
 def images_to_tensors(rgb: np.ndarray, depth: np.ndarray | None = None,
@@ -46,18 +54,18 @@ def images_to_tensors(rgb: np.ndarray, depth: np.ndarray | None = None,
     lead = rgb.shape[:-3]
     out: dict[str, torch.Tensor] = {}
     flat = rgb.reshape((-1,) + rgb.shape[-3:])
-    frames = np.stack([_resize(f, image_size, cv2.INTER_AREA) for f in flat]) if len(flat) else flat
+    frames = resize_frames(flat, image_size, cv2.INTER_AREA)
     h, w = frames.shape[1:3]
-    t = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div_(255.0)
+    t = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).to(torch.float32, copy=True).div_(255.0)
     out["rgb"] = t.reshape(lead + (3, h, w))
     if depth is not None:
         d = np.asarray(depth, dtype=np.float32).reshape((-1,) + depth.shape[-2:])
-        d = np.stack([_resize(f, image_size, cv2.INTER_NEAREST) for f in d]) if len(d) else d
+        d = resize_frames(d, image_size, cv2.INTER_NEAREST)
         d = np.clip(d / DEPTH_SCALE, 0.0, 1.0)
         out["depth"] = torch.from_numpy(np.ascontiguousarray(d)).reshape(lead + (1, h, w))
     if mask is not None:
         m = np.asarray(mask, dtype=np.uint8).reshape((-1,) + mask.shape[-2:])
-        m = np.stack([_resize(f, image_size, cv2.INTER_NEAREST) for f in m]) if len(m) else m
+        m = resize_frames(m, image_size, cv2.INTER_NEAREST)
         out["mask"] = torch.from_numpy(np.ascontiguousarray(m)).float().reshape(lead + (1, h, w))
     return out
 

@@ -44,7 +44,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, default_collate
 
-from .batch import BATCH_KEYS, DEPTH_SCALE, episode_item, step_labels
+from . import DEFAULT_HISTORY
+from .batch import BATCH_KEYS, DEPTH_SCALE, episode_item, resize_frame, resize_frames, step_labels
 from .errors import ManifestError
 from .sim.errors import ConfigError
 from .manifest import load_manifest, manifest_path, shard_path
@@ -71,7 +72,7 @@ class PixNavDataset(Dataset):
     A damaged episode raises ShardError naming its shard and id; the others still read."""
 
     def __init__(self, root: str | Path, split: str, modalities: tuple[str, ...] = MODALITIES,
-                 history: int = 64, image_size: tuple[int, int] | None = None, compact: bool = False):
+                 history: int = DEFAULT_HISTORY, image_size: tuple[int, int] | None = None, compact: bool = False):
         self.root = Path(root)
         self.split = split
         self.modalities = tuple(modalities)
@@ -133,21 +134,6 @@ class PixNavDataset(Dataset):
 # ---------------------------------------------------------------- the compact form
 
 
-def _resize(img: np.ndarray, size: tuple[int, int] | None, interp: int) -> np.ndarray:
-    # the resize of pixnav_data.batch.images_to_tensors, applied to the same uint8 / uint16
-    # pixels (nearest picks the same pixel whatever the dtype; area works on the uint8 RGB there too)
-    if size is None or img.shape[:2] == tuple(size):
-        return img
-    return cv2.resize(img, (size[1], size[0]), interpolation=interp)
-
-
-def _frames(stack: np.ndarray, size: tuple[int, int] | None, interp: int) -> np.ndarray:
-    """(S, H0, W0[, C]) -> (S, H, W[, C]), same dtype."""
-    if size is None or stack.shape[1:3] == tuple(size) or not len(stack):
-        return stack
-    return np.stack([_resize(f, size, interp) for f in stack])
-
-
 def depth_mm(depth: np.ndarray) -> np.ndarray:
     """Metres as a shard stores them (whole millimetres, read back as float32 mm / 1000) ->
     uint16 millimetres, exactly (the float32 error is under 0.005 mm at 65.535 m).
@@ -155,7 +141,7 @@ def depth_mm(depth: np.ndarray) -> np.ndarray:
     return np.rint(np.asarray(depth, dtype=np.float64) * 1000.0).astype(np.uint16)
 
 
-def compact_item(episode: dict, history: int = 64, image_size: tuple[int, int] | None = None,
+def compact_item(episode: dict, history: int = DEFAULT_HISTORY, image_size: tuple[int, int] | None = None,
                  modalities: tuple[str, ...] = MODALITIES) -> dict[str, torch.Tensor]:
     """One episode's raw arrays (as ``pixnav_data.batch.episode_item`` takes them, read from a
     shard) -> the compact item of the module docstring; ``to_float(collate_compact([...]))``
@@ -165,17 +151,17 @@ def compact_item(episode: dict, history: int = 64, image_size: tuple[int, int] |
     H0, W0 = episode["goal_rgb"].shape[:2]
     S = min(int(len(episode["action"])), history)
     use_rgb, use_depth = "rgb" in modalities, "depth" in modalities
-    goal_rgb = _resize(np.asarray(episode["goal_rgb"], dtype=np.uint8), image_size, cv2.INTER_AREA)
+    goal_rgb = resize_frame(np.asarray(episode["goal_rgb"], dtype=np.uint8), image_size, cv2.INTER_AREA)
     h, w = goal_rgb.shape[:2]
-    goal_mask = _resize(np.asarray(episode["goal_mask"], dtype=np.uint8), image_size, cv2.INTER_NEAREST)
+    goal_mask = resize_frame(np.asarray(episode["goal_mask"], dtype=np.uint8), image_size, cv2.INTER_NEAREST)
     if use_depth:
-        goal_depth = _resize(depth_mm(episode["goal_depth"]), image_size, cv2.INTER_NEAREST)
-        obs_depth = _frames(depth_mm(np.asarray(episode["depth"])[:S]), image_size, cv2.INTER_NEAREST)
+        goal_depth = resize_frame(depth_mm(episode["goal_depth"]), image_size, cv2.INTER_NEAREST)
+        obs_depth = resize_frames(depth_mm(np.asarray(episode["depth"])[:S]), image_size, cv2.INTER_NEAREST)
     else:
         goal_depth = np.zeros((h, w), np.uint16)
         obs_depth = np.zeros((0, h, w), np.uint16)
     if use_rgb:
-        obs_rgb = _frames(np.asarray(episode["rgb"], dtype=np.uint8)[:S], image_size, cv2.INTER_AREA)
+        obs_rgb = resize_frames(np.asarray(episode["rgb"], dtype=np.uint8)[:S], image_size, cv2.INTER_AREA)
     else:
         obs_rgb = np.zeros((0, h, w, 3), np.uint8)
     item = {

@@ -476,7 +476,7 @@ def run_split(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], result
     wdir = work_dir(out, settings.split)
     (out / "shards").mkdir(parents=True, exist_ok=True)
     if not (wdir / "plan.json").is_file():
-        _write_json(wdir / "plan.json", json.loads(plan.to_json()))
+        _write_json(wdir / "plan.json", plan.to_dict())
     for stale in (out / "shards").glob(f".{settings.split}-*.tmp"):
         stale.unlink()
     left = sum(s.total for s in todo)

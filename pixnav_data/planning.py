@@ -140,10 +140,13 @@ class Plan:
     def episodes(self) -> int:
         return sum(s.total for s in self.shards)
 
+    def to_dict(self) -> dict:
+        """The plan.json form."""
+        return {"settings": self.settings, "config": self.config, "scenes": self.scenes, "capacity": self.capacity,
+                "shards": [s.to_dict() for s in self.shards]}
+
     def to_json(self) -> str:
-        d = {"settings": self.settings, "config": self.config, "scenes": self.scenes, "capacity": self.capacity,
-             "shards": [s.to_dict() for s in self.shards]}
-        return json.dumps(d, sort_keys=True, indent=1)
+        return json.dumps(self.to_dict(), sort_keys=True, indent=1)
 
     @classmethod
     def from_json(cls, text: str) -> "Plan":
