@@ -1,25 +1,38 @@
-"""Throughput of the dataset generator (pixnav_data.generate) on one core, and of the loader.
+"""Throughput of the dataset generator (pixnav_data.generate) on one core, where its time goes,
+and the loader.
 
 Per scene (a procedural apartment, and the shared scenes when ../shared/scenes is there),
-``--repeats`` shards of ``--per-difficulty`` episodes per difficulty are generated
-in-process with one thread (``run_shard``, the scene loaded once beforehand), timing
-every call of the renderer inside them. Figures are medians over the shards:
+one warm-up shard and then ``--repeats`` shards of ``--per-difficulty`` episodes per
+difficulty are generated in-process with one thread (``run_shard``, the scene loaded once
+beforehand). The functions of each stage are wrapped with timers (``StageTimer``; they only
+pass arguments and results through, so the shards' bytes are the same) and every shard's time
+is split into ray casting, shading, goal sampling, oracle and distance fields, visibility,
+image encoding, MCAP writing, hashing and the rest (``stage_wraps`` says what each holds).
+Printed per scene and for all scenes:
 
-- episodes per second per core and frames per second,
+- episodes per second per core and frames per second (medians over the shards),
 - bytes per frame and per episode (PNG RGB, 16-bit depth, zstd chunks),
-- render share: renderer seconds / shard seconds, and the ratio shard / render
-  (goal: generation costs at most 2x the rendering it needs),
-- the loader (PixNavDataset over a small generated dataset): episodes per second
-  with 0 and 2 DataLoader workers,
-- the projection for 300,000 episodes on 2, 32 and 256 cores (linear in cores: shards
-  are independent; capacity probes and scene loads excluded) and its disk.
+- render share and gen/render: shard seconds over the renderer's seconds (the rendering the
+  shard needs: every start view and every recorded frame; goal: at most 1.3), and gen/cast
+  (over Open3D's cast alone),
+- the share of each stage,
+- the projection for 300,000 episodes on 2, 32 and 256 cores (linear in cores: shards are
+  independent; capacity probes and scene loads excluded) and its disk,
+- the loader (PixNavDataset over a small generated dataset), unless --no-loader
+  (``benchmarks/loader.py`` is the loader's own benchmark).
 
-    OMP_NUM_THREADS=1 python benchmarks/generate.py [--repeats 3 --per-difficulty 2 --no-shared]
+``--clock cpu`` times by the process's CPU time instead of the wall clock: on a machine shared
+with other work the ratios then measure the generator, not the other work's share of the core.
+It runs against whatever ``pixnav_data`` is imported, so ``PYTHONPATH=<an older checkout>``
+times the code before a change with the same script (wrappers the older code lacks are skipped).
+
+    OMP_NUM_THREADS=1 python benchmarks/generate.py [--repeats 3 --per-difficulty 2 --no-shared --clock cpu]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import tempfile
 import time
@@ -37,48 +50,166 @@ TARGET_EPISODES = 300_000
 CORES = (2, 32, 256)
 
 
-class RenderTimer:
-    """Wraps Renderer.render (render_one goes through it) and sums its wall time."""
+#: the clock of every shard figure: wall time, or with --clock cpu the process's CPU time (on a
+#: machine shared with other work, CPU time is what the generator itself spent)
+_clock = time.perf_counter
+
+#: the stages a shard's time is split into, in the order they are printed
+STAGES = ("ray casting", "shading", "goal sampling", "oracle and fields", "visibility", "image encoding",
+          "MCAP writing", "hashing", "other")
+#: short column heads of the stage table
+STAGE_HEADS = ("cast", "shade", "goals", "oracle", "visib", "images", "mcap", "hash", "other")
+
+
+def stage_wraps():
+    """(owner, attribute, stage) of every function the StageTimer wraps. A call is charged to its
+    stage minus the time of the wrapped calls inside it (exclusive), except that a visibility
+    call keeps its own ray cast: the stage "ray casting" is the casts of rendering.
+
+    ray casting        Open3D's cast of the renderer (``Renderer.cast_rays``)
+    shading            the rest of ``Renderer.render`` / ``cast_view`` / ``CastView.rgb``: the rays
+                       of the poses, ``_shade``
+    goal sampling      ``draft_episode`` without its render and geodesics: the start, the band
+                       points, the candidate's snap to the navmesh
+    oracle and fields  fast marching (``NavMesh.distance_field`` / ``geodesic``, ``Marcher``), the oracle's
+                       actions and moves, field reads, and ``record_episode``'s own step loop
+    visibility         ``track_goal``: projections, its ray cast, the masks
+    image encoding     the PNG/JPEG codec, depth to millimetres, masks to 0/255
+    MCAP writing       ``ShardWriter.add`` / ``close`` without the above: record checks, the
+                       other messages, the mcap writer, zstd chunks, the file and its fsync
+    hashing            the per-episode checksums and the shard file's SHA-256
+    other              the rest of ``run_shard`` (random streams, records, Python glue)
+    """
+    from pixnav_data import episodes, shard_writer
+    from pixnav_data.sim import navmesh, render
+    from pixnav_data.sim.navmesh import DistanceField, NavMesh
+    from pixnav_data.sim.simulator import Simulator
+
+    wraps = [(Renderer, "cast_rays", "ray casting"), (Renderer, "render", "shading"),
+             (Renderer, "cast_view", "shading"), (getattr(render, "CastView", None), "rgb", "shading"),
+             (episodes, "draft_episode", "goal sampling"),
+             (NavMesh, "distance_field", "oracle and fields"), (NavMesh, "geodesic", "oracle and fields"),
+             (getattr(navmesh, "Marcher", None), "__init__", "oracle and fields"),
+             (getattr(navmesh, "Marcher", None), "advance", "oracle and fields"),
+             (Simulator, "oracle_action", "oracle and fields"), (Simulator, "move", "oracle and fields"),
+             (DistanceField, "distances", "oracle and fields"), (DistanceField, "distance", "oracle and fields"),
+             (episodes, "record_episode", "oracle and fields"),
+             (episodes, "track_goal", "visibility"),
+             (shard_writer, "_encode_rgb", "image encoding"), (shard_writer, "_depth_msg", "image encoding"),
+             (shard_writer, "_mask_msg", "image encoding"), (shard_writer, "depth_mm", "image encoding"),
+             (shard_writer, "mask_255", "image encoding"),
+             (shard_writer.ShardWriter, "add", "MCAP writing"), (shard_writer.ShardWriter, "close", "MCAP writing"),
+             (shard_writer, "episode_checksum", "hashing")]
+    # the names an older pixnav_data lacks (run against a checkout from before issue 14) are skipped
+    return [(owner, name, stage) for owner, name, stage in wraps if owner is not None and hasattr(owner, name)]
+
+
+class _TimedHash:
+    """A hashlib object whose ``update`` is charged to the stage "hashing" (the shard file's SHA-256,
+    which ``fileio.HashingFile`` updates as the mcap writer writes)."""
+
+    def __init__(self, h, timer: "StageTimer"):
+        self._h, self._timed_update = h, timer.wrap(h.update, "hashing")
+
+    def update(self, data) -> None:
+        self._timed_update(data)
+
+    def hexdigest(self) -> str:
+        return self._h.hexdigest()
+
+
+class StageTimer:
+    """Wall time of a shard split by stage (``STAGES``, see ``stage_wraps``), and the inclusive
+    time and frames of the renderer (``Renderer.render``, and ``cast_view`` with its lazy
+    ``CastView.rgb``: the rendering the shard needs). The wrappers only time
+    and pass arguments and results through, so the shard's bytes are the same with them."""
 
     def __init__(self):
-        self.seconds = 0.0
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+        self.render_seconds = 0.0
         self.frames = 0
-        self._orig = Renderer.render
+        self._stack: list[list] = []  # [stage, seconds of wrapped calls inside]
+        self._saved: list[tuple] = []
 
-    def __enter__(self):
-        timer, orig = self, self._orig
+    def wrap(self, fn, stage: str):
+        timer = self
 
-        def timed(renderer, eyes, yaws, pitches):
-            t0 = time.perf_counter()
-            out = orig(renderer, eyes, yaws, pitches)
-            timer.seconds += time.perf_counter() - t0
-            timer.frames += len(out[1])
+        @functools.wraps(fn)
+        def timed(*args, **kwargs):
+            if timer._stack and timer._stack[-1][0] == "visibility":
+                return fn(*args, **kwargs)  # the visibility test's own ray cast stays in visibility
+            frame = [stage, 0.0]
+            timer._stack.append(frame)
+            t0 = _clock()
+            try:
+                out = fn(*args, **kwargs)
+            finally:
+                dt = _clock() - t0
+                timer._stack.pop()
+                timer.seconds[stage] += dt - frame[1]
+                if timer._stack:
+                    timer._stack[-1][1] += dt
+            if fn in timer._rendering:
+                timer.render_seconds += dt
+                timer.frames += timer._rendering[fn](out)
             return out
 
-        Renderer.render = timed
+        return timed
+
+    def __enter__(self):
+        from pixnav_data.fileio import HashingFile
+
+        # the renderer's entry points: rendering seconds, and frames per call
+        from pixnav_data.sim import render
+
+        self._rendering = {Renderer.render: lambda out: len(out[1])}
+        if hasattr(render, "CastView"):
+            self._rendering.update({Renderer.cast_view: lambda out: 1, render.CastView.rgb: lambda out: 0})
+        for owner, name, stage in stage_wraps():
+            self._saved.append((owner, name, owner.__dict__[name]))
+            setattr(owner, name, self.wrap(getattr(owner, name), stage))
+        init, timer = HashingFile.__init__, self
+
+        def hashing_init(hf, f):
+            init(hf, f)
+            hf._hash = _TimedHash(hf._hash, timer)
+
+        self._saved.append((HashingFile, "__init__", init))
+        HashingFile.__init__ = hashing_init
         return self
 
     def __exit__(self, *exc):
-        Renderer.render = self._orig
+        for owner, name, orig in reversed(self._saved):
+            setattr(owner, name, orig)
+        self._saved.clear()
+
+    def close_out(self, total: float) -> None:
+        """Charge what no stage took of ``total`` seconds to "other"."""
+        self.seconds["other"] = max(0.0, total - sum(v for k, v in self.seconds.items() if k != "other"))
 
 
 def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficulties: tuple[str, ...],
                 out: Path) -> list[dict]:
-    """Time ``repeats`` shards of one scene (loaded beforehand); one row per shard."""
-    settings = gen.GenSettings(episodes=len(difficulties) * per_difficulty * repeats,
+    """Time ``repeats`` shards of one scene (loaded beforehand, one shard run first to warm the
+    compiled kernels and caches); one row per timed shard."""
+    settings = gen.GenSettings(episodes=len(difficulties) * per_difficulty * (repeats + 1),
                                episodes_per_shard=len(difficulties) * per_difficulty, difficulties=difficulties)
     gen.scene_context(ref, cfg, 1)
     (out / "shards").mkdir(parents=True, exist_ok=True)
     rows = []
-    for k in range(repeats):
+    for k in range(repeats + 1):
         shard = gen.ShardPlan(index=k, ref=ref, quotas={d: per_difficulty for d in difficulties})
-        with RenderTimer() as rt:
-            t0 = time.perf_counter()
+        with StageTimer() as st:
+            t0 = _clock()
             res = gen.run_shard(shard, settings, cfg, str(out), threads=1)
-            total = time.perf_counter() - t0 - res.load_seconds
+            total = _clock() - t0  # the scene is loaded already (res.load_seconds ~ 0)
+        st.close_out(total)
         info = res.info
-        rows.append({"seconds": total, "render": rt.seconds, "episodes": info.episodes,
-                     "frames": sum(e.length for e in info.entries), "rendered": rt.frames,
+        if k == 0:
+            continue  # the warm-up shard
+        rows.append({"seconds": total, "render": st.render_seconds, "cast": st.seconds["ray casting"],
+                     "stages": dict(st.seconds), "episodes": info.episodes,
+                     "frames": sum(e.length for e in info.entries), "rendered": st.frames,
                      "bytes": info.bytes, "attempts": res.attempts})
     return rows
 
@@ -113,30 +244,50 @@ def bench_loader(cfg: SimConfig, tmp: Path, episodes: int) -> dict[int, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=3, help="shards timed per scene")
+    ap.add_argument("--repeats", type=int, default=3, help="shards timed per scene (after one warm-up shard)")
     ap.add_argument("--per-difficulty", type=int, default=2, help="episodes per difficulty per shard")
     ap.add_argument("--no-shared", action="store_true", help="procedural scene only")
+    ap.add_argument("--scenes", nargs="*", metavar="SPEC",
+                    help="these scene specs instead (mesh files or procedural:1:SEED)")
     ap.add_argument("--loader-episodes", type=int, default=12, help="episodes of the loader's dataset")
+    ap.add_argument("--no-loader", action="store_true", help="skip the loader figures")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="time shards by wall clock (a quiet machine) or by the process's CPU time (a loaded one)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 1 shard of 1 episode per difficulty, "
+                                                          "procedural scene, no loader")
     args = ap.parse_args()
+    if args.quick:
+        args.repeats, args.per_difficulty, args.no_shared, args.no_loader = 1, 1, True, True
+    global _clock
+    _clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    print(f"clock: {'process CPU time' if args.clock == 'cpu' else 'wall time'}; one thread")
     cfg = SimConfig()
     specs = ["procedural:1:0"]
-    if not args.no_shared:
+    if args.scenes:
+        specs = list(args.scenes)
+    elif not args.no_shared:
         if SCENES_DIR.is_dir():
             specs += [str(p) for p in sorted(SCENES_DIR.glob("*.glb"))]
         else:
             print(f"({SCENES_DIR} not found: procedural scene only)")
-    all_rows = []
+    by_scene: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
         tmp = Path(tmp)
         print(f"{'scene':32s} {'ep/s/core':>9s} {'frames/s':>9s} {'KB/frame':>9s} {'MB/ep':>7s} "
-              f"{'render %':>9s} {'gen/render':>10s} {'attempts/ep':>11s}")
+              f"{'render %':>9s} {'gen/render':>10s} {'gen/cast':>9s} {'attempts/ep':>11s}", flush=True)
         for spec in specs:
             ref = resolve_scenes([spec])[0]
             rows = bench_scene(ref, cfg, args.repeats, args.per_difficulty, _able(ref, cfg),
                                tmp / ref.id.replace(":", "_"))
-            all_rows += rows
+            by_scene[ref.id] = rows
             _print_row(ref.id, rows)
+        all_rows = [r for rows in by_scene.values() for r in rows]
         _print_row("all scenes", all_rows)
+        print(f"\nshare of a shard's time per stage (sums over the timed shards; {GOAL_TEXT}):")
+        print(f"{'scene':32s} " + " ".join(f"{h:>6s}" for h in STAGE_HEADS))
+        for name, rows in [*by_scene.items(), ("all scenes", all_rows)]:
+            _print_stages(name, rows)
+        print("  " + "; ".join(f"{h}: {s}" for h, s in zip(STAGE_HEADS, STAGES)))
         eps_core = statistics.median(r["episodes"] / r["seconds"] for r in all_rows)
         bytes_ep = statistics.median(r["bytes"] / r["episodes"] for r in all_rows)
         print(f"\nprojection for {TARGET_EPISODES:,} episodes at {eps_core:.2f} episodes/s/core "
@@ -146,10 +297,15 @@ def main() -> None:
             print(f"  {cores:4d} cores: {hours:8.2f} h")
         print(f"  disk: {gen.human_bytes(TARGET_EPISODES * bytes_ep * gen.DISK_MARGIN)} "
               f"({gen.human_bytes(bytes_ep)} per episode, {gen.DISK_MARGIN:.2f}x margin)")
-        rates = bench_loader(cfg, tmp, args.loader_episodes)
-        print(f"\nloader (PixNavDataset + DataLoader, batch 4, T=64, 120x160): "
-              + ", ".join(f"{w} workers {r:.1f} episodes/s" for w, r in rates.items())
-              + f"; ratio 2/0 workers {rates[2] / rates[0]:.2f}")
+        if not args.no_loader:
+            rates = bench_loader(cfg, tmp, args.loader_episodes)
+            print(f"\nloader (PixNavDataset + DataLoader, batch 4, T=64, 120x160): "
+                  + ", ".join(f"{w} workers {r:.1f} episodes/s" for w, r in rates.items())
+                  + f"; ratio 2/0 workers {rates[2] / rates[0]:.2f}")
+
+
+#: the issue-14 goal, printed beside the figures
+GOAL_TEXT = "goal: >= 250 frames/s per core and gen/render <= 1.3, one thread on a quiet machine"
 
 
 def _able(ref, cfg: SimConfig) -> tuple[str, ...]:
@@ -159,15 +315,23 @@ def _able(ref, cfg: SimConfig) -> tuple[str, ...]:
 
 
 def _print_row(name: str, rows: list[dict]) -> None:
+    """Medians over the shards, except the ratios: total seconds over total render (cast) seconds."""
     med = lambda f: statistics.median(f(r) for r in rows)  # noqa: E731
+    total = lambda k: sum(r[k] for r in rows)  # noqa: E731
     eps = med(lambda r: r["episodes"] / r["seconds"])
     fps = med(lambda r: r["frames"] / r["seconds"])
     kbf = med(lambda r: r["bytes"] / r["frames"] / 1000)
     mbe = med(lambda r: r["bytes"] / r["episodes"] / 1e6)
-    share = med(lambda r: r["render"] / r["seconds"])
+    share = total("render") / total("seconds")
     att = med(lambda r: r["attempts"] / r["episodes"])
     print(f"{name[:32]:32s} {eps:9.2f} {fps:9.1f} {kbf:9.1f} {mbe:7.2f} {100 * share:8.1f}% {1 / share:10.2f} "
-          f"{att:11.2f}")
+          f"{total('seconds') / total('cast'):9.2f} {att:11.2f}", flush=True)
+
+
+def _print_stages(name: str, rows: list[dict]) -> None:
+    seconds = sum(r["seconds"] for r in rows)
+    stage = {s: sum(r["stages"][s] for r in rows) for s in STAGES}
+    print(f"{name[:32]:32s} " + " ".join(f"{100 * stage[s] / seconds:5.1f}%" for s in STAGES), flush=True)
 
 
 if __name__ == "__main__":

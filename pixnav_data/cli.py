@@ -86,16 +86,32 @@ def report_generate(args, res: dict) -> str:
 
     split = res["split"]
     if not args.dry_run or res.get("complete"):
-        return (f"{args.out}: split {split!r} complete: {res['episodes']} episodes "
+        line = (f"{args.out}: split {split!r} complete: {res['episodes']} episodes "
                 f"{res.get('difficulty_counts', '')} in {res['seconds']:.1f} s")
+        proj, meas = res.get("projection"), res.get("measured")
+        if proj and meas and meas.get("wall_seconds") is not None:
+            # the times are the run's own: the manifest keeps bytes, frames and draws only (the seed fixes those)
+            line += (f"\n  projected {_duration(proj['hours'] * 3600)} [{_duration(proj['hours_low'] * 3600)}, "
+                     f"{_duration(proj['hours_high'] * 3600)}] on {proj['workers']} workers and "
+                     f"{proj['worker_seconds']:.1f} worker-seconds; took {_duration(meas['wall_seconds'])} and "
+                     f"{meas['worker_seconds']:.1f} worker-seconds "
+                     f"(measured / projected {meas['worker_seconds'] / max(proj['worker_seconds'], 1e-9):.2f}); "
+                     f"bytes {meas['bytes'] / max(proj['bytes'], 1):.3f} of the projection")
+        return line
     proj, plan = res["projection"], res["plan"]
     lines = [f"plan for split {split!r}: {proj['episodes']} episodes in {proj['shards']} shards over "
              f"{res['scenes']} scenes; quotas {plan['quotas']}",
-             f"calibration: {human_bytes(proj['bytes_per_episode'])} and {proj['seconds_per_episode']:.2f} s "
-             f"per episode ({proj['frames_per_episode']:.1f} frames) on one worker",
+             _calibration_line(proj),
              f"projected: {human_bytes(proj['bytes'])} on disk ({human_bytes(res['free_bytes'])} free), "
-             f"{proj['hours']:.2f} h on {args.workers} workers",
-             "fits on disk" if proj["bytes"] <= res["free_bytes"] else
+             f"{proj['hours']:.2f} h on {args.workers} workers; expected within [{human_bytes(proj['bytes_low'])}, "
+             f"{human_bytes(proj['bytes_high'])}] and [{proj['hours_low']:.2f}, {proj['hours_high']:.2f}] h "
+             f"({proj['interval']})",
+             f"  per episode: {human_bytes(proj['bytes_per_episode'])}, {proj['frames_per_episode']:.1f} frames, "
+             f"{proj['seconds_per_episode']:.2f} s on one worker",
+             "  per difficulty: " + "; ".join(
+                 f"{d} {v['episodes']} x {human_bytes(v['bytes_per_episode'])}, {v['frames_per_episode']:.1f} frames "
+                 f"(from {v['calibrated']})" for d, v in proj["per_difficulty"].items()),
+             "fits on disk" if res["fits"] else
              "DOES NOT FIT on disk: the real run would refuse to start",
              "capacity (share of probe start/goal pairs per difficulty; under 1% gets no quota):"]
     lines += [f"  {sid}: " + ", ".join(f"{d} {v:.1%}" for d, v in c.items())
@@ -104,6 +120,20 @@ def report_generate(args, res: dict) -> str:
     if len(plan["shards_detail"]) > 12:
         lines.append(f"  ... {len(plan['shards_detail']) - 12} more shards")
     return "\n".join(lines)
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds:.1f} s"
+
+
+def _calibration_line(proj: dict) -> str:
+    c = proj["calibration"]
+    scenes = sorted(set(c["scenes"]), key=natural_key)
+    names = ", ".join(scenes[:3]) + (" ..." if len(scenes) > 3 else "")
+    whole = f"; {len(c['whole_shards'])} of them made whole" if c["whole_shards"] else ""
+    return (f"calibration: {c['episodes']} episodes ({c['attempts']} draws) from the starts of {len(c['shards'])} "
+            f"of the plan's shards ({len(scenes)} scene{'s' if len(scenes) != 1 else ''}: {names}), drawn as the "
+            f"run draws them, one worker each{whole}")
 
 
 def cmd_spec(args) -> int:
@@ -259,7 +289,10 @@ def dataset_info(root: Path) -> dict:
                         "bytes_per_frame": nbytes / nframes if nframes else None,
                         "scenes": sorted(used.get(name, ()), key=natural_key),
                         "scenes_planned": sorted((s["id"] for s in sp["scenes"]), key=natural_key),
-                        "seed": sp["seed"]}
+                        "seed": sp["seed"],
+                        # the run's projection at its start beside what it measured (None before issue 14)
+                        "projection": sp["generation"].get("projection"),
+                        "measured": sp["generation"].get("measured")}
     # "scenes": the scenes the split's episodes use; "scenes_planned": those its plan drew from
     return {"root": str(root), "generator_version": m["generator_version"], "config": m["config"], "splits": splits}
 
@@ -292,7 +325,31 @@ def cmd_info(args) -> int:
               f"({sp['frames']} frames)")
         print("  scenes used    " + ", ".join(sp["scenes"][:8]) + (f" ... ({len(sp['scenes']) - 8} more)"
                                                                       if len(sp["scenes"]) > 8 else ""))
+        for line in projection_lines(sp["projection"], sp["measured"]):
+            print("  " + line)
     return 0
+
+
+def projection_lines(proj: dict | None, meas: dict | None) -> list[str]:
+    """``info``'s lines of a split's projection (made at the run's start) beside what the run measured:
+    bytes, frames and draws, which the seed fixes (the run's own summary printed the times)."""
+    from .generate import human_bytes
+
+    if not proj or not meas:
+        return ["projection     not recorded (made before pixnav-gen recorded its projections)"]
+    b, blo, bhi, mb = proj["bytes"], proj["bytes_low"], proj["bytes_high"], meas["bytes"]
+    inside = "inside" if blo <= mb <= bhi else "OUTSIDE"
+    ratio = lambda m, p: f"{m / p:.3f}" if p else "-"  # noqa: E731
+    whole = proj["calibration"]["whole_shards"]
+    return [f"{'':15s}{'projected':>12s} {'interval':>25s} {'measured':>12s}  measured / projected",
+            f"{'bytes':15s}{human_bytes(b):>12s} {'[' + human_bytes(blo) + ', ' + human_bytes(bhi) + ']':>25s} "
+            f"{human_bytes(mb):>12s}  {ratio(mb, b)} ({inside} the interval)",
+            f"{'frames':15s}{proj['frames']:>12d} {'':>25s} {meas['frames']:>12d}  "
+            f"{ratio(meas['frames'], proj['frames'])}",
+            f"{'draws':15s}{proj['draws']:>12.0f} {'':>25s} {meas['attempts']:>12d}  "
+            f"{ratio(meas['attempts'], proj['draws'])}",
+            f"  (calibrated on the starts of shards {proj['calibration']['shards']}"
+            + (f", {len(whole)} of them whole" if whole else "") + "; the run's summary printed the hours)"]
 
 
 def cmd_list(args) -> int:

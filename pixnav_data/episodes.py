@@ -61,6 +61,7 @@ class SceneContext:
 
     sim: Simulator
     _trees: dict = field(default_factory=dict)
+    _factors: np.ndarray | None = None
 
     @classmethod
     def build(cls, mesh: SceneMesh, cfg: SimConfig, n_threads: int | None = None) -> "SceneContext":
@@ -85,6 +86,20 @@ class SceneContext:
     def sample_start(self, rng: np.random.Generator) -> np.ndarray:
         """A random start (3,), uniform over the area of the start islands."""
         return self.sim.sample_start(rng)
+
+    @property
+    def pixel_factors(self) -> np.ndarray:
+        """(H*W, 3) float64 per pixel centre, row-major: the factors ``camera.unproject`` multiplies
+        a z-depth by to get the camera-frame point, ((c + 0.5 - W/2) / f, -(r + 0.5 - H/2) / f, -1)
+        evaluated as it evaluates them (computed once per scene)."""
+        if self._factors is None:
+            cfg = self.cfg
+            f = camera.focal_length(cfg.width, cfg.hfov)
+            rows, cols = np.nonzero(np.ones((cfg.height, cfg.width), dtype=bool))
+            rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
+            self._factors = np.stack([(rc[:, 1] - cfg.width / 2.0) / f, -(rc[:, 0] - cfg.height / 2.0) / f,
+                                      np.full(len(rc), -1.0)], axis=1)
+        return self._factors
 
     def island_tree(self, island: int) -> tuple[cKDTree, np.ndarray]:
         """A KD-tree over the walkable cell centres (x, y, z) of one island."""
@@ -142,7 +157,23 @@ def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.
 
 def band_points(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray):
     """The pixels of a start view that hit a surface, rows (K,) and cols (K,) in row-major order,
-    their points (K, 3) and which lie in PixNav's height band (K,) bool (DESIGN §4 step 3)."""
+    their points (K, 3) and which lie in PixNav's height band (K,) bool (DESIGN §4 step 3).
+
+    The points are ``camera.unproject`` of the pixel centres (``band_points_reference``), with
+    its per-pixel factors taken from ``ctx.pixel_factors`` instead of being recomputed: the same
+    operations on the same numbers, so the same bits (a test holds the two together)."""
+    cfg = ctx.cfg
+    hit = depth > 0
+    rows, cols = np.nonzero(hit)
+    d = depth[hit].astype(np.float64)  # (K,) row-major, as depth[rows, cols]
+    cam = ctx.pixel_factors[hit.ravel()] * d[:, None]  # (K, 3): unproject's camera-frame points
+    pts = cam @ camera.rotation(yaw, 0.0).T + eye_of(start, cfg)
+    floor = start[1]
+    return rows, cols, pts, (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
+
+
+def band_points_reference(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray):
+    """``band_points`` through ``camera.unproject`` itself (the readable reference)."""
     cfg = ctx.cfg
     rows, cols = np.nonzero(depth > 0)
     rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
@@ -272,7 +303,8 @@ def sample_view(ctx: SceneContext, rng: np.random.Generator,
     probe: the share of a view's candidates in a bin is the chance the plain rule keeps it."""
     cfg = ctx.cfg
     nav = ctx.navmesh
-    start, yaw, island, rgb, depth = _random_view(ctx, rng)
+    start, yaw, island, view = _random_view(ctx, rng)
+    rgb, depth = view.rgb(), view.depth
     pixels, points, goals = goal_candidates(ctx, start, yaw, depth, island, rng=rng)
     if len(pixels) == 0:
         return None, Rejection.NO_CANDIDATE
@@ -284,12 +316,13 @@ def sample_view(ctx: SceneContext, rng: np.random.Generator,
 
 
 def _random_view(ctx: SceneContext, rng: np.random.Generator):
-    """A random start (area-uniform over the start islands), a uniform yaw and the view there."""
+    """A random start (area-uniform over the start islands), a uniform yaw and the view there
+    (a ``render.CastView``: most start views are rejected on their depth, so RGB is shaded
+    only when asked)."""
     start = ctx.sample_start(rng)
     island = ctx.navmesh.island_of(start)
     yaw = float(rng.uniform(-math.pi, math.pi))
-    rgb, depth = ctx.renderer.render_one(eye_of(start, ctx.cfg), yaw, 0.0)
-    return start, yaw, island, rgb, depth
+    return start, yaw, island, ctx.renderer.cast_view(eye_of(start, ctx.cfg), yaw, 0.0)
 
 
 def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int,
@@ -301,35 +334,70 @@ def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.n
     success of a uniform permutation is uniform over the successes. Returns ((r, c), point
     (3,), nav_goal (3,)) or None when the view has no candidate.
     """
-    rows, cols, pts, in_band = band_points(ctx, start, yaw, depth)
-    band = np.flatnonzero(in_band)
+    view = BandView(ctx, start, yaw, depth)
+    band = np.flatnonzero(view.in_band)
     if len(band) == 0:
         return None
     order = band[rng.permutation(len(band))]
     for lo in range(0, len(order), DRAW_BATCH):
         chunk = order[lo:lo + DRAW_BATCH]
-        nav, good = snap_goals(ctx, island, pts[chunk])
+        pts = view.points(chunk)
+        nav, good = snap_goals(ctx, island, pts)
         ok = np.flatnonzero(good)
         if len(ok):
             j, k = int(chunk[ok[0]]), int(ok[0])
-            return (int(rows[j]), int(cols[j])), pts[j], nav[k]
+            return (int(view.rows[j]), int(view.cols[j])), pts[k], nav[k]
     return None
 
 
-def draft_episode(ctx: SceneContext, rng: np.random.Generator,
-                  wanted: list[Difficulty]) -> tuple[Draft | None, Rejection | None]:
+class BandView:
+    """``band_points`` of a start view (pitch 0) with the points computed only for the pixels
+    asked for: a draw tests one or two batches of DRAW_BATCH pixels, not all H x W.
+
+    Why the same bits: at pitch 0 the camera's world rotation has the row (0, 1, -0) for y, so
+    the band test's y is the camera-frame y plus the eye's, exactly, whatever the matrix
+    product's order of operations; and ``points`` multiplies the selected rows by the same
+    matrix in the same way, which gives each row the bits of the full product (BLAS computes a
+    row from that row alone; tests hold both against ``band_points_reference``).
+
+    rows, cols (K,) the hit pixels in row-major order; in_band (K,) bool."""
+
+    def __init__(self, ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray):
+        hit = depth > 0
+        self.rows, self.cols = np.nonzero(hit)
+        self._flat = np.flatnonzero(hit)  # (K,) row-major pixel index
+        self._d = depth[hit].astype(np.float64)  # (K,)
+        self._factors = ctx.pixel_factors
+        self._eye = eye_of(start, ctx.cfg)
+        self._rt = camera.rotation(yaw, 0.0).T
+        y = self._factors[self._flat, 1] * self._d + self._eye[1]  # (K,) the points' world y
+        floor = start[1]
+        self.in_band = (y >= floor - GOAL_BELOW_FLOOR) & (y <= floor + GOAL_ABOVE_FLOOR)
+
+    def points(self, sel: np.ndarray) -> np.ndarray:
+        """World points (len(sel), 3) of the hits ``sel`` (indices into rows/cols)."""
+        cam = self._factors[self._flat[sel]] * self._d[sel, None]  # (M, 3) camera frame
+        return cam @ self._rt + self._eye
+
+
+def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Difficulty], *,
+                  lazy_field: bool = False) -> tuple[Draft | None, Rejection | None]:
     """PixNav's plain rule: a random start view, one of its candidate pixels drawn uniformly,
     kept when its l falls in one of the ``wanted`` difficulties.
 
     Conditioned on the bin every (view, candidate) pair is equally likely, so a view with
     few pixels in a bin is not over-represented (DESIGN §4); a quota is filled by calling
     this until it is met. l is read from the distance field from the navigable goal, the
-    field the oracle, the labels and d_T use too.
+    field the oracle, the labels and d_T use too. With ``lazy_field`` the draft's field is still
+    being marched and marches on as it is read (the generator records a draft at once, and its
+    oracle reads a band around the path); without, it is complete (what a caller that keeps
+    many drafts wants: it holds no march arrays). The values are the same either way.
     """
     order = list(Difficulty)
     wanted = sorted(set(wanted), key=order.index)  # the draw must not depend on the caller's order
     max_l = max(d.bounds[1] for d in wanted)
-    start, yaw, island, rgb, depth = _random_view(ctx, rng)
+    start, yaw, island, view = _random_view(ctx, rng)
+    depth = view.depth
     cand = draw_candidate(ctx, start, yaw, depth, island, rng)
     if cand is None:
         return None, Rejection.NO_CANDIDATE
@@ -339,17 +407,25 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator,
         return None, Rejection.OUTSIDE_BINS
     # the bin from a march that stops at the start (cheap for the near candidates most rejections
     # are), then the oracle's field; fast marching fixes a node's value when it reaches it, so both
-    # read the same l (checked again on the full field)
-    quick = ctx.navmesh.geodesic(start, nav_goal, max_distance=max_l + 2 * ctx.cfg.cell_size)
+    # read the same l (checked again on the full field). One march serves both: the field to
+    # max_l + FIELD_MARGIN continues the march that stopped at the start, and marches on only as
+    # far as the oracle and the labels read it (``navmesh.Marcher``: the same values as marching
+    # the whole field up front, which ``navmesh.geodesic`` then ``distance_field`` did).
+    march = ctx.navmesh.marcher(nav_goal, max_distance=max_l + FIELD_MARGIN)
+    quick = march.geodesic_to(start, limit=max_l + 2 * ctx.cfg.cell_size)
     if not any(bin_mask(d, np.array([quick]))[0] for d in wanted):
+        march.release()
         return None, Rejection.OUTSIDE_BINS
-    field = ctx.navmesh.distance_field(nav_goal, max_distance=max_l + FIELD_MARGIN)
+    field = march.field()
     l = field.distance(start)  # the goal is on the start's island: inf only beyond the field's reach
     diff = next((d for d in wanted if bin_mask(d, np.array([l]))[0]), None)
     if diff is None:
+        march.release()
         return None, Rejection.OUTSIDE_BINS
+    if not lazy_field:
+        field.finish()
     return Draft(start=start, yaw=yaw, island=island, goal_pixel=(r, c), goal_point=point, nav_goal=nav_goal,
-                 geodesic=float(l), difficulty=diff, goal_rgb=rgb, goal_depth=depth, field=field), None
+                 geodesic=float(l), difficulty=diff, goal_rgb=view.rgb(), goal_depth=depth, field=field), None
 
 
 def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, index: int,

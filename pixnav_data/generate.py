@@ -35,11 +35,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -55,8 +56,6 @@ from .sim.scenes import SceneRef, load_scene
 if TYPE_CHECKING:
     from .shards import ShardInfo
 
-#: episodes drawn for the disk and time calibration
-CALIBRATION_EPISODES = 3
 #: head-room on the disk projection
 DISK_MARGIN = 1.05
 
@@ -171,6 +170,32 @@ class ShardResult:
                    seconds=d["seconds"], load_seconds=d["load_seconds"])
 
 
+def shard_draws(ctx, shard: ShardPlan, settings: GenSettings, rejections: dict[str, int] | None = None):
+    """A shard's draws in order: yields (attempt, draft) for each kept draft until every quota is
+    met or ``shard.attempt_cap`` attempts are made (then the generator returns; the caller sees the
+    quotas unmet). The one draw loop of ``run_shard`` and ``calibrate``. ``rejections``, when given,
+    counts the rejected attempts by reason. The caller records each draft before the next is drawn."""
+    from .episodes import draft_episode
+
+    # in the settings' (easy, medium, hard) order, never the dict's: a plan read back from
+    # plan.json has its keys sorted, and the order of the wanted bins steers the draws
+    need = {d: shard.quotas[d] for d in settings.difficulties if shard.quotas.get(d, 0) > 0}
+    cap = shard.attempt_cap
+    attempt = 0
+    while need and attempt < cap:
+        rng = attempt_rng(settings.seed, settings.split, shard.index, attempt)
+        draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need], lazy_field=True)
+        if draft is None:
+            if rejections is not None:
+                rejections[why.value] += 1
+        else:
+            need[draft.difficulty.value] -= 1
+            if need[draft.difficulty.value] == 0:
+                del need[draft.difficulty.value]
+            yield attempt, draft
+        attempt += 1
+
+
 def run_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: str, threads: int = 1,
               progress=None) -> ShardResult:
     """Generate one shard and stream it to ``out_dir/shards`` (renamed into place when
@@ -179,7 +204,7 @@ def run_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: 
     ``progress``, when given, has ``put(n)`` and receives 1 per kept episode.
     Raises GenerationError when ``shard.attempt_cap`` attempts leave a quota unmet.
     """
-    from .episodes import Rejection, draft_episode, record_episode
+    from .episodes import Rejection, record_episode
     from .shards import ShardWriter, shard_file
 
     set_threads(threads, env=False)
@@ -187,35 +212,24 @@ def run_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: 
     t0 = time.perf_counter()
     ctx = scene_context(ref, cfg, threads)
     t_load = time.perf_counter() - t0
-    # in the settings' (easy, medium, hard) order, never the dict's: a plan read back from
-    # plan.json has its keys sorted, and the order of the wanted bins steers the draws
-    need = {d: shard.quotas[d] for d in settings.difficulties if shard.quotas.get(d, 0) > 0}
     rejections = {r.value: 0 for r in Rejection}
-    cap = shard.attempt_cap
-    attempt = kept = 0
+    kept = {d: 0 for d in shard.quotas}
     path = Path(out_dir) / "shards" / shard_file(settings.split, shard.index)
     with ShardWriter(path, cfg, settings.rgb_codec) as writer:
-        while need:
-            if attempt >= cap:
-                missing = ", ".join(f"{d} ({n} of {shard.quotas[d]} missing)" for d, n in need.items())
-                raise GenerationError(f"shard {shard.index} of split {settings.split!r}: scene {ref.id} gave too "
-                                      f"few episodes after {attempt} attempts (the cap: {ATTEMPT_CAP} a quota episode, or "
-                                      f"{ATTEMPT_MARGIN:g} / capacity for a rare difficulty): {missing}")
-            rng = attempt_rng(settings.seed, settings.split, shard.index, attempt)
-            draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need])
-            if draft is None:
-                rejections[why.value] += 1
-            else:
-                writer.add(record_episode(ctx, draft, split=settings.split, shard=shard.index, index=kept,
-                                          attempt=attempt))
-                kept += 1
-                need[draft.difficulty.value] -= 1
-                if need[draft.difficulty.value] == 0:
-                    del need[draft.difficulty.value]
-                if progress is not None:
-                    progress.put(1)
-            attempt += 1
-    return ShardResult(index=shard.index, info=writer.info, rejections=rejections, attempts=attempt,
+        for attempt, draft in shard_draws(ctx, shard, settings, rejections):
+            writer.add(record_episode(ctx, draft, split=settings.split, shard=shard.index,
+                                      index=sum(kept.values()), attempt=attempt))
+            kept[draft.difficulty.value] += 1
+            if progress is not None:
+                progress.put(1)
+        attempts = sum(rejections.values()) + sum(kept.values())  # every attempt was kept or rejected
+        missing = {d: q - kept[d] for d, q in shard.quotas.items() if kept[d] < q}
+        if missing:
+            text = ", ".join(f"{d} ({n} of {shard.quotas[d]} missing)" for d, n in missing.items())
+            raise GenerationError(f"shard {shard.index} of split {settings.split!r}: scene {ref.id} gave too "
+                                  f"few episodes after {attempts} attempts (the cap: {ATTEMPT_CAP} a quota episode, or "
+                                  f"{ATTEMPT_MARGIN:g} / capacity for a rare difficulty): {text}")
+    return ShardResult(index=shard.index, info=writer.info, rejections=rejections, attempts=attempts,
                        seconds=time.perf_counter() - t0, load_seconds=t_load)
 
 
@@ -239,57 +253,199 @@ def free_bytes(path: Path) -> int:
 
 
 @dataclass(frozen=True)
-class Calibration:
-    """Per-episode costs measured by ``calibrate`` on one worker."""
+class CalibrationEpisode:
+    """One calibration episode: what it cost and what it wrote."""
 
-    bytes_per_episode: float
-    seconds_per_episode: float
-    frames_per_episode: float
+    difficulty: str
+    bytes: int
+    """its chunk and message indexes in the shard, plus its row of the shard's index"""
+    frames: int
+    seconds: float
+    """recording (oracle, rendering, tracking), encoding and writing it; not the draws"""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What ``calibrate`` measured on one shard's scene, one worker."""
+
+    index: int
+    """the plan's shard that was started"""
+    scene: str
+    whole: bool
+    """the shard's quotas were within CALIBRATION_PER_DIFFICULTY: these are the run's episodes of it"""
+    episodes: tuple[CalibrationEpisode, ...]
+    attempts: int
+    """draws made (kept or not)"""
+    attempt_seconds: float
+    """seconds of all the draws (start view, candidate, geodesic check)"""
+    shard_bytes: int
+    """bytes of a shard beyond its episodes (header, schemas, channels, summary)"""
     load_seconds: float
-    """loading the scene, not in seconds_per_episode"""
+    """loading the scene (0 when this process had it already)"""
 
 
 def calibrate(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, threads: int = 1,
               progress=None) -> Calibration:
-    """Generate CALIBRATION_EPISODES episodes of a shard's scene from a stream of their own
-    (not the dataset's) and measure bytes, seconds and frames per episode, in memory."""
+    """The start of one of the plan's shards, drawn exactly as ``run_shard`` draws it (its own
+    random streams, the same loop: ``shard_draws``) with each quota cut to
+    CALIBRATION_PER_DIFFICULTY, written to a temporary shard; bytes, frames and seconds measured
+    per episode. A shard whose quotas are that small is made exactly as the run will make it; in a
+    larger one each kept episode of a difficulty is still a draw from that difficulty's episodes
+    (the plain rule's draw, conditioned on its bin, does not depend on which others are wanted)."""
     import tempfile
+    from dataclasses import replace
 
-    from .episodes import draft_episode, record_episode
-    from .shards import shard_file, write_shard
+    from .episodes import Rejection, record_episode
+    from .shards import ShardWriter, canonical_json, shard_file
 
     set_threads(threads, env=False)
     ref = shard.ref
-    t_load = time.perf_counter()
-    ctx = scene_context(ref, cfg, threads)
     t0 = time.perf_counter()
-    t_load = t0 - t_load
-    wanted = [Difficulty(d) for d in settings.difficulties if shard.quotas.get(d, 0) > 0]
-    records, attempt = [], 0
-    while len(records) < CALIBRATION_EPISODES and attempt < ATTEMPT_CAP * CALIBRATION_EPISODES:
-        rng = np.random.default_rng(np.random.SeedSequence(settings.seed, spawn_key=(0xCA1B, attempt)))
-        draft, _ = draft_episode(ctx, rng, wanted)
-        if draft is not None:
-            records.append(record_episode(ctx, draft, split=settings.split, shard=0, index=len(records),
-                                          attempt=attempt))
-        attempt += 1
-    if not records:
-        raise GenerationError(f"calibration: scene {ref.id} gave no episode in {attempt} attempts")
+    ctx = scene_context(ref, cfg, threads)
+    t_load = time.perf_counter() - t0
+    cut = replace(shard, quotas={d: min(q, CALIBRATION_PER_DIFFICULTY) for d, q in shard.quotas.items() if q > 0})
+    rejections = {r.value: 0 for r in Rejection}
+    episodes, rows, draw_seconds, kept = [], 0, 0.0, 0
     with tempfile.TemporaryDirectory(prefix="pixnav-calibration-") as tmp:
-        nbytes = write_shard(Path(tmp) / shard_file(settings.split, 0), records, cfg,
-                             rgb_codec=settings.rgb_codec).bytes / len(records)
-    seconds = (time.perf_counter() - t0) / len(records)
-    frames = sum(r.num_steps for r in records) / len(records)
-    return Calibration(bytes_per_episode=nbytes, seconds_per_episode=seconds, frames_per_episode=frames,
+        with ShardWriter(Path(tmp) / shard_file(settings.split, shard.index), cfg, settings.rgb_codec) as w:
+            written = w.bytes_written
+            draws = shard_draws(ctx, cut, settings, rejections)
+            while True:
+                t = time.perf_counter()
+                nxt = next(draws, None)
+                draw_seconds += time.perf_counter() - t
+                if nxt is None:
+                    break
+                attempt, draft = nxt
+                t, before = time.perf_counter(), w.bytes_written
+                rec = record_episode(ctx, draft, split=settings.split, shard=shard.index, index=kept,
+                                     attempt=attempt)
+                row = len(canonical_json(w.add(rec).to_dict()))  # its row of the index in the shard's metadata
+                rows += row
+                kept += 1
+                episodes.append(CalibrationEpisode(difficulty=draft.difficulty.value,
+                                                   bytes=w.bytes_written - before + row, frames=rec.num_steps,
+                                                   seconds=time.perf_counter() - t))
+            if not episodes:
+                raise GenerationError(f"calibration: scene {ref.id} gave no episode of "
+                                      f"{', '.join(cut.quotas)} in {sum(rejections.values())} attempts")
+            written = w.bytes_written - written
+    whole = cut.quotas == {d: q for d, q in shard.quotas.items() if q > 0} and kept == shard.total
+    return Calibration(index=shard.index, scene=ref.id, whole=whole, episodes=tuple(episodes),
+                       attempts=sum(rejections.values()) + kept,
+                       attempt_seconds=draw_seconds, shard_bytes=max(0, w.info.bytes - written - rows),
                        load_seconds=t_load)
 
 
-def projection(episodes: int, shards: int, calib: Calibration, workers: int) -> dict:
-    """Projected bytes (with DISK_MARGIN), frames and hours of ``episodes`` on ``workers`` workers."""
-    return {"episodes": episodes, "shards": shards,
-            "bytes": int(episodes * calib.bytes_per_episode * DISK_MARGIN),
-            "hours": episodes * calib.seconds_per_episode / max(1, workers) / 3600.0,
-            "frames": int(episodes * calib.frames_per_episode), **asdict(calib)}
+#: calibration episodes per difficulty of each calibrated shard (its quotas cut to this) ...
+CALIBRATION_PER_DIFFICULTY = 4
+#: ... and the shards calibrated, spread over the plan, other scenes first (each one worker's job)
+CALIBRATION_SHARDS = 4
+#: the projection's interval: mean +- this many standard errors (about 95 %)
+PROJECTION_Z = 1.96
+
+
+def calibration_shards(plan_shards: list[ShardPlan]) -> list[ShardPlan]:
+    """The shards ``calibrate`` starts: up to CALIBRATION_SHARDS, the first shard of scenes spread
+    evenly over the plan, then (fewer scenes than that) further shards spread over the rest."""
+    firsts: dict[str, ShardPlan] = {}
+    for s in plan_shards:
+        firsts.setdefault(s.ref.id, s)
+    scenes = list(firsts.values())
+    k = min(CALIBRATION_SHARDS, len(scenes))
+    picked = [scenes[int(i * len(scenes) / k)] for i in range(k)]
+    rest = [s for s in plan_shards if s not in picked]
+    k = min(CALIBRATION_SHARDS - len(picked), len(rest))
+    picked += [rest[int(i * len(rest) / k)] for i in range(k)] if k > 0 else []
+    return sorted(picked, key=lambda s: s.index)
+
+
+def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers: int) -> dict:
+    """Projected bytes, frames and hours of the shards ``plan_shards`` on ``workers`` workers.
+
+    A shard a calibration made whole (its quotas within CALIBRATION_PER_DIFFICULTY) counts as
+    measured: the run makes the same episodes. Every other shard is projected per difficulty, its
+    quotas times the calibrated means of that difficulty, with an interval of mean +-
+    PROJECTION_Z standard errors (of the calibration means and of the run's own draws). Bytes
+    exclude DISK_MARGIN. Time, on one worker and then over the workers: every draw (rejections
+    included: per shard the difficulty slowest to fill at its probed capacity sets them, max over
+    d of quota / capacity, at the calibrated seconds per draw) plus recording each episode, plus
+    one scene load per scene."""
+    eps = [e for c in calibs for e in c.episodes]
+    whole = {c.index: c for c in calibs if c.whole}
+    attempts_cal = sum(c.attempts for c in calibs)
+    per_attempt = sum(c.attempt_seconds for c in calibs) / max(1, attempts_cal)
+    kept_share = {d: sum(1 for e in eps if e.difficulty == d) / max(1, attempts_cal) for d in
+                  {e.difficulty for e in eps}}
+    bytes_, frames, seconds, var_b, var_s, draws = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    totals: dict[str, int] = {}
+    for s in plan_shards:
+        if s.index in whole:
+            c = whole[s.index]
+            bytes_ += sum(e.bytes for e in c.episodes) + c.shard_bytes
+            frames += sum(e.frames for e in c.episodes)
+            seconds += sum(e.seconds for e in c.episodes) + c.attempt_seconds
+            draws += c.attempts
+            continue
+        for d, q in s.quotas.items():
+            if q > 0:
+                totals[d] = totals.get(d, 0) + q
+        draws_s = max((q / max(s.capacity.get(d, 0.0) or kept_share.get(d, 0.0), MIN_CAPACITY)
+                       for d, q in s.quotas.items() if q > 0), default=0.0)
+        draws += draws_s
+        seconds += draws_s * per_attempt
+        bytes_ += float(np.mean([c.shard_bytes for c in calibs]))
+    per: dict[str, dict] = {}
+    for d, n in totals.items():
+        sample = [e for e in eps if e.difficulty == d] or eps  # none of d calibrated: every difficulty's
+        b = np.array([e.bytes for e in sample], dtype=np.float64)
+        t = np.array([e.seconds for e in sample], dtype=np.float64)
+        f = np.array([e.frames for e in sample], dtype=np.float64)
+        k = len(sample)
+        sb = float(b.std(ddof=1)) if k > 1 else float(b.mean())
+        st = float(t.std(ddof=1)) if k > 1 else float(t.mean())
+        per[d] = {"episodes": n, "calibrated": k, "bytes_per_episode": float(b.mean()), "bytes_sd": sb,
+                  "frames_per_episode": float(f.mean()), "seconds_per_episode": float(t.mean())}
+        bytes_ += n * b.mean()
+        frames += n * f.mean()
+        seconds += n * t.mean()
+        var_b += sb ** 2 * (n * n / k + n)
+        var_s += st ** 2 * (n * n / k + n)
+    scenes = {s.ref.id for s in plan_shards}
+    seconds += len(scenes) * float(np.mean([c.load_seconds for c in calibs]))
+    n_eps = sum(s.total for s in plan_shards)
+    half_b, half_s = PROJECTION_Z * math.sqrt(var_b), PROJECTION_Z * math.sqrt(var_s)
+    w = max(1, workers)
+    return {"episodes": n_eps, "shards": len(plan_shards),
+            "bytes": int(round(bytes_)), "bytes_low": int(max(0.0, bytes_ - half_b)),
+            "bytes_high": int(round(bytes_ + half_b)),
+            "frames": int(round(frames)), "hours": seconds / w / 3600.0,
+            "hours_low": max(0.0, seconds - half_s) / w / 3600.0, "hours_high": (seconds + half_s) / w / 3600.0,
+            "worker_seconds": seconds, "draws": draws, "workers": w,
+            "bytes_per_episode": bytes_ / max(1, n_eps), "frames_per_episode": frames / max(1, n_eps),
+            "seconds_per_episode": seconds / max(1, n_eps), "per_difficulty": per,
+            "calibration": {"scenes": [c.scene for c in calibs], "shards": [c.index for c in calibs],
+                            "whole_shards": sorted(i for i in whole if any(s.index == i for s in plan_shards)),
+                            "episodes": len(eps), "attempts": attempts_cal, "seconds_per_attempt": per_attempt},
+            "interval": f"mean +- {PROJECTION_Z:g} standard errors of the shards not calibrated whole "
+                        f"(calibration means and the run's own draws)"}
+
+
+#: the projection's keys a manifest records: what the seed fixes (not times, not the workers)
+RECORDED_PROJECTION = ("episodes", "shards", "bytes", "bytes_low", "bytes_high", "frames", "draws",
+                       "bytes_per_episode", "frames_per_episode", "interval")
+
+
+def recorded_projection(proj: dict) -> dict:
+    """The part of a ``projection`` a manifest records: bytes, frames and draws, per difficulty too,
+    and which shards were calibrated; the same for the same seed whatever the workers or machine."""
+    out = {k: proj[k] for k in RECORDED_PROJECTION}
+    out["per_difficulty"] = {d: {k: v[k] for k in ("episodes", "calibrated", "bytes_per_episode", "bytes_sd",
+                                                   "frames_per_episode")}
+                             for d, v in proj["per_difficulty"].items()}
+    out["calibration"] = {k: proj["calibration"][k] for k in ("scenes", "shards", "whole_shards", "episodes",
+                                                             "attempts")}
+    return out
 
 
 def human_bytes(n: float) -> str:
@@ -400,6 +556,8 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
         summary = _budget(ex, out, plan, todo, settings, cfg, len(refs))
         if dry_run:
             return {"dry_run": True, **summary, "plan_detail": plan}
+        if not (wdir / "projection.json").is_file():  # a resumed run keeps the projection of its start
+            _write_json(wdir / "projection.json", summary["projection"])
         if not summary["fits"]:
             per = summary["projection"]["bytes_per_episode"]
             raise GenerationError(f"{out}: the run needs about {human_bytes(summary['need_bytes'])} "
@@ -407,20 +565,25 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                                   f"{human_bytes(summary['free_bytes'])} is free; free space or ask for fewer "
                                   f"--episodes")
         fresh = False
+        t_run = time.perf_counter()
         run_split(ex, out, plan, todo, results, settings, cfg, progress)
+        t_run = time.perf_counter() - t_run
     except BaseException:
         if fresh:  # refused before the first shard: leave nothing behind
             _tidy(out, wdir, existed)
         raise
     finally:
         ex.close()
-    m = _finish_split(out, plan, results, settings, cfg, refs, manifest)
+    projected = json.loads((wdir / "projection.json").read_text())
+    m = _finish_split(out, plan, results, settings, cfg, refs, manifest, projected=projected)
     shutil.rmtree(wdir, ignore_errors=True)
     if (out / ".work").is_dir() and not any((out / ".work").iterdir()):
         (out / ".work").rmdir()
     sp = m["splits"][settings.split]
+    measured = {**sp["generation"]["measured"], "wall_seconds": t_run,
+                "worker_seconds": sum(r.seconds for r in results.values())}
     return {"complete": True, "episodes": sp["episodes"], "difficulty_counts": sp["difficulty_counts"],
-            "attempts": sp["generation"]["attempts"], **summary}
+            "attempts": sp["generation"]["attempts"], **summary, "projection": projected, "measured": measured}
 
 
 def plan_split(ex: Executor, refs: list[SceneRef], settings: GenSettings, cfg: SimConfig, *,
@@ -455,13 +618,13 @@ def _budget(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], settings
             n_scenes: int) -> dict:
     """The run's summary before its first shard: the plan in numbers, the calibrated projection,
     and whether the episodes still to make fit on the disk of ``out``."""
-    calib = [r for _, r in ex.map(calibrate, [(todo[0] if todo else plan.shards[0], settings, cfg)])][0]
-    left = sum(s.total for s in todo)
-    need = int(left * calib.bytes_per_episode * DISK_MARGIN)
+    units = calibration_shards(todo or plan.shards)
+    calibs = [r for _, r in sorted(ex.map(calibrate, [(u, settings, cfg) for u in units]), key=lambda pr: pr[0])]
+    need = int(projection(todo, calibs, ex.workers)["bytes"] * DISK_MARGIN) if todo else 0
     free = free_bytes(out)
     return {"plan": {"shards": len(plan.shards), "episodes": plan.episodes, "scenes": n_scenes,
                      "quotas": difficulty_totals(settings.episodes, settings.difficulties)},
-            "projection": projection(plan.episodes, len(plan.shards), calib, ex.workers),
+            "projection": projection(plan.shards, calibs, ex.workers),
             "free_bytes": free, "need_bytes": need, "fits": need <= free,
             "workers": ex.workers, "threads": ex.threads}
 
@@ -512,9 +675,11 @@ def _tidy(out: Path, wdir: Path, keep_out: bool) -> None:
 
 
 def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settings: GenSettings, cfg: SimConfig,
-                  refs: list[SceneRef], manifest: dict | None) -> dict:
-    """Add the split made of ``results`` (every shard of ``plan``) to the manifest and write it."""
+                  refs: list[SceneRef], manifest: dict | None, projected: dict | None = None) -> dict:
+    """Add the split made of ``results`` (every shard of ``plan``) to the manifest and write it;
+    ``projected`` (the run's projection at its start) goes beside what the run measured."""
     from .manifest import add_split, manifest_path, new_manifest, write_manifest
+    from .shards import RgbCodec, rgb_encoding
 
     infos, rejections = [], {}
     for idx in sorted(results):
@@ -524,9 +689,20 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
             rejections[k] = rejections.get(k, 0) + v
     generation = {"episodes": settings.episodes, "episodes_per_shard": settings.episodes_per_shard,
                   "difficulties": list(settings.difficulties), "rgb_codec": settings.rgb_codec,
+                  "rgb_encoding": rgb_encoding(RgbCodec.parse(settings.rgb_codec)),
                   "attempts": sum(r.attempts for r in results.values()),
                   "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS,
                   "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards}}
+    if projected is not None:
+        # what the run projected at its start and what it measured (issue 14; datasets before it lack
+        # both): bytes, frames and draws only, which the seed fixes; times would make the manifest
+        # differ from run to run (the run's summary prints them)
+        generation["projection"] = recorded_projection(projected)
+        generation["measured"] = {
+            "episodes": sum(r.info.episodes for r in results.values()),
+            "bytes": sum(r.info.bytes for r in results.values()),
+            "frames": sum(e.length for r in results.values() for e in r.info.entries),
+            "attempts": sum(r.attempts for r in results.values())}
     base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec)
     m = add_split(base, settings.split, cfg=cfg, seed=settings.seed,
                   scenes=[{"id": r.id, "content_hash": r.content_hash, "up": r.up} for r in refs],

@@ -15,6 +15,14 @@ On-disk layout of a dataset::
       .work/                    the generator's own bookkeeping (plans, finished-shard notes);
                                 not part of the dataset, ignored by the loader and by verify
 
+Each split's ``generation`` entry records how it was made: the settings, the plan's capacities
+and quotas, and (since issue 14, optional: older datasets lack them) ``rgb_encoding`` (the PNG
+level and row filter, or the JPEG quality), ``projection`` (what the run projected at its start:
+bytes with its interval, frames and draws, per difficulty, from which calibration) and
+``measured`` (what it wrote), which ``pixnav-gen info`` shows side by side. Only what the seed
+fixes is recorded, so the manifest stays the same bytes whatever the workers; the run's summary
+prints the projected and measured hours.
+
 ``manifest.json`` is pretty-printed for people; its ``sha256`` field is the SHA-256
 of its canonical JSON (sorted keys, no whitespace, without that field), so any edit
 is caught. A scene may appear in one split of a dataset only.

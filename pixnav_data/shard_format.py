@@ -18,7 +18,8 @@ Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
              /camera/calibration foxglove.CameraCalibration  K, P from SimConfig
              /tf                 foxglove.FrameTransform     world->base_link, base_link->camera,
                                                              camera->camera_optical
-             /goal/rgb           foxglove.CompressedImage    PNG (lossless) or JPEG
+             /goal/rgb           foxglove.CompressedImage    PNG (lossless; zlib level PNG_LEVEL,
+                                                             row filter PNG_FILTER) or JPEG
              /goal/depth         foxglove.RawImage           16UC1, millimetres
              /goal/mask          foxglove.RawImage           mono8, 0/255
              /tf_static          foxglove.FrameTransform     map->world (format 2)
@@ -86,6 +87,14 @@ EPOCH_NS = 1_704_067_200 * 1_000_000_000
 #: zlib level of PNG frames: on 120 x 160 frames level 1 is within 3 % of level 3's size at
 #: about 60 % of its encode time, and encoding is most of the writer's cost
 PNG_LEVEL = 1
+#: PNG row filter of the frames (``cv2.IMWRITE_PNG_FILTER``). "none" since issue 14; shards from
+#: before it used OpenCV's default, libpng's adaptive choice among all five filters per row. On
+#: rendered 120 x 160 frames "none" is 3 % smaller on average (flat shading leaves little for a
+#: filter to predict) and cuts the writer's time by about 30 %, because trying every filter on
+#: every row was most of the encode. Either way the pixels are lossless and any PNG decoder
+#: (the loader, ``verify``, Foxglove) reads both; the split's manifest entry records the
+#: setting (``generation.rgb_encoding``).
+PNG_FILTER = "none"
 JPEG_QUALITY = 95
 MAX_DEPTH_MM = 65535
 MAP, WORLD, BASE, CAMERA, OPTICAL = "map", "world", "base_link", "camera", "camera_optical"

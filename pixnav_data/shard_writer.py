@@ -32,9 +32,9 @@ from .errors import ShardError
 from .fileio import AtomicFile
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, CHANNELS, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
-                           JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, PNG_LEVEL, SHARD_FORMAT_VERSION,
-                           STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo, canonical_json,
-                           difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
+                           JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, PNG_FILTER, PNG_LEVEL,
+                           SHARD_FORMAT_VERSION, STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
+                           canonical_json, difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
 from .sim.config import SimConfig
 
 #: the writer closes a chunk past this many uncompressed bytes (and always at an episode's end)
@@ -46,10 +46,23 @@ def _stamp(msg, t: int):
     return msg
 
 
-def _encode_rgb(img: np.ndarray, codec: RgbCodec) -> bytes:
-    bgr = np.ascontiguousarray(img[..., ::-1])
+#: OpenCV's PNG parameters of the frames (``shard_format.PNG_LEVEL`` and ``PNG_FILTER``)
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL,
+              cv2.IMWRITE_PNG_FILTER, {"none": cv2.IMWRITE_PNG_FILTER_NONE}[PNG_FILTER]]
+
+
+def rgb_encoding(codec: RgbCodec) -> dict:
+    """How this writer compresses RGB frames, as a split's manifest entry records it."""
     if codec is RgbCodec.PNG:
-        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL])
+        return {"codec": codec.value, "png_level": PNG_LEVEL, "png_filter": PNG_FILTER}
+    return {"codec": codec.value, "jpeg_quality": JPEG_QUALITY}
+
+
+def _encode_rgb(img: np.ndarray, codec: RgbCodec) -> bytes:
+    # cvtColor gives the same BGR pixels as a reversed-channel copy (img[..., ::-1]) in a tenth of its time
+    bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if codec is RgbCodec.PNG:
+        ok, buf = cv2.imencode(".png", bgr, PNG_PARAMS)
     else:
         ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
@@ -62,17 +75,29 @@ def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec) -> bytes:
                   t).SerializeToString(deterministic=True)
 
 
-def _depth_msg(t: int, depth: np.ndarray) -> bytes:
-    mm = np.rint(np.minimum(depth, MAX_DEPTH_MM / 1000.0) * 1000.0).astype("<u2")
-    h, w = depth.shape
+def depth_mm(depth: np.ndarray) -> np.ndarray:
+    """Metres (..., H, W) float32 to the stored millimetres, uint16 little-endian: rounded, clipped at
+    MAX_DEPTH_MM. Elementwise, so a whole episode's frames are converted at once."""
+    return np.rint(np.minimum(depth, MAX_DEPTH_MM / 1000.0) * 1000.0).astype("<u2")
+
+
+def mask_255(mask: np.ndarray) -> np.ndarray:
+    """0/1 masks (..., H, W) to the stored 0/255 uint8 (visible in Foxglove)."""
+    return mask.astype(np.uint8) * 255
+
+
+def _depth_msg(t: int, mm: np.ndarray) -> bytes:
+    """One frame's ``depth_mm`` (H, W) as a 16UC1 RawImage."""
+    h, w = mm.shape
     return _stamp(RawImage(frame_id=OPTICAL, width=w, height=h, encoding="16UC1", step=2 * w,
                            data=mm.tobytes()), t).SerializeToString(deterministic=True)
 
 
-def _mask_msg(t: int, mask: np.ndarray) -> bytes:
-    h, w = mask.shape
+def _mask_msg(t: int, m255: np.ndarray) -> bytes:
+    """One frame's ``mask_255`` (H, W) as a mono8 RawImage."""
+    h, w = m255.shape
     return _stamp(RawImage(frame_id=OPTICAL, width=w, height=h, encoding="mono8", step=w,
-                           data=(mask.astype(np.uint8) * 255).tobytes()), t).SerializeToString(deterministic=True)
+                           data=m255.tobytes()), t).SerializeToString(deterministic=True)
 
 
 def _tf_msg(t: int, parent: str, child: str, xyz, quat_xyzw) -> bytes:
@@ -149,7 +174,8 @@ def _scene_start_msg(t: int, rec: EpisodeRecord) -> bytes:
 
 
 def _path_msg(t: int, positions: np.ndarray) -> bytes:
-    """The agent's path so far (feet positions, (n, 3) in ``world``) as one line strip entity."""
+    """The agent's path so far (feet positions, (n, 3) in ``world``) as one line strip entity.
+    The reference for ``_PathMessages``, which gives the same bytes step by step."""
     m = SceneUpdate()
     e = m.entities.add()
     _stamp(e, t)
@@ -165,6 +191,30 @@ def _path_msg(t: int, positions: np.ndarray) -> bytes:
     return m.SerializeToString(deterministic=True)
 
 
+class _PathMessages:
+    """``_path_msg(t, positions[:s + 1])`` for s = 0, 1, ... of one episode without rebuilding the
+    path each step: one message keeps its points and gains one a step (deterministic serialisation
+    of the same content is the same bytes; a test holds it to ``_path_msg``). Building every prefix
+    anew was quadratic in the episode's steps."""
+
+    def __init__(self):
+        self._m = SceneUpdate()
+        self._e = self._m.entities.add()
+        self._e.frame_id, self._e.id = WORLD, "path"
+        self._line = self._e.lines.add()
+        self._line.type = LinePrimitive.LINE_STRIP
+        self._line.pose.orientation.w = 1.0
+        self._line.thickness, self._line.scale_invariant = 3.0, True
+        _color(self._line.color, PATH_RGBA)
+
+    def next(self, t: int, xyz) -> bytes:
+        """The message of step t, whose position ``xyz`` (3,) ends the path."""
+        _stamp(self._e, t)
+        p = self._line.points.add()
+        p.x, p.y, p.z = (float(v) for v in xyz)
+        return self._m.SerializeToString(deterministic=True)
+
+
 def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int,
                    camera_height: float) -> list[tuple[str, int, bytes]]:
     """The episode's MCAP messages, in file order: (topic, log_time, payload)."""
@@ -177,24 +227,26 @@ def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int,
     # Optical frame (X right, Y down, Z forward) from the Habitat camera frame (X right, Y up, -Z forward).
     msgs.append(("/tf", t0, _tf_msg(t0, CAMERA, OPTICAL, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))))
     msgs += [("/goal/rgb", t0, _rgb_msg(t0, rec.goal_rgb, codec)),
-             ("/goal/depth", t0, _depth_msg(t0, rec.goal_depth)),
-             ("/goal/mask", t0, _mask_msg(t0, rec.goal_mask))]
+             ("/goal/depth", t0, _depth_msg(t0, depth_mm(rec.goal_depth))),
+             ("/goal/mask", t0, _mask_msg(t0, mask_255(rec.goal_mask)))]
     h, w = rec.goal_mask.shape
     msgs += [("/tf_static", t0, _tf_msg(t0, MAP, WORLD, (0.0, 0.0, 0.0), MAP_FROM_WORLD)),
              ("/goal/annotations", t0, _annotation_msg(t0, rec.goal_pixel, h, w)),
              ("/scene", t0, _scene_start_msg(t0, rec))]
+    # the episode's depth and masks converted once, not frame by frame (elementwise: the same values)
+    mm, masks, path = depth_mm(rec.depth), mask_255(rec.tracked_mask), _PathMessages()
     for s in range(rec.num_steps):
         t = t0 + (s + 1) * STEP_NS
         label = {"step": s, **{name: json_value(schema, getattr(rec, name)[s])
                                for name, schema in STEP_FIELDS.items() if name != "step"}}
         msgs += [("/camera/rgb", t, _rgb_msg(t, rec.rgb[s], codec)),
-                 ("/camera/depth", t, _depth_msg(t, rec.depth[s])),
-                 ("/goal/tracked_mask", t, _mask_msg(t, rec.tracked_mask[s]))]
+                 ("/camera/depth", t, _depth_msg(t, mm[s])),
+                 ("/goal/tracked_mask", t, _mask_msg(t, masks[s]))]
         msgs += _pose_msgs(t, rec.position[s], float(rec.yaw[s]), float(rec.pitch[s]), camera_height)
         msgs.append(("/step", t, canonical_json(label)))
         if rec.tracked_visible[s]:
             msgs.append(("/camera/annotations", t, _annotation_msg(t, rec.tracked_pixel[s], h, w)))
-        msgs.append(("/scene", t, _path_msg(t, rec.position[:s + 1])))  # where frames 0..s were seen
+        msgs.append(("/scene", t, path.next(t, rec.position[s])))  # where frames 0..s were seen
     return msgs
 
 
@@ -260,6 +312,11 @@ class ShardWriter:
         self.entries.append(entry)
         self._t0 = t_end + STEP_NS
         return entry
+
+    @property
+    def bytes_written(self) -> int:
+        """Bytes of the file so far (an episode's chunks are written when ``add`` returns)."""
+        return self._file.out.size
 
     def close(self) -> ShardInfo:
         """Write the index and summary, fsync, and give the file its final name."""

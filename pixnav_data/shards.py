@@ -15,19 +15,20 @@ from __future__ import annotations
 
 from .shard_format import (BASE, CAMERA, CHANNELS, CHANNELS_V1, EPISODE_EXTRA, EPISODE_FIELDS, EPISODE_SCHEMA,
                            EPOCH_NS, FOOTER_LEN, FOXGLOVE_CHANNELS, INDEX_METADATA, JPEG_QUALITY, MAGIC, MAP,
-                           MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, PNG_LEVEL, PROTOBUF_TYPES, READABLE_SHARD_VERSIONS,
-                           RECORD_HEADER, RECORD_HEADER_FMT, RGB_CODECS, SHARD_FORMAT_VERSION, SHARDS_DIR, STEP_FIELDS,
-                           STEP_NS, STEP_SCHEMA, WORLD, EpisodeEntry, RgbCodec, ShardInfo, canonical_json,
-                           difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
+                           MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, PNG_FILTER, PNG_LEVEL, PROTOBUF_TYPES,
+                           READABLE_SHARD_VERSIONS, RECORD_HEADER, RECORD_HEADER_FMT, RGB_CODECS, SHARD_FORMAT_VERSION,
+                           SHARDS_DIR, STEP_FIELDS, STEP_NS, STEP_SCHEMA, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
+                           canonical_json, difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
 from .shard_reader import (DECODE_ERRORS, ShardReader, ShardSummary, assemble_episode, decode_episode, iter_shard,
                            parse_chunk, read_episode, read_index, read_summary, schema_problems)
-from .shard_writer import CHUNK_SIZE, GOAL_RGBA, NAV_GOAL_RGBA, PATH_RGBA, ShardWriter, encode_episode, write_shard
+from .shard_writer import (CHUNK_SIZE, GOAL_RGBA, NAV_GOAL_RGBA, PATH_RGBA, ShardWriter, encode_episode, rgb_encoding,
+                           write_shard)
 
 __all__ = [
     # shard_format
     "BASE", "CAMERA", "CHANNELS", "CHANNELS_V1", "EPISODE_EXTRA", "EPISODE_FIELDS", "EPISODE_SCHEMA", "EPOCH_NS",
     "FOOTER_LEN", "FOXGLOVE_CHANNELS", "INDEX_METADATA", "JPEG_QUALITY", "MAGIC", "MAP", "MAP_FROM_WORLD",
-    "MAX_DEPTH_MM", "OPTICAL", "PNG_LEVEL", "PROTOBUF_TYPES", "READABLE_SHARD_VERSIONS", "RECORD_HEADER",
+    "MAX_DEPTH_MM", "OPTICAL", "PNG_FILTER", "PNG_LEVEL", "PROTOBUF_TYPES", "READABLE_SHARD_VERSIONS", "RECORD_HEADER",
     "RECORD_HEADER_FMT", "RGB_CODECS", "SHARD_FORMAT_VERSION", "SHARDS_DIR", "STEP_FIELDS", "STEP_NS",
     "STEP_SCHEMA", "WORLD", "EpisodeEntry", "RgbCodec", "ShardInfo", "canonical_json", "difficulty_counts",
     "episode_checksum", "expected_schema", "json_value", "shard_file",
@@ -35,5 +36,6 @@ __all__ = [
     "DECODE_ERRORS", "ShardReader", "ShardSummary", "assemble_episode", "decode_episode", "iter_shard", "parse_chunk",
     "read_episode", "read_index", "read_summary", "schema_problems",
     # shard_writer
-    "CHUNK_SIZE", "GOAL_RGBA", "NAV_GOAL_RGBA", "PATH_RGBA", "ShardWriter", "encode_episode", "write_shard",
+    "CHUNK_SIZE", "GOAL_RGBA", "NAV_GOAL_RGBA", "PATH_RGBA", "ShardWriter", "encode_episode", "rgb_encoding",
+    "write_shard",
 ]

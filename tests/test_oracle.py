@@ -36,9 +36,9 @@ def test_fast_primitives_match_the_agent_step():
     for _ in range(40):
         s = AgentState(nm.sample(rng, 0), float(rng.uniform(-math.pi, math.pi)))
         p = s.position
-        d, hit, clr = _simulate(nm.node_of(p), p[0], p[1], p[2], s.yaw, CFG.turn, f.n_turns, CFG.forward_step,
-                                field.values, nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz,
-                                nm.h, CFG.sliding, 1e-5)
+        d, hit, clr, _ = _simulate(nm.node_of(p), p[0], p[1], p[2], s.yaw, CFG.turn, f.n_turns, CFG.forward_step,
+                                   field.values, nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix,
+                                   nm.iz, nm.h, CFG.sliding, 1e-5)
         for k in range(2 * f.n_turns):
             t = s
             for _ in range(k // 2):

@@ -76,8 +76,10 @@ def test_generation_work_units_are_frozen_and_pickle():
     settings = gen.GenSettings(episodes=7, episodes_per_shard=3, seed=2, difficulties=("hard", "easy"))
     assert settings.difficulties == ("easy", "hard")
     for unit in (settings, CFG, *_refs(), *plan.shards, _shard_result(),
-                 gen.Calibration(bytes_per_episode=1e5, seconds_per_episode=0.1, frames_per_episode=12.0,
-                                 load_seconds=0.5)):
+                 gen.Calibration(index=0, scene="procedural-v2:1:0", whole=True,
+                                 episodes=(gen.CalibrationEpisode(difficulty="easy", bytes=10**5, frames=12,
+                                                                  seconds=0.1),),
+                                 attempts=3, attempt_seconds=0.02, shard_bytes=4000, load_seconds=0.5)):
         _same(unit)
     with pytest.raises(FrozenInstanceError):
         settings.seed = 3

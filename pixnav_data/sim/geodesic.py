@@ -169,6 +169,132 @@ def fast_march(nbr, seeds, seed_values, c, max_distance, targets, second_order):
     return T
 
 
+# ---------------------------------------------------------------- resumable fast marching
+#
+# ``fast_march`` in steps: the same heap operations in the same order, paused before popping
+# an entry above a limit (or after accepting the last target) and resumed later. A march run
+# to ``limit`` with ``targets`` and then resumed to a larger bound without targets performs
+# exactly the operations of one ``fast_march`` to that bound, so every value it fixes is the
+# reference's, bit for bit: the generator's goal check (a march that stops at the start) and
+# the episode's field (the same march, continued only as far as the oracle reads) share one
+# march instead of two. ``fast_march`` stays the reference; tests hold this one to it.
+#
+# State (``pixnav_data.sim.navmesh.Marcher`` owns it): T (N,) tentative values, P (N,) the
+# published field (T of accepted nodes, inf elsewhere: what ``fast_march`` returns at this
+# point), state/fixed/is_target (N,), the heap hk/hv, touched (N,) nodes whose state left
+# _FAR (to reset a workspace in O(touched)), and meta int64 [heap size, touched count,
+# pending node (-1: none), targets remaining].
+
+@njit(cache=True)
+def march_seed(T, state, fixed, hk, hv, touched, meta, seeds, seed_values):
+    """Seed a reset march exactly as ``fast_march`` does."""
+    size = meta[0]
+    nt = meta[1]
+    for k in range(seeds.shape[0]):
+        s = seeds[k]
+        if seed_values[k] < T[s]:
+            if state[s] == _FAR:
+                touched[nt] = s
+                nt += 1
+            T[s] = seed_values[k]
+            state[s] = _BAND
+            fixed[s] = True
+            size = _push(hk, hv, size, T[s], s)
+    meta[0] = size
+    meta[1] = nt
+
+
+@njit(cache=True)
+def _relax(n, nbr, T, state, fixed, hk, hv, touched, size, nt, c, second_order):
+    for d in range(4):
+        m = nbr[n, d]
+        if m < 0 or state[m] == _DONE or fixed[m]:
+            continue
+        tm = _upwind(m, nbr, T, state, c, second_order)
+        if tm < T[m]:
+            if state[m] == _FAR:
+                touched[nt] = m
+                nt += 1
+            T[m] = tm
+            state[m] = _BAND
+            size = _push(hk, hv, size, tm, m)
+    return size, nt
+
+
+@njit(cache=True)
+def march_resume(nbr, T, P, state, fixed, is_target, hk, hv, touched, meta, c, limit, second_order):
+    """Continue a march until the heap's smallest entry exceeds ``limit`` (not popped) or, while
+    targets remain (meta[3] > 0), until the last of them is accepted (its neighbours are then
+    updated at the start of the next call, where ``fast_march`` would update them at once).
+    Returns True when the heap is empty."""
+    size = meta[0]
+    nt = meta[1]
+    pend = meta[2]
+    remaining = meta[3]
+    if pend >= 0:
+        size, nt = _relax(pend, nbr, T, state, fixed, hk, hv, touched, size, nt, c, second_order)
+        pend = -1
+    while size > 0:
+        if hk[0] > limit:
+            break
+        t, n, size = _pop(hk, hv, size)
+        if state[n] == _DONE or t > T[n]:
+            continue
+        state[n] = _DONE
+        P[n] = T[n]
+        if remaining > 0 and is_target[n]:
+            remaining -= 1
+            if remaining == 0:
+                pend = n
+                break
+        size, nt = _relax(n, nbr, T, state, fixed, hk, hv, touched, size, nt, c, second_order)
+    meta[0] = size
+    meta[1] = nt
+    meta[2] = pend
+    meta[3] = remaining
+    return size == 0
+
+
+@njit(cache=True)
+def march_reset(T, P, state, fixed, touched, meta):
+    """Return a march's workspace to the state of a fresh one (inf, _FAR, no heap), in O(touched)."""
+    for k in range(meta[1]):
+        n = touched[k]
+        T[n] = INF
+        P[n] = INF
+        state[n] = _FAR
+        fixed[n] = False
+    meta[0] = 0
+    meta[1] = 0
+    meta[2] = -1
+    meta[3] = 0
+
+
+@njit(cache=True)
+def field_known(T, n, x, z, x0, z0, c, nbr, ix, iz):
+    """Whether ``field_value(T, n, x, z, ...)`` reads only finite entries of T (or n < 0): on a
+    field still being marched those are accepted nodes, whose values are final, so the value
+    read is the finished field's. The corners are chosen by the same expressions as there."""
+    if n < 0:
+        return True
+    if T[n] == INF:
+        return False
+    cx = x0 + (ix[n] + 0.5) * c
+    cz = z0 + (iz[n] + 0.5) * c
+    fx = (x - cx) / c
+    fz = (z - cz) / c
+    dxi = 1 if fx >= 0 else 0
+    dzi = 3 if fz >= 0 else 2
+    a = nbr[n, dxi]
+    b = nbr[n, dzi]
+    d = -1
+    if a >= 0:
+        d = nbr[a, dzi]
+    if d < 0 and b >= 0:
+        d = nbr[b, dxi]
+    return (a < 0 or T[a] < INF) and (b < 0 or T[b] < INF) and (d < 0 or T[d] < INF)
+
+
 # ---------------------------------------------------------------- distance transform
 
 @njit(cache=True)

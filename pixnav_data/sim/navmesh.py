@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -216,15 +216,57 @@ def _roof_islands(island: np.ndarray, open_sky: np.ndarray, stacked: np.ndarray)
     return np.flatnonzero((open_share >= ROOF_OPEN_SHARE) & (stacked_share >= ROOF_STACKED_SHARE))
 
 
+@njit(cache=True)
+def _fields_known(T, pts, x0, z0, c, nx, nz, col_start, h, nbr, ix, iz):
+    """Whether ``_field_values`` reads only finite entries of T at every point (``geodesic.field_known``)."""
+    for k in range(pts.shape[0]):
+        n = G.locate(pts[k, 0], pts[k, 1], pts[k, 2], x0, z0, c, nx, nz, col_start, h, MAX_DY)
+        if not G.field_known(T, n, pts[k, 0], pts[k, 2], x0, z0, c, nbr, ix, iz):
+            return False
+    return True
+
+
 @dataclass
 class DistanceField:
     """Geodesic distances to one goal over the navmesh, for a whole episode.
-    ``values`` (N,) float64 per node, inf beyond ``max_distance`` or off the goal's island."""
+    ``values`` (N,) float64 per node, inf beyond ``max_distance`` or off the goal's island.
+
+    A field from ``Marcher.field`` is still being marched: ``values`` holds the nodes fixed so
+    far, and each read that touches a node not fixed yet advances the march (``extend``) until
+    it does not, or the march is complete; every value read is the complete field's."""
 
     navmesh: "NavMesh"
     goal: np.ndarray
     values: np.ndarray
     max_distance: float
+    marcher: "Marcher | None" = field(default=None, repr=False, compare=False)
+    """the march still filling ``values`` (None: complete)"""
+
+    @property
+    def complete(self) -> bool:
+        """Whether ``values`` is final everywhere (no march left to run)."""
+        return self.marcher is None or self.marcher.complete
+
+    def finish(self) -> "DistanceField":
+        """March to the end and let go of the march's arrays but ``values`` (what an eager field
+        holds: a field kept for long, e.g. one of many drafts, costs no more than one from
+        ``NavMesh.distance_field``). Returns self."""
+        if self.marcher is not None:
+            self.marcher.advance(math.inf)
+            self.marcher.detach()
+            self.marcher = None
+        return self
+
+    def extend(self) -> None:
+        """Advance the march MARCH_STEP metres past its front (nothing when complete)."""
+        if not self.complete:
+            self.marcher.advance(max(self.marcher.front, 0.0) + MARCH_STEP)
+
+    def _settle(self, n: int, x: float, z: float) -> None:
+        nm = self.navmesh
+        while not self.complete and not G.field_known(self.values, n, x, z, nm.x0, nm.z0, nm.cell_size, nm.nbr,
+                                                      nm.ix, nm.iz):
+            self.extend()
 
     def distance(self, p) -> float:
         """Geodesic distance from continuous point p (3,) to the goal; inf
@@ -234,7 +276,7 @@ class DistanceField:
         n = nm._locate(p)
         if n < 0:
             return math.inf
-        return float(G.field_value(self.values, n, p[0], p[2], nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz))
+        return self.node_distance(n, p[0], p[2])
 
     def distances(self, points) -> np.ndarray:
         """``distance`` for many points (K, 3): (K,) float64."""
@@ -242,13 +284,114 @@ class DistanceField:
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         if not np.all(np.isfinite(pts)):
             raise NavmeshError(nm.scene_id, "points must be finite")
-        return _field_values(self.values, pts, nm.x0, nm.z0, nm.cell_size, nm.nx, nm.nz, nm.col_start, nm.h,
-                             nm.nbr, nm.ix, nm.iz)
+        args = (nm.x0, nm.z0, nm.cell_size, nm.nx, nm.nz, nm.col_start, nm.h, nm.nbr, nm.ix, nm.iz)
+        while not self.complete and not _fields_known(self.values, pts, *args):
+            self.extend()
+        return _field_values(self.values, pts, *args)
 
     def node_distance(self, n: int, x: float, z: float) -> float:
         """As ``distance`` for a point already located on node n (fast path)."""
         nm = self.navmesh
+        self._settle(n, x, z)
         return float(G.field_value(self.values, n, x, z, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz))
+
+
+#: a field still being marched advances this far (metres) past its front when a read needs more
+MARCH_STEP = 1.0
+
+
+class _MarchSpace:
+    """The arrays of one resumable march over N nodes (``geodesic.march_resume``), reused across
+    marches (reset in O(nodes touched)) so a march that stops early costs what it marched."""
+
+    def __init__(self, n_nodes: int):
+        N = n_nodes
+        self.T, self.P = np.full(N, np.inf), np.full(N, np.inf)
+        self.state, self.fixed, self.is_target = np.zeros(N, np.int8), np.zeros(N, np.bool_), np.zeros(N, np.bool_)
+        self.cap = 4 * N + _SEED_CAP + 1  # fast_march's 4 N + seeds + 1
+        self.hk, self.hv = np.empty(self.cap), np.empty(self.cap, np.int32)
+        self.touched = np.empty(N, np.int32)
+        self.meta = np.array([0, 0, -1, 0], np.int64)  # heap size, touched, pending node, targets left
+
+
+#: seeds a reused march space has room for (``disk_seeds`` gives about pi * _SEED_CELLS ** 2)
+_SEED_CAP = 512
+
+
+class Marcher:
+    """``NavMesh.distance_field(goal, max_distance)`` marched in steps (``geodesic.march_resume``):
+    ``geodesic_to`` is ``NavMesh.geodesic(a, goal, limit)`` on a fresh march, and ``field`` the
+    complete field as a ``DistanceField`` that marches on only as far as it is read. Every value
+    is the eager field's, bit for bit (tests hold it to ``geodesic.fast_march``). ``release``
+    hands the arrays back to the navmesh for the next march (only when nothing reads them)."""
+
+    def __init__(self, navmesh: "NavMesh", goal, max_distance: float | None):
+        g = navmesh._point(goal, "goal")
+        self.node = navmesh._locate(g)
+        if self.node < 0:
+            raise NavmeshError(navmesh.scene_id, f"goal {g.round(3).tolist()} is not on the navmesh")
+        c = navmesh.cell_size
+        seeds, vals = G.disk_seeds(navmesh.nbr, navmesh.ix, navmesh.iz, navmesh.x0, navmesh.z0, c, self.node,
+                                   g[0], g[2], _SEED_CELLS * c)
+        self.navmesh, self.goal = navmesh, g
+        self.max_distance = math.inf if max_distance is None else float(max_distance)
+        self.front = -math.inf
+        """every node the complete field fixes at or below this value is fixed"""
+        self.complete = False
+        self._ws = navmesh._march_space(len(seeds))
+        G.march_seed(self._ws.T, self._ws.state, self._ws.fixed, self._ws.hk, self._ws.hv, self._ws.touched,
+                     self._ws.meta, seeds, vals)
+
+    def advance(self, limit: float, targets: np.ndarray | None = None) -> None:
+        """March on until every node whose value is at most ``limit`` (capped at max_distance) is
+        fixed, or, with ``targets`` (node ids), until they all are, whichever comes first."""
+        if self._ws is None:
+            raise NavmeshError(self.navmesh.scene_id, "this march was released")
+        if self.complete:
+            return
+        ws, nm = self._ws, self.navmesh
+        limit = min(float(limit), self.max_distance)
+        if targets is not None:
+            targets = np.unique(np.asarray(targets, np.int64))
+            ws.is_target[targets] = True
+            ws.meta[3] = len(targets)
+        empty = G.march_resume(nm.nbr, ws.T, ws.P, ws.state, ws.fixed, ws.is_target, ws.hk, ws.hv, ws.touched,
+                               ws.meta, nm.cell_size, limit, True)
+        if targets is not None:
+            ws.is_target[targets] = False
+            ws.meta[3] = 0
+        if ws.meta[2] < 0:  # paused at the limit, not at a target
+            self.front = max(self.front, limit)
+            self.complete = bool(empty) or self.front >= self.max_distance
+        else:
+            self.front = max(self.front, float(ws.P[ws.meta[2]]))
+
+    def geodesic_to(self, a, limit: float | None = None) -> float:
+        """``NavMesh.geodesic(a, goal, limit)``: marches until a's nodes are fixed (or past
+        ``limit``); the first call on a fresh march only."""
+        nm = self.navmesh
+        a = nm._point(a, "a")
+        na = nm._locate(a)
+        if not nm._same_island(na, self.node):
+            return math.inf
+        self.advance(math.inf if limit is None else limit, targets=nm._quad(na))
+        return float(G.field_value(self._ws.P, na, a[0], a[2], nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz))
+
+    def field(self) -> DistanceField:
+        """The field to max_distance, marched on as it is read; it holds this march's arrays (do not
+        ``release`` while it is in use)."""
+        return DistanceField(self.navmesh, self.goal, self._ws.P, self.max_distance, marcher=self)
+
+    def detach(self) -> None:
+        """Drop the arrays (a field from ``field`` keeps its values); the march is unusable afterwards."""
+        self._ws = None
+
+    def release(self) -> None:
+        """Reset the arrays and hand them back to the navmesh; the march is unusable afterwards."""
+        ws, self._ws = self._ws, None
+        if ws is not None:
+            G.march_reset(ws.T, ws.P, ws.state, ws.fixed, ws.touched, ws.meta)
+            self.navmesh._spaces.append(ws)
 
 
 class NavMesh:
@@ -273,6 +416,8 @@ class NavMesh:
         self.col_start = np.searchsorted(col, np.arange(self.nx * self.nz + 1)).astype(np.int64)
         self.island_cells = np.bincount(self.island, minlength=int(self.island.max(initial=-1)) + 1)
         self._trees: dict = {}
+        self._island_nodes: dict[int, np.ndarray] = {}
+        self._spaces: list[_MarchSpace] = []  # released march arrays, for the next Marcher
 
     # ------------------------------------------------------------ building
 
@@ -395,6 +540,13 @@ class NavMesh:
         """Whether nodes na and nb (-1: off the mesh) are both on the navmesh and on one island."""
         return na >= 0 and nb >= 0 and bool(self.island[na] == self.island[nb])
 
+    def island_nodes(self, island: int) -> np.ndarray:
+        """(K,) the node indices of one island, ascending (cached: a random start per attempt reads them)."""
+        if island not in self._island_nodes:
+            self._check_island(island)
+            self._island_nodes[island] = np.flatnonzero(self.island == island)
+        return self._island_nodes[island]
+
     def island_points(self, island: int) -> np.ndarray:
         """(K, 3) cell-centre positions of the nodes of one island."""
         self._check_island(island)
@@ -455,8 +607,7 @@ class NavMesh:
         if island is None:
             n = int(rng.integers(self.num_nodes))
         else:
-            self._check_island(island)
-            idx = np.flatnonzero(self.island == island)
+            idx = self.island_nodes(island)
             n = int(idx[rng.integers(len(idx))])
         u = rng.random(2)
         c = self.cell_size
@@ -475,6 +626,19 @@ class NavMesh:
         targets = np.zeros(0, np.int64) if _targets is None else np.asarray(_targets, np.int64)
         T = G.fast_march(self.nbr, seeds, vals, c, lim, targets, True)
         return DistanceField(self, g, T, lim)
+
+    def marcher(self, goal, max_distance: float | None = None) -> Marcher:
+        """``distance_field(goal, max_distance)`` as a march run in steps (see ``Marcher``)."""
+        return Marcher(self, goal, max_distance)
+
+    def _march_space(self, n_seeds: int) -> _MarchSpace:
+        """A reset march space (a released one when there is one)."""
+        if n_seeds > _SEED_CAP:
+            raise NavmeshError(self.scene_id, f"{n_seeds} goal seeds, more than the {_SEED_CAP} a march holds")
+        try:
+            return self._spaces.pop()
+        except IndexError:
+            return _MarchSpace(self.num_nodes)
 
     def _quad(self, n: int) -> np.ndarray:
         """Node n and its linked neighbours (the nodes a bilinear lookup may use)."""

@@ -56,11 +56,14 @@ def habitat_turn_count(turn: float) -> int:
 @njit(cache=True)
 def _simulate(node, px, py, pz, yaw, turn, n_turns, fstep, T, clear, x0, z0, c, nbr, ix, iz, h, sliding, eps):
     """The 2 * n_turns primitives (left n, right n interleaved by n): distance
-    after, collided flag and clearance after, each (2 * n_turns,)."""
+    after, collided flag and clearance after, each (2 * n_turns,), and whether every
+    distance read only fixed nodes of T (``geodesic.field_known``: always final on a
+    complete field; on one still being marched, False asks for more of it)."""
     K = 2 * n_turns
     d_after = np.empty(K)
     collided = np.zeros(K, np.bool_)
     clr = np.empty(K)
+    known = True
     for k in range(K):
         n = k // 2
         sign = 1.0 if k % 2 == 0 else -1.0
@@ -73,8 +76,9 @@ def _simulate(node, px, py, pz, yaw, turn, n_turns, fstep, T, clear, x0, z0, c, 
         asked = (tx - px) ** 2 + (tz - pz) ** 2
         collided[k] = moved + eps < asked
         d_after[k] = G.field_value(T, m, x, z, x0, z0, c, nbr, ix, iz)
+        known = known and G.field_known(T, m, x, z, x0, z0, c, nbr, ix, iz)
         clr[k] = clear[m]
-    return d_after, collided, clr
+    return d_after, collided, clr, known
 
 
 class ShortestPathFollower:
@@ -98,9 +102,14 @@ class ShortestPathFollower:
     def _best_primitive(self, state: AgentState, node: int, d_before: float) -> list[Action] | None:
         nm, cfg = self.navmesh, self.cfg
         p = state.position
-        d_after, collided, clr = _simulate(node, p[0], p[1], p[2], state.yaw, cfg.turn, self.n_turns,
-                                           cfg.forward_step, self.field.values, nm.clearance_values, nm.x0, nm.z0,
-                                           nm.cell_size, nm.nbr, nm.ix, nm.iz, nm.h, cfg.sliding, Tol.COLLISION_EPS)
+        while True:
+            d_after, collided, clr, known = _simulate(
+                node, p[0], p[1], p[2], state.yaw, cfg.turn, self.n_turns, cfg.forward_step, self.field.values,
+                nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz, nm.h, cfg.sliding,
+                Tol.COLLISION_EPS)
+            if known or self.field.complete:
+                break
+            self.field.extend()  # a field still being marched: march on until the reads are final
         best, best_k = INITIAL_BEST, -1
         for k in range(2 * self.n_turns):
             n = k // 2

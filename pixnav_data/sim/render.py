@@ -281,6 +281,16 @@ class Renderer:
         _shade(t_hit, face_id, bary, t.uv, t.color, t.tex, t.texels, rgb, depth)
         return rgb.reshape(n, self.height, self.width, 3), depth.reshape(n, self.height, self.width)
 
+    def cast_view(self, eye, yaw: float, pitch: float) -> "CastView":
+        """One pose cast but not shaded yet: its depth now, its RGB when asked (``CastView.rgb``).
+        For a view that is often thrown away after looking at its depth (the generator's start
+        views); the same depth and RGB as ``render_one``."""
+        rays = self.rays(np.asarray(eye, dtype=np.float64)[None], [yaw], [pitch])
+        t_hit, face_id, bary = self.cast_rays(rays.reshape(-1, 6))
+        # _shade's depth: the hit parameter where a face was hit, 0 elsewhere
+        depth = np.where(face_id >= 0, t_hit, np.float32(0.0)).astype(np.float32, copy=False)
+        return CastView(self, depth.reshape(self.height, self.width), (t_hit, face_id, bary))
+
     def render_one(self, eye, yaw: float, pitch: float):
         """One frame: eye (3,) camera position, yaw, pitch radians -> rgb (H, W, 3) uint8, depth (H, W) float32."""
         rgb, depth = self.render(np.asarray(eye, dtype=np.float64)[None], [yaw], [pitch])
@@ -318,3 +328,23 @@ class Renderer:
         depth = np.where(hit, t_hit, 0.0).astype(np.float64)
         points = np.where(hit[:, None], eye + depth[:, None] * d, np.nan)
         return points, depth, face_id
+
+
+class CastView:
+    """A frame cast and not shaded: ``depth`` (H, W) float32 now, ``rgb()`` (H, W, 3) uint8 shaded
+    on first use from the kept hits (the same pixels ``Renderer.render`` gives)."""
+
+    def __init__(self, renderer: Renderer, depth: np.ndarray, hits):
+        self.depth = depth
+        self._renderer, self._hits, self._rgb = renderer, hits, None
+
+    def rgb(self) -> np.ndarray:
+        if self._rgb is None:
+            t_hit, face_id, bary = self._hits
+            r, t = self._renderer, self._renderer.tables
+            rgb = np.empty((len(t_hit), 3), dtype=np.uint8)
+            depth = np.empty(len(t_hit), dtype=np.float32)
+            _shade(t_hit, face_id, bary, t.uv, t.color, t.tex, t.texels, rgb, depth)
+            self._rgb = rgb.reshape(r.height, r.width, 3)
+            self._hits = None
+        return self._rgb
