@@ -274,24 +274,12 @@ def march_reset(T, P, state, fixed, touched, meta):
 def field_known(T, n, x, z, x0, z0, c, nbr, ix, iz):
     """Whether ``field_value(T, n, x, z, ...)`` reads only finite entries of T (or n < 0): on a
     field still being marched those are accepted nodes, whose values are final, so the value
-    read is the finished field's. The corners are chosen by the same expressions as there."""
+    read is the finished field's (the corners are those ``field_value`` reads: ``_corners``)."""
     if n < 0:
         return True
     if T[n] == INF:
         return False
-    cx = x0 + (ix[n] + 0.5) * c
-    cz = z0 + (iz[n] + 0.5) * c
-    fx = (x - cx) / c
-    fz = (z - cz) / c
-    dxi = 1 if fx >= 0 else 0
-    dzi = 3 if fz >= 0 else 2
-    a = nbr[n, dxi]
-    b = nbr[n, dzi]
-    d = -1
-    if a >= 0:
-        d = nbr[a, dzi]
-    if d < 0 and b >= 0:
-        d = nbr[b, dxi]
+    a, b, d, _, _ = _corners(n, x, z, x0, z0, c, nbr, ix, iz)
     return (a < 0 or T[a] < INF) and (b < 0 or T[b] < INF) and (d < 0 or T[d] < INF)
 
 
@@ -469,20 +457,15 @@ def line_clear(n, ax, az, bx, bz, x0, z0, c, nbr, ix, iz):
 
 
 @njit(cache=True)
-def field_value(T, n, x, z, x0, z0, c, nbr, ix, iz):
-    """Bilinear interpolation of the node field T at (x, z) on node n from the
-    four cell centres around it at n's level (missing or unreached corners are
-    left out and the weights renormalised); inf where T[n] is inf."""
-    if n < 0 or T[n] == INF:
-        return INF
+def _corners(n, x, z, x0, z0, c, nbr, ix, iz):
+    """The other three cell centres around (x, z) on node n's level that a bilinear read uses
+    (a along x, b along z, d diagonal; -1 where missing) and the weights wx, wz of a and b."""
     cx = x0 + (ix[n] + 0.5) * c
     cz = z0 + (iz[n] + 0.5) * c
     fx = (x - cx) / c
     fz = (z - cz) / c
     dxi = 1 if fx >= 0 else 0
     dzi = 3 if fz >= 0 else 2
-    wx = abs(fx)
-    wz = abs(fz)
     a = nbr[n, dxi]
     b = nbr[n, dzi]
     d = -1
@@ -490,6 +473,17 @@ def field_value(T, n, x, z, x0, z0, c, nbr, ix, iz):
         d = nbr[a, dzi]
     if d < 0 and b >= 0:
         d = nbr[b, dxi]
+    return a, b, d, abs(fx), abs(fz)
+
+
+@njit(cache=True)
+def field_value(T, n, x, z, x0, z0, c, nbr, ix, iz):
+    """Bilinear interpolation of the node field T at (x, z) on node n from the
+    four cell centres around it at n's level (missing or unreached corners are
+    left out and the weights renormalised); inf where T[n] is inf."""
+    if n < 0 or T[n] == INF:
+        return INF
+    a, b, d, wx, wz = _corners(n, x, z, x0, z0, c, nbr, ix, iz)
     num = (1 - wx) * (1 - wz) * T[n]
     den = (1 - wx) * (1 - wz)
     if a >= 0 and T[a] < INF:
