@@ -1,7 +1,7 @@
 """Print study v2's tables (docs/results.md) from its result files: SR per difficulty with 95 %
 CIs on all of test-v2 and on its real-scene subset, the paired comparisons (each policy against
 forward-stop at its best k and against its own goal controls; SSMs against transformers), and
-the twin-goal metrics. Every number is recomputed from the stored per-episode records with the
+the twin-goal metrics, and the noise and history sweeps (the paper's Tables 5 and 6). Every number is recomputed from the stored per-episode records with the
 toolkit's own aggregate / paired_difference (pixnav_bench.metrics), so the page can be checked.
 
     python scripts/study_v2_tables.py [docs/results/study-v2] [manifests/benchmarks/test-v2.json]
@@ -105,7 +105,39 @@ def main(folder: str = "docs/results/study-v2", benchmark: str = "manifests/benc
                           f"{t[g]['mask_following']['ci95'][1]:.2f}] ({t[g]['pairs']})")
         print(f"| {agent} | " + " | ".join(cell(g) for g in GROUPS[1:]) + f" | {cell('overall')} | "
               f"{t['overall']['cross_success']['mean']:.3f} |")
+    _sweeps([r for r in results if r["benchmark_id"] == "test-v2"], runs)
     return 0
+
+
+def _sweeps(results: list[dict], runs: dict) -> None:
+    """Tables 5 (noise std on the inputs) and 6 (K history frames): SR per difficulty for each
+    value, the plain run as noise 0 and K = the model's own history."""
+    latest: dict[tuple[str, str, float], dict] = {}
+    for r in sorted(results, key=lambda r: r["created_utc"]):
+        s = r["settings"]
+        if goal_control_of(s) != "none":
+            continue
+        if s.get("noise_std"):
+            latest[(r["model"], "noise", float(s["noise_std"]))] = r
+        elif s.get("history") not in (64, None):
+            latest[(r["model"], "history", float(s["history"]))] = r
+    for kind, title, label in (("noise", "Table 5: Gaussian noise of std σ on the [0, 1] inputs", "σ"),
+                               ("history", "Table 6: K history frames", "K")):
+        models = sorted({m for m, k, _ in latest if k == kind})
+        if not models:
+            continue
+        print(f"\n### {title} (test-v2, SR [95% CI])\n")
+        print(f"| model | {label} | easy | medium | hard | overall |")
+        print("|---|---|---|---|---|---|")
+        for m in models:
+            rows = sorted((v, r) for (mm, k, v), r in latest.items() if mm == m and k == kind)
+            plain = runs.get((m, "none"))
+            if plain is not None:
+                rows.insert(0 if kind == "noise" else len(rows), (0.0 if kind == "noise" else 64.0, plain))
+            for v, r in rows:
+                value = f"{v:g}" + (" (plain run)" if r is plain else "")
+                print(f"| {m} | {value} | " + " | ".join(_ci(r["metrics"][g]) for g in GROUPS[1:])
+                      + f" | {_ci(r['metrics']['overall'])} |")
 
 
 if __name__ == "__main__":
