@@ -1,7 +1,8 @@
 """Print study v2's tables (docs/results.md) from its result files: SR per difficulty with 95 %
 CIs on all of test-v2 and on its real-scene subset, the paired comparisons (each policy against
-forward-stop at its best k and against its own goal controls; SSMs against transformers), and
-the twin-goal metrics, and the noise and history sweeps (the paper's Tables 5 and 6). Every number is recomputed from the stored per-episode records with the
+forward-stop at its best k and against its own goal controls; SSMs against transformers; depth,
+the gate and the sequence block), the twin-goal metrics, and the noise and history sweeps (the
+paper's Tables 5 and 6). Every number is recomputed from the stored per-episode records with the
 toolkit's own aggregate / paired_difference (pixnav_bench.metrics), so the page can be checked.
 
     python scripts/study_v2_tables.py [docs/results/study-v2] [manifests/benchmarks/test-v2.json]
@@ -20,6 +21,13 @@ BUILTINS = ("oracle", "random", "forward", "stop", "forward-stop")
 #: transformer -> its SSM counterparts of the same inputs, for the architecture comparisons
 ARCH_PAIRS = {"rgb-pixnav": ("ssm-rgb-pixnav", "causal-ssm-rgb-pixnav"),
               "rgbd-pixnav": ("ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate")}
+#: (A, B) pairs of what one change of input or block buys: depth, the gate, Mamba against an LSTM
+#: and against no sequence block
+ABLATION_PAIRS = (("rgbd-pixnav", "rgb-pixnav"), ("causal-ssm-rgbd-pixnav", "causal-ssm-rgb-pixnav"),
+                  ("causal-ssm-rgbd-pixnav-gate", "causal-ssm-rgb-pixnav"),
+                  ("causal-ssm-rgbd-pixnav-gate", "causal-ssm-rgbd-pixnav"),
+                  ("causal-ssm-rgb-pixnav", "causal-lstm-rgb-pixnav"),
+                  ("causal-ssm-rgb-pixnav", "causal-ssm-rgb-pixnav-nomamba"))
 
 
 def _ci(g: dict, key: str = "sr") -> str:
@@ -86,6 +94,8 @@ def main(folder: str = "docs/results/study-v2", benchmark: str = "manifests/benc
         for s in ssms:
             if (t, "none") in runs and (s, "none") in runs:
                 pairs.append((runs[(s, "none")], runs[(t, "none")]))
+    pairs += [(runs[(a, "none")], runs[(b, "none")]) for a, b in ABLATION_PAIRS
+              if (a, "none") in runs and (b, "none") in runs]
     for a, b in pairs:
         d = paired_difference(a["episodes"], b["episodes"])["overall"]
         keep = lambda r: [e for e in r["episodes"] if e["episode_id"] in real]  # noqa: E731
