@@ -362,7 +362,7 @@ def cmd_leaderboard(args) -> int:
 
     columns = WIDE_COLUMNS if args.wide else None if args.columns is None else parse_columns(args.columns)
     return run_leaderboard(args.results, benchmark=args.benchmark, fmt=args.format, plot=args.plot,
-                           reported=args.reported, columns=columns)
+                           reported=args.reported, columns=columns, sweeps=not args.no_sweeps)
 
 
 def cmd_report(args) -> int:

@@ -220,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=FORMATS, default="table", help="output form")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the leaderboard")
     p.add_argument("--reported", action="store_true", help="show the paper's reported numbers beside (unranked)")
+    p.add_argument("--no-sweeps", action="store_true",
+                   help="leave out the points of noise and history sweeps (runs with --noise-std > 0 or a history "
+                        "other than the model's); goal controls stay")
     cols = p.add_mutually_exclusive_group()
     cols.add_argument("--wide", action="store_true",
                       help="every column (episodes, Soft SPL, DTG, per-difficulty SPL, mask-following, parameters, "

@@ -48,6 +48,16 @@ def _is_control(settings: Mapping) -> bool:
         fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _CONTROL_SETTINGS)
 
 
+#: settings a sweep varies (the paper's Tables 5 and 6): a run with one of them set is a sweep point
+_SWEEP_SETTINGS = ("noise_std", "history")
+
+
+def is_sweep(settings: Mapping) -> bool:
+    """Whether a run is a point of a noise or history sweep (noise on the inputs, or a history
+    other than the model's), which ``--no-sweeps`` leaves off the board."""
+    return any(fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _SWEEP_SETTINGS)
+
+
 def settings_summary(settings: Mapping) -> str:
     parts = [fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings]
     control = goal_control_of(settings)
@@ -126,17 +136,20 @@ def _rank(rows: list[dict]) -> list[dict]:
 
 
 def build_leaderboard(results: Sequence[Mapping], benchmark: str | None = None,
-                      reported: Mapping | None = None) -> list[dict]:
+                      reported: Mapping | None = None, sweeps: bool = True) -> list[dict]:
     """Loaded results -> one group per benchmark (id, content hash), in id order.
 
     A group: {"benchmark_id", "benchmark_sha256", "title", "rows": ranked measured
     rows, "reported": reported rows (empty unless ``reported``, the document of
     ``results.load_reported``)}. With ``benchmark`` only that id's groups; an id
     no result has raises BenchConfigError. With no results but ``reported``, one
-    group holds the reported rows alone.
+    group holds the reported rows alone. ``sweeps=False`` leaves out the points of noise and
+    history sweeps (``is_sweep``); goal controls stay.
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in results:
+        if not sweeps and is_sweep(r["settings"]):
+            continue
         groups.setdefault((r["benchmark_id"], r["benchmark_sha256"]), []).append(_measured_row(r))
     if benchmark is not None:
         known = sorted({k[0] for k in groups})
@@ -328,12 +341,12 @@ def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table", columns: S
 
 def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: str | None = None,
                     fmt: str = "table", plot: str | os.PathLike | None = None, reported: bool = False,
-                    columns: Sequence[str] | None = None,
+                    columns: Sequence[str] | None = None, sweeps: bool = True,
                     reported_path: str | os.PathLike = DEFAULT_REPORTED, out: TextIO | None = None,
                     err: TextIO | None = None) -> int:
     """The ``pixnav-bench leaderboard`` command: load, rank, print, optionally plot.
 
-    ``columns``: the table's columns (``format_leaderboard``). Damaged result files are named on
+    ``columns``: the table's columns (``format_leaderboard``); ``sweeps=False``: without sweep points. Damaged result files are named on
     ``err`` and skipped; the exit code is then 1 (the table is still printed), else 0.
     """
     out = sys.stdout if out is None else out
@@ -341,7 +354,7 @@ def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: 
     results, problems = load_results(results_dir)
     for p in problems:
         print(f"skipped damaged result {p}", file=err)
-    groups = build_leaderboard(results, benchmark, load_reported(reported_path) if reported else None)
+    groups = build_leaderboard(results, benchmark, load_reported(reported_path) if reported else None, sweeps)
     out.write(format_leaderboard(groups, fmt, columns))
     if plot is not None:
         from .plots import plot_leaderboard

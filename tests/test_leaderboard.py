@@ -62,6 +62,24 @@ def test_control_runs_are_marked_and_agent_parameters_are_not():
                      ("forward-stop", "k 23"): False}
 
 
+def test_no_sweeps_leaves_out_noise_and_history_points_and_keeps_goal_controls(tmp_path):
+    results = [_result("policy", 7), _result("policy", 2, settings={**SETTINGS, "goal_control": "same-scene-shuffle"}),
+               _result("policy", 6, settings={**SETTINGS, "noise_std": 0.05}),
+               _result("policy", 5, settings={**SETTINGS, "history": 8}),
+               _result("policy", 7, settings={**SETTINGS, "noise_std": 0.0, "history": 64})]
+    (every,) = build_leaderboard(results)
+    (plain,) = build_leaderboard(results, sweeps=False)
+    assert len(every["rows"]) == 5
+    assert sorted(r["settings"] for r in plain["rows"]) == ["", "", "same-scene-shuffle"]
+    for r in results:
+        write_result(tmp_path, r)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--no-sweeps", "--format", "csv"]) == 0
+    text = out.getvalue()
+    assert "noise 0.05" not in text and "K 8" not in text and "same-scene-shuffle" in text
+
+
 def test_benchmarks_are_never_ranked_together():
     results = [_result("m1", 3), _result("m2", 8, bench="bench-b", sha=SHA_B),
                _result("m3", 9, sha=SHA_B)]  # bench-a again, but another version of it
