@@ -159,17 +159,10 @@ def band_points(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndar
     """The pixels of a start view that hit a surface, rows (K,) and cols (K,) in row-major order,
     their points (K, 3) and which lie in PixNav's height band (K,) bool (DESIGN §4 step 3).
 
-    The points are ``camera.unproject`` of the pixel centres (``band_points_reference``), with
-    its per-pixel factors taken from ``ctx.pixel_factors`` instead of being recomputed: the same
-    operations on the same numbers, so the same bits (a test holds the two together)."""
-    cfg = ctx.cfg
-    hit = depth > 0
-    rows, cols = np.nonzero(hit)
-    d = depth[hit].astype(np.float64)  # (K,) row-major, as depth[rows, cols]
-    cam = ctx.pixel_factors[hit.ravel()] * d[:, None]  # (K, 3): unproject's camera-frame points
-    pts = cam @ camera.rotation(yaw, 0.0).T + eye_of(start, cfg)
-    floor = start[1]
-    return rows, cols, pts, (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
+    ``BandView`` with every point asked for: the bits of ``camera.unproject`` of the pixel
+    centres (``band_points_reference``; a test holds the two together)."""
+    view = BandView(ctx, start, yaw, depth)
+    return view.rows, view.cols, view.points(np.arange(len(view.rows))), view.in_band
 
 
 def band_points_reference(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray):

@@ -273,13 +273,17 @@ class Renderer:
         hit) and depth (N, H, W) float32 z-depth in metres (0 where nothing was hit).
         """
         rays = self.rays(eyes, yaws, pitches)
-        n, hw = rays.shape[:2]
-        t_hit, face_id, bary = self.cast_rays(rays.reshape(-1, 6))
-        rgb = np.empty((n * hw, 3), dtype=np.uint8)
-        depth = np.empty(n * hw, dtype=np.float32)
+        n = rays.shape[0]
+        rgb, depth = self.shade(*self.cast_rays(rays.reshape(-1, 6)))
+        return rgb.reshape(n, self.height, self.width, 3), depth.reshape(n, self.height, self.width)
+
+    def shade(self, t_hit, face_id, bary):
+        """The hits of ``cast_rays`` (R,) shaded: rgb (R, 3) uint8 and depth (R,) float32."""
+        rgb = np.empty((len(t_hit), 3), dtype=np.uint8)
+        depth = np.empty(len(t_hit), dtype=np.float32)
         t = self.tables
         _shade(t_hit, face_id, bary, t.uv, t.color, t.tex, t.texels, rgb, depth)
-        return rgb.reshape(n, self.height, self.width, 3), depth.reshape(n, self.height, self.width)
+        return rgb, depth
 
     def cast_view(self, eye, yaw: float, pitch: float) -> "CastView":
         """One pose cast but not shaded yet: its depth now, its RGB when asked (``CastView.rgb``).
@@ -340,11 +344,7 @@ class CastView:
 
     def rgb(self) -> np.ndarray:
         if self._rgb is None:
-            t_hit, face_id, bary = self._hits
-            r, t = self._renderer, self._renderer.tables
-            rgb = np.empty((len(t_hit), 3), dtype=np.uint8)
-            depth = np.empty(len(t_hit), dtype=np.float32)
-            _shade(t_hit, face_id, bary, t.uv, t.color, t.tex, t.texels, rgb, depth)
-            self._rgb = rgb.reshape(r.height, r.width, 3)
+            r = self._renderer
+            self._rgb = r.shade(*self._hits)[0].reshape(r.height, r.width, 3)
             self._hits = None
         return self._rgb
