@@ -326,13 +326,7 @@ class Marcher:
     hands the arrays back to the navmesh for the next march (only when nothing reads them)."""
 
     def __init__(self, navmesh: "NavMesh", goal, max_distance: float | None):
-        g = navmesh._point(goal, "goal")
-        self.node = navmesh._locate(g)
-        if self.node < 0:
-            raise NavmeshError(navmesh.scene_id, f"goal {g.round(3).tolist()} is not on the navmesh")
-        c = navmesh.cell_size
-        seeds, vals = G.disk_seeds(navmesh.nbr, navmesh.ix, navmesh.iz, navmesh.x0, navmesh.z0, c, self.node,
-                                   g[0], g[2], _SEED_CELLS * c)
+        g, self.node, seeds, vals = navmesh._goal_seeds(goal)
         self.navmesh, self.goal = navmesh, g
         self.max_distance = math.inf if max_distance is None else float(max_distance)
         self.front = -math.inf
@@ -616,16 +610,22 @@ class NavMesh:
     def distance_field(self, goal, max_distance: float | None = None, *, _targets=None) -> DistanceField:
         """Geodesic distances to ``goal`` (3,) by second-order fast marching,
         bounded to ``max_distance`` metres (None: the whole island)."""
+        g, _, seeds, vals = self._goal_seeds(goal)
+        lim = math.inf if max_distance is None else float(max_distance)
+        targets = np.zeros(0, np.int64) if _targets is None else np.asarray(_targets, np.int64)
+        T = G.fast_march(self.nbr, seeds, vals, self.cell_size, lim, targets, True)
+        return DistanceField(self, g, T, lim)
+
+    def _goal_seeds(self, goal):
+        """A march's start at ``goal`` (3,): the point, its node, and the seed nodes and exact values
+        of the disk around it (``geodesic.disk_seeds``); NavmeshError when it is off the mesh."""
         g = self._point(goal, "goal")
         n = self._locate(g)
         if n < 0:
             raise NavmeshError(self.scene_id, f"goal {g.round(3).tolist()} is not on the navmesh")
         c = self.cell_size
         seeds, vals = G.disk_seeds(self.nbr, self.ix, self.iz, self.x0, self.z0, c, n, g[0], g[2], _SEED_CELLS * c)
-        lim = math.inf if max_distance is None else float(max_distance)
-        targets = np.zeros(0, np.int64) if _targets is None else np.asarray(_targets, np.int64)
-        T = G.fast_march(self.nbr, seeds, vals, c, lim, targets, True)
-        return DistanceField(self, g, T, lim)
+        return g, n, seeds, vals
 
     def marcher(self, goal, max_distance: float | None = None) -> Marcher:
         """``distance_field(goal, max_distance)`` as a march run in steps (see ``Marcher``)."""
