@@ -21,9 +21,11 @@ BUILTINS = ("oracle", "random", "forward", "stop", "forward-stop")
 #: transformer -> its SSM counterparts of the same inputs, for the architecture comparisons
 ARCH_PAIRS = {"rgb-pixnav": ("ssm-rgb-pixnav", "causal-ssm-rgb-pixnav"),
               "rgbd-pixnav": ("ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate")}
-#: (A, B) pairs of what one change of input or block buys: depth, the gate, Mamba against an LSTM
-#: and against no sequence block
-ABLATION_PAIRS = (("rgbd-pixnav", "rgb-pixnav"), ("causal-ssm-rgbd-pixnav", "causal-ssm-rgb-pixnav"),
+#: (A, B) pairs of what one change of input or block buys: the paper's non-causal SSM against the
+#: causal one, depth, the gate, Mamba against an LSTM and against no sequence block
+ABLATION_PAIRS = (("ssm-rgb-pixnav", "causal-ssm-rgb-pixnav"), ("ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav"),
+                  ("ssm-rgbd-pixnav", "ssm-rgb-pixnav"),
+                  ("rgbd-pixnav", "rgb-pixnav"), ("causal-ssm-rgbd-pixnav", "causal-ssm-rgb-pixnav"),
                   ("causal-ssm-rgbd-pixnav-gate", "causal-ssm-rgb-pixnav"),
                   ("causal-ssm-rgbd-pixnav-gate", "causal-ssm-rgbd-pixnav"),
                   ("causal-ssm-rgb-pixnav", "causal-lstm-rgb-pixnav"),

@@ -41,9 +41,12 @@ def shared_dir() -> Path:
 def pytest_collection_modifyitems(config, items):
     try:
         import torch
-        has_gpu = torch.cuda.is_available()
-    except Exception:
-        has_gpu = False
+    except ImportError:
+        torch = None
+    has_gpu = torch is not None and torch.cuda.is_available()
+    if torch is not None and os.environ.get("PYTEST_XDIST_WORKER"):
+        # one xdist worker per core (-n auto): in-process torch takes one thread, not every core
+        torch.set_num_threads(1)
     skip_gpu = pytest.mark.skip(reason="needs a CUDA GPU")
     for item in items:
         if "gpu" in item.keywords and not has_gpu:

@@ -70,9 +70,11 @@ def test_goals_half_behind_a_door_frame_follow_the_ray():
 
 # --------------------------------------------------------------------------- the goal draw
 
-#: low resolution and a coarse navmesh keep ~40k draws affordable; the rule does not depend on either
+#: low resolution and a coarse navmesh keep ~20k draws affordable; the rule does not depend on either
 LOW = CFG.replace(height=30, width=40, cell_size=0.1)
-N_PER_BIN = 2000
+#: draws per bin and sampler: at 1,000 the old bin-first rule is caught with KS p of 1e-24 to 1e-32
+#: (five reweighting seeds; 0.01 is the bar), so 2,000 bought no power for twice the CPU
+N_PER_BIN = 1000
 
 
 def _fraction(view, d: Difficulty) -> float:
