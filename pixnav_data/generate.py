@@ -34,6 +34,7 @@ which pickle to worker processes and Ray tasks as they are; dicts are for the fi
 from __future__ import annotations
 
 import hashlib
+import heapq
 import json
 import math
 import os
@@ -367,10 +368,12 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
     measured: the run makes the same episodes. Every other shard is projected per difficulty, its
     quotas times the calibrated means of that difficulty, with an interval of mean +-
     PROJECTION_Z standard errors (of the calibration means and of the run's own draws). Bytes
-    exclude DISK_MARGIN. Time, on one worker and then over the workers: every draw (rejections
-    included: per shard the difficulty slowest to fill at its probed capacity sets them, max over
-    d of quota / capacity, at the calibrated seconds per draw) plus recording each episode, plus
-    one scene load per scene."""
+    exclude DISK_MARGIN. Time, on one worker: every draw (rejections included: per shard the
+    difficulty slowest to fill at its probed capacity sets them, max over d of quota / capacity,
+    at the calibrated seconds per draw) plus recording each episode, plus one scene load per
+    scene; over the workers: the makespan of handing the shards out in plan order to the first
+    free worker, as the executor does (``makespan``), so a few long shards on many workers are
+    not projected as an even split."""
     eps = [e for c in calibs for e in c.episodes]
     whole = {c.index: c for c in calibs if c.whole}
     attempts_cal = sum(c.attempts for c in calibs)
@@ -379,12 +382,14 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
                   {e.difficulty for e in eps}}
     bytes_, frames, seconds, var_b, var_s, draws = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     totals: dict[str, int] = {}
+    shard_seconds: list[float] = []  # per shard in plan order, before its episodes' recording
     for s in plan_shards:
         if s.index in whole:
             c = whole[s.index]
             bytes_ += sum(e.bytes for e in c.episodes) + c.shard_bytes
             frames += sum(e.frames for e in c.episodes)
-            seconds += sum(e.seconds for e in c.episodes) + c.attempt_seconds
+            shard_seconds.append(sum(e.seconds for e in c.episodes) + c.attempt_seconds)
+            seconds += shard_seconds[-1]
             draws += c.attempts
             continue
         for d, q in s.quotas.items():
@@ -394,6 +399,7 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
                        for d, q in s.quotas.items() if q > 0), default=0.0)
         draws += draws_s
         seconds += draws_s * per_attempt
+        shard_seconds.append(draws_s * per_attempt)
         bytes_ += float(np.mean([c.shard_bytes for c in calibs]))
     per: dict[str, dict] = {}
     for d, n in totals.items():
@@ -411,16 +417,23 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
         seconds += n * t.mean()
         var_b += sb ** 2 * (n * n / k + n)
         var_s += st ** 2 * (n * n / k + n)
+    for i, s in enumerate(plan_shards):
+        if s.index not in whole:
+            shard_seconds[i] += sum(q * per[d]["seconds_per_episode"] for d, q in s.quotas.items() if q > 0)
     scenes = {s.ref.id for s in plan_shards}
-    seconds += len(scenes) * float(np.mean([c.load_seconds for c in calibs]))
+    load = float(np.mean([c.load_seconds for c in calibs]))
+    seconds += len(scenes) * load
     n_eps = sum(s.total for s in plan_shards)
     half_b, half_s = PROJECTION_Z * math.sqrt(var_b), PROJECTION_Z * math.sqrt(var_s)
     w = max(1, workers)
+    wall = makespan(shard_seconds, [s.ref.id for s in plan_shards], load, w)
+    # the interval of the worker-seconds, carried over to the wall time in proportion
+    rel = half_s / seconds if seconds > 0 else 0.0
     return {"episodes": n_eps, "shards": len(plan_shards),
             "bytes": int(round(bytes_)), "bytes_low": int(max(0.0, bytes_ - half_b)),
             "bytes_high": int(round(bytes_ + half_b)),
-            "frames": int(round(frames)), "hours": seconds / w / 3600.0,
-            "hours_low": max(0.0, seconds - half_s) / w / 3600.0, "hours_high": (seconds + half_s) / w / 3600.0,
+            "frames": int(round(frames)), "hours": wall / 3600.0,
+            "hours_low": max(0.0, wall * (1.0 - rel)) / 3600.0, "hours_high": wall * (1.0 + rel) / 3600.0,
             "worker_seconds": seconds, "draws": draws, "workers": w,
             "bytes_per_episode": bytes_ / max(1, n_eps), "frames_per_episode": frames / max(1, n_eps),
             "seconds_per_episode": seconds / max(1, n_eps), "per_difficulty": per,
@@ -429,6 +442,23 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
                             "episodes": len(eps), "attempts": attempts_cal, "seconds_per_attempt": per_attempt},
             "interval": f"mean +- {PROJECTION_Z:g} standard errors of the shards not calibrated whole "
                         f"(calibration means and the run's own draws)"}
+
+
+def makespan(shard_seconds: list[float], scenes: list[str], load_seconds: float, workers: int) -> float:
+    """Wall seconds of running shards of ``shard_seconds`` (plan order) on ``workers`` workers that
+    each take the next shard when free (the executor's pool and Ray's queue), a worker paying
+    ``load_seconds`` when a shard's scene (``scenes``) is not the one it holds (``scene_context``
+    keeps one). At least the even split of the work; the longest shard where workers outnumber shards."""
+    free = [(0.0, k) for k in range(max(1, workers))]  # (time the worker is free, worker)
+    held: list[str | None] = [None] * len(free)
+    end = 0.0
+    for t_shard, scene in zip(shard_seconds, scenes):
+        t, k = heapq.heappop(free)
+        t += t_shard + (load_seconds if held[k] != scene else 0.0)
+        held[k] = scene
+        end = max(end, t)
+        heapq.heappush(free, (t, k))
+    return end
 
 
 #: the projection's keys a manifest records: what the seed fixes (not times, not the workers)

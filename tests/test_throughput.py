@@ -324,6 +324,20 @@ def test_calibration_starts_the_plans_shards_spread_over_its_scenes():
     assert {s.ref.id for s in few} == {"s0", "s1"}
 
 
+def test_projected_wall_time_is_the_makespan_of_the_shards_over_the_workers():
+    """Hours over W workers are the executor's schedule (next shard to the first free worker),
+    not worker-seconds / W: 3 equal shards on 2 workers take 2 shards' time, not 1.5."""
+    assert gen.makespan([10.0] * 3, ["a"] * 3, 0.0, 2) == 20.0
+    assert gen.makespan([10.0] * 4, ["a"] * 4, 0.0, 2) == 20.0  # an even split when it exists
+    assert gen.makespan([30.0, 1.0, 1.0, 1.0], ["a"] * 4, 0.0, 8) == 30.0  # the longest shard bounds it
+    # a scene load each time a worker meets a scene other than the one it holds
+    assert gen.makespan([10.0] * 4, ["a", "a", "b", "b"], 1.0, 2) == 22.0
+    assert gen.makespan([10.0] * 4, ["a", "b", "a", "b"], 1.0, 1) == 44.0
+    for w in (1, 2, 3, 5):  # never below the even split, and exactly the sum on one worker
+        t = gen.makespan([3.0, 7.0, 2.0, 9.0, 4.0], ["a"] * 5, 0.5, w)
+        assert t >= 25.0 / w + 0.5 - 1e-9 and (w > 1 or t == 25.5)
+
+
 @pytest.mark.slow
 def test_the_generation_benchmark_prints_stage_shares():
     p = subprocess.run([sys.executable, str(REPO / "benchmarks" / "generate.py"), "--quick"], cwd=REPO,
