@@ -36,6 +36,13 @@ def _hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
 class Palette:
     """Draws the materials of one apartment from its texture stream."""
 
+    open_top = 0.5
+    """share of single-storey apartments built without a ceiling (as several real scans)"""
+    archetypes: dict | None = None
+    """archetype weights of the apartment's plan (None: the planner's own shares)"""
+    open_plan = 0.0
+    """probability that a link between any two rooms (no bathroom) is left open"""
+
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
         self.plain = float(rng.random())
@@ -76,12 +83,13 @@ class Palette:
         r = self.rng
         return _hsv(r.uniform(0.05, 0.1), r.uniform(0.3, 0.65), r.uniform(0.3, 0.85))
 
+    def tables(self, surface: str, wet: bool) -> dict:
+        """Family weights of ``surface`` ("floor", "wall", "ceiling"), of a wet room or not."""
+        return {"floor": _FLOOR_WET if wet else _FLOOR, "wall": _WALL_WET if wet else _WALL, "ceiling": _CEILING}[surface]
+
     def draw(self, surface: str, kind: RoomKind = RoomKind.UNASSIGNED) -> Material:
         """A material for ``surface`` ("floor", "wall", "ceiling") of a room of ``kind``."""
-        wet = kind in WET_KINDS
-        table = {"floor": _FLOOR_WET if wet else _FLOOR, "wall": _WALL_WET if wet else _WALL,
-                 "ceiling": _CEILING}[surface]
-        table = dict(table)
+        table = dict(self.tables(surface, kind in WET_KINDS))
         table["paint"] = table.get("paint", 0.0) * (0.3 + 2.5 * self.plain)
         family = self._pick(table)
         if surface == "ceiling" and family == "tile":
@@ -161,6 +169,10 @@ class Palette:
     def upholstery(self) -> Material:
         """Fabric, or a flat colour for leather and vinyl."""
         return self.family("fabric" if self.rng.random() < 0.6 else "paint", "furniture")
+
+    def art(self, rng: np.random.Generator) -> Material:
+        """A picture, mirror or whiteboard: a flat accent or neutral (``rng`` the caller's stream picks)."""
+        return self.flat() if rng.random() < 0.5 else self.flat(self.neutral((0.1, 0.97)))
 
     def flat(self, color=None) -> Material:
         """A flat colour (given, or an accent)."""

@@ -55,6 +55,31 @@ SHADING = {1: 1.0, -1: 0.8, 0: 0.95, 2: 0.88}
 """baked light term per face normal: +y (floor tops), -y (ceilings), ±x, ±z"""
 
 
+@dataclass(frozen=True)
+class Style:
+    """What a generator version built on this planner draws its own way: ids, hash string, seeds, look.
+
+    v2 is ``V2``; a later version (``procgen_v3``) is a new ``Style`` with the same plan
+    code, so v2's apartments stay byte-identical while the next one changes its look.
+    """
+
+    prefix: str
+    """id prefix: ids are ``PREFIX:1:SEED``"""
+    hash_version: str
+    """generator string in content hashes: bump it whenever the version's output changes"""
+    seed_key: int
+    """second entry of the apartment's ``SeedSequence`` (the version's own random streams)"""
+    palette: type = Palette
+    """material draws (``palette_v2.Palette`` or a subclass)"""
+    ceiling: tuple[float, float] = (2.4, 3.0)
+    """base ceiling height range (m) of a home"""
+    office_ceiling: tuple[float, float] = (2.6, 3.4)
+    """the same for an office"""
+
+
+V2 = Style("procedural-v2", HASH_VERSION, 2)
+
+
 @dataclass
 class Room:
     """One plan rectangle on wall centre lines; rooms of one ``group`` are one open-plan space."""
@@ -119,37 +144,38 @@ class Apartment:
         return Counter(self.family_of.get(id(b.material), "other") for b in self.boxes if b.role.startswith(role_prefix))
 
 
-def generate_apartment(seed: int, two_storey: bool = False) -> SceneMesh:
-    """The v2 apartment of ``seed`` as a SceneMesh (id ``procedural-v2:1:SEED``)."""
-    return build_apartment(seed, two_storey).mesh
+def generate_apartment(seed: int, two_storey: bool = False, style: Style = V2) -> SceneMesh:
+    """The apartment of ``seed`` as a SceneMesh (id ``procedural-v2:1:SEED`` for v2)."""
+    return build_apartment(seed, two_storey, style=style).mesh
 
 
-def procedural_id(seed: int, two_storey: bool = False) -> str:
-    return f"procedural-v2:1:{int(seed)}" + (":two-storey" if two_storey else "")
+def procedural_id(seed: int, two_storey: bool = False, style: Style = V2) -> str:
+    return f"{style.prefix}:1:{int(seed)}" + (":two-storey" if two_storey else "")
 
 
-def procedural_hash(seed: int, two_storey: bool = False) -> str:
-    """SHA-256 of the frozen ``HASH_VERSION`` and the seed."""
-    key = f"{HASH_VERSION}|procedural|{int(seed)}" + ("|two-storey" if two_storey else "")
+def procedural_hash(seed: int, two_storey: bool = False, style: Style = V2) -> str:
+    """SHA-256 of the style's frozen ``hash_version`` and the seed."""
+    key = f"{style.hash_version}|procedural|{int(seed)}" + ("|two-storey" if two_storey else "")
     return hashlib.sha256(key.encode()).hexdigest()
 
 
-def build_apartment(seed: int, two_storey: bool = False, shading: bool = False) -> Apartment:
-    """Plan, furnish and mesh the v2 apartment of ``seed``; same seed, same arrays, in any process."""
+def build_apartment(seed: int, two_storey: bool = False, shading: bool = False, style: Style = V2) -> Apartment:
+    """Plan, furnish and mesh the apartment of ``seed`` in ``style``; same seed, same arrays, in any process."""
     seed = int(seed)
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
-    s_layout, s_tex, s_furn, s_up = np.random.SeedSequence([seed, 2, 1 if two_storey else 0]).spawn(4)
+    s_layout, s_tex, s_furn, s_up = np.random.SeedSequence([seed, style.seed_key, 1 if two_storey else 0]).spawn(4)
     rng = np.random.default_rng(s_layout)
-    arch, asked, W, D = _draw_footprint(rng, two_storey)
+    pal = style.palette(np.random.default_rng(s_tex))
+    arch, asked, W, D = _draw_footprint(rng, two_storey, pal.archetypes)
     head_w = _q(rng.uniform(STAIR_WIDTH + 2.0, min(5.5, 0.45 * W))) if two_storey else None
     levels = 2 if two_storey else 1
-    open_top = (not two_storey) and rng.random() < 0.5
+    open_top = (not two_storey) and rng.random() < pal.open_top
     floors = [0.0, UPPER_FLOOR_Y][:levels]
     rooms, doors = [], []
     for level in range(levels):
         lrng = rng if level == 0 else np.random.default_rng(s_up)
-        r, d = _plan_level(lrng, arch, asked, W, D, level, head_w)
+        r, d = _plan_level(lrng, arch, asked, W, D, level, head_w, style, pal.open_plan)
         if two_storey:
             for room in r:
                 room.ceiling = LOWER_CEILING_TWO_STOREY if level == 0 else UPPER_CEILING
@@ -165,7 +191,6 @@ def build_apartment(seed: int, two_storey: bool = False, shading: bool = False) 
         keepout[0].append((0.0, stair.z0 - 1.0, stair.x1 + ITEM_GAP, stair.z_top + 0.1))
         keepout[1].append((0.0, stair.z0 - ITEM_GAP, stair.x1 + ITEM_GAP, stair.z_top + 1.0))
 
-    pal = Palette(np.random.default_rng(s_tex))
     b = MeshBuilder()
     frng = np.random.default_rng(s_furn)
     for level, fy in enumerate(floors):
@@ -183,8 +208,8 @@ def build_apartment(seed: int, two_storey: bool = False, shading: bool = False) 
         _build_stair(b, pal, stair)
     apt = Apartment(seed=seed, two_storey=two_storey, archetype=arch, rooms_asked=asked, size=(W, D), floor_y=floors,
                     rooms=rooms, doors=doors, boxes=b.boxes, stair=stair, open_top=open_top, family_of=pal.family_of)
-    mesh = b.build(id=procedural_id(seed, two_storey), source=f"{HASH_VERSION} apartment seed {seed}",
-                   content_hash=procedural_hash(seed, two_storey))
+    mesh = b.build(id=procedural_id(seed, two_storey, style), source=f"{style.hash_version} apartment seed {seed}",
+                   content_hash=procedural_hash(seed, two_storey, style))
     if shading:
         bake_shading(mesh)
     apt.mesh = mesh
@@ -204,9 +229,10 @@ def bake_shading(mesh: SceneMesh) -> None:
 # layout
 
 
-def _draw_footprint(rng, two_storey: bool):
+def _draw_footprint(rng, two_storey: bool, weights: dict | None = None):
+    """(archetype, rooms asked, W, D); ``weights`` (archetype -> weight) replaces ``ARCHETYPES``' shares."""
     names = list(ARCHETYPES)
-    p = np.array([ARCHETYPES[n][0] for n in names])
+    p = np.array([ARCHETYPES[n][0] for n in names] if weights is None else [weights.get(n, 0.0) for n in names])
     arch = "flat" if two_storey else names[int(rng.choice(len(names), p=p / p.sum()))]
     _, (r0, r1), (a0, a1) = ARCHETYPES[arch]
     asked = int(rng.integers(r0, r1 + 1))
@@ -219,7 +245,7 @@ def _draw_footprint(rng, two_storey: bool):
     return arch, asked, _q(W), _q(max(D, 4.2))
 
 
-def _plan_level(rng, arch, asked, W, D, level, head_w):
+def _plan_level(rng, arch, asked, W, D, level, head_w, style: Style = V2, style_open: float = 0.0):
     """Rooms (kinds, groups, ceilings) and openings of one storey."""
     corridor = head_w is not None or (asked >= 4 and D >= 7.0 and rng.random() < (0.6 if arch == "flat" and asked < 5 else 0.85))
     if corridor:
@@ -232,8 +258,8 @@ def _plan_level(rng, arch, asked, W, D, level, head_w):
                               small_end=ends.pop(0) if ends else None):
             break
     _assign_kinds(rng, arch, rooms, level)
-    doors = _connect(rng, rooms, level, open_share=1.0 if arch == "studio" else 0.5)
-    _ceilings(rng, arch, rooms)
+    doors = _connect(rng, rooms, level, open_share=1.0 if arch == "studio" else 0.5, any_open=style_open)
+    _ceilings(rng, rooms, style.office_ceiling if arch == "office" else style.ceiling)
     return rooms, doors
 
 
@@ -322,8 +348,11 @@ def _shared(a: Room, b: Room):
     return None
 
 
-def _connect(rng, rooms, level, open_share: float) -> list[Door]:
-    """A random spanning tree of the adjacency (corridor links first), a few extra links; groups from open links."""
+def _connect(rng, rooms, level, open_share: float, any_open: float = 0.0) -> list[Door]:
+    """A random spanning tree of the adjacency (corridor links first), a few extra links; groups from open links.
+
+    Links between two open kinds are open with probability ``open_share``, any link without a
+    bathroom with probability ``any_open`` (open-plan offices and shops)."""
     n = len(rooms)
     links = {}
     for i in range(n):
@@ -357,7 +386,7 @@ def _connect(rng, rooms, level, open_share: float) -> list[Door]:
         L = hi - lo
         both_open = a.kind in OPEN_KINDS and b.kind in OPEN_KINDS
         u = rng.random()
-        if both_open and u < open_share:
+        if (both_open and u < open_share) or (u < any_open and RoomKind.BATHROOM not in (a.kind, b.kind)):
             kind, width = "open", L
         elif u < 0.7 and L >= WIDE_WIDTH[0] + 0.4 and RoomKind.BATHROOM not in (a.kind, b.kind) and \
                 (both_open or rng.random() < 0.3):
@@ -377,9 +406,9 @@ def _connect(rng, rooms, level, open_share: float) -> list[Door]:
     return doors
 
 
-def _ceilings(rng, arch, rooms):
-    """One ceiling height per open-plan group: a base for the apartment, some groups lower or higher."""
-    base = rng.uniform(2.4, 3.0) if arch != "office" else rng.uniform(2.6, 3.4)
+def _ceilings(rng, rooms, span):
+    """One ceiling height per open-plan group: a base in ``span`` (m), some groups lower or higher."""
+    base = rng.uniform(*span)
     per_group = {}
     for r in rooms:
         if r.group not in per_group:
@@ -566,7 +595,7 @@ def _hang(b, pal, rng, room: Room, fy: float) -> None:
     w, hh = _q(rng.uniform(0.3, 1.2)), _q(rng.uniform(0.3, 0.9))
     y0 = fy + rng.uniform(1.2, max(1.21, room.ceiling - hh - 0.25))
     side = int(rng.integers(4))
-    mat = pal.flat() if rng.random() < 0.5 else pal.flat(pal.neutral((0.1, 0.97)))
+    mat = pal.art(rng)
     span = (ix0, ix1) if side in (0, 2) else (iz0, iz1)
     if span[1] - span[0] < w + 0.4:
         return

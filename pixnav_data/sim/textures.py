@@ -221,3 +221,15 @@ def sky(rng, size: int = SIZE) -> np.ndarray:
     ground = np.asarray(rng.choice([[0.35, 0.45, 0.30], [0.55, 0.55, 0.55], [0.60, 0.52, 0.45]]))
     img[band] = ground * (1 + 0.3 * _fbm(rng, size, (4, 8)))[band][:, None]
     return _to_uint8(img)
+
+
+# ---------------------------------------------------------------------------
+# generator v3
+
+
+def speckle(rng, size: int = SIZE, density: float = 0.4, contrast: float = 0.7) -> np.ndarray:
+    """Flecked carpet or terrazzo (grey, times the material colour): a ``density`` share of texels lighter
+    or darker than a 0.6 ground, by up to ``contrast`` of the range that is left."""
+    u, sign, k = rng.random((size, size)), rng.random((size, size)) < 0.5, rng.uniform(0.5, 1.0, (size, size))
+    fleck = np.where(sign, 0.4, -0.6) * contrast * k
+    return _to_uint8(np.repeat((0.6 + np.where(u < density, fleck, 0.0))[..., None], 3, axis=2))
