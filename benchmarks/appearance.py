@@ -14,9 +14,14 @@ of each version's histogram to the real one and the ratio to v1's:
 - ``uniform``: share of near-uniform 8 x 8 patches (grey std < 3/255) per image, 11 bins (earth mover's)
 - ``depth``: depth of every pixel, 0-12 m in 24 bins plus a bin for no hit (earth mover's)
 
-No learned model. About 2-3 minutes on one core with the defaults:
+It also prints the benchmark's own noise floor: the distance between two
+independent draws of the same set (the real scenes from another camera seed;
+each version's apartments from other seeds). A distance at the floor cannot be
+told from a perfect match with this many views.
 
-    OMP_NUM_THREADS=1 python benchmarks/appearance.py [--views 200] [--procgen v1 --procgen v2] [--json]
+No learned model. About 1-2 minutes on one core with the defaults:
+
+    OMP_NUM_THREADS=1 python benchmarks/appearance.py [--views 200] [--procgen v1 --procgen v2 --procgen v3] [--json]
 """
 
 from __future__ import annotations
@@ -134,13 +139,13 @@ def main(argv=None) -> int:
     ap.add_argument("--apartments", type=int, default=20, help="procedural apartments per version")
     ap.add_argument("--seed0", type=int, default=0, help="first apartment seed")
     ap.add_argument("--procgen", action="append", choices=sorted(procedural.VERSIONS),
-                    help="generator version to measure, repeatable (default: v1 and v2)")
+                    help="generator version to measure, repeatable (default: every version)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the camera poses")
     ap.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
     args = ap.parse_args(argv)
     if args.views < 1 or args.apartments < 1:
         ap.error("--views and --apartments must be >= 1")
-    versions = args.procgen or ["v1", "v2"]
+    versions = args.procgen or sorted(procedural.VERSIONS)
     missing = [n for n in REAL_SCENES if not (SCENES_DIR / n).is_file()]
     if missing:
         print(f"real scenes missing under {SCENES_DIR}: {', '.join(missing)}", file=sys.stderr)
@@ -148,14 +153,20 @@ def main(argv=None) -> int:
     cfg = SimConfig()
     t0 = time.perf_counter()
     real = pooled(real_views(args.views, np.random.default_rng(args.seed), cfg))
+    again = pooled(real_views(args.views, np.random.default_rng(args.seed + 1), cfg))
+    floor = {"real": {s: distance(s, again[s], real[s]) for s in STATS}}
     table = {}
     for v in versions:
         views = procedural_views(v, args.views, args.apartments, args.seed0, np.random.default_rng(args.seed), cfg)
         hist = pooled(views)
+        other = pooled(procedural_views(v, args.views, args.apartments, args.seed0 + args.apartments,
+                                        np.random.default_rng(args.seed + 1), cfg))
         table[v] = {s: distance(s, hist[s], real[s]) for s in STATS}
-        print(f"{v}: {len(views)} views rendered ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
+        floor[v] = {s: distance(s, other[s], hist[s]) for s in STATS}
+        print(f"{v}: {2 * len(views)} views rendered ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
     if args.json:
-        print(json.dumps({"views": args.views, "apartments": args.apartments, "distance": table}, indent=1))
+        print(json.dumps({"views": args.views, "apartments": args.apartments, "distance": table, "floor": floor},
+                         indent=1))
         return 0
     base = "v1" if "v1" in table else None
     head = f"{'statistic':<11}" + "".join(f"{v:>10}" for v in versions)
@@ -166,6 +177,10 @@ def main(argv=None) -> int:
         row = f"{s:<11}" + "".join(f"{table[v][s]:>10.4f}" for v in versions)
         row += "".join(f"{table[v][s] / max(table[base][s], 1e-12):>10.2f}" for v in versions if base and v != base)
         print(row)
+    print(f"\nnoise floor: distance between two independent draws of the same set ({args.views} views each)")
+    print(f"{'statistic':<11}" + "".join(f"{k:>10}" for k in floor))
+    for s in STATS:
+        print(f"{s:<11}" + "".join(f"{floor[k][s]:>10.4f}" for k in floor))
     return 0
 
 

@@ -380,16 +380,15 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
     per_attempt = sum(c.attempt_seconds for c in calibs) / max(1, attempts_cal)
     kept_share = {d: sum(1 for e in eps if e.difficulty == d) / max(1, attempts_cal) for d in
                   {e.difficulty for e in eps}}
-    bytes_, frames, seconds, var_b, var_s, draws = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    bytes_, frames, var_b, var_s, draws = 0.0, 0.0, 0.0, 0.0, 0.0
     totals: dict[str, int] = {}
-    shard_seconds: list[float] = []  # per shard in plan order, before its episodes' recording
+    shard_seconds: list[float] = []  # per shard in plan order; recording added once ``per`` is known
     for s in plan_shards:
         if s.index in whole:
             c = whole[s.index]
             bytes_ += sum(e.bytes for e in c.episodes) + c.shard_bytes
             frames += sum(e.frames for e in c.episodes)
             shard_seconds.append(sum(e.seconds for e in c.episodes) + c.attempt_seconds)
-            seconds += shard_seconds[-1]
             draws += c.attempts
             continue
         for d, q in s.quotas.items():
@@ -398,7 +397,6 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
         draws_s = max((q / max(s.capacity.get(d, 0.0) or kept_share.get(d, 0.0), MIN_CAPACITY)
                        for d, q in s.quotas.items() if q > 0), default=0.0)
         draws += draws_s
-        seconds += draws_s * per_attempt
         shard_seconds.append(draws_s * per_attempt)
         bytes_ += float(np.mean([c.shard_bytes for c in calibs]))
     per: dict[str, dict] = {}
@@ -414,7 +412,6 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
                   "frames_per_episode": float(f.mean()), "seconds_per_episode": float(t.mean())}
         bytes_ += n * b.mean()
         frames += n * f.mean()
-        seconds += n * t.mean()
         var_b += sb ** 2 * (n * n / k + n)
         var_s += st ** 2 * (n * n / k + n)
     for i, s in enumerate(plan_shards):
@@ -422,7 +419,7 @@ def projection(plan_shards: list[ShardPlan], calibs: list[Calibration], workers:
             shard_seconds[i] += sum(q * per[d]["seconds_per_episode"] for d, q in s.quotas.items() if q > 0)
     scenes = {s.ref.id for s in plan_shards}
     load = float(np.mean([c.load_seconds for c in calibs]))
-    seconds += len(scenes) * load
+    seconds = sum(shard_seconds) + len(scenes) * load  # worker-seconds
     n_eps = sum(s.total for s in plan_shards)
     half_b, half_s = PROJECTION_Z * math.sqrt(var_b), PROJECTION_Z * math.sqrt(var_s)
     w = max(1, workers)

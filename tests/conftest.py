@@ -38,15 +38,22 @@ def shared_dir() -> Path:
     return SHARED
 
 
+def pytest_configure(config):
+    """One xdist worker per core (``-n auto``): a worker's in-process torch takes one thread, not every core."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        try:
+            import torch
+        except ImportError:
+            return
+        torch.set_num_threads(1)
+
+
 def pytest_collection_modifyitems(config, items):
     try:
         import torch
     except ImportError:
         torch = None
     has_gpu = torch is not None and torch.cuda.is_available()
-    if torch is not None and os.environ.get("PYTEST_XDIST_WORKER"):
-        # one xdist worker per core (-n auto): in-process torch takes one thread, not every core
-        torch.set_num_threads(1)
     skip_gpu = pytest.mark.skip(reason="needs a CUDA GPU")
     for item in items:
         if "gpu" in item.keywords and not has_gpu:

@@ -42,6 +42,8 @@ class Palette:
     """archetype weights of the apartment's plan (None: the planner's own shares)"""
     open_plan = 0.0
     """probability that a link between any two rooms (no bathroom) is left open"""
+    look_name = "mixed"
+    """v2 draws every apartment from one free mix (v3 draws a look per apartment)"""
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng

@@ -4,11 +4,13 @@
 |---|---|---|
 | ``procedural:N[:SEED]`` | the latest generator (v2), seeds SEED .. SEED+N-1 | ``procedural-v2:1:S`` |
 | ``procedural-v2:N[:SEED]`` | v2 | ``procedural-v2:1:S`` |
+| ``procedural-v3:N[:SEED]`` | v3: v2's plans in the looks of real scans (``procgen_v3``) | ``procedural-v3:1:S`` |
 | ``procedural-v1:N[:SEED]`` | v1, today's apartments before v2 (``procgen``) | ``procedural:1:S`` |
 
 A recorded id (benchmark files, manifests, shipped checkpoints' replays) keeps
 the version it was made with: ``procedural:1:S`` is always v1, since every
-such id was written before v2 existed; ``procedural-v2:1:S`` is v2. So
+such id was written before v2 existed; ``procedural-v2:1:S`` is v2 and
+``procedural-v3:1:S`` v3. So
 ``procedural:1:S`` typed as a spec means a new v2 apartment, and as a recorded
 id the old v1 one. Two-storey variants (no spec names them) append ``:two-storey``.
 """

@@ -133,6 +133,8 @@ class Apartment:
     boxes: list[Box]
     stair: Stair | None
     open_top: bool
+    look: str = "mixed"
+    """the palette's look (v3; v2 draws everything from one free mix)"""
     family_of: dict = field(repr=False, default_factory=dict)
     mesh: SceneMesh = field(repr=False, default=None)
 
@@ -207,7 +209,8 @@ def build_apartment(seed: int, two_storey: bool = False, shading: bool = False, 
     if stair is not None:
         _build_stair(b, pal, stair)
     apt = Apartment(seed=seed, two_storey=two_storey, archetype=arch, rooms_asked=asked, size=(W, D), floor_y=floors,
-                    rooms=rooms, doors=doors, boxes=b.boxes, stair=stair, open_top=open_top, family_of=pal.family_of)
+                    rooms=rooms, doors=doors, boxes=b.boxes, stair=stair, open_top=open_top, family_of=pal.family_of,
+                    look=pal.look_name)
     mesh = b.build(id=procedural_id(seed, two_storey, style), source=f"{style.hash_version} apartment seed {seed}",
                    content_hash=procedural_hash(seed, two_storey, style))
     if shading:

@@ -1,0 +1,105 @@
+"""Generator v3 (v2's planner with palette_v3's looks): v2 left byte-identical by the refactor that
+made v3 a style of it, v3 deterministic, its looks, families, flat colours and layouts in range over
+200 seeds, and its navigation properties (one main island, hard pairs, the oracle) on all of them."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from pixnav_data.generate import MIN_CAPACITY, probe_scene
+from pixnav_data.sim import procedural, procgen_v2, procgen_v3, textures
+from pixnav_data.sim.errors import SceneError
+from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
+from pixnav_data.sim.palette_v3 import FAMILIES, LOOKS
+from pixnav_data.sim.sceneqa import oracle_trials
+from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
+from test_procgen_v2 import COARSE, digest
+
+SEEDS = range(200)
+V2_DIGESTS = {  # sha256 over the mesh arrays of v2 apartments, taken before v3 existed: they must never change
+    (0, False): "2901008a59d529620cef878dc62f00f1f702a545a6ff01f1f1e673465065fb4f",
+    (7, False): "c59081d9993d91a250ef70803a2812ee8737f07e79cbe5fa278ec35995082bb1",
+    (3, True): "148f3fced961375bde44692d99e7363f8146d602b8d9878f3f3802c6560ac6f4",
+}
+
+
+@pytest.fixture(scope="module")
+def apartments():
+    return {s: procgen_v3.build_apartment(s) for s in SEEDS}
+
+
+def test_v2_is_byte_identical_after_v3():
+    for (seed, two), arrays in V2_DIGESTS.items():
+        assert digest(procgen_v2.generate_apartment(seed, two_storey=two)) == arrays, (seed, two)
+
+
+def test_v3_specs_ids_and_hashes_name_their_version():
+    refs = resolve_scenes(["procedural-v3:2:5"])
+    assert [r.id for r in refs] == ["procedural-v3:1:5", "procedural-v3:1:6"]
+    assert refs[0].content_hash == procgen_v3.procedural_hash(5) != procgen_v2.procedural_hash(5)
+    assert load_scene(refs[0]).id == "procedural-v3:1:5" and procedural.version_of("procedural-v3:1:5") == "v3"
+    assert find_scene("procedural-v3:1:5", refs[0].content_hash, None).seed == 5
+    with pytest.raises(SceneError, match="generator v3"):
+        find_scene("procedural-v3:1:5", procgen_v2.procedural_hash(5), None)
+
+
+def test_v3_same_seed_same_arrays_across_processes_and_differs_from_v2():
+    here = digest(procgen_v3.generate_apartment(7))
+    code = ("import sys; sys.path.insert(0, 'tests'); from test_procgen_v2 import digest; "
+            "from pixnav_data.sim.procgen_v3 import generate_apartment as g; print(digest(g(7)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=__file__.rsplit("/tests/", 1)[0])
+    assert out.stdout.strip() == here == digest(procgen_v3.generate_apartment(7))
+    assert here != digest(procgen_v3.generate_apartment(8)) and here != digest(procgen_v2.generate_apartment(7))
+    two = procgen_v3.build_apartment(3, two_storey=True)
+    assert two.mesh.id == "procedural-v3:1:3:two-storey" and two.stair is not None
+
+
+def test_v3_looks_families_flat_colours_and_layouts_all_occur(apartments):
+    looks, seen, flat_walls, flat_floors, archetypes = Counter(), Counter(), 0, 0, Counter()
+    for apt in apartments.values():
+        W, D = apt.size
+        assert 2 <= apt.rooms_asked <= 12 and len(apt.rooms_on(0)) >= apt.rooms_asked, apt.seed
+        assert 28.0 <= W * D <= 410.0 and all(2.3 <= r.ceiling <= 3.8 for r in apt.rooms), apt.seed
+        archetypes[apt.archetype] += 1
+        seen.update(apt.families())
+        flat_walls += apt.families("wall")["paint"] > 0
+        flat_floors += apt.families("floor")["paint"] > 0
+        looks[apt.look] += 1
+    assert set(looks) == set(LOOKS) and min(looks.values()) >= 15, looks
+    assert set(FAMILIES) <= set(seen), set(FAMILIES) - set(seen)
+    assert flat_walls > 100 and flat_floors > 20
+    assert set(archetypes) == set(procgen_v3.ARCHETYPES)
+    assert 80 < sum(a.open_top for a in apartments.values()) < 180
+    roles = Counter(b.role for a in apartments.values() for b in a.boxes)
+    assert roles["trim"] and roles["skirting"] and roles["window"] and roles["art"]
+
+
+def test_speckle_is_a_busy_texture_and_tiles():
+    img = textures.speckle(np.random.default_rng(0), size=64, density=0.6, contrast=0.9)
+    grey = img[..., 0].astype(np.float64)
+    assert img.shape == (64, 64, 3) and img.dtype == np.uint8 and (img[..., 0] == img[..., 2]).all()
+    assert 0.5 < float(np.mean(np.abs(grey - 153) > 20)) < 0.7  # about ``density`` of the texels are flecks
+    assert grey.std() > 40
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_v3_one_main_island_hard_pairs_and_oracle(apartments, seed):
+    apt = apartments[seed]
+    nm = NavMesh.build(apt.mesh, COARSE)
+    others = [a for i, a in enumerate(nm.islands) if i != MAIN_ISLAND]
+    assert max(others, default=0.0) < 4.0, (seed, sorted(nm.islands)[-5:])
+    pts = nm.island_points(MAIN_ISLAND)
+    for r in apt.rooms_on(0, corridor=True):
+        x0, z0, x1, z1 = r.interior()
+        inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 2] > z0) & (pts[:, 2] < z1)
+        assert inside.sum() * nm.cell_area > 0.5, (seed, r.name)
+    probe = probe_scene(resolve_scenes([f"procedural-v3:1:{seed}"])[0], COARSE, 0, ("hard",))
+    assert probe["capacity"]["hard"] >= MIN_CAPACITY, (seed, probe["capacity"])
+    trials = oracle_trials(nm, COARSE, 20, seed=seed)
+    assert len(trials.trajectories) == 20 and trials.success >= 0.98, (seed, trials.success)
