@@ -1,5 +1,5 @@
-"""The figures of docs/procedural.md: random views of procedural apartments (generator v1 and v2)
-beside views of the real train and val scenes, and top-down maps of v2 apartments.
+"""The figures of docs/procedural.md: random views of procedural apartments (generators v1, v2 and v3)
+beside views of the real train and val scenes, and top-down maps of v2 and v3 apartments.
 
     python scripts/procedural_figures.py --out docs [--scenes-root ../shared/scenes]
 """
@@ -52,15 +52,15 @@ def grid(rows: list[tuple[str, list[np.ndarray]]], path: Path) -> None:
     plt.close(fig)
 
 
-def maps(seeds: list[int], path: Path, cfg: SimConfig) -> None:
+def maps(version: str, seeds: list[int], path: Path, cfg: SimConfig) -> None:
     from pixnav_data.sim.navmesh import NavMesh
 
     fig, axes = plt.subplots(1, len(seeds), figsize=(3.0 * len(seeds), 3.0))
     for ax, s in zip(np.atleast_1d(axes), seeds):
-        ref = resolve_scenes([f"procedural-v2:1:{s}"])[0]
+        ref = resolve_scenes([f"procedural-{version}:1:{s}"])[0]
         mesh = load_scene(ref)
         nm = NavMesh.build(mesh, cfg)
-        draw_map(ax, nm, title=f"v2 seed {s}: {nm.walkable_area:.0f} m² walkable")
+        draw_map(ax, nm, title=f"{version} seed {s}: {nm.walkable_area:.0f} m² walkable")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -77,12 +77,14 @@ def main() -> None:
     k = args.per_row
     rows = [("procedural v1", views("procedural-v1:8:0", k, 0, cfg)),
             ("procedural v2", views("procedural-v2:8:0", k, 0, cfg)),
-            ("procedural v2 (more)", views("procedural-v2:8:8", k, 1, cfg)),
+            ("procedural v3", views("procedural-v3:8:0", k, 0, cfg)),
+            ("procedural v3 (more)", views("procedural-v3:8:8", k, 1, cfg)),
             ("real train + val scenes", [v for name in REAL
                                          for v in views(str(Path(args.scenes_root) / name), k // len(REAL), 2, cfg)])]
     grid(rows, out / "procedural-views.png")
-    maps([0, 3, 5, 11], out / "procedural-maps.png", cfg)
-    print(f"wrote {out / 'procedural-views.png'} and {out / 'procedural-maps.png'}")
+    maps("v2", [0, 3, 5, 11], out / "procedural-maps.png", cfg)
+    maps("v3", [0, 3, 5, 11], out / "procedural-maps-v3.png", cfg)
+    print(f"wrote {out / 'procedural-views.png'}, {out / 'procedural-maps.png'} and {out / 'procedural-maps-v3.png'}")
 
 
 if __name__ == "__main__":

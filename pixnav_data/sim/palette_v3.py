@@ -47,31 +47,31 @@ class Look:
 
 
 _WHITE = (0.55, (0.05, 0.6), (0.0, 0.04), (0.82, 0.97))
-_TAN = (0.5, (0.08, 0.13), (0.25, 0.38), (0.55, 0.72))
+_TAN = (0.5, (0.095, 0.12), (0.19, 0.25), (0.56, 0.63))
 LOOKS = {
-    "clinical": Look(0.2, 0.2, {"paint": 0.85, "plaster": 0.1, "tile": 0.05},
+    "clinical": Look(0.2, 0.5, {"paint": 0.85, "plaster": 0.1, "tile": 0.05},
                      {"tile": 0.4, "paint": 0.4, "concrete": 0.1, "stone": 0.1},
                      {"tile": 0.6, "paint": 0.4},
-                     (_WHITE, (0.3, (0.05, 0.15), (0.02, 0.08), (0.75, 0.88)), (0.15, (0.0, 1.0), (0.1, 0.3), (0.6, 0.85))),
-                     ((0.7, (0.05, 0.6), (0.0, 0.05), (0.8, 0.97)), (0.3, (0.0, 1.0), (0.0, 0.1), (0.5, 0.75)))),
+                     (_WHITE, (0.3, (0.05, 0.15), (0.02, 0.08), (0.78, 0.88)), (0.15, (0.0, 1.0), (0.1, 0.3), (0.6, 0.85))),
+                     ((0.7, (0.05, 0.6), (0.0, 0.05), (0.8, 0.97)), (0.3, (0.0, 1.0), (0.0, 0.1), (0.36, 0.5)))),
     "office": Look(0.2, 1.0, {"paint": 0.9, "plaster": 0.05, "concrete": 0.05},
-                   {"carpet": 0.7, "paint": 0.15, "concrete": 0.15},
+                   {"carpet": 0.85, "paint": 0.05, "concrete": 0.1},
                    {"tile": 0.5, "paint": 0.5},
-                   (_TAN, (0.3, (0.06, 0.12), (0.08, 0.2), (0.85, 1.0)), _WHITE),
-                   ((1.0, (0.0, 1.0), (0.0, 0.06), (0.35, 0.6)),),
-                   archetypes={"office": 0.6, "large": 0.3, "flat": 0.1}, open_plan=0.5),
-    "home": Look(0.2, 0.3, {"paint": 0.8, "plaster": 0.1, "wallpaper": 0.1},
+                   ((0.65, *_TAN[1:]), (0.25, (0.06, 0.12), (0.08, 0.2), (0.85, 1.0)), _WHITE),
+                   ((1.0, (0.0, 1.0), (0.0, 0.06), (0.3, 0.48)),),
+                   archetypes={"office": 0.6, "large": 0.3, "flat": 0.1}, open_plan=0.8),
+    "home": Look(0.2, 0.75, {"paint": 0.8, "plaster": 0.1, "wallpaper": 0.1},
                  {"wood": 0.6, "laminate": 0.2, "carpet": 0.1, "tile": 0.1},
                  {"paint": 0.9, "plaster": 0.1},
-                 ((0.45, (0.0, 1.0), (0.0, 0.04), (0.42, 0.6)), _WHITE, (0.2, *_TAN[1:]), (0.1, (0.0, 1.0), (0.15, 0.4), (0.4, 0.75))),
+                 ((0.45, (0.0, 1.0), (0.0, 0.04), (0.38, 0.5)), _WHITE, (0.3, *_TAN[1:]), (0.1, (0.0, 1.0), (0.15, 0.4), (0.4, 0.75))),
                  ((1.0, (0.05, 0.1), (0.2, 0.4), (0.45, 0.8)),), fine=0.7),
     "shop": Look(0.2, 1.0, {"paint": 0.45, "wallpaper": 0.45, "tile": 0.1},
                  {"wood": 0.7, "laminate": 0.2, "tile": 0.1},
                  {"paint": 1.0},
                  (_WHITE, (0.45, (0.05, 0.12), (0.05, 0.2), (0.8, 0.95))),
                  ((1.0, (0.07, 0.11), (0.12, 0.3), (0.7, 0.92)),), fine=0.25,
-                 archetypes={"large": 0.5, "office": 0.3, "studio": 0.2}, open_plan=0.7),
-    "mixed": Look(0.15, 0.5, {}, {}, {}, (), ()),
+                 archetypes={"large": 0.5, "office": 0.3, "studio": 0.2}, open_plan=0.9),
+    "mixed": Look(0.1, 0.75, {}, {}, {}, (), ()),
 }
 """the looks v3 draws from; "mixed" is v2's free mix (its tables and colours)"""
 
@@ -107,7 +107,27 @@ class Palette(palette_v2.Palette):
         if self.look_name == "mixed":
             return super().wood_tone()
         r = self.rng
+        if self.look_name == "home" and r.random() < 0.5:  # rich, orange-brown hardwood
+            return _hsv(r.uniform(0.06, 0.09), r.uniform(0.5, 0.72), r.uniform(0.55, 0.75))
         return _hsv(r.uniform(0.06, 0.1), r.uniform(0.2, 0.45), r.uniform(0.45, 0.9))
+
+    def accent(self) -> tuple[float, float, float]:
+        """A muted colour, warm hues twice as likely (furnishings, books, art)."""
+        r = self.rng
+        h = r.uniform(0.05, 0.12) if r.random() < 0.5 else r.random()
+        return _hsv(h, r.uniform(0.1, 0.4), r.uniform(0.3, 0.8))
+
+    def neutral(self, v=(0.78, 1.0), s=(0.0, 0.08)) -> tuple[float, float, float]:
+        """A whitish, grey or beige colour with a warm or cool tint (few greens), half of those in the
+        light-grey band (0.52-0.74) moved to its nearer edge: real surfaces are white or a darker grey
+        far more often than in between."""
+        r = self.rng
+        warm = r.random() < 0.7
+        h = r.uniform(0.05, 0.15) if warm else r.uniform(0.5, 0.65)  # warm or cool tints, few greens
+        sat, val = r.uniform(*s) * (1.0 if warm else 0.4), r.uniform(*v)
+        if 0.52 < val < 0.74 and r.random() < 0.5:
+            val = 0.5 if val < 0.63 else 0.78
+        return _hsv(h, sat, val)
 
     def family(self, family: str, surface: str = "wall") -> Material:
         r = self.rng
@@ -118,6 +138,9 @@ class Palette(palette_v2.Palette):
             tex = tx.speckle(r, size=64, density=r.uniform(0.6, 0.9), contrast=r.uniform(0.8, 1.0))
             c = _hsv(r.uniform(0.0, 1.0), r.uniform(0.0, 0.06), r.uniform(0.6, 0.85))
             return self._keep(Material(c, tex, float(r.uniform(0.15, 0.35))), family)
+        if family == "wallpaper" and self.look_name == "shop" and r.random() < 0.6:
+            tex = tx.book_spines(r, size=128, rows=int(r.integers(3, 6)))
+            return self._keep(Material((1, 1, 1), tex, float(r.uniform(1.2, 2.0))), family)
         m = super().family(family, surface)
         if self.look.fine < 1.0 and m.texture is not None and family in ("wood", "laminate", "wallpaper", "tile"):
             k = self.look.fine * r.uniform(0.8, 1.25)

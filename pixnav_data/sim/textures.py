@@ -233,3 +233,22 @@ def speckle(rng, size: int = SIZE, density: float = 0.4, contrast: float = 0.7) 
     u, sign, k = rng.random((size, size)), rng.random((size, size)) < 0.5, rng.uniform(0.5, 1.0, (size, size))
     fleck = np.where(sign, 0.4, -0.6) * contrast * k
     return _to_uint8(np.repeat((0.6 + np.where(u < density, fleck, 0.0))[..., None], 3, axis=2))
+
+
+def book_spines(rng, size: int = SIZE, rows: int = 4) -> np.ndarray:
+    """Shelving seen from the aisle: ``rows`` shelves of book spines of random widths and muted colours
+    between light boards (a shop's or library's walls)."""
+    img = np.empty((size, size, 3))
+    board = rng.uniform(0.75, 0.95, 3).mean() * np.ones(3)
+    h = size // rows
+    for k in range(rows):
+        y0, y1 = k * h, (k + 1) * h if k < rows - 1 else size
+        img[y0:y1] = board
+        top = y0 + max(1, h // 8)
+        x = 0
+        while x < size:
+            w = int(rng.integers(2, 7))
+            c = rng.uniform(0.1, 0.9, 3) * rng.uniform(0.4, 1.0)
+            img[top + int(rng.integers(0, max(1, h // 6))):y1 - max(1, h // 16), x:x + w] = c
+            x += w + int(rng.integers(0, 2))
+    return _to_uint8(img)
