@@ -19,9 +19,12 @@ independent draws of the same set (the real scenes from another camera seed;
 each version's apartments from other seeds). A distance at the floor cannot be
 told from a perfect match with this many views.
 
-No learned model. About 1-2 minutes on one core with the defaults:
+The defaults (800 views; 80 apartments per version, seeds 0-79) keep every
+floor well under the distances compared; at 200 views over 20 apartments
+v3's own floor (its looks differ a lot between apartments) was as large as
+some of its distances. No learned model. About 1.5 minutes on one core:
 
-    OMP_NUM_THREADS=1 python benchmarks/appearance.py [--views 200] [--procgen v1 --procgen v2 --procgen v3] [--json]
+    OMP_NUM_THREADS=1 python benchmarks/appearance.py [--views 800] [--procgen v1 --procgen v2 --procgen v3] [--json]
 """
 
 from __future__ import annotations
@@ -135,8 +138,8 @@ def procedural_views(version: str, n: int, apartments: int, seed0: int, rng, cfg
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--views", type=int, default=200, help="views per set (real, and each generator version)")
-    ap.add_argument("--apartments", type=int, default=20, help="procedural apartments per version")
+    ap.add_argument("--views", type=int, default=800, help="views per set (real, and each generator version)")
+    ap.add_argument("--apartments", type=int, default=80, help="procedural apartments per version")
     ap.add_argument("--seed0", type=int, default=0, help="first apartment seed")
     ap.add_argument("--procgen", action="append", choices=sorted(procedural.VERSIONS),
                     help="generator version to measure, repeatable (default: every version)")
