@@ -18,7 +18,7 @@ if [[ $STEP == all || $STEP == data ]]; then
   # train: 64 procedural apartments and two of the real scenes; val: held-out scenes only
   pixnav-gen spec manifests/datasets/learning-study.json --out "$DATA" --scenes-root $S --resume  # --resume: starts fresh, or continues, or skips a finished split
   # the held-out benchmark is shipped; this is how it was made
-  [[ -f $BENCH ]] || pixnav-bench make-benchmark --scenes procedural:16:100000 --scenes $S/rendu_fireplace_room.glb \
+  [[ -f $BENCH ]] || pixnav-bench make-benchmark --scenes procedural-v1:16:100000 --scenes $S/rendu_fireplace_room.glb \
     --scenes-root $S --episodes 300 --seed 6 --out $BENCH --id heldout-300
 fi
 

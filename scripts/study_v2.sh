@@ -26,7 +26,7 @@ if [[ $STEP == all || $STEP == bench ]]; then
   # evenly over the 8 scenes, so 3/8 of the episodes are real when every home supplies every
   # difficulty; the slack above 1/3 covers a home that gives up a difficulty (its share goes to
   # the other scenes; the file's notes name it).
-  [[ -f $BENCH ]] || pixnav-bench make-benchmark --scenes procedural:5:200000 \
+  [[ -f $BENCH ]] || pixnav-bench make-benchmark --scenes procedural-v2:5:200000 \
     --scenes "$S/aws_small_house_nodoors.glb" --scenes "$S/tb3_house.glb" --scenes "$S/pal_home.glb" \
     --scenes-root "$S" --episodes 600 --seed 13 --twins --out $BENCH --id test-v2
 fi

@@ -79,7 +79,7 @@ def test_shipped_specs_load_and_name_the_study_scenes():
     assert study.needs_scenes_root()
     train = generate_argv(study.splits[0], "../shared/scenes")
     scenes = [v for k, v in zip(train, train[1:]) if k == "--scenes"]
-    assert scenes == ["procedural:64:0", "../shared/scenes/aws_small_house_nodoors.glb",
+    assert scenes == ["procedural-v1:64:0", "../shared/scenes/aws_small_house_nodoors.glb",
                       "../shared/scenes/aws_hospital_partial.glb"]  # the study's own --scenes (docs/results.md)
     paper = load_dataset_spec("paper-hm3d")  # a shipped id
     assert paper.path == REPO / "manifests" / "datasets" / "paper-hm3d.json"
