@@ -27,15 +27,24 @@ V2_DIGESTS = {  # sha256 over the mesh arrays of v2 apartments, taken before v3 
     (3, True): "148f3fced961375bde44692d99e7363f8146d602b8d9878f3f3802c6560ac6f4",
 }
 
+V3_DIGESTS = {  # the same for v3 as its transfer study trained on it: a change to v3 must bump its HASH_VERSION
+    (0, False): "d5e709312c8e161b99f68776a1ff377e2fc41cbeacd6684848cd3803e09d65d2",
+    (7, False): "9792b53465e60855e486292aa41016c5995d3545481d2df5bb86f337ecb679ba",
+    (3, True): "695aa36c60e090c5f77fb88edc92f715b0b50b19c81e24caf5bec4288ea6ddb4",
+}
+
 
 @pytest.fixture(scope="module")
 def apartments():
     return {s: procgen_v3.build_apartment(s) for s in SEEDS}
 
 
-def test_v2_is_byte_identical_after_v3():
+def test_v2_is_byte_identical_after_v3_and_v3_is_frozen():
     for (seed, two), arrays in V2_DIGESTS.items():
         assert digest(procgen_v2.generate_apartment(seed, two_storey=two)) == arrays, (seed, two)
+    for (seed, two), arrays in V3_DIGESTS.items():
+        assert digest(procgen_v3.generate_apartment(seed, two_storey=two)) == arrays, (seed, two)
+    assert procgen_v3.HASH_VERSION == "pixnav-gen/procgen-v3.0"
 
 
 def test_v3_specs_ids_and_hashes_name_their_version():

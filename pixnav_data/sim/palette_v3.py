@@ -88,22 +88,25 @@ class Palette(palette_v2.Palette):
         self.open_top, self.archetypes, self.open_plan = self.look.open_top, self.look.archetypes, self.look.open_plan
         self.glass = self._keep(Material(color=_hsv(rng.uniform(0.55, 0.6), rng.uniform(0.05, 0.2), rng.uniform(0.85, 1.0))),
                                 "paint")
-        if self.look_name in ("shop",):
+        if self.look_name == "shop":
             self.plain, self.contrast = 0.0, float(rng.uniform(1.6, 2.4))
         elif self.look_name != "mixed":
             self.plain = float(rng.uniform(0.6, 1.0))
 
     def tables(self, surface: str, wet: bool) -> dict:
+        """The look's family weights of ``surface``; v2's for wet rooms and for the mixed look."""
         table = getattr(self.look, surface)
         return table if table and not wet else super().tables(surface, wet)
 
     def _from(self, rows) -> tuple[float, float, float]:
+        """One colour from (share, hue, saturation, value range) rows."""
         r = self.rng
         p = np.array([row[0] for row in rows])
         _, h, s, v = rows[int(r.choice(len(rows), p=p / p.sum()))]
         return _hsv(r.uniform(*h), r.uniform(*s), r.uniform(*v))
 
     def wood_tone(self) -> tuple[float, float, float]:
+        """Paler, less saturated wood than v2's; in homes half of it rich hardwood."""
         if self.look_name == "mixed":
             return super().wood_tone()
         r = self.rng
@@ -130,6 +133,8 @@ class Palette(palette_v2.Palette):
         return _hsv(h, sat, val)
 
     def family(self, family: str, surface: str = "wall") -> Material:
+        """v2's families, with the look's paint colours, speckled carpet, shelving walls in shops and
+        finer textures where the look asks."""
         r = self.rng
         floor = surface == "floor"
         if self.look_name != "mixed" and family == "paint" and surface in ("wall", "floor"):

@@ -248,7 +248,7 @@ def _draw_footprint(rng, two_storey: bool, weights: dict | None = None):
     return arch, asked, _q(W), _q(max(D, 4.2))
 
 
-def _plan_level(rng, arch, asked, W, D, level, head_w, style: Style = V2, style_open: float = 0.0):
+def _plan_level(rng, arch, asked, W, D, level, head_w, style: Style = V2, open_plan: float = 0.0):
     """Rooms (kinds, groups, ceilings) and openings of one storey."""
     corridor = head_w is not None or (asked >= 4 and D >= 7.0 and rng.random() < (0.6 if arch == "flat" and asked < 5 else 0.85))
     if corridor:
@@ -261,7 +261,7 @@ def _plan_level(rng, arch, asked, W, D, level, head_w, style: Style = V2, style_
                               small_end=ends.pop(0) if ends else None):
             break
     _assign_kinds(rng, arch, rooms, level)
-    doors = _connect(rng, rooms, level, open_share=1.0 if arch == "studio" else 0.5, any_open=style_open)
+    doors = _connect(rng, rooms, level, open_share=1.0 if arch == "studio" else 0.5, any_open=open_plan)
     _ceilings(rng, rooms, style.office_ceiling if arch == "office" else style.ceiling)
     return rooms, doors
 
