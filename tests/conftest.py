@@ -51,9 +51,9 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(config, items):
     try:
         import torch
-    except ImportError:
-        torch = None
-    has_gpu = torch is not None and torch.cuda.is_available()
+        has_gpu = torch.cuda.is_available()
+    except Exception:
+        has_gpu = False
     skip_gpu = pytest.mark.skip(reason="needs a CUDA GPU")
     for item in items:
         if "gpu" in item.keywords and not has_gpu:

@@ -123,22 +123,27 @@ def test_material_families_and_flat_colours_all_occur(apartments):
     assert roles["trim"] and roles["skirting"] and roles["window"]
 
 
-@pytest.mark.parametrize("seed", NAV_SEEDS)
-def test_one_main_island_hard_pairs_and_oracle(apartments, seed):
-    apt = apartments[seed]
+def assert_navigable(apt, spec: str) -> None:
+    """One main island reaching every room, hard pairs (capacity probe) and the oracle at >= 0.98 on 20
+    pairs: what every generated apartment of a version (its spec ``spec``, one apartment) must have."""
+    seed = apt.seed
     nm = NavMesh.build(apt.mesh, COARSE)
     others = [a for i, a in enumerate(nm.islands) if i != MAIN_ISLAND]  # the main island is the largest
     assert max(others, default=0.0) < 4.0, (seed, sorted(nm.islands)[-5:])  # furniture tops at most
+    pts = nm.island_points(MAIN_ISLAND)
     for r in apt.rooms_on(0, corridor=True):
         x0, z0, x1, z1 = r.interior()
-        pts = nm.island_points(MAIN_ISLAND)
         inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 2] > z0) & (pts[:, 2] < z1)
         assert inside.sum() * nm.cell_area > 0.5, (seed, r.name)
-    ref = resolve_scenes([f"procedural:1:{seed}"])[0]
-    probe = probe_scene(ref, COARSE, 0, ("hard",))
+    probe = probe_scene(resolve_scenes([spec])[0], COARSE, 0, ("hard",))
     assert probe["capacity"]["hard"] >= MIN_CAPACITY, (seed, probe["capacity"])
     trials = oracle_trials(nm, COARSE, 20, seed=seed)
     assert len(trials.trajectories) == 20 and trials.success >= 0.98, (seed, trials.success)
+
+
+@pytest.mark.parametrize("seed", NAV_SEEDS)
+def test_one_main_island_hard_pairs_and_oracle(apartments, seed):
+    assert_navigable(apartments[seed], f"procedural:1:{seed}")
 
 
 def test_two_storey_v2_connects_both_levels():

@@ -11,14 +11,11 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from pixnav_data.generate import MIN_CAPACITY, probe_scene
 from pixnav_data.sim import procedural, procgen_v2, procgen_v3, textures
 from pixnav_data.sim.errors import SceneError
-from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.palette_v3 import FAMILIES, LOOKS
-from pixnav_data.sim.sceneqa import oracle_trials
 from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
-from test_procgen_v2 import COARSE, digest
+from test_procgen_v2 import assert_navigable, digest
 
 SEEDS = range(200)
 V2_DIGESTS = {  # sha256 over the mesh arrays of v2 apartments, taken before v3 existed: they must never change
@@ -99,16 +96,4 @@ def test_speckle_is_a_busy_texture_and_tiles():
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_v3_one_main_island_hard_pairs_and_oracle(apartments, seed):
-    apt = apartments[seed]
-    nm = NavMesh.build(apt.mesh, COARSE)
-    others = [a for i, a in enumerate(nm.islands) if i != MAIN_ISLAND]
-    assert max(others, default=0.0) < 4.0, (seed, sorted(nm.islands)[-5:])
-    pts = nm.island_points(MAIN_ISLAND)
-    for r in apt.rooms_on(0, corridor=True):
-        x0, z0, x1, z1 = r.interior()
-        inside = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 2] > z0) & (pts[:, 2] < z1)
-        assert inside.sum() * nm.cell_area > 0.5, (seed, r.name)
-    probe = probe_scene(resolve_scenes([f"procedural-v3:1:{seed}"])[0], COARSE, 0, ("hard",))
-    assert probe["capacity"]["hard"] >= MIN_CAPACITY, (seed, probe["capacity"])
-    trials = oracle_trials(nm, COARSE, 20, seed=seed)
-    assert len(trials.trajectories) == 20 and trials.success >= 0.98, (seed, trials.success)
+    assert_navigable(apartments[seed], f"procedural-v3:1:{seed}")

@@ -52,7 +52,8 @@ LOOKS = {
     "clinical": Look(0.2, 0.5, {"paint": 0.85, "plaster": 0.1, "tile": 0.05},
                      {"tile": 0.4, "paint": 0.4, "concrete": 0.1, "stone": 0.1},
                      {"tile": 0.6, "paint": 0.4},
-                     (_WHITE, (0.3, (0.05, 0.15), (0.02, 0.08), (0.78, 0.88)), (0.15, (0.0, 1.0), (0.1, 0.3), (0.6, 0.85))),
+                     (_WHITE, (0.3, (0.05, 0.15), (0.02, 0.08), (0.78, 0.88)),
+                      (0.15, (0.0, 1.0), (0.1, 0.3), (0.6, 0.85))),
                      ((0.7, (0.05, 0.6), (0.0, 0.05), (0.8, 0.97)), (0.3, (0.0, 1.0), (0.0, 0.1), (0.36, 0.5)))),
     "office": Look(0.2, 1.0, {"paint": 0.9, "plaster": 0.05, "concrete": 0.05},
                    {"carpet": 0.85, "paint": 0.05, "concrete": 0.1},
@@ -63,7 +64,8 @@ LOOKS = {
     "home": Look(0.2, 0.75, {"paint": 0.8, "plaster": 0.1, "wallpaper": 0.1},
                  {"wood": 0.6, "laminate": 0.2, "carpet": 0.1, "tile": 0.1},
                  {"paint": 0.9, "plaster": 0.1},
-                 ((0.45, (0.0, 1.0), (0.0, 0.04), (0.38, 0.5)), _WHITE, (0.3, *_TAN[1:]), (0.1, (0.0, 1.0), (0.15, 0.4), (0.4, 0.75))),
+                 ((0.45, (0.0, 1.0), (0.0, 0.04), (0.38, 0.5)), _WHITE, (0.3, *_TAN[1:]),
+                  (0.1, (0.0, 1.0), (0.15, 0.4), (0.4, 0.75))),
                  ((1.0, (0.05, 0.1), (0.2, 0.4), (0.45, 0.8)),), fine=0.7),
     "shop": Look(0.2, 1.0, {"paint": 0.45, "wallpaper": 0.45, "tile": 0.1},
                  {"wood": 0.7, "laminate": 0.2, "tile": 0.1},
@@ -86,8 +88,8 @@ class Palette(palette_v2.Palette):
         self.look_name = names[int(rng.choice(len(names), p=p / p.sum()))]
         self.look = LOOKS[self.look_name]
         self.open_top, self.archetypes, self.open_plan = self.look.open_top, self.look.archetypes, self.look.open_plan
-        self.glass = self._keep(Material(color=_hsv(rng.uniform(0.55, 0.6), rng.uniform(0.05, 0.2), rng.uniform(0.85, 1.0))),
-                                "paint")
+        pale = _hsv(rng.uniform(0.55, 0.6), rng.uniform(0.05, 0.2), rng.uniform(0.85, 1.0))
+        self.glass = self._keep(Material(color=pale), "paint")
         if self.look_name == "shop":
             self.plain, self.contrast = 0.0, float(rng.uniform(1.6, 2.4))
         elif self.look_name != "mixed":

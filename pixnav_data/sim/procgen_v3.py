@@ -15,7 +15,8 @@ from pixnav_data.sim.palette_v3 import Palette
 
 HASH_VERSION = "pixnav-gen/procgen-v3.0"
 """generator string in v3's content hashes: bump it whenever v3's output changes"""
-STYLE = procgen_v2.Style("procedural-v3", HASH_VERSION, seed_key=3, palette=Palette, ceiling=(2.3, 2.8), office_ceiling=(2.5, 3.2))
+STYLE = procgen_v2.Style("procedural-v3", HASH_VERSION, seed_key=3, palette=Palette, ceiling=(2.3, 2.8),
+                         office_ceiling=(2.5, 3.2))
 ARCHETYPES = procgen_v2.ARCHETYPES
 
 
