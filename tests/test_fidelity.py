@@ -9,11 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import ks_2samp
+from scipy.spatial import cKDTree
+from scipy.stats import chisquare, ks_2samp
 
 from pixnav_data.sim import camera
 from pixnav_data.sim.config import Difficulty, SimConfig
-from pixnav_data.episodes import SceneContext, bin_mask, draft_episode, eye_of, sample_view, track_goal
+from pixnav_data.episodes import (SceneContext, bin_mask, draft_episode, draw_candidate, eye_of, sample_view,
+                                  track_goal)
 from pixnav_data.sim.primitives import box_room, room_with_wall
 from pixnav_data.sim.procgen import generate_apartment
 
@@ -129,27 +131,86 @@ def test_quota_draws_follow_the_plain_rule(draws, d):
     assert ks_2samp(got[d][1], ref[d][1]).pvalue > 0.01
 
 
-def test_the_old_bin_first_draw_is_caught(draws):
-    """The previous sampler (a bin uniformly among those the view offers, then a candidate of
-    it) over-represents views with few pixels in a bin: the test above would have failed."""
-    got, ref = draws
-    d = Difficulty.HARD
-    # reweight the reference's views as the old rule did: by 1 / share instead of 1
-    share = np.asarray(ref[d][1])
-    w = 1.0 / share
-    rng = np.random.default_rng(2)
-    biased = rng.choice(share, size=N_PER_BIN, p=w / w.sum())
-    assert ks_2samp(biased, ref[d][1]).pvalue < 0.01
+def _candidates_by_hand(ctx, start, yaw, depth) -> dict[tuple[int, int], np.ndarray]:
+    """Every candidate pixel of a start view by PixNav's rule written out, with its surface point:
+    a pixel centre's point between floor - 0.2 m and floor + 1.0 m whose nearest walkable cell of
+    the start's island (in 3-D) is at most 1 m from it horizontally."""
+    cfg = ctx.cfg
+    rows, cols = np.nonzero(depth > 0)
+    rc = np.stack([rows + 0.5, cols + 0.5], axis=1)
+    pts = camera.unproject(rc, depth[rows, cols].astype(np.float64), eye_of(start, cfg), yaw, 0.0,
+                           cfg.height, cfg.width, cfg.hfov)
+    band = np.flatnonzero((pts[:, 1] >= start[1] - 0.2) & (pts[:, 1] <= start[1] + 1.0))
+    cells = ctx.navmesh.island_points(ctx.navmesh.island_of(start))
+    _, near = cKDTree(cells).query(pts[band])
+    ok = np.hypot(cells[near, 0] - pts[band, 0], cells[near, 2] - pts[band, 2]) <= 1.0
+    return {(int(rows[k]), int(cols[k])): pts[k] for k in band[ok]}
 
 
-def test_draft_is_deterministic_for_a_seed():
+#: draws of draw_candidate per view: about five per candidate (a view has some 630 at LOW)
+N_DRAWS = 3000
+
+
+@pytest.mark.parametrize("start, yaw", [((0.0, 0.0, 4.0), 0.0), ((-4.0, 0.0, 3.0), -0.6), ((3.0, 0.0, -4.0), 2.8)])
+def test_draw_candidate_is_uniform_over_the_views_candidates(start, yaw):
+    """The generator's draw (and so the benchmark sampler's) against the rule written out: each
+    drawn pixel is a candidate with its own surface point, and the draws spread over the image rows
+    (near floor at the bottom, far at the top) and columns as the candidates do. The first candidate
+    in row-major order, or one biased by distance or side, fails a chi-square (p ~ 0)."""
+    ctx = SceneContext.build(room_with_wall(1.5, width=12.0, depth=10.0), LOW, n_threads=1)
+    start = ctx.navmesh.snap(np.asarray(start))
+    island = ctx.navmesh.island_of(start)
+    depth = ctx.renderer.cast_view(eye_of(start, LOW), yaw, 0.0).depth
+    cands = _candidates_by_hand(ctx, start, yaw, depth)
+    assert len(cands) > 100
+    want = np.zeros((2, max(LOW.height, LOW.width)))  # candidates per image row and per column
+    for r, c in cands:
+        want[0, r] += 1
+        want[1, c] += 1
+    got = np.zeros_like(want)
+    seen = set()
+    for s in range(N_DRAWS):
+        (r, c), point, nav = draw_candidate(ctx, start, yaw, depth, island, np.random.default_rng(s))
+        assert (r, c) in cands, (r, c)
+        np.testing.assert_allclose(point, cands[r, c], atol=1e-9)
+        assert np.hypot(nav[0] - point[0], nav[2] - point[2]) <= 1.0
+        got[0, r] += 1
+        got[1, c] += 1
+        seen.add((r, c))
+    for axis, (g, w) in zip(("rows", "columns"), zip(got, want)):
+        used = w > 0
+        expected = w[used] / w.sum() * N_DRAWS
+        p = chisquare(g[used], expected).pvalue
+        assert p > 1e-3, (f"{axis}: chi-square p {p:.2g}, drawn {g[used].astype(int).tolist()} against "
+                          f"{expected.round().astype(int).tolist()} expected")
+    # about five draws per candidate: nearly every one is drawn
+    assert len(seen) > 0.95 * len(cands), f"{len(seen)} of {len(cands)} candidates drawn"
+
+
+def test_draft_is_deterministic_for_a_seed_and_matches_its_view():
+    """Same seed, same draft; and each draft is its view's: the goal image is the start view
+    re-rendered, the goal pixel a candidate of it (the rule written out) with that point, l the
+    geodesic between start and navigable goal and the difficulty its bin."""
     ctx = SceneContext.build(generate_apartment(3), CFG, n_threads=1)
     a = [draft_episode(ctx, np.random.default_rng(s), list(Difficulty))[0] for s in range(20)]
     b = [draft_episode(ctx, np.random.default_rng(s), list(Difficulty))[0] for s in range(20)]
+    drafts = [x for x in a if x is not None]
+    assert [x is None for x in a] == [y is None for y in b]
+    assert len(drafts) >= 10, len(drafts)  # 13 of the 20 seeds give one
     for x, y in zip(a, b):
-        assert (x is None) == (y is None)
         if x is not None:
             assert x.goal_pixel == y.goal_pixel and x.geodesic == y.geodesic and np.array_equal(x.start, y.start)
+            assert x.yaw == y.yaw and np.array_equal(x.goal_rgb, y.goal_rgb)
+    assert len({(tuple(x.start), x.goal_pixel) for x in drafts}) == len(drafts)  # seeds give other drafts
+    for x in drafts:
+        view = ctx.renderer.cast_view(eye_of(x.start, CFG), x.yaw, 0.0)
+        assert np.array_equal(x.goal_depth, view.depth) and np.array_equal(x.goal_rgb, view.rgb())
+        cands = _candidates_by_hand(ctx, x.start, x.yaw, view.depth)
+        assert x.goal_pixel in cands, x.goal_pixel
+        np.testing.assert_allclose(x.goal_point, cands[x.goal_pixel], atol=1e-9)
+        assert x.geodesic == pytest.approx(ctx.navmesh.geodesic(x.start, x.nav_goal), abs=1e-6)
+        assert x.geodesic >= np.hypot(*(x.nav_goal - x.start)[[0, 2]]) - 2 * CFG.cell_size
+        assert x.difficulty is Difficulty.of(x.geodesic)
 
 
 # --------------------------------------------------------------------------- format versions
