@@ -1,21 +1,30 @@
 """Study v2's splits (issue 13, must-show 1): the dataset spec's train, val and test scenes are
 disjoint by scene id, content hash and procedural seed, the real scenes follow the split column of
 ../shared/scenes/SOURCES.md, the test benchmark ``test-v2`` is made from test scenes only, and
-``model-best.pt`` is selected on the val split only."""
+``model-best.pt`` is selected on the val split only (a run whose val and train minima fall in
+different epochs keeps the val minimum's weights)."""
 
 from __future__ import annotations
 
+import csv
+import dataclasses
 import re
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 
 from pixnav_data.dataset_spec import load_dataset_spec
+from pixnav_data.manifest import add_split, new_manifest, write_manifest
+from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard
+from pixnav_data.sim.config import Action, SimConfig
 from pixnav_data.sim.errors import ConfigError
 from pixnav_data.sim.scenes import resolve_scenes
 
 from conftest import REPO, SCENES_DIR, require
+from synthetic_episodes import make_record
 
 SPEC = "study-v2"
 SCRIPT = REPO / "scripts" / "study_v2.sh"
@@ -155,3 +164,62 @@ def test_model_best_is_selected_on_val_only(monkeypatch, tmp_path):
     with pytest.raises(ConfigError, match="val_split"):
         train.make_settings("rgb-pixnav", str(tmp_path), str(tmp_path / "run"), preset="cpu-small",
                             val_split="test")
+
+
+def _disagreeing_dataset(root: Path) -> Path:
+    """Train and val splits whose expert actions disagree everywhere (forward against turn left
+    over views of the same kind): as the train loss falls, the val loss rises."""
+    cfg = SimConfig(height=24, width=32, max_steps=8)
+    (root / SHARDS_DIR).mkdir(parents=True)
+    m = new_manifest(cfg)
+    for split, n, action in (("train", 8, Action.MOVE_FORWARD), ("val", 2, Action.TURN_LEFT)):
+        scene = f"procedural:1:{int(split == 'val')}"
+        recs = [make_record(cfg, split, 0, i, "easy", seed=i, steps=6, scene=scene) for i in range(n)]
+        recs = [dataclasses.replace(r, action=np.full(len(r.action), int(action))) for r in recs]
+        info = write_shard(root / SHARDS_DIR / shard_file(split, 0), recs, cfg)
+        m = add_split(m, split, cfg=cfg, seed=0, scenes=[{"id": scene, "content_hash": "sha256:" + "ab" * 32, "up": "y"}],
+                      shards=[info], difficulties=["easy"], generation={"episodes": n}, rejections={})
+    write_manifest(root, m)
+    return root
+
+
+def _weights(path: Path) -> dict:
+    import pixnav_models
+
+    return pixnav_models.load(path).state_dict()
+
+
+def test_model_best_is_the_val_minimum_epoch_not_the_train_minimum(tmp_path, monkeypatch):
+    """On data where the val loss is lowest after the first epoch and the train loss later,
+    model-best.pt holds the first epoch's weights (those of the same run stopped there), not the
+    last ones: selecting on the train loss gives another epoch's weights and fails here."""
+    import pixnav_models
+    from pixnav_models.train import make_settings, train
+
+    model, data = "causal-ssm-rgb-pixnav", _disagreeing_dataset(tmp_path / "data")
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # one reduction order for both runs
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+
+    def run(out: Path, **kw):
+        torch.manual_seed(0)
+        tiny = pixnav_models.build(model, preset="cpu-small", image_size=(16, 20), resnet_width_mult=0.125)
+        return train(make_settings(model, data, out, preset="cpu-small", window=4, batch_size=2, epochs=3, lr=3e-3,
+                                   seed=7, **kw), model=tiny)
+
+    try:
+        summary = run(tmp_path / "full")
+        with open(tmp_path / "full" / "metrics.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        val, tr = ([float(r[f"{k}_total"]) for r in rows] for k in ("val", "train"))
+        best = int(np.argmin(val))
+        assert len(rows) == 3 and best == 0 and int(np.argmin(tr)) > 0, (tr, val)  # the data does disagree
+        stopped = run(tmp_path / "stopped", max_steps=4 * (best + 1))  # 8 train episodes, 2 a step
+        assert stopped.epoch == best + 1
+    finally:
+        torch.set_num_threads(threads)
+    chosen, at_best = _weights(tmp_path / "full" / "model-best.pt"), _weights(tmp_path / "stopped" / "model-last.pt")
+    last = _weights(tmp_path / "full" / "model-last.pt")
+    assert all(torch.equal(chosen[k], at_best[k]) for k in chosen), "model-best.pt is not the val minimum's epoch"
+    assert not all(torch.equal(chosen[k], last[k]) for k in chosen)
+    assert summary.best == pytest.approx(val[best], rel=1e-9)
