@@ -1,6 +1,8 @@
 """Goal controls of ``pixnav-bench eval`` (issue 13, item 3): same-scene-shuffle deranges goals
 within each scene (the only episode of a scene keeps its own, and the result lists it);
-cross-scene-shuffle, alias --shuffle-goals, is today's whole-benchmark derangement."""
+cross-scene-shuffle, alias --shuffle-goals, is today's whole-benchmark derangement. Under
+either, what the agent is given (goal image, depth, mask) is the donor's, checked against
+views rendered here."""
 
 from __future__ import annotations
 
