@@ -74,8 +74,9 @@ def test_goals_half_behind_a_door_frame_follow_the_ray():
 
 #: low resolution and a coarse navmesh keep ~20k draws affordable; the rule does not depend on either
 LOW = CFG.replace(height=30, width=40, cell_size=0.1)
-#: draws per bin and sampler: at 1,000 the old bin-first rule is caught with KS p of 1e-24 to 1e-32
-#: (five reweighting seeds; 0.01 is the bar), so 2,000 bought no power for twice the CPU
+#: draws per bin and sampler: at 1,000 the old bin-first rule (a bin among those the view offers,
+#: then a candidate of it), put back in draft_episode, fails every bin (KS p 1e-5 on easy's l, 2e-3
+#: on medium's, 5e-22 on hard's share; 0.01 is the bar)
 N_PER_BIN = 1000
 
 
