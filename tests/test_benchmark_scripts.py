@@ -1,5 +1,6 @@
 """Smoke tests of the throughput scripts this repository's figures come from: each runs with
-``--quick`` in a subprocess, exits 0 and prints the figures its docstring promises."""
+``--quick`` in a subprocess, exits 0 and prints the figures its docstring promises, each one
+finite, in range and consistent with the printed figures it is computed from (to their rounding)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ def grab(text: str, template: str) -> list:
                  for t in parts)
     m = re.search(rx, text)
     assert m, f"no line of the output matches {template!r}"
-    return [float(g.replace(",", "")) if t == "#" else g for g, t in zip(m.groups(), (t for t in parts if t in ("#", "*")))]
+    kinds = [t for t in parts if t in ("#", "*")]
+    return [float(g.replace(",", "")) if t == "#" else g for g, t in zip(m.groups(), kinds)]
 
 
 def close(printed: float, exact: float, digits: int, rel: float = 0.0) -> bool:
@@ -147,8 +149,8 @@ def test_hm3d_standin_benchmark():
         imported, shard, peak, anon, files = grab(b, "(GB): # after imports, # after its shard, peak (VmHWM) #: "
                                                      "RssAnon # private, RssFile # libraries")
         assert 0 < imported <= peak and 0 < shard <= peak and abs(anon + files - shard) <= 0.02, (shard, anon, files)
-        frames_wall, frames_cpu, versus, _ = grab(b, "(medians): # frames/s wall, # per CPU second; # x the CPU time of "
-                                                     "the same apartment at # triangles")
+        frames_wall, frames_cpu, versus, _ = grab(b, "(medians): # frames/s wall, # per CPU second; # x the CPU time "
+                                                     "of the same apartment at # triangles")
         assert frames_cpu >= 0.95 * frames_wall > 0 and versus > 0
         n, frames, attempts, gen_s, rate, frame_rate = grab(
             b, "generation (run_shard, one thread): # episodes, # frames, # attempts in # s after its load: # "
@@ -167,8 +169,8 @@ def test_hm3d_standin_benchmark():
     before, after, render_x, load_x = grab(text, "the cut: peak # -> # GB per worker, render CPU time # x, scene load "
                                                  "CPU time # x")
     assert [before, after] == peaks and close(render_x, render_cpu[1] / render_cpu[0], 2, 0.004) and load_x > 0
-    poses, mean, share, psnr = grab(text, "views of the same # poses: mean |RGB difference| # levels, # % of pixels off "
-                                          "by more than 16, PSNR # dB")
+    poses, mean, share, psnr = grab(text, "views of the same # poses: mean |RGB difference| # levels, # % of pixels "
+                                          "off by more than 16, PSNR # dB")
     assert poses == 10 and 0 < mean <= 255 and 0 <= share <= 100  # --quick: 10 renders
     # MSE lies between mean^2 (Jensen) and 255 x mean (no difference is over 255)
     assert 10 * math.log10(255 / mean) - 0.1 <= psnr <= 20 * math.log10(255 / mean) + 0.1, (psnr, mean)

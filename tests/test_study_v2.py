@@ -177,7 +177,8 @@ def _disagreeing_dataset(root: Path) -> Path:
         recs = [make_record(cfg, split, 0, i, "easy", seed=i, steps=6, scene=scene) for i in range(n)]
         recs = [dataclasses.replace(r, action=np.full(len(r.action), int(action))) for r in recs]
         info = write_shard(root / SHARDS_DIR / shard_file(split, 0), recs, cfg)
-        m = add_split(m, split, cfg=cfg, seed=0, scenes=[{"id": scene, "content_hash": "sha256:" + "ab" * 32, "up": "y"}],
+        m = add_split(m, split, cfg=cfg, seed=0, scenes=[{"id": scene, "content_hash": "sha256:" + "ab" * 32,
+                                                          "up": "y"}],
                       shards=[info], difficulties=["easy"], generation={"episodes": n}, rejections={})
     write_manifest(root, m)
     return root
