@@ -25,6 +25,9 @@ v3's own floor (its looks differ a lot between apartments) was as large as
 some of its distances. No learned model. About 1.5 minutes on one core:
 
     OMP_NUM_THREADS=1 python benchmarks/appearance.py [--views 800] [--procgen v1 --procgen v2 --procgen v3] [--json]
+        [--out FILE]
+
+``--out FILE`` also writes the table as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import load_mesh
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 SCENES_DIR = Path(__file__).resolve().parents[2] / "shared" / "scenes"
 REAL_SCENES = ("aws_hospital_partial.glb", "willow_garage_office.glb",  # train
@@ -145,7 +151,9 @@ def main(argv=None) -> int:
                     help="generator version to measure, repeatable (default: every version)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the camera poses")
     ap.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
+    ap.add_argument("--out", type=Path, default=None, help="also write the table as JSON here")
     args = ap.parse_args(argv)
+    rec = Recorder(args.out)
     if args.views < 1 or args.apartments < 1:
         ap.error("--views and --apartments must be >= 1")
     versions = args.procgen or sorted(procedural.VERSIONS)
@@ -167,9 +175,10 @@ def main(argv=None) -> int:
         table[v] = {s: distance(s, hist[s], real[s]) for s in STATS}
         floor[v] = {s: distance(s, other[s], hist[s]) for s in STATS}
         print(f"{v}: {2 * len(views)} views rendered ({time.perf_counter() - t0:.0f} s so far)", file=sys.stderr)
+    figures = {"views": args.views, "apartments": args.apartments, "distance": table, "floor": floor}
+    rec.write(figures)
     if args.json:
-        print(json.dumps({"views": args.views, "apartments": args.apartments, "distance": table, "floor": floor},
-                         indent=1))
+        print(json.dumps(figures, indent=1))
         return 0
     base = "v1" if "v1" in table else None
     head = f"{'statistic':<11}" + "".join(f"{v:>10}" for v in versions)

@@ -27,6 +27,10 @@ It runs against whatever ``pixnav_data`` is imported, so ``PYTHONPATH=<an older 
 times the code before a change with the same script (wrappers the older code lacks are skipped).
 
     OMP_NUM_THREADS=1 python benchmarks/generate.py [--repeats 3 --per-difficulty 2 --no-shared --clock cpu]
+        [--out FILE]
+
+``--out FILE`` also writes the summary rows and stage shares as JSON with the machine line
+(``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from __future__ import annotations
 import argparse
 import functools
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -44,6 +49,9 @@ from pixnav_data import generate as gen
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import resolve_scenes
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
 TARGET_EPISODES = 300_000
@@ -255,7 +263,9 @@ def main() -> None:
                     help="time shards by wall clock (a quiet machine) or by the process's CPU time (a loaded one)")
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 shard of 1 episode per difficulty, "
                                                           "procedural scene, no loader")
+    ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = ap.parse_args()
+    rec = Recorder(args.out)
     if args.quick:
         args.repeats, args.per_difficulty, args.no_shared, args.no_loader = 1, 1, True, True
     global _clock
@@ -283,6 +293,7 @@ def main() -> None:
             _print_row(ref.id, rows)
         all_rows = [r for rows in by_scene.values() for r in rows]
         _print_row("all scenes", all_rows)
+        summary = {name: _summary(rows) for name, rows in [*by_scene.items(), ("all scenes", all_rows)]}
         print(f"\nshare of a shard's time per stage (sums over the timed shards; {GOAL_TEXT}):")
         print(f"{'scene':32s} " + " ".join(f"{h:>6s}" for h in STAGE_HEADS))
         for name, rows in [*by_scene.items(), ("all scenes", all_rows)]:
@@ -302,6 +313,10 @@ def main() -> None:
             print(f"\nloader (PixNavDataset + DataLoader, batch 4, T=64, 120x160): "
                   + ", ".join(f"{w} workers {r:.1f} episodes/s" for w, r in rates.items())
                   + f"; ratio 2/0 workers {rates[2] / rates[0]:.2f}")
+        stages = {name: {st: sum(r["stages"][st] for r in rows) / sum(r["seconds"] for r in rows) for st in STAGES}
+                  for name, rows in [*by_scene.items(), ("all scenes", all_rows)]}
+        rec.write({"clock": args.clock, "repeats": args.repeats, "per_difficulty": args.per_difficulty,
+                   "scenes": summary, "stage_shares": stages})
 
 
 #: the issue-14 goal, printed beside the figures
@@ -314,18 +329,25 @@ def _able(ref, cfg: SimConfig) -> tuple[str, ...]:
     return tuple(d for d, v in probe["capacity"].items() if v >= gen.MIN_CAPACITY)
 
 
-def _print_row(name: str, rows: list[dict]) -> None:
+def _summary(rows: list[dict]) -> dict:
     """Medians over the shards, except the ratios: total seconds over total render (cast) seconds."""
     med = lambda f: statistics.median(f(r) for r in rows)  # noqa: E731
     total = lambda k: sum(r[k] for r in rows)  # noqa: E731
-    eps = med(lambda r: r["episodes"] / r["seconds"])
-    fps = med(lambda r: r["frames"] / r["seconds"])
-    kbf = med(lambda r: r["bytes"] / r["frames"] / 1000)
-    mbe = med(lambda r: r["bytes"] / r["episodes"] / 1e6)
     share = total("render") / total("seconds")
-    att = med(lambda r: r["attempts"] / r["episodes"])
-    print(f"{name[:32]:32s} {eps:9.2f} {fps:9.1f} {kbf:9.1f} {mbe:7.2f} {100 * share:8.1f}% {1 / share:10.2f} "
-          f"{total('seconds') / total('cast'):9.2f} {att:11.2f}", flush=True)
+    return {"episodes_per_s": med(lambda r: r["episodes"] / r["seconds"]),
+            "frames_per_s": med(lambda r: r["frames"] / r["seconds"]),
+            "kb_per_frame": med(lambda r: r["bytes"] / r["frames"] / 1000),
+            "mb_per_episode": med(lambda r: r["bytes"] / r["episodes"] / 1e6),
+            "render_share": share, "gen_over_render": 1 / share, "gen_over_cast": total("seconds") / total("cast"),
+            "attempts_per_episode": med(lambda r: r["attempts"] / r["episodes"])}
+
+
+def _print_row(name: str, rows: list[dict]) -> None:
+    """Print the scene's summary row (``_summary``)."""
+    m = _summary(rows)
+    print(f"{name[:32]:32s} {m['episodes_per_s']:9.2f} {m['frames_per_s']:9.1f} {m['kb_per_frame']:9.1f} "
+          f"{m['mb_per_episode']:7.2f} {100 * m['render_share']:8.1f}% {m['gen_over_render']:10.2f} "
+          f"{m['gen_over_cast']:9.2f} {m['attempts_per_episode']:11.2f}", flush=True)
 
 
 def _print_stages(name: str, rows: list[dict]) -> None:

@@ -26,7 +26,10 @@ decoded at 1 / ``--reduce`` of their size (libjpeg's scaled decoding through
 ``cv2.IMREAD_REDUCED_COLOR_K``, patched into the loader for this process only: a what-if,
 the shipped loader is unchanged) and says what that cut buys.
 
-    OMP_NUM_THREADS=1 python benchmarks/hm3d_standin.py [--triangles 1000000 --textures 60 --quick]
+    OMP_NUM_THREADS=1 python benchmarks/hm3d_standin.py [--triangles 1000000 --textures 60 --quick] [--out FILE]
+
+Sizes are GB = 10^9 and MB = 10^6 bytes (before issue 27 this script printed GiB as "GB").
+``--out FILE`` also writes both workers' figures as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ from pathlib import Path
 import numpy as np
 
 #: HM3D's statistics the stand-in copies (the issue: about 1 M triangles, 60 textures of 2048^2, two floors)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
+
 HM3D_TRIANGLES, HM3D_TEXTURES, HM3D_TEXTURE_SIZE = 1_000_000, 60, 2048
 WORKERS = 32
 LIMIT_GB = 2.0
@@ -144,12 +150,12 @@ def build_standin(path: Path, triangles: int, n_textures: int, tex_size: int, se
 
 
 def status() -> dict[str, float]:
-    """VmRSS, VmHWM, RssAnon, RssFile of this process in GB (/proc/self/status)."""
+    """VmRSS, VmHWM, RssAnon, RssFile of this process in GB = 10^9 bytes (/proc/self/status's kB are KiB)."""
     out = {}
     for line in Path("/proc/self/status").read_text().splitlines():
         key, _, value = line.partition(":")
         if key in ("VmRSS", "VmHWM", "RssAnon", "RssFile", "RssShmem"):
-            out[key] = int(value.split()[0]) / 2**20  # kB -> GB
+            out[key] = int(value.split()[0]) * 1024 / 1e9
     return out
 
 
@@ -226,7 +232,7 @@ def measure(glb: Path, episodes: int, frames: int, reduce: int, views: Path | No
                                                        out.attempts)
     res["worker"] = status()
     sim = gen.scene_context(ref, cfg, 1).sim  # the scene run_shard loaded (kept per process)
-    res["texture_gb"] = sum(t.nbytes for t in sim.mesh.textures) / 2**30
+    res["texture_gb"] = sum(t.nbytes for t in sim.mesh.textures) / 1e9
     res["texture_shape"] = list(sim.mesh.textures[0].shape) if sim.mesh.textures else None
     rng = np.random.default_rng(0)
     poses = []
@@ -308,7 +314,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="smoke test: 60k triangles, 4 textures of 512, 3 episodes")
     ap.add_argument("--measure", type=Path, default=None, help=argparse.SUPPRESS)  # the worker process
     ap.add_argument("--views", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = ap.parse_args(argv)
+    rec = Recorder(args.out)
     if args.measure is not None:
         print(json.dumps(measure(args.measure, args.episodes, args.frames, args.reduce, args.views)))
         return 0
@@ -322,19 +330,22 @@ def main(argv=None) -> int:
         stats = build_standin(glb, args.triangles, args.textures, args.texture_size)
         print(f"stand-in: {stats['triangles']:,} triangles, {stats['textures']} JPEG textures of "
               f"{args.texture_size} x {args.texture_size}, {stats['floors']} floors (stairs between), "
-              f"{stats['extent_m']} m, {stats['bytes'] / 2**20:.0f} MB .glb, "
+              f"{stats['extent_m']} m, {stats['bytes'] / 1e6:.0f} MB .glb, "
               f"built in {time.perf_counter() - t0:.0f} s; "
               f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
         full = run_worker(glb, args.episodes, args.frames, 1, Path(tmp) / "full.npy")
         report("one generation worker, textures as stored", full)
+        figures = {"standin": stats, "full": full, "cut": None, "workers": WORKERS}
         if full["worker"]["VmHWM"] > LIMIT_GB or args.quick:
             cut = run_worker(glb, args.episodes, args.frames, args.reduce, Path(tmp) / "cut.npy")
             report(f"what-if: textures decoded at 1/{args.reduce} (libjpeg scaled decoding)", cut)
+            figures["cut"] = cut
             load = {k: v["mesh_cpu_s"] + v["simulator_cpu_s"] for k, v in (("full", full), ("cut", cut))}
             print(f"\n  the cut: peak {full['worker']['VmHWM']:.2f} -> {cut['worker']['VmHWM']:.2f} GB per worker, "
                   f"render CPU time {cut['render_cpu_s'] / full['render_cpu_s']:.2f} x, scene load CPU time "
                   f"{load['cut'] / load['full']:.2f} x")
             print(f"  {compare_views(Path(tmp) / 'full.npy', Path(tmp) / 'cut.npy')}")
+    rec.write(figures)
     return 0
 
 

@@ -19,7 +19,9 @@ loader's frames per second per core measured here; no GPU is measured.
 
 The dataset is generated at run time (procedural apartment, 120 x 160) unless ``--data``.
 
-    OMP_NUM_THREADS=1 python benchmarks/loader.py [--episodes 96 --epochs 3 --data DIR --quick]
+    OMP_NUM_THREADS=1 python benchmarks/loader.py [--episodes 96 --epochs 3 --data DIR --quick] [--out FILE]
+
+``--out FILE`` also writes the rates as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import resolve_scenes
 from pixnav_models.loss import pixnav_loss
 from pixnav_models.train import preset_hyper
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 WORKERS = (0, 2)
 #: the issue's goal for the compact loader's 2-worker / 0-worker ratio on this 2-core machine
@@ -176,7 +181,9 @@ def main(argv=None) -> int:
                     help="assumed sustained GPU rate for the GPU estimate, TFLOP/s (default 100)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads of this process (default 1)")
     ap.add_argument("--quick", action="store_true", help="smoke test: 8 episodes, 1 epoch, a 1-episode step")
+    ap.add_argument("--out", type=Path, default=None, help="also write the rates as JSON here")
     args = ap.parse_args(argv)
+    rec = Recorder(args.out)
     if args.quick:
         args.episodes, args.epochs, args.step_batch, args.step_repeats = 8, 1, 1, 1
     torch.manual_seed(0)
@@ -244,6 +251,11 @@ def main(argv=None) -> int:
           f"{1e3 * frames / gpu_rate:.0f} ms, "
           f"{gpu_rate:.0f} frames/s, which needs {gpu_rate / core:.0f} loader cores at {core:.0f} frames/s each "
           f"(cores scale with the assumed rate; with the float conversion on the GPU a core gives somewhat more)")
+    rec.write({"episodes": len(ds), "epochs": args.epochs, "frames_per_s": {
+        f"{'compact' if c else 'float'} {w} workers": r for (c, w), r in rates.items()},
+        "compact_2_over_0": ratio, "float_2_over_0": rates[False, 2] / rates[False, 0],
+        "compact_over_float_2_workers": rates[True, 2] / rates[False, 2],
+        "step_frames_per_cpu_s": step_cpu, "loader_frames_per_cpu_s": core})
     return 0
 
 

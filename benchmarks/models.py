@@ -19,6 +19,8 @@ networks does not depend on the pixels.
                                                   [--repeats 3] [--profile]
 
 ``--profile`` prints torch.profiler tables of single 64th steps instead, to see where time goes.
+``--models a,b`` times only those variants (``rgb-pixnav``, the baseline, always); ``--out FILE``
+also writes the figures as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -26,12 +28,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 
 import pixnav_models
 from pixnav_models.loss import pixnav_loss
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 HISTORY = 64
 #: (B, T) of the throughput batch per preset
@@ -132,10 +139,10 @@ def build(name: str, preset: str):
     return pixnav_models.build(name, preset, history=HISTORY).eval()
 
 
-def latency_table(preset: str, repeats: int, gen: torch.Generator) -> dict[tuple[str, bool], float]:
+def latency_table(preset: str, repeats: int, gen: torch.Generator, names: list[str]) -> dict[tuple[str, bool], float]:
     """Print and return the median 64th-step time (seconds) per (variant, streaming)."""
     median: dict[tuple[str, bool], float] = {}
-    for name in pixnav_models.names():
+    for name in names:
         model = build(name, preset)
         for streaming in (True, False):
             median[(name, streaming)] = statistics.median(step_at_64(model, streaming, repeats, gen))
@@ -145,11 +152,11 @@ def latency_table(preset: str, repeats: int, gen: torch.Generator) -> dict[tuple
           f"streaming=True {1e3 * base_cached:.1f} ms (cached frames)")
     print(f"{'variant':32s} {'streaming':>10s} {'vs re-run':>10s} {'vs cached':>10s}   "
           f"{'re-run':>10s} {'vs re-run':>10s}")
-    for name in pixnav_models.names():
+    for name in names:
         s, r = median[(name, True)], median[(name, False)]
         print(f"{name:32s} {1e3 * s:8.1f}ms {base_re / s:9.1f}x {base_cached / s:9.2f}x   "
               f"{1e3 * r:8.1f}ms {base_re / r:9.2f}x")
-    for name in (n for n in pixnav_models.names() if n.startswith("causal-ssm") and not n.endswith("nomamba")):
+    for name in (n for n in names if n.startswith("causal-ssm") and not n.endswith("nomamba")):
         s = median[(name, True)]
         met = "met" if base_re / s >= GOAL_VS_REENCODE and s < base_cached else "NOT met"
         print(f"goal {name}: {base_re / s:.1f}x the 64-frame re-run (>= {GOAL_VS_REENCODE:.0f}x), "
@@ -157,13 +164,16 @@ def latency_table(preset: str, repeats: int, gen: torch.Generator) -> dict[tuple
     return median
 
 
-def throughput_table(preset: str, repeats: int, gen: torch.Generator) -> None:
-    """Print forward + backward valid frames per second per variant."""
+def throughput_table(preset: str, repeats: int, gen: torch.Generator, names: list[str]) -> dict[str, float]:
+    """Print and return forward + backward valid frames per second per variant."""
     b, t = TRAIN_SHAPE[preset]
     print(f"\nforward+backward throughput, {preset}, B={b} T={t}, median of {repeats} iterations")
-    for name in pixnav_models.names():
+    rates = {}
+    for name in names:
         sec = statistics.median(train_iterations(build(name, preset), b, t, repeats, gen))
+        rates[name] = b * t / sec
         print(f"{name:32s} {b * t / sec:8.1f} frames/s  ({1e3 * sec:.0f} ms per iteration)")
+    return rates
 
 
 def profile_steps(preset: str) -> None:
@@ -194,9 +204,18 @@ def main() -> None:
                         help="timed episodes per latency case and iterations per throughput case (default 3)")
     parser.add_argument("--profile", action="store_true",
                         help="print torch.profiler tables of the 64th step instead of the figures")
+    parser.add_argument("--models", default=None, help="comma-separated variants to time (default: all nine)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = parser.parse_args()
     if args.repeats < 1 or any(n < 1 for n in args.threads):
         parser.error("--repeats and --threads must be positive")
+    names = pixnav_models.names() if args.models is None else args.models.split(",")
+    unknown = sorted(set(names) - set(pixnav_models.names()))
+    if unknown:
+        parser.error(f"--models: not registry names: {', '.join(unknown)}")
+    names = [REENCODE[0]] + [n for n in names if n != REENCODE[0]]
+    rec = Recorder(args.out)
+    runs = []
     t_start = time.perf_counter()
     for threads in args.threads:
         torch.set_num_threads(threads)
@@ -206,9 +225,15 @@ def main() -> None:
                 profile_steps(preset)
                 continue
             gen = torch.Generator().manual_seed(0)
-            latency_table(preset, args.repeats, gen)
-            throughput_table(preset, args.repeats, gen)
+            median = latency_table(preset, args.repeats, gen, names)
+            rates = throughput_table(preset, args.repeats, gen, names)
+            runs.append({"threads": threads, "preset": preset, "repeats": args.repeats,
+                         "latency_ms": {f"{n} streaming={s}": 1e3 * v for (n, s), v in median.items()},
+                         "speedup_vs_rerun": {n: median[REENCODE] / median[(n, True)] for n in names},
+                         "speedup_vs_cached": {n: median[CACHED] / median[(n, True)] for n in names},
+                         "train_frames_per_s": rates})
     print(f"\ntotal {time.perf_counter() - t_start:.0f} s")
+    rec.write({"runs": runs})
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 islands, distance-field time (full and bounded), geodesic error on open floor,
 and the SPF oracle's success / SPL on random start-goal pairs (geodesic 1-8 m).
 
-    OMP_NUM_THREADS=1 python benchmarks/navmesh.py [--scenes ../shared/scenes/*.glb] [--pairs 200]
+    OMP_NUM_THREADS=1 python benchmarks/navmesh.py [--scenes ../shared/scenes/*.glb] [--pairs 200] [--out FILE]
+
+``--out FILE`` also writes the figures as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pixnav_data.sim.procgen import box_room
 from pixnav_data.sim.scenes import load_mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 from timing import median_ms  # noqa: E402
 
 
@@ -67,9 +70,12 @@ def main() -> None:
                                                                           / "shared/scenes/*.glb"))),
                     help="mesh files (default: ../shared/scenes/*.glb)")
     ap.add_argument("--pairs", type=int, default=200, help="oracle start-goal pairs per scene (default 200)")
+    ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = ap.parse_args()
+    rec = Recorder(args.out)
     cfg = SimConfig()
     mean_e, max_e = open_floor_error(cfg)
+    rows = []
     print(f"open floor geodesic vs Euclidean (1-8 m): mean {100 * mean_e:.2f} %, max {100 * max_e:.2f} %")
     for path in args.scenes:
         mesh = load_mesh(path)
@@ -86,6 +92,10 @@ def main() -> None:
               f"field full {full:.1f} ms / 9 m band {band:.1f} ms; oracle SR {o['sr']:.3f} SPL {o['spl']:.3f} "
               f"({o['steps']:.1f} steps) over {args.pairs} pairs in {o['seconds']:.1f} s "
               f"(fields {o['field_seconds']:.1f} s)")
+        rows.append({"scene": Path(path).name, "build_s": build, "walkable_m2": nm.walkable_area,
+                     "islands": len(nm.islands), "field_full_ms": full, "field_band_ms": band,
+                     "oracle_sr": float(o["sr"]), "oracle_spl": float(o["spl"]), "pairs": args.pairs})
+    rec.write({"open_floor_error_mean": mean_e, "open_floor_error_max": max_e, "scenes": rows})
 
 
 if __name__ == "__main__":

@@ -4,21 +4,28 @@ with ``pixnav_models.onnx_export`` and both runtimes step the same random frames
 their ratio, for each preset. Both run on the CPU with the same thread count.
 
     OMP_NUM_THREADS=1 python benchmarks/onnx_latency.py [--model causal-ssm-rgb-pixnav]
-        [--presets paper cpu-small] [--steps 64] [--threads 1]
+        [--presets paper cpu-small] [--steps 64] [--threads 1] [--out FILE]
+
+``--out FILE`` also writes the figures as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import torch
 
 import pixnav_models
 from pixnav_models.onnx_export import export_onnx
 from pixnav_models.onnx_runtime import OnnxPolicy
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 WARMUP = 3
 
@@ -63,7 +70,10 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["paper", "cpu-small"], help="presets (default paper cpu-small)")
     parser.add_argument("--steps", type=int, default=64, help="steps of the episode, warm-up included (default 64)")
     parser.add_argument("--threads", type=int, default=1, help="torch and onnxruntime threads (default 1)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = parser.parse_args()
+    rec = Recorder(args.out)
+    rows = []
     torch.set_num_threads(args.threads)
     print(f"per-step latency, batch 1, {args.threads} thread(s), {args.steps} steps ({WARMUP} warm-up), CPU")
     print(f"{'model':24s} {'preset':10s} {'H x W':>9s} {'torch ms':>9s} {'onnxrt ms':>10s} {'ort/torch':>10s} {'export s':>9s}")
@@ -72,6 +82,8 @@ def main() -> None:
         hw = "x".join(map(str, r["image_size"]))
         print(f"{r['model']:24s} {preset:10s} {hw:>9s} {r['torch_median_ms']:9.2f} {r['onnxruntime_median_ms']:10.2f} "
               f"{r['ratio']:10.3f} {r['export_s']:9.1f}", flush=True)
+        rows.append(r)
+    rec.write({"threads": args.threads, "steps": args.steps, "rows": rows})
 
 
 if __name__ == "__main__":

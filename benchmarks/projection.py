@@ -8,13 +8,16 @@ four of its shards, as ``--dry-run`` prints it) beside the run's own wall time, 
 The cases differ in scenes and difficulty mix; the shared scenes are used when
 ../shared/scenes is there. Printed per case and as the median ratio over the cases.
 
-    OMP_NUM_THREADS=1 python benchmarks/projection.py [--workers 2 --episodes 36 --no-shared]
+    OMP_NUM_THREADS=1 python benchmarks/projection.py [--workers 2 --episodes 36 --no-shared] [--out FILE]
+
+``--out FILE`` also writes the cases as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 from pathlib import Path
 
@@ -23,6 +26,9 @@ import numpy as np
 from pixnav_data import generate as gen
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import resolve_scenes
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
 
@@ -44,7 +50,10 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=36, help="episodes of each run (default 36)")
     ap.add_argument("--episodes-per-shard", type=int, default=6, help="episodes per shard (default 6)")
     ap.add_argument("--no-shared", action="store_true", help="procedural scenes only")
+    ap.add_argument("--out", type=Path, default=None, help="also write the cases as JSON here")
     args = ap.parse_args()
+    rec = Recorder(args.out)
+    rows = []
     cfg = SimConfig()
     print(f"{'case':34s} {'proj. worker-s':>15s} {'measured':>9s} {'ratio':>6s} {'proj. wall':>21s} "
           f"{'measured':>9s} {'bytes ratio':>11s}")
@@ -63,10 +72,14 @@ def main() -> None:
             wall = f"{p['hours'] * 3600:.0f} [{p['hours_low'] * 3600:.0f}, {p['hours_high'] * 3600:.0f}] s"
             print(f"{name[:34]:34s} {p['worker_seconds']:13.1f} s {m['worker_seconds']:7.1f} s {r:6.2f} "
                   f"{wall:>21s} {m['wall_seconds']:7.1f} s {b:11.3f}", flush=True)
+            rows.append({"case": name, "projected_worker_s": p["worker_seconds"], "measured_worker_s":
+                         m["worker_seconds"], "worker_s_ratio": r, "projected_wall_s": p["hours"] * 3600,
+                         "measured_wall_s": m["wall_seconds"], "bytes_ratio": b})
     print(f"\nmedian measured / projected: worker-seconds {statistics.median(ratios):.2f} "
           f"(goal within 0.75-1.25 on a quiet machine), bytes {statistics.median(bratios):.3f} (goal 0.85-1.15)")
     print("(worker-seconds: the sum of the shards' seconds, scene loads included, which the projection "
           "predicts; the measured wall time also holds the capacity probes and the calibration)")
+    rec.write({"workers": args.workers, "episodes": args.episodes, "cases": rows})
 
 
 if __name__ == "__main__":

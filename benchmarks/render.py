@@ -8,13 +8,16 @@ floor, y = 0 in these scenes, at a random x, z inside the middle 80 % of the
 bounds, random yaw, pitch in {-30, 0, 30} deg). The ratio is render time /
 bare cast time (goal: <= 1.5, DESIGN §10). Single frames and batches of 8.
 
-    OMP_NUM_THREADS=1 python benchmarks/render.py [--repeats 30 --threads 1]
+    OMP_NUM_THREADS=1 python benchmarks/render.py [--repeats 30 --threads 1] [--out FILE]
+
+``--out FILE`` also writes the figures as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -25,6 +28,9 @@ from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.mesh import SceneMesh
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import load_mesh
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
 
@@ -61,7 +67,8 @@ def time_render(r: Renderer, eyes, yaws, pitches, batch: int, repeats: int) -> t
     return float(np.median(cast)), float(np.median(full))
 
 
-def bench_scene(name: str, scene: SceneMesh, cfg: SimConfig, args) -> None:
+def bench_scene(name: str, scene: SceneMesh, cfg: SimConfig, args) -> list[dict]:
+    """Print the scene's rows and return them (one per batch size) for ``--out``."""
     rng = np.random.default_rng(args.seed)
     nav, nav_line = navmesh_times(scene, cfg, rng)
     t0 = time.perf_counter()
@@ -69,11 +76,16 @@ def bench_scene(name: str, scene: SceneMesh, cfg: SimConfig, args) -> None:
     build = time.perf_counter() - t0
     eyes, yaws, pitches = poses(scene, nav, 8 * args.repeats, rng, cfg)
     hit = float((r.render(eyes[:8], yaws[:8], pitches[:8])[1] > 0).mean())
+    rows = []
     for batch in (1, 8):
         cast, full = time_render(r, eyes, yaws, pitches, batch, args.repeats)
         print(f"{name:28s} {scene.num_faces:8d} {batch:5d} {1e3 * cast / batch:9.2f} {1e3 * full / batch:9.2f} "
               f"{batch / full:8.1f} {full / cast:6.2f} {hit:5.2f} {build:6.2f}")
+        rows.append({"scene": name, "faces": int(scene.num_faces), "batch": batch, "cast_ms": 1e3 * cast / batch,
+                     "rgbd_ms": 1e3 * full / batch, "fps": batch / full, "ratio": full / cast, "hit": hit,
+                     "init_s": build})
     print(f"{'':28s} {nav_line}")
+    return rows
 
 
 def navmesh_times(scene: SceneMesh, cfg: SimConfig, rng: np.random.Generator):
@@ -100,7 +112,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="Open3D threads, 0 = all cores (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="pose seed (default 0)")
     parser.add_argument("--scenes-dir", type=Path, default=SCENES_DIR, help=f"shared scenes (default {SCENES_DIR})")
+    parser.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = parser.parse_args()
+    rec = Recorder(args.out)
+    rows = []
     cfg = SimConfig()
     print(f"{cfg.height}x{cfg.width}, hfov {cfg.hfov_deg} deg, {args.threads} Open3D thread(s), "
           f"median of {args.repeats}")
@@ -108,15 +123,16 @@ def main() -> None:
           f"{'ratio':>6s} {'hit':>5s} {'init s':>6s}")
     if args.scenes_dir.is_dir():
         for path in sorted(args.scenes_dir.glob("*.glb")):
-            bench_scene(path.stem, load_mesh(path), cfg, args)
+            rows += bench_scene(path.stem, load_mesh(path), cfg, args)
     else:
         print(f"{args.scenes_dir} not found: shared scenes skipped")
     try:
         from pixnav_data.sim.procgen import generate_apartment
     except ImportError:
         print("procedural apartment: pixnav_data.sim.procgen is not there yet, skipped")
-        return
-    bench_scene("procedural apartment 0", generate_apartment(0), cfg, args)
+    else:
+        rows += bench_scene("procedural apartment 0", generate_apartment(0), cfg, args)
+    rec.write({"repeats": args.repeats, "threads": args.threads, "rows": rows})
 
 
 if __name__ == "__main__":

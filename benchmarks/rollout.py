@@ -14,7 +14,9 @@ oracle's, measured in the same process. A trained policy's episodes end when it 
 its episodes per second depend on the weights: untrained weights rarely stop and run to
 the step limit.
 
-    OMP_NUM_THREADS=1 python benchmarks/rollout.py [--episodes 24 --repeats 3 --quick]
+    OMP_NUM_THREADS=1 python benchmarks/rollout.py [--episodes 24 --repeats 3 --quick] [--out FILE]
+
+``--out FILE`` also writes the figures as JSON with the machine line (``benchmarks/record.py``).
 """
 
 from __future__ import annotations
@@ -22,11 +24,15 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 from pathlib import Path
 
 from pixnav_bench.agents import AgentSpec
 from pixnav_bench.benchmarks import DEFAULT_BENCHMARK, load_benchmark
 from pixnav_bench.rollout import RolloutSettings, rollout
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import Recorder  # noqa: E402
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "causal-ssm-rgb-pixnav-procedural.pt"
 SHARES = ("render", "policy", "harness", "load")
@@ -47,7 +53,9 @@ def main() -> None:
                     help="threads per worker (the harness's own default, cores / W, oversubscribes a loaded machine)")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration")
     ap.add_argument("--quick", action="store_true", help="smoke test: 4 episodes, 1 worker, 1 run")
+    ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = ap.parse_args()
+    rec = Recorder(args.out)
     if args.quick:
         args.episodes, args.workers, args.repeats = 4, "1", 1
     bench = load_benchmark(args.benchmark).subset(args.episodes)
@@ -62,6 +70,7 @@ def main() -> None:
     print(f"{'agent':24s} {'W':>2s} {'episodes/s':>10s} {'vs oracle':>9s} {'steps/ep':>8s} {'steps/s':>8s} "
           f"{'wall s':>7s} {'load s':>7s} {'render':>7s} {'policy':>7s} {'harness':>8s} {'load':>6s} {'render*':>8s}")
     oracle_rate: dict[int, float] = {}
+    rows = []
     for spec in (AgentSpec("oracle"), model):
         rollout(bench.subset(min(2, len(bench.episodes))), spec, RolloutSettings(batch_size=2, max_steps=4),
                 scenes_root=args.scenes_root)  # warm-up: numba caches, torch kernels
@@ -81,8 +90,15 @@ def main() -> None:
             print(f"{spec.name:24s} {w:2d} {rate:10.2f} {versus} {t['steps'] / t['episodes']:8.1f} {step_rate:8.1f} "
                   f"{med['wall_s']:7.1f} {med['load_s']:7.1f} {share['render']:6.1f}% {share['policy']:6.1f}% "
                   f"{share['harness']:7.1f}% {share['load']:5.1f}% {100 * stepping:7.1f}%")
+            rows.append({"agent": spec.name, "workers": w, "episodes_per_s": rate,
+                         "vs_oracle": rate / oracle_rate[w] if w in oracle_rate else None,
+                         "steps_per_episode": t["steps"] / t["episodes"], "steps_per_s": step_rate,
+                         "wall_s": med["wall_s"], "load_s": med["load_s"], "share_percent": share,
+                         "render_share_of_stepping": stepping})
     print("render / policy / harness / load: shares of the summed worker time; render*: the share of rendering "
           "in the rollout without its scene loading (the oracle reads no images and renders none)")
+    rec.write({"benchmark": bench.id, "episodes": len(bench.episodes), "model": args.model, "weights": weights,
+               "repeats": args.repeats, "threads": args.threads, "rows": rows})
 
 
 if __name__ == "__main__":
