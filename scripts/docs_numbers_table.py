@@ -115,6 +115,33 @@ RESULTS_MD = [training_row(m) for m in STUDY_MODELS] + [
          ((_ungated_curve(3), f3), (_gated_curve(2), f3), (_gated_curve(3), f3))),
 ]
 
+# ---------------------------------------------------------------- docs/results.md: data
+
+SPEC, DATA = "manifests/datasets/study-v2.json", "docs/numbers/study-v2-data.json"
+
+
+def split_episodes(name: str):
+    return calc(f"episodes of split {name}", lambda d: next(s["episodes"] for s in d["splits"] if s["split"] == name),
+                SPEC)
+
+
+def shards(spec: dict, data: dict) -> int:
+    per = data["episodes_per_shard"]
+    return sum(-(-s["episodes"] // per) for s in spec["splits"])
+
+
+RESULTS_MD += [
+    Line("docs/results.md", "{} + {} + {} episodes in {} shards, {} GB; {} min for the train split, {} min each for val",
+         ((split_episodes("train"), thousands), (split_episodes("val"), thousands), (split_episodes("test"), thousands),
+          (calc("sum of ceil(episodes / episodes_per_shard) over the splits", shards, SPEC, DATA), "d"),
+          (J(DATA, "original.size_gb"), ".1f"), (J(DATA, "original.minutes.train"), "d"),
+          (J(DATA, "original.minutes.val"), "d"))),
+    Line("docs/results.md", "same spec by today's generator on a quiet machine ({} min for the train split, {} min each for",
+         ((J(DATA, "regeneration.minutes.train"), ".1f"), (J(DATA, "regeneration.minutes.val"), ".1f"))),
+    Line("docs/results.md", "val and test, 2 workers; manifest sha256 `{*}…`): the same {} episodes in other PNG bytes.",
+         ((calc("sum of the splits' episodes", lambda d: sum(s["episodes"] for s in d["splits"]), SPEC), thousands),)),
+]
+
 # ---------------------------------------------------------------- docs/procedural.md: transfer
 
 TRANSFER = "docs/results/transfer"
@@ -172,6 +199,120 @@ PROCEDURAL_MD = [
          ((_V1[2], lambda v: thousands(round(v))), (_V1[0], "d"))),
     Line("docs/procedural.md", "({} MB); the v2 one stays",
          ((size("checkpoints/causal-ssm-rgb-pixnav-procedural.pt"), mb),)),
+]
+
+
+def sr(res: str, group: str = "overall"):
+    return J(res, f"metrics.{group}.sr.mean")
+
+
+def signed(v: float) -> str:
+    return f"{v:+.3f}"
+
+
+def diff(a: str, b: str, group: str = "overall"):
+    """SR of result a less SR of result b (the mean of the paired differences: same episodes)."""
+    return calc(f"metrics.{group}.sr.mean of the first less the second", lambda x, y:
+                dig(x, f"metrics.{group}.sr.mean") - dig(y, f"metrics.{group}.sr.mean"), a, b)
+
+
+def ratio(a: str, b: str):
+    return calc("overall SR of the first over the second", lambda x, y:
+                dig(x, "metrics.overall.sr.mean") / dig(y, "metrics.overall.sr.mean"), a, b)
+
+
+def before_after(version: str, cells: str) -> Line:
+    """A row of the before / after table: held-out SR [CI], real val SR [CI], their ratio, the gain
+    over forward-stop on the real val scenes."""
+    own, real, fs = tf(version, "procedural"), tf(version, "real"), tf("fs", "real")
+    return Line("docs/procedural.md", f"| {version} apartments | " + cells,
+                ((sr(own), f3), (J(own, "metrics.overall.sr.ci95.0"), f2), (J(own, "metrics.overall.sr.ci95.1"), f2),
+                 (sr(real), f3), (J(real, "metrics.overall.sr.ci95.0"), f2), (J(real, "metrics.overall.sr.ci95.1"), f2),
+                 (ratio(real, own), f2), (diff(real, fs), signed)))
+
+
+HOMES_BENCH = "manifests/benchmarks/test-homes-150.json"
+HOMES = "docs/results/transfer-test"
+HOME_SCENES = ("aws_small_house_nodoors.glb", "tb3_house.glb", "pal_home.glb")
+
+
+def home_sr(res: str, scene: str):
+    def f(result: dict, bench: dict) -> float:
+        where = {e["id"]: e["scene"] for e in bench["episodes"]}
+        ok = [e["success"] for e in result["episodes"] if where[e["episode_id"]] == scene]
+        return sum(ok) / len(ok)
+    return calc(f"success rate of the episodes in {scene}", f, res, HOMES_BENCH)
+
+
+def homes_row(label: str, file: str, bold: bool = False) -> Line:
+    res = f"{HOMES}/{file}"
+    overall = "**{}** [{}, {}]" if bold else "{} [{}, {}]"
+    k = ((J(res, "settings.k"), "d"),) if "{}" in label else ()
+    return Line("docs/procedural.md", f"| {label} | {overall} | {{}} | {{}} | {{}} |",
+                k + ((sr(res), f3), (J(res, "metrics.overall.sr.ci95.0"), f2), (J(res, "metrics.overall.sr.ci95.1"), f2))
+                + tuple((home_sr(res, h), f2) for h in HOME_SCENES))
+
+
+HOMES_V3 = "test-homes-150__causal-ssm-rgb-pixnav__20261224T003806Z__9afdeaa2.json"
+HOMES_V2 = "test-homes-150__causal-ssm-rgb-pixnav__20261215T210304Z__4a8b2d75.json"
+HOMES_FS = "test-homes-150__forward-stop__20261215T210323Z__9673fa2c.json"
+
+PROCEDURAL_MD += [
+    Line("docs/procedural.md", "- **Real / procedural SR, v3: {} / {} = {}** (v2: {} / {} = {}; the issue asks ≥ 0.7).",
+         ((sr(tf("v3", "real")), f3), (sr(tf("v3", "procedural")), f3), (ratio(tf("v3", "real"), tf("v3", "procedural")), f2),
+          (sr(tf("v2", "real")), f3), (sr(tf("v2", "procedural")), f3),
+          (ratio(tf("v2", "real"), tf("v2", "procedural")), f2))),
+    before_after("v1", "{} [{}, {}] | {} [{}, {}] | {} | {}, p = {*} |"),
+    before_after("v2", "{} [{}, {}] | {} [{}, {}] | **{}** | {}, p = {*} |"),
+    before_after("v3", "{} [{}, {}] | **{}** [{}, {}] | **{}** | **{}, p = {*}** |"),
+    Line("docs/procedural.md", "v3's apartments: forward-stop {} on their easy goals against {} in v2's, {} against {}",
+         ((sr(tf("fs-v3", "procedural"), "easy"), f2), (sr(tf("fs-v2", "procedural"), "easy"), f2),
+          (sr(tf("fs-v3", "procedural"), "medium"), f2), (sr(tf("fs-v2", "procedural"), "medium"), f2))),
+    homes_row("causal-ssm-rgb-pixnav, **procedural v3 only** (the final checkpoint, run once)", HOMES_V3, bold=True),
+    homes_row("causal-ssm-rgb-pixnav, **procedural v2 only** (the previous final checkpoint)", HOMES_V2, bold=True),
+    homes_row("causal-ssm-rgbd-pixnav-gate, shipped (v1 apartments + 2 real scenes)",
+              "test-homes-150__causal-ssm-rgbd-pixnav-gate__20261215T210514Z__290a0a6b.json"),
+    homes_row("forward-stop (best k = {})", HOMES_FS),
+    homes_row("causal-ssm-rgb-pixnav, shipped", "test-homes-150__causal-ssm-rgb-pixnav__20261215T210608Z__314b45f5.json"),
+    homes_row("rgb-pixnav, shipped", "test-homes-150__rgb-pixnav__20261215T210817Z__b7e3aa8f.json"),
+    homes_row("forward", "test-homes-150__forward__20261215T210343Z__13cdc7e3.json"),
+]
+
+README_TRANSFER = [
+    Line("README.md", "`benchmarks/appearance.py`) it reaches SR {} [{}, {}] on the real val scenes",
+         ((sr(tf("v3", "real")), f3), (J(tf("v3", "real"), "metrics.overall.sr.ci95.0"), f2),
+          (J(tf("v3", "real"), "metrics.overall.sr.ci95.1"), f2))),
+    Line("README.md", "against {} on held-out apartments, beating forward-stop there by {}",
+         ((sr(tf("v3", "procedural")), f3), (diff(tf("v3", "real"), tf("fs", "real")), signed))),
+    Line("README.md", "(McNemar p = {*}), and {} [{}, {}] in the three real test homes against",
+         ((sr(f"{HOMES}/{HOMES_V3}"), f3), (J(f"{HOMES}/{HOMES_V3}", "metrics.overall.sr.ci95.0"), f2),
+          (J(f"{HOMES}/{HOMES_V3}", "metrics.overall.sr.ci95.1"), f2))),
+    Line("README.md", "{} for forward-stop's best k (p = {*}); it ships as", ((sr(f"{HOMES}/{HOMES_FS}"), f3),)),
+    Line("README.md", "same recipe scored {} and {} (`checkpoints/causal-ssm-rgb-pixnav-procedural-v2.pt`):",
+         ((sr(tf("v2", "real")), f3), (sr(f"{HOMES}/{HOMES_V2}"), f3))),
+]
+
+# ---------------------------------------------------------------- README: the built-in agents
+
+BUILTIN = "docs/results/builtin"
+
+
+def builtin_row(agent: str) -> Line:
+    res = result(BUILTIN, "procedural-val-v2-90", agent)
+    label = "forward-stop (best k = {})" if agent == "forward-stop" else agent
+    k = ((J(res, "settings.k"), "d"),) if agent == "forward-stop" else ()
+    cells = tuple(v for g in ("easy", "medium", "hard", "overall")
+                  for v in ((J(res, f"metrics.{g}.sr.mean"), f3), (J(res, f"metrics.{g}.spl.mean"), f3)))
+    return Line("README.md", f"| {label} |" + " {} / {} |" * 4, k + cells)
+
+
+_ORACLE = result(BUILTIN, "procedural-val-v2-90", "oracle")
+
+README_BUILTIN = [builtin_row(a) for a in ("oracle", "random", "forward", "stop", "forward-stop")] + [
+    Line("README.md", "The built-in agents on the default benchmark, `procedural-val-v2-90` ({} episodes per",
+         ((J(_ORACLE, "metrics.easy.episodes"), "d"),)),
+    Line("README.md", "and its SPL is 1 (Soft SPL {}, mean distance to goal {} m).",
+         ((J(_ORACLE, "metrics.overall.soft_spl.mean"), f3), (J(_ORACLE, "metrics.overall.dtg.mean"), f2))),
 ]
 
 # ---------------------------------------------------------------- README: the quick-start audit
@@ -235,4 +376,4 @@ README_AUDIT = [
           (J(AUDIT, "recheck.steps"), thousands))),
 ]
 
-TABLE = RESULTS_MD + PROCEDURAL_MD + README_AUDIT
+TABLE = RESULTS_MD + PROCEDURAL_MD + README_AUDIT + README_TRANSFER + README_BUILTIN

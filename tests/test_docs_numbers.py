@@ -1,0 +1,76 @@
+"""The docs' numbers agree with the stored files behind them (scripts/docs_numbers.py --check), and
+the check catches a number that does not: a copy of a doc with one number changed fails it, naming
+the file, the line, the doc's value and the file's."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "docs_numbers.py"
+DOCS = ("README.md", "docs/results.md", "docs/procedural.md")
+
+
+def check(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), "--check", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+
+
+def copy_docs(tmp_path: Path) -> Path:
+    for doc in DOCS:
+        (tmp_path / doc).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / doc, tmp_path / doc)
+    return tmp_path
+
+
+def test_the_docs_agree_with_the_stored_files():
+    out = check()
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "0 disagreement(s)" in out.stderr
+
+
+@pytest.mark.parametrize("doc, line_start", [
+    ("README.md", "| forward | "),
+    ("docs/procedural.md", "| — | 16 held-out v3 apartments | forward-stop (best k = "),
+    ("docs/results.md", "| causal-ssm-rgb-pixnav | "),
+])
+def test_a_wrong_number_fails_the_check_naming_file_and_line(tmp_path, doc, line_start):
+    root = copy_docs(tmp_path)
+    lines = (root / doc).read_text().split("\n")
+    number = next(i for i, text in enumerate(lines) if text.startswith(line_start))
+    text = lines[number]
+    # change the first digit after the row's label: 0.167 -> 1.167, 9 -> 0, ...
+    pos = len(line_start) + next(i for i, c in enumerate(text[len(line_start):]) if c.isdigit())
+    wrong = "1" if text[pos] != "1" else "2"
+    lines[number] = text[:pos] + wrong + text[pos + 1:]
+    (root / doc).write_text("\n".join(lines))
+    out = check("--docs-root", str(root))
+    assert out.returncode == 1, out.stdout + out.stderr
+    hit = [p for p in out.stdout.splitlines() if p.startswith(f"{doc}:{number + 1}: doc ")]
+    assert len(hit) == 1, out.stdout
+    assert " file " in hit[0] and wrong in hit[0].split(" file ")[0]
+    assert len(out.stdout.splitlines()) == 1, out.stdout  # only the changed number disagrees
+
+
+def test_write_puts_the_files_numbers_back(tmp_path):
+    root = copy_docs(tmp_path)
+    path = root / "docs/procedural.md"
+    path.write_text(path.read_text().replace("forward-stop (best k = 9)", "forward-stop (best k = 10)"))
+    assert check("--docs-root", str(root)).returncode == 1
+    subprocess.run([sys.executable, str(SCRIPT), "--write", "--docs-root", str(root)], check=True,
+                   capture_output=True, cwd=ROOT, timeout=120)
+    assert check("--docs-root", str(root)).returncode == 0
+    assert path.read_text() == (ROOT / "docs/procedural.md").read_text()
+
+
+def test_a_reworded_line_is_reported_not_skipped(tmp_path):
+    root = copy_docs(tmp_path)
+    path = root / "docs/procedural.md"
+    path.write_text(path.read_text().replace("| — | 16 held-out v3 apartments |", "| — | 16 other v3 apartments |"))
+    out = check("--docs-root", str(root))
+    assert out.returncode == 1 and "docs/procedural.md: template not found" in out.stdout
