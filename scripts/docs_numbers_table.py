@@ -41,8 +41,6 @@ def result(folder: str, benchmark: str, model: str, **settings) -> str:
     want = {k: (v,) for k, v in settings.items()}
     found = []
     for path in sorted(glob.glob(str(ROOT / folder / f"{benchmark}__{model}__*.json"))):
-        if path.endswith(".trajectories.json"):
-            continue
         s = json.loads(Path(path).read_text())["settings"]
         if all(s.get(k) in want.get(k, ok) for k, ok in {**defaults, **want}.items()):
             found.append(Path(path).relative_to(ROOT).as_posix())
@@ -61,8 +59,8 @@ def sr_cells(res: str, groups=("easy", "medium", "hard", "overall")) -> tuple:
 
 
 def best_epoch(csv: str):
-    """(1-based epoch, row) of the lowest val loss in a training CSV (the convention of
-    docs/results.md: "best val loss (epoch)", epochs counted from 1)."""
+    """Sources of (the epoch, counted from 1, and the value) of the lowest val loss in a training
+    CSV: the convention of docs/results.md's "best val loss (epoch)" (the CSV counts from 0)."""
     return (calc("1 + epoch of the lowest val_total", lambda rows: 1 + int(_best(rows)["epoch"]), csv),
             calc("lowest val_total", lambda rows: float(_best(rows)["val_total"]), csv))
 
@@ -311,8 +309,247 @@ _ORACLE = result(BUILTIN, "procedural-val-v2-90", "oracle")
 README_BUILTIN = [builtin_row(a) for a in ("oracle", "random", "forward", "stop", "forward-stop")] + [
     Line("README.md", "The built-in agents on the default benchmark, `procedural-val-v2-90` ({} episodes per",
          ((J(_ORACLE, "metrics.easy.episodes"), "d"),)),
+    Line("README.md", "exactly {}. These are `pixnav-dataset/2` datasets",
+         ((J(result(BUILTIN, "procedural-val-v2-90", "stop"), "metrics.overall.soft_spl.mean"), "g"),)),
     Line("README.md", "and its SPL is 1 (Soft SPL {}, mean distance to goal {} m).",
          ((J(_ORACLE, "metrics.overall.soft_spl.mean"), f3), (J(_ORACLE, "metrics.overall.dtg.mean"), f2))),
+]
+
+# ---------------------------------------------------------------- docs/procedural.md: appearance
+
+APPEARANCE = "docs/numbers/bench/appearance.json"
+APPEARANCE_ROWS = (("rgb (colour histogram)", "rgb"), ("saturation", "saturation"), ("value (brightness)", "value"),
+                   ("gradient magnitude", "gradient"), ("edge density", "edges"), ("near-uniform patches", "uniform"),
+                   ("depth", "depth"))
+
+
+def _dist(version: str, stat: str):
+    return J(APPEARANCE, f"figures.distance.{version}.{stat}")
+
+
+def _ratio(version: str, stat: str):
+    return calc(f"figures.distance.{version}.{stat} / figures.distance.v1.{stat}",
+                lambda d: dig(d, f"figures.distance.{version}.{stat}") / dig(d, f"figures.distance.v1.{stat}"),
+                APPEARANCE)
+
+
+def f4(v: float) -> str:
+    return f"{v:.4f}"
+
+
+PROCEDURAL_MD += [
+    Line("docs/procedural.md", f"| {label} | {{}} | {{}} | {{}} | {{}} | **{{}}** | {{}} | {{}} |",
+         ((_dist("v1", stat), f4), (_dist("v2", stat), f4), (_dist("v3", stat), f4), (_ratio("v2", stat), f2),
+          (_ratio("v3", stat), f2), (J(APPEARANCE, f"figures.floor.real.{stat}"), f4),
+          (J(APPEARANCE, f"figures.floor.v3.{stat}"), f4)))
+    for label, stat in APPEARANCE_ROWS
+] + [
+    Line("docs/procedural.md", "Edge density is the exception, and cannot be met as asked: v1's distance ({}) is",
+         ((_dist("v1", "edges"), f4),)),
+    Line("docs/procedural.md", "at the benchmark's own floor (two draws of the *real* scenes differ by {}), so half",
+         ((J(APPEARANCE, "figures.floor.real.edges"), f4),)),
+    Line("docs/procedural.md", "of it lies below what {} views can resolve. v3 cuts v2's edge distance by {} × (busy",
+         ((J(APPEARANCE, "figures.views"), "d"),
+          (calc("figures.distance.v2.edges / figures.distance.v3.edges",
+                lambda d: dig(d, "figures.distance.v2.edges") / dig(d, "figures.distance.v3.edges"), APPEARANCE),
+           ".1f"))),
+    Line("docs/procedural.md", "the stored run (`--out docs/numbers/bench/appearance.json`) took {} s under a load average",
+         ((J(APPEARANCE, "machine.seconds", round), "d"),)),
+    Line("docs/procedural.md", "of {} on the shared 2-core machine; the distances do not depend on the load)",
+         ((J(APPEARANCE, "machine.load_start.0"), ".0f"),)),
+]
+
+# ---------------------------------------------------------------- README: the speed table
+
+REC, BENCH = "docs/numbers/speed-recorded.json", "docs/numbers/bench"
+GIB = 2**30 / 1e9  # the stand-in's memory was printed in GiB labelled GB before issue 27
+
+
+def rec(path: str, fmt, fn=lambda v: v) -> tuple:
+    return J(REC, path, fn), fmt
+
+
+def bench(name: str, path: str, fmt, fn=lambda v: v) -> tuple:
+    return J(f"{BENCH}/{name}.json", f"figures.{path}", fn), fmt
+
+
+def bench_calc(name: str, what: str, fn, fmt) -> tuple:
+    return calc(what, lambda d: fn(d["figures"]), f"{BENCH}/{name}.json"), fmt
+
+
+def _row(figs: dict, agent: str, workers: int = 1) -> dict:
+    return next(r for r in figs["rows"] if r["agent"] == agent and r["workers"] == workers)
+
+
+def _hm3d_workers(full: dict, closer: bool) -> float:
+    peak, files = full["worker"]["VmHWM"], full["worker"]["RssFile"]
+    return 32 * (peak - files) + files if closer else 32 * peak
+
+
+def _scene_build(figs: dict, scene: str) -> float:
+    return next(r["build_s"] for r in figs["scenes"] if r["scene"] == scene)
+
+
+def _render_range(figs: dict, agg) -> float:
+    return agg(r["ratio"] for r in figs["rows"] if r["batch"] == 8)
+
+
+def _one_decimal(v: float) -> str:
+    return f"{v:.1f}"
+
+
+def _arrow(values: list, fmt) -> str:
+    return " → ".join(fmt(v) for v in values)
+
+
+def _onnx_recorded_ratio(preset: str) -> tuple:
+    return calc(f"onnx_latency.{preset}: onnxruntime_ms / torch_ms",
+                lambda d: d["onnx_latency"][preset]["onnxruntime_ms"] / d["onnx_latency"][preset]["torch_ms"], REC), f2
+
+
+BENCH_RUNS = ("render", "generate", "loader", "projection", "models", "navmesh", "rollout", "hm3d_standin",
+              "onnx_latency")
+
+
+def _load_range(agg) -> tuple:
+    files = [f"{BENCH}/{n}.json" for n in BENCH_RUNS]
+    return calc(f"{agg.__name__} of the 1-minute load average at start and end over the re-runs",
+                lambda *docs: agg(d["machine"][k][0] for d in docs for k in ("load_start", "load_end")),
+                *files), ".0f"
+
+
+SSM = "causal-ssm-rgb-pixnav"
+NAV_SCENES = ("aws_hospital_partial.glb", "aws_small_house_nodoors.glb", "rendu_fireplace_room.glb")
+README_SPEED = [
+    Line("README.md", "machine under a load average of about {}–{} (other sessions and two trainings running): their",
+         (_load_range(min), _load_range(max))),
+    Line("README.md", "| RGB-D frame at 120 × 160 vs bare Open3D `cast_rays` (re-run: batches of 8, every scene) | "
+         "{}–{} × | {}–{} × |",
+         (rec("render.ratio_min", f2), rec("render.ratio_max", f2),
+          bench_calc("render", "min of rows[batch 8].ratio", lambda f: _render_range(f, min), f2),
+          bench_calc("render", "max of rows[batch 8].ratio", lambda f: _render_range(f, max), f2))),
+    Line("README.md", "| generation vs the rendering it needs, all eight scenes {*} | {} × → {} × → {} ×; {} → {} → {} "
+         "frames / s / core, {} → {} → {} episodes / s / core (goal ≤ 1.3 × and ≥ 250 frames / s: not met; ray casting "
+         "alone is {} % of a shard, so Open3D's casts by themselves, start views included, bound it at ≈ {} recorded "
+         "frames / s / core) | {} ×; {} frames / s / core, {} episodes / s / core; ray casting {} % of a shard "
+         "(wall clock) |",
+         tuple(rec(f"generate.gen_over_render.{i}", f2) for i in range(3))
+         + tuple(rec(f"generate.frames_per_s.{i}", "d") for i in range(3))
+         + tuple(rec(f"generate.episodes_per_s.{i}", _one_decimal) for i in range(3))
+         + (rec("generate.ray_casting_share_percent", _one_decimal), rec("generate.cast_bound_frames_per_s", "d"),
+            bench("generate", "scenes.all scenes.gen_over_render", f2),
+            bench("generate", "scenes.all scenes.frames_per_s", ".0f"),
+            bench("generate", "scenes.all scenes.episodes_per_s", _one_decimal),
+            bench("generate", "stage_shares.all scenes.ray casting", _one_decimal, lambda v: 100 * v))),
+    Line("README.md", "| loader: {*} | {} × / {} × ({} vs {} frames / s compact); compact {} × the float loader at 2 "
+         "workers | {} × / {} × ({} vs {} frames / s compact); compact {} × the float loader |",
+         (rec("loader.compact_2_over_0", f2), rec("loader.float_2_over_0", f2),
+          rec("loader.compact_2_workers_frames_per_s", thousands), rec("loader.compact_0_workers_frames_per_s", thousands),
+          rec("loader.compact_over_float_2_workers", f2),
+          bench("loader", "compact_2_over_0", f2), bench("loader", "float_2_over_0", f2),
+          bench("loader", "frames_per_s.compact 2 workers", thousands, round),
+          bench("loader", "frames_per_s.compact 0 workers", thousands, round),
+          bench("loader", "compact_over_float_2_workers", f2))),
+    Line("README.md", "| projection: {*} | {}, {}, {} → {}, {}, {} after the projected hours became the shards' makespan "
+         "over the workers; bytes {}, {}, {} (unchanged) | {}, {}, {}; bytes {}, {}, {} |",
+         tuple(rec(f"projection.worker_s_ratio_before.{i}", f2) for i in range(3))
+         + tuple(rec(f"projection.worker_s_ratio.{i}", f2) for i in range(3))
+         + tuple(rec(f"projection.bytes_ratio.{i}", f3) for i in range(3))
+         + tuple(bench("projection", f"cases.{i}.worker_s_ratio", f2) for i in range(3))
+         + tuple(bench("projection", f"cases.{i}.bytes_ratio", f3) for i in range(3))),
+    Line("README.md", "| causal SSM step vs the original's 64-frame re-run (paper size) | {} × faster; {} × faster than "
+         "the cached transformer | {} ×; {} × |",
+         (rec("models.causal_ssm_vs_rerun", "d"), rec("models.causal_ssm_vs_cached", _one_decimal),
+          bench("models", f"runs.0.speedup_vs_rerun.{SSM}", ".0f"),
+          bench("models", f"runs.0.speedup_vs_cached.{SSM}", _one_decimal))),
+    Line("README.md", "| navmesh build, hospital / small house / fireplace room | {} s / {} s / {} s | {} s / {} s / {} s |",
+         tuple(rec(f"navmesh.build_s.{Path(n).stem}", _one_decimal if n == NAV_SCENES[0] else f2) for n in NAV_SCENES)
+         + tuple(bench_calc("navmesh", f"scenes[{n}].build_s", lambda f, n=n: _scene_build(f, n), f2)
+                 for n in NAV_SCENES)),
+    Line("README.md", "| oracle rollouts / rollouts of the trained cpu-small checkpoint {*} | {} / {} episodes / s ({} ×); "
+         "rendering {} % of a model rollout | {} / {} episodes / s ({} ×); rendering {} % |",
+         (rec("rollout.oracle_episodes_per_s", _one_decimal), rec("rollout.model_episodes_per_s", _one_decimal),
+          rec("rollout.model_vs_oracle", f2), rec("rollout.render_share_of_model_rollout_percent", "d"),
+          bench_calc("rollout", "rows[oracle, 1 worker].episodes_per_s",
+                     lambda f: _row(f, "oracle")["episodes_per_s"], _one_decimal),
+          bench_calc("rollout", f"rows[{SSM}, 1 worker].episodes_per_s",
+                     lambda f: _row(f, SSM)["episodes_per_s"], _one_decimal),
+          bench_calc("rollout", f"rows[{SSM}, 1 worker].vs_oracle", lambda f: _row(f, SSM)["vs_oracle"], f2),
+          bench_calc("rollout", f"100 x rows[{SSM}, 1 worker].render_share_of_stepping",
+                     lambda f: 100 * _row(f, SSM)["render_share_of_stepping"], ".0f"))),
+    Line("README.md", "| HM3D-sized stand-in {*} | {} GB (was {} GB before the shading tables packed textures in place "
+         "and workers returned freed memory) / {} s / ≈ {}–{} GB (printed as {}, {} and {}–{} \"GB\" that were GiB) | "
+         "{} GB / {} s / ≈ {}–{} GB |",
+         (rec("hm3d_standin.peak_rss_gib", f2, lambda v: v * GIB), rec("hm3d_standin.peak_rss_before_gib", f2,
+                                                                        lambda v: v * GIB),
+          rec("hm3d_standin.scene_load_cpu_s", _one_decimal),
+          rec("hm3d_standin.workers_32_gib.0", ".0f", lambda v: v * GIB),
+          rec("hm3d_standin.workers_32_gib.1", ".0f", lambda v: v * GIB),
+          rec("hm3d_standin.peak_rss_gib", f2), rec("hm3d_standin.peak_rss_before_gib", f2),
+          rec("hm3d_standin.workers_32_gib.0", "d"), rec("hm3d_standin.workers_32_gib.1", "d"),
+          bench("hm3d_standin", "full.worker.VmHWM", f2),
+          bench_calc("hm3d_standin", "full.mesh_cpu_s + full.simulator_cpu_s",
+                     lambda f: f["full"]["mesh_cpu_s"] + f["full"]["simulator_cpu_s"], _one_decimal),
+          bench_calc("hm3d_standin", "32 x (VmHWM - RssFile) + RssFile", lambda f: _hm3d_workers(f["full"], True),
+                     ".0f"),
+          bench_calc("hm3d_standin", "32 x VmHWM", lambda f: _hm3d_workers(f["full"], False), ".0f"))),
+    Line("README.md", "| causal SSM streaming step, onnxruntime vs PyTorch (paper / cpu-small) | {} × / {} × the time "
+         "({} vs {} ms; {} vs {} ms) | {} × / {} × ({} vs {} ms; {} vs {} ms) |",
+         (_onnx_recorded_ratio("paper"), _onnx_recorded_ratio("cpu-small"),
+          rec("onnx_latency.paper.onnxruntime_ms", _one_decimal), rec("onnx_latency.paper.torch_ms", _one_decimal),
+          rec("onnx_latency.cpu-small.onnxruntime_ms", f2), rec("onnx_latency.cpu-small.torch_ms", f2),
+          bench("onnx_latency", "rows.0.ratio", f2), bench("onnx_latency", "rows.1.ratio", f2),
+          bench("onnx_latency", "rows.0.onnxruntime_median_ms", _one_decimal),
+          bench("onnx_latency", "rows.0.torch_median_ms", _one_decimal),
+          bench("onnx_latency", "rows.1.onnxruntime_median_ms", f2),
+          bench("onnx_latency", "rows.1.torch_median_ms", f2))),
+]
+
+# ---------------------------------------------------------------- README: study v2 in brief
+
+TEST_V2 = "manifests/benchmarks/test-v2.json"
+
+
+def study(model: str, **settings) -> str:
+    return result(STUDY, "test-v2", model, **settings)
+
+
+def real_sr(model: str):
+    """SR of the plain run on test-v2's episodes in real scenes (not procedural apartments)."""
+    def f(res: dict, bench: dict) -> float:
+        real = {e["id"] for e in bench["episodes"] if not e["scene"].startswith("procedural")}
+        ok = [e["success"] for e in res["episodes"] if e["episode_id"] in real]
+        return sum(ok) / len(ok)
+    return calc("success rate of the episodes in real scenes", f, study(model), TEST_V2)
+
+
+def shuffled_range(agg):
+    files = [study(m, goal_control="same-scene-shuffle") for m in STUDY_MODELS]
+    return calc(f"{agg.__name__} over the nine of metrics.overall.sr.mean, same-scene-shuffle",
+                lambda *docs: agg(dig(d, "metrics.overall.sr.mean") for d in docs), *files)
+
+
+README_STUDY = [
+    Line("README.md", "`cpu-small` on {} episodes of `manifests/datasets/study-v2.json`, whose train, val and test",
+         ((split_episodes("train"), thousands),)),
+    Line("README.md", "scenes are disjoint, selected on val only, and scored on `test-v2` ({} episodes in five test",
+         ((calc("episodes of the benchmark", lambda d: len(d["episodes"]), TEST_V2), "d"),)),
+    Line("README.md", "{} [{}, {}] ({} in the real homes), `causal-ssm-rgbd-pixnav-gate` {} ({} in the",
+         ((sr(study("causal-ssm-rgb-pixnav")), f3),
+          (J(study("causal-ssm-rgb-pixnav"), "metrics.overall.sr.ci95.0"), f3),
+          (J(study("causal-ssm-rgb-pixnav"), "metrics.overall.sr.ci95.1"), f3),
+          (real_sr("causal-ssm-rgb-pixnav"), f3), (sr(study("causal-ssm-rgbd-pixnav-gate")), f3),
+          (real_sr("causal-ssm-rgbd-pixnav-gate"), f3))),
+    Line("README.md", "real homes), `causal-ssm-rgbd-pixnav` {}, the paper's non-causal `ssm-rgb-pixnav` {} and",
+         ((sr(study("causal-ssm-rgbd-pixnav")), f3), (sr(study("ssm-rgb-pixnav")), f3))),
+    Line("README.md", "`ssm-rgbd-pixnav` {}, `causal-lstm-rgb-pixnav` {}, `rgbd-pixnav` {}, `rgb-pixnav` {}",
+         tuple((sr(study(m)), f3) for m in ("ssm-rgbd-pixnav", "causal-lstm-rgb-pixnav", "rgbd-pixnav", "rgb-pixnav"))),
+    Line("README.md", "and the model without a sequence block {}, against {} for forward-stop's best k and about",
+         ((sr(study("causal-ssm-rgb-pixnav-nomamba")), f3), (sr(study("forward-stop")), f3))),
+    Line("README.md", "{}–{} for their own same-scene-shuffled goals", ((shuffled_range(min), f2), (shuffled_range(max), f2))),
+    Line("README.md", "the mask scores 0, and beats the transformer of the same inputs by {} (RGB) and {} (RGB-D).",
+         ((diff(study("causal-ssm-rgb-pixnav"), study("rgb-pixnav")), signed),
+          (diff(study("causal-ssm-rgbd-pixnav"), study("rgbd-pixnav")), signed))),
 ]
 
 # ---------------------------------------------------------------- README: the quick-start audit
@@ -376,4 +613,5 @@ README_AUDIT = [
           (J(AUDIT, "recheck.steps"), thousands))),
 ]
 
-TABLE = RESULTS_MD + PROCEDURAL_MD + README_AUDIT + README_TRANSFER + README_BUILTIN
+TABLE = (RESULTS_MD + PROCEDURAL_MD + README_AUDIT + README_TRANSFER + README_BUILTIN + README_STUDY
+         + README_SPEED)

@@ -4,6 +4,8 @@ the file, the line, the doc's value and the file's."""
 
 from __future__ import annotations
 
+import json
+import re
 import shutil
 import subprocess
 import sys
@@ -74,3 +76,20 @@ def test_a_reworded_line_is_reported_not_skipped(tmp_path):
     path.write_text(path.read_text().replace("| — | 16 held-out v3 apartments |", "| — | 16 other v3 apartments |"))
     out = check("--docs-root", str(root))
     assert out.returncode == 1 and "docs/procedural.md: template not found" in out.stdout
+
+
+def test_a_benchmark_record_holds_the_machine_line_and_the_figures(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    from record import Recorder
+
+    Recorder(None).write({"x": 1.0})  # without --out: nothing written, no error
+    out = tmp_path / "sub" / "bench.json"
+    Recorder(out).write({"rows": [{"ratio": 1.25}]})
+    doc = json.loads(out.read_text())
+    assert doc["figures"] == {"rows": [{"ratio": 1.25}]}
+    machine = doc["machine"]
+    assert machine["cores"] >= 1 and machine["cpu_model"]
+    assert len(machine["load_start"]) == 3 and len(machine["load_end"]) == 3
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", machine["date"])
+    assert machine["versions"]["torch"] and machine["versions"]["open3d"]
+    assert list(tmp_path.rglob("*.tmp")) == []
