@@ -72,6 +72,7 @@ def _best(rows: list[dict]) -> dict:
 # ---------------------------------------------------------------- docs/results.md: training table
 
 STUDY = "docs/results/study-v2"
+TEST_V2 = "manifests/benchmarks/test-v2.json"
 STUDY_MODELS = ("causal-ssm-rgb-pixnav", "rgb-pixnav", "rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate",
                 "causal-lstm-rgb-pixnav", "ssm-rgb-pixnav", "ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav",
                 "causal-ssm-rgb-pixnav-nomamba")
@@ -315,6 +316,53 @@ README_BUILTIN = [builtin_row(a) for a in ("oracle", "random", "forward", "stop"
          ((J(_ORACLE, "metrics.overall.soft_spl.mean"), f3), (J(_ORACLE, "metrics.overall.dtg.mean"), f2))),
 ]
 
+# ---------------------------------------------------------------- docs/results.md: test-v2 tables
+
+GOALS = ("none", "same-scene-shuffle", "cross-scene-shuffle")
+BUILTINS = ("oracle", "random", "forward", "stop", "forward-stop")
+
+
+def _real_ids(bench: dict) -> set:
+    return {e["id"] for e in bench["episodes"] if not e["scene"].startswith("procedural")}
+
+
+def real_sr_of(res: str):
+    """SR over the result's episodes in real scenes (test-v2's scene of each episode id)."""
+    def f(doc: dict, bench: dict) -> float:
+        ok = [e["success"] for e in doc["episodes"] if e["episode_id"] in _real_ids(bench)]
+        return sum(ok) / len(ok)
+    return calc("success rate of the episodes in real scenes", f, res, TEST_V2)
+
+
+def _study_file(model: str, goal: str) -> str:
+    return result(STUDY, "test-v2", model, goal_control=goal)
+
+
+def leaderboard_row(model: str, goal: str) -> Line:
+    res = _study_file(model, goal)
+    settings = {"none": "-"}.get(goal, goal) if model != "forward-stop" else "k {}"
+    k = ((J(res, "settings.k"), "d"),) if model == "forward-stop" else ()
+    params = (((J(res, "parameters", lambda n: n / 1e6), f3),) if model not in BUILTINS else ())
+    tail = " {} M |" if params else " - |"
+    cells = ((J(res, "metrics.overall.sr.mean"), f3), (J(res, "metrics.overall.sr.ci95.0"), f3),
+             (J(res, "metrics.overall.sr.ci95.1"), f3), (J(res, "metrics.overall.spl.mean"), f3)) + tuple(
+        (J(res, f"metrics.{g}.sr.mean"), f3) for g in ("easy", "medium", "hard"))
+    return Line("docs/results.md", f"| {{*}} | {model} | {settings} | {{}} [{{}}, {{}}] | {{}} | {{}} | {{}} | {{}} | "
+                f"{{*}} |{tail}", k + cells + params)
+
+
+def sr_table_row(model: str, goal: str) -> Line:
+    res = _study_file(model, goal)
+    label = "forward-stop (k = {})" if model == "forward-stop" else model
+    k = ((J(res, "settings.k"), "d"),) if model == "forward-stop" else ()
+    n_real = calc("episodes of test-v2 in real scenes", lambda b: len(_real_ids(b)), TEST_V2)
+    return Line("docs/results.md", f"| {label} | {goal} |" + " {} [{}, {}] |" * 4 + " {} [{*}] (n = {}) |",
+                k + sr_cells(res) + ((real_sr_of(res), f3), (n_real, "d")))
+
+
+_BOARD = [(m, "none") for m in BUILTINS] + [(m, g) for m in STUDY_MODELS for g in GOALS]
+RESULTS_MD += [leaderboard_row(m, g) for m, g in _BOARD] + [sr_table_row(m, g) for m, g in _BOARD]
+
 # ---------------------------------------------------------------- docs/procedural.md: appearance
 
 APPEARANCE = "docs/numbers/bench/appearance.json"
@@ -506,9 +554,6 @@ README_SPEED = [
 ]
 
 # ---------------------------------------------------------------- README: study v2 in brief
-
-TEST_V2 = "manifests/benchmarks/test-v2.json"
-
 
 def study(model: str, **settings) -> str:
     return result(STUDY, "test-v2", model, **settings)
