@@ -107,7 +107,23 @@ def _ungated_curve(i: int):
                 f"{STUDY}/train/causal-ssm-rgbd-pixnav/metrics.csv")
 
 
+def _cpu_range(agg):
+    files = [f"{STUDY}/train/{m}/cpu-time.txt" for m in STUDY_MODELS]
+    return calc(f"{agg.__name__} over the nine of (user + sys) / 3600", lambda *t: agg(map(_cpu_hours, t)), *files), f2
+
+
+def _val_loss(model: str):
+    return best_epoch(f"{STUDY}/train/{model}/metrics.csv")[1], f3
+
+
 RESULTS_MD = [training_row(m) for m in STUDY_MODELS] + [
+    Line("docs/results.md", "Every run is well inside the 2 CPU-hour budget ({}–{} h).", (_cpu_range(min), _cpu_range(max))),
+    Line("docs/results.md", "for the causal SSMs with the lowest val loss (`causal-ssm-rgbd-pixnav`, {},",
+         (_val_loss("causal-ssm-rgbd-pixnav"),)),
+    Line("docs/results.md", "`causal-ssm-rgbd-pixnav` ({}), ahead of the gated one ({}) it replaced",
+         (_val_loss("causal-ssm-rgbd-pixnav"), _val_loss("causal-ssm-rgbd-pixnav-gate"))),
+    Line("docs/results.md", "loss, `causal-ssm-rgbd-pixnav` ({}) and `causal-ssm-rgbd-pixnav-gate` ({}). Gaussian noise",
+         (_val_loss("causal-ssm-rgbd-pixnav"), _val_loss("causal-ssm-rgbd-pixnav-gate"))),
     Line("docs/results.md", "all still improving at their fourth and last epoch (e.g. `causal-ssm-rgbd-pixnav` {} → {} →",
          ((_ungated_curve(1), f3), (_ungated_curve(2), f3))),
     Line("docs/results.md", "{}, the gated one {} → {}): the study's RGB-D budget",
@@ -360,8 +376,20 @@ def sr_table_row(model: str, goal: str) -> Line:
                 k + sr_cells(res) + ((real_sr_of(res), f3), (n_real, "d")))
 
 
+def sweep_row(model: str, label: str, **settings) -> Line:
+    """A row of Table 5 (noise) or 6 (history): SR [CI] per difficulty and overall."""
+    res = result(STUDY, "test-v2", model, **settings)
+    return Line("docs/results.md", f"| {model} | {label} |" + " {} [{}, {}] |" * 4, sr_cells(res))
+
+
+SWEPT = ("causal-ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate", "rgb-pixnav")
+SWEEP_ROWS = ([sweep_row(m, "0 (plain run)") for m in SWEPT]
+              + [sweep_row(m, f"{s:g}", noise_std=s) for m in SWEPT for s in (0.02, 0.03, 0.04, 0.05)]
+              + [sweep_row(m, f"{k}", history=k) for m in SWEPT for k in (4, 8, 16, 32)]
+              + [sweep_row(m, "64 (plain run)") for m in SWEPT])
+
 _BOARD = [(m, "none") for m in BUILTINS] + [(m, g) for m in STUDY_MODELS for g in GOALS]
-RESULTS_MD += [leaderboard_row(m, g) for m, g in _BOARD] + [sr_table_row(m, g) for m, g in _BOARD]
+RESULTS_MD += [leaderboard_row(m, g) for m, g in _BOARD] + [sr_table_row(m, g) for m, g in _BOARD] + SWEEP_ROWS
 
 # ---------------------------------------------------------------- docs/procedural.md: appearance
 
