@@ -3,6 +3,7 @@ stored file behind it. Sizes are MB = 10^6 bytes (the docs say so where they giv
 
 from __future__ import annotations
 
+import functools
 import glob
 import json
 from pathlib import Path
@@ -34,6 +35,11 @@ def mb(v: int) -> str:
     return f"{v / 1e6:.1f}"
 
 
+@functools.cache
+def _settings(path: str) -> dict:
+    return json.loads(Path(path).read_text())["settings"]
+
+
 def result(folder: str, benchmark: str, model: str, **settings) -> str:
     """The one result file of ``model`` on ``benchmark`` in ``folder`` whose settings match (plain
     run by default: no goal control, no noise, history 64 or unset); an error names the folder."""
@@ -41,7 +47,7 @@ def result(folder: str, benchmark: str, model: str, **settings) -> str:
     want = {k: (v,) for k, v in settings.items()}
     found = []
     for path in sorted(glob.glob(str(ROOT / folder / f"{benchmark}__{model}__*.json"))):
-        s = json.loads(Path(path).read_text())["settings"]
+        s = _settings(path)
         if all(s.get(k) in want.get(k, ok) for k, ok in {**defaults, **want}.items()):
             found.append(Path(path).relative_to(ROOT).as_posix())
     if len(found) != 1:

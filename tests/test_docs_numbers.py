@@ -11,8 +11,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "docs_numbers.py"
 DOCS = ("README.md", "docs/results.md", "docs/procedural.md")
@@ -36,27 +34,34 @@ def test_the_docs_agree_with_the_stored_files():
     assert "0 disagreement(s)" in out.stderr
 
 
-@pytest.mark.parametrize("doc, line_start", [
-    ("README.md", "| forward | "),
-    ("docs/procedural.md", "| — | 16 held-out v3 apartments | forward-stop (best k = "),
-    ("docs/results.md", "| causal-ssm-rgb-pixnav | "),
-])
-def test_a_wrong_number_fails_the_check_naming_file_and_line(tmp_path, doc, line_start):
+#: (doc, the start of a line whose first number after it is changed)
+WRONG = (("README.md", "| forward | "),
+         ("docs/procedural.md", "| — | 16 held-out v3 apartments | forward-stop (best k = "),
+         ("docs/results.md", "| causal-ssm-rgb-pixnav | "))
+
+
+def test_a_wrong_number_fails_the_check_naming_file_and_line(tmp_path):
     root = copy_docs(tmp_path)
-    lines = (root / doc).read_text().split("\n")
-    number = next(i for i, text in enumerate(lines) if text.startswith(line_start))
-    text = lines[number]
-    # change the first digit after the row's label: 0.167 -> 1.167, 9 -> 0, ...
-    pos = len(line_start) + next(i for i, c in enumerate(text[len(line_start):]) if c.isdigit())
-    wrong = "1" if text[pos] != "1" else "2"
-    lines[number] = text[:pos] + wrong + text[pos + 1:]
-    (root / doc).write_text("\n".join(lines))
+    expected = {}
+    for doc, line_start in WRONG:
+        lines = (root / doc).read_text().split("\n")
+        number = next(i for i, text in enumerate(lines) if text.startswith(line_start))
+        text = lines[number]
+        # the first digit after the line's label: 0.167 -> 1.167, 9 -> 1, ...
+        pos = len(line_start) + next(i for i, c in enumerate(text[len(line_start):]) if c.isdigit())
+        wrong = "1" if text[pos] != "1" else "2"
+        lines[number] = text[:pos] + wrong + text[pos + 1:]
+        (root / doc).write_text("\n".join(lines))
+        expected[f"{doc}:{number + 1}: doc "] = wrong
     out = check("--docs-root", str(root))
     assert out.returncode == 1, out.stdout + out.stderr
-    hit = [p for p in out.stdout.splitlines() if p.startswith(f"{doc}:{number + 1}: doc ")]
-    assert len(hit) == 1, out.stdout
-    assert " file " in hit[0] and wrong in hit[0].split(" file ")[0]
-    assert len(out.stdout.splitlines()) == 1, out.stdout  # only the changed number disagrees
+    reported = out.stdout.splitlines()
+    assert len(reported) == len(WRONG), out.stdout  # only the changed numbers disagree
+    for prefix, wrong in expected.items():
+        hit = [p for p in reported if p.startswith(prefix)]
+        assert len(hit) == 1, (prefix, out.stdout)
+        doc_value, file_value = hit[0][len(prefix):].split(", file ", 1)
+        assert wrong in doc_value and doc_value != file_value.split(" ")[0]
 
 
 def test_write_puts_the_files_numbers_back(tmp_path):
