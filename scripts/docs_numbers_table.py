@@ -228,7 +228,21 @@ def sr(res: str, group: str = "overall"):
 
 
 def signed(v: float) -> str:
-    return f"{v:+.3f}"
+    """+0.227, −0.047 (the docs' minus sign)."""
+    return f"{v:+.3f}".replace("-", "−")
+
+
+def signed2(v: float) -> str:
+    return f"{v:+.2f}".replace("-", "−")
+
+
+def discordant(a: str, b: str, which: int):
+    """Episodes solved by the first result only (which=0) or by the second only (which=1)."""
+    def f(x: dict, y: dict) -> int:
+        ok_y = {e["episode_id"]: e["success"] for e in y["episodes"]}
+        pairs = [(e["success"], ok_y[e["episode_id"]]) for e in x["episodes"]]
+        return sum(1 for p, q in pairs if (p and not q if which == 0 else q and not p))
+    return calc(f"episodes solved by {'the first' if which == 0 else 'the second'} only", f, a, b)
 
 
 def diff(a: str, b: str, group: str = "overall"):
@@ -289,6 +303,25 @@ PROCEDURAL_MD += [
     Line("docs/procedural.md", "v3's apartments: forward-stop {} on their easy goals against {} in v2's, {} against {}",
          ((sr(tf("fs-v3", "procedural"), "easy"), f2), (sr(tf("fs-v2", "procedural"), "easy"), f2),
           (sr(tf("fs-v3", "procedural"), "medium"), f2), (sr(tf("fs-v2", "procedural"), "medium"), f2))),
+    Line("docs/procedural.md", "paired (`pixnav-bench compare`): v3 ΔSR {}", ((diff(tf("v3", "real"), tf("fs", "real")), signed),)),
+    Line("docs/procedural.md", "[{*}], {} episodes solved by the policy alone against {} by forward-stop alone,",
+         ((discordant(tf("v3", "real"), tf("fs", "real"), 0), "d"), (discordant(tf("v3", "real"), tf("fs", "real"), 1), "d"))),
+    Line("docs/procedural.md", "strong baseline). v2: {} [{*}],", ((diff(tf("v2", "real"), tf("fs", "real")), signed),)),
+    Line("docs/procedural.md", "{} vs {}, p = 4 × 10⁻⁴.",
+         ((discordant(tf("v2", "real"), tf("fs", "real"), 0), "d"), (discordant(tf("v2", "real"), tf("fs", "real"), 1), "d"))),
+    Line("docs/procedural.md", "on the real val scenes**, paired: ΔSR {} [{*}], {} vs {}",
+         ((diff(tf("v3", "real"), tf("v2", "real")), signed),
+          (discordant(tf("v3", "real"), tf("v2", "real"), 0), "d"), (discordant(tf("v3", "real"), tf("v2", "real"), 1), "d"))),
+    Line("docs/procedural.md", "higher on every difficulty ({} / {} / {})",
+         tuple((diff(tf("v3", "real"), tf("v2", "real"), g), signed2) for g in ("easy", "medium", "hard"))),
+    Line("docs/procedural.md", "against forward-stop: ΔSR {} [{*}], {} vs {} discordant",
+         ((diff(f"{HOMES}/{HOMES_V3}", f"{HOMES}/{HOMES_FS}"), signed),
+          (discordant(f"{HOMES}/{HOMES_V3}", f"{HOMES}/{HOMES_FS}", 0), "d"),
+          (discordant(f"{HOMES}/{HOMES_V3}", f"{HOMES}/{HOMES_FS}", 1), "d"))),
+    Line("docs/procedural.md", "Against the v2 checkpoint: {} [{*}], {} vs {}, p",
+         ((diff(f"{HOMES}/{HOMES_V3}", f"{HOMES}/{HOMES_V2}"), signed),
+          (discordant(f"{HOMES}/{HOMES_V3}", f"{HOMES}/{HOMES_V2}", 0), "d"),
+          (discordant(f"{HOMES}/{HOMES_V3}", f"{HOMES}/{HOMES_V2}", 1), "d"))),
     homes_row("causal-ssm-rgb-pixnav, **procedural v3 only** (the final checkpoint, run once)", HOMES_V3, bold=True),
     homes_row("causal-ssm-rgb-pixnav, **procedural v2 only** (the previous final checkpoint)", HOMES_V2, bold=True),
     homes_row("causal-ssm-rgbd-pixnav-gate, shipped (v1 apartments + 2 real scenes)",
