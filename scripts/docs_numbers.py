@@ -10,7 +10,10 @@ reported as a disagreement too, so a reworded line cannot silently drop its chec
 is paired with a source (a path into a stored JSON file, a stored file's size, a training CSV's
 best epoch, or a formula over such values) and a format; the number must read exactly as the
 source formatted. Stored outputs of the benchmark scripts and the audit are under
-``docs/numbers/``; evaluation results stay where they are (``docs/results/**``).
+``docs/numbers/`` (its README lists them); evaluation results stay where they are
+(``docs/results/**``). Left to ``{*}``, so not checked here: p-values and bootstrap intervals of
+paired differences and the twin metrics (``scripts/study_v2_tables.py`` recomputes those), and
+hashes.
 
     python scripts/docs_numbers.py --check                 # exit 1 on any disagreement
     python scripts/docs_numbers.py --write                 # rewrite the docs' numbers
