@@ -3,7 +3,7 @@
 Renders the same number of random views (agent camera, random yaw, level pitch,
 on each scene's largest island) from procedural apartments of each generator
 version asked and from the real scenes of the train and val splits
-(../shared/scenes/SOURCES.md; never the test scenes), pools each set's
+(scenes/ATTRIBUTION.md; never the test scenes), pools each set's
 per-image statistics into histograms and prints, per statistic, the distance
 of each version's histogram to the real one and the ratio to v1's:
 
@@ -44,7 +44,7 @@ from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import load_mesh
 
-SCENES_DIR = Path(__file__).resolve().parents[2] / "shared" / "scenes"
+SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"  # the real scenes the repository ships
 REAL_SCENES = ("aws_hospital_partial.glb", "willow_garage_office.glb",  # train
                "rendu_fireplace_room.glb", "aws_bookstore.glb")  # val
 STATS = ("rgb", "saturation", "value", "gradient", "edges", "uniform", "depth")

@@ -1,7 +1,7 @@
 """Throughput of the dataset generator (pixnav_data.generate) on one core, where its time goes,
 and the loader.
 
-Per scene (a procedural apartment, and the shared scenes when ../shared/scenes is there),
+Per scene (a procedural apartment, and the real scenes of scenes/),
 one warm-up shard and then ``--repeats`` shards of ``--per-difficulty`` episodes per
 difficulty are generated in-process with one thread (``run_shard``, the scene loaded once
 beforehand). The functions of each stage are wrapped with timers (``StageTimer``; they only
@@ -45,7 +45,7 @@ from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import resolve_scenes
 
-SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
+SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"  # the real scenes the repository ships
 TARGET_EPISODES = 300_000
 CORES = (2, 32, 256)
 

@@ -2,7 +2,7 @@
 islands, distance-field time (full and bounded), geodesic error on open floor,
 and the SPF oracle's success / SPL on random start-goal pairs (geodesic 1-8 m).
 
-    OMP_NUM_THREADS=1 python benchmarks/navmesh.py [--scenes ../shared/scenes/*.glb] [--pairs 200]
+    OMP_NUM_THREADS=1 python benchmarks/navmesh.py [--scenes scenes/*.glb] [--pairs 200]
 """
 
 from __future__ import annotations
@@ -63,9 +63,9 @@ def oracle_figures(nm: NavMesh, cfg: SimConfig, pairs: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", nargs="*", default=sorted(glob.glob(str(Path(__file__).resolve().parents[2]
-                                                                          / "shared/scenes/*.glb"))),
-                    help="mesh files (default: ../shared/scenes/*.glb)")
+    ap.add_argument("--scenes", nargs="*", default=sorted(glob.glob(str(Path(__file__).resolve().parents[1]
+                                                                          / "scenes/*.glb"))),
+                    help="mesh files (default: the repository's scenes/*.glb)")
     ap.add_argument("--pairs", type=int, default=200, help="oracle start-goal pairs per scene (default 200)")
     args = ap.parse_args()
     cfg = SimConfig()

@@ -5,8 +5,8 @@ Each case is one real run of ``pixnav_data.generate.generate`` into a temporary 
 ``--workers`` workers: the projection it made at its start (calibrated on the starts of up to
 four of its shards, as ``--dry-run`` prints it) beside the run's own wall time, worker-seconds
 (the sum of its shards' seconds, what the projection's per-worker figure predicts) and bytes.
-The cases differ in scenes and difficulty mix; the shared scenes are used when
-../shared/scenes is there. Printed per case and as the median ratio over the cases.
+The cases differ in scenes and difficulty mix; the real scenes of scenes/ are used when
+they are there. Printed per case and as the median ratio over the cases.
 
     OMP_NUM_THREADS=1 python benchmarks/projection.py [--workers 2 --episodes 36 --no-shared]
 """
@@ -24,7 +24,7 @@ from pixnav_data import generate as gen
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import resolve_scenes
 
-SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
+SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"  # the real scenes the repository ships
 
 
 def cases(shared: bool, episodes: int) -> list[tuple[str, list[str], tuple[str, ...], int]]:

@@ -1,5 +1,5 @@
 """RGB-D frames per second of pixnav_data.sim.render beside Open3D's bare ``cast_rays``
-on the same rays, per scene: the shared scenes (../shared/scenes, skipped with a
+on the same rays, per scene: the real scenes (scenes/, skipped with a
 message when absent) and a procedural apartment. Also the navmesh build and
 distance-field times per scene, when ``pixnav_data.sim.navmesh`` is there.
 
@@ -26,7 +26,7 @@ from pixnav_data.sim.mesh import SceneMesh
 from pixnav_data.sim.render import Renderer
 from pixnav_data.sim.scenes import load_mesh
 
-SCENES_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
+SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"  # the real scenes the repository ships
 
 
 def poses(scene: SceneMesh, nav, n: int, rng: np.random.Generator, cfg: SimConfig):

@@ -130,8 +130,10 @@ def _view(result: dict, doc: dict, i: int, scenes_root=None, contexts: dict | No
     contexts = {} if contexts is None else contexts
     if ep.scene not in contexts:
         ref_d = doc["scenes"][ep.scene]
-        ref = (find_scene(ep.scene, ep.scene_hash, scenes_root, ref_d["up"], ref_d["allow_untextured"])
-               if scenes_root is not None or ref_d["kind"] == "procedural" else SceneRef.from_dict(ref_d))
+        saved = scenes_root is None and ref_d["kind"] == "file" and Path(ref_d["path"] or "").is_file()
+        # the saved path when it is still there, else the id under --scenes-root or the repository's scenes/
+        ref = (SceneRef.from_dict(ref_d) if saved else
+               find_scene(ep.scene, ep.scene_hash, scenes_root, ref_d["up"], ref_d["allow_untextured"]))
         contexts[ep.scene] = SceneContext.build(load_scene(ref), cfg)
     ctx = contexts[ep.scene]
     nav_goal = np.asarray(ep.nav_goal)

@@ -141,7 +141,7 @@ def cmd_spec(args) -> int:
 
     spec = load_dataset_spec(args.file)
     if spec.needs_scenes_root() and args.scenes_root is None:
-        raise SpecError(spec.path, "names scene files or scan roots: give --scenes-root DIR")
+        raise SpecError(spec.path, "names scan roots (hm3d:/mp3d:): give --scenes-root DIR")
     wanted = args.only or [sp["split"] for sp in spec.splits]
     unknown = sorted(set(wanted) - {sp["split"] for sp in spec.splits})
     if unknown:

@@ -69,8 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset spec file, or the id of a shipped one (learning-study, paper-hm3d)")
     d.add_argument("--out", type=Path, required=True, help="dataset folder")
     d.add_argument("--scenes-root", type=Path, default=None,
-                   help="folder the spec's scene files and scan roots are relative to (default: none; "
-                        "needed unless every scene is procedural)")
+                   help="folder the spec's scene files and scan roots are relative to (default: the "
+                        "repository's scenes/ for files; needed for hm3d:/mp3d: scan roots)")
     d.add_argument("--only", action="append", default=None, metavar="SPLIT",
                    help="run only this split (repeatable; default: every split)")
     d.add_argument("--workers", type=positive_int, default=available_cores(),
@@ -139,7 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="video to write: H.264 MP4, or a GIF for slides")
     sh.add_argument("--fps", type=positive_int, default=4, help="video frames per second")
     sh.add_argument("--scale", type=positive_int, default=2, help="video pixels per image pixel")
-    sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
+    sh.add_argument("--scenes-root", type=Path, default=None,
+                    help="where the dataset's mesh files are (default: the repository's scenes/)")
     sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
     _add_scene_options(sh)
 

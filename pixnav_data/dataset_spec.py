@@ -12,7 +12,9 @@ A spec says what ``pixnav-gen generate`` would be told, split by split::
 Keys of a split (and of ``defaults``) are the long options of ``pixnav-gen generate`` with
 ``_`` for ``-``. Scene files, folders, globs and the ROOT of ``hm3d:``/``mp3d:`` specs are
 relative to the scenes root given on the command line (``--scenes-root``), so a spec names
-scenes the way benchmark files do and runs wherever the scans are.
+scenes the way benchmark files do and runs wherever the scans are. Without ``--scenes-root``
+files, folders and globs are found under the repository's ``scenes/`` (the real scenes it
+ships); scan roots have no default.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from .errors import SpecError
 from .fileio import read_json
 from .paths import shipped, shipped_or_path
 from .sim.procedural import is_procedural
+from .sim.scenes import DEFAULT_SCENES_ROOT
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)
@@ -47,8 +50,8 @@ class DatasetSpec:
     notes: str = ""
 
     def needs_scenes_root(self) -> bool:
-        """Whether any split names a scene file, folder, glob or scan root (not procedural)."""
-        return any(not is_procedural(s) for sp in self.splits for s in sp["scenes"])
+        """Whether any split names a scan root (``hm3d:``/``mp3d:``), which has no default root."""
+        return any(str(s).startswith(_PREFIXED) for sp in self.splits for s in sp["scenes"])
 
 
 def _check_value(path: Path, where: str, key: str, value: object) -> None:
@@ -134,8 +137,9 @@ def _under(root: Path | None, rel: str) -> Path:
 
 
 def generate_argv(split: dict, scenes_root: str | Path | None) -> list[str]:
-    """The ``pixnav-gen generate`` options of one checked split (without --out and run options)."""
-    root = Path(scenes_root) if scenes_root is not None else None
+    """The ``pixnav-gen generate`` options of one checked split (without --out and run options);
+    scene files are joined to ``scenes_root``, or to the repository's ``scenes/`` when it is None."""
+    root = Path(scenes_root) if scenes_root is not None else DEFAULT_SCENES_ROOT
     argv: list[str] = []
     for key, value in split.items():
         opt = "--" + key.replace("_", "-")

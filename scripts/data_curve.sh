@@ -6,7 +6,7 @@
 # STEP=data|train|eval|all, N=1k5|13k5 (default both). Every step can be rerun (--resume).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-S=${SCENES_ROOT:-../shared/scenes}
+S=${SCENES_ROOT:-scenes}  # the real scenes the repository ships; SCENES_ROOT=DIR for your own copies
 RUNS=${RUNS:-runs/data-curve}
 RESULTS=${RESULTS:-results/data-curve}
 STEP=${STEP:-all}

@@ -5,7 +5,7 @@
 # The eval step scores the shipped checkpoints/; FROM_RUNS=1 scores this run's model-best.pt files instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-S=../shared/scenes
+S=${SCENES_ROOT:-scenes}  # the real scenes the repository ships; SCENES_ROOT=DIR for your own copies
 DATA=${DATA:-data/study}
 RUNS=${RUNS:-runs/study}
 RESULTS=${RESULTS:-results/study}

@@ -1,7 +1,7 @@
 """The figures of docs/procedural.md: random views of procedural apartments (generators v1, v2 and v3)
 beside views of the real train and val scenes, and top-down maps of v2 and v3 apartments.
 
-    python scripts/procedural_figures.py --out docs [--scenes-root ../shared/scenes]
+    python scripts/procedural_figures.py --out docs [--scenes-root scenes]
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def maps(version: str, seeds: list[int], path: Path, cfg: SimConfig) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs", help="folder for the PNGs")
-    ap.add_argument("--scenes-root", default="../shared/scenes", help="the shared scenes")
+    ap.add_argument("--scenes-root", default="scenes", help="the real scenes (default: scenes)")
     ap.add_argument("--per-row", type=int, default=8, help="views per row")
     args = ap.parse_args()
     cfg = SimConfig()

@@ -2,13 +2,13 @@
 # Study v2 (issue 13), step by step: data, the test benchmark, training, evaluation, leaderboard.
 # Train, val and test scenes are disjoint (manifests/datasets/study-v2.json): procedural apartments
 # by seed range (train 0-63, val 100000-100015, test 200000-200015), real scenes by the split column
-# of ../shared/scenes/SOURCES.md. model-best.pt is the epoch with the lowest *val* loss; nothing is
+# of scenes/ATTRIBUTION.md. model-best.pt is the epoch with the lowest *val* loss; nothing is
 # selected on test-v2 except forward-stop's k (reported as an upper bound).
 # Run from the repository root after scripts/setup.sh. STEP selects one part (data, bench, train, eval,
 # board); each step can be rerun (training continues with --resume).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-S=${SCENES_ROOT:-../shared/scenes}
+S=${SCENES_ROOT:-scenes}  # the real scenes the repository ships; SCENES_ROOT=DIR for your own copies
 DATA=${DATA:-data/study-v2}
 RUNS=${RUNS:-runs/study-v2}
 RESULTS=${RESULTS:-results/study-v2}

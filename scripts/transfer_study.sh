@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # The procedural-transfer study of docs/procedural.md (issue 12): train causal-ssm-rgb-pixnav at
 # cpu-small on procedural apartments only (no real scene), then score it on held-out procedural
-# apartments and on the real *val* scenes of ../shared/scenes/SOURCES.md (never the test ones).
+# apartments and on the real *val* scenes of scenes/ATTRIBUTION.md (never the test ones).
 # STEP selects one part (data, bench, train, eval, all); PROCGEN=v1 runs the same study on the
 # previous generator for the before/after comparison. Each step can be rerun; training resumes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-S=../shared/scenes
+S=${SCENES_ROOT:-scenes}  # the real scenes the repository ships; SCENES_ROOT=DIR for your own copies
 PROCGEN=${PROCGEN:-v2}
 DATA=${DATA:-data/transfer-$PROCGEN}
 RUNS=${RUNS:-runs/transfer-$PROCGEN}

@@ -1,6 +1,7 @@
-"""Shared fixtures. Tests that need ../shared (the real scenes) or an optional
-extra skip on a user's machine without them, but under CI=true a missing
-requirement is a failure, never a skip. GPU tests skip wherever there is no GPU."""
+"""Shared fixtures. The real scenes ship in the repository (``scenes/``); tests that need
+../shared (the design card, the paper's reference tables) or an optional extra skip on a
+user's machine without them, but under CI=true a missing requirement is a failure, never
+a skip. GPU tests skip wherever there is no GPU."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
-SCENES_DIR = SHARED / "scenes"
+SCENES_DIR = REPO / "scenes"
 SHARED_SCENES = ("aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "rendu_fireplace_room.glb")
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
@@ -27,7 +28,7 @@ def require(condition: bool, reason: str) -> None:
 
 @pytest.fixture(scope="session")
 def scenes_dir() -> Path:
-    """../shared/scenes, or a skip (a failure in CI)."""
+    """The repository's scenes/, or a skip (a failure in CI) when a copy lacks them."""
     require(all((SCENES_DIR / n).is_file() for n in SHARED_SCENES), f"{SCENES_DIR} with the three shared scenes")
     return SCENES_DIR
 

@@ -82,7 +82,7 @@ def _climbable(scene, point: np.ndarray, base: float, cfg: SimConfig) -> bool:
     return bool(np.isfinite(t)) and top[0, 1] - t <= base + cfg.max_climb + 1e-3
 
 
-SHARED_AREAS = {  # walkable floor (m²) an agent of radius 0.18 m can use (scenes/SOURCES.md), with a tolerance
+SHARED_AREAS = {  # walkable floor (m²) an agent of radius 0.18 m can use (scenes/ATTRIBUTION.md), with a tolerance
     "aws_small_house_nodoors.glb": (115.0, 0.15),
     "aws_hospital_partial.glb": (1100.0, 0.1),
     "rendu_fireplace_room.glb": (12.0, 0.15),

@@ -71,6 +71,17 @@ def test_shipped_shared_scenes_benchmarks(scenes_dir, name, scenes):
     assert set(refs) == set(scenes)
 
 
+@pytest.mark.parametrize("name", shipped_benchmarks())
+def test_shipped_benchmarks_find_their_file_scenes_in_the_repository_with_no_scenes_root(name):
+    """Every file scene a shipped benchmark records is under scenes/ with the recorded SHA-256."""
+    b = load_benchmark(name)
+    used = {e.scene for e in b.episodes}
+    recorded = {s["id"]: s["content_hash"] for s in b.scenes if s["kind"] == "file" and s["id"] in used}
+    refs = resolve_refs(b, None)
+    assert {sid: r.content_hash for sid, r in refs.items() if r.kind == "file"} == recorded
+    assert all(refs[sid].path == REPO / "scenes" / sid for sid in recorded)
+
+
 def test_shipped_benchmarks_load_by_id_and_a_wrong_id_lists_them(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # ids resolve against the installation, not the working folder
     listed = shipped_benchmarks()

@@ -59,7 +59,7 @@ def test_a_spec_is_checked_field_by_field(tmp_path):
     with pytest.raises(SpecError, match="no such dataset spec"):
         load_dataset_spec(tmp_path / "missing.json")
     with pytest.raises(SpecError, match="^paper: no such file nor shipped dataset spec; shipped: learning-study, "
-                                        "paper-hm3d, study-v2$"):
+                                        "paper-hm3d, study-v2, study-v2-train-13k5, study-v2-train-1k5$"):
         load_dataset_spec("paper")
 
 
@@ -76,13 +76,15 @@ def test_generate_options_of_a_split():
 def test_shipped_specs_load_and_name_the_study_scenes():
     study = load_dataset_spec(REPO / "manifests" / "datasets" / "learning-study.json")
     assert [(s["split"], s["episodes"], s["seed"]) for s in study.splits] == [("train", 4500, 6), ("val", 450, 6)]
-    assert study.needs_scenes_root()
-    train = generate_argv(study.splits[0], "../shared/scenes")
-    scenes = [v for k, v in zip(train, train[1:]) if k == "--scenes"]
-    assert scenes == ["procedural-v1:64:0", "../shared/scenes/aws_small_house_nodoors.glb",
-                      "../shared/scenes/aws_hospital_partial.glb"]  # the study's own --scenes (docs/results.md)
+    assert not study.needs_scenes_root()  # scene files only: the repository's scenes/ by default
+    for root, where in ((None, REPO / "scenes"), ("my-scans", Path("my-scans"))):
+        train = generate_argv(study.splits[0], root)
+        scenes = [v for k, v in zip(train, train[1:]) if k == "--scenes"]
+        assert scenes == ["procedural-v1:64:0", str(where / "aws_small_house_nodoors.glb"),
+                          str(where / "aws_hospital_partial.glb")]  # the study's own --scenes (docs/results.md)
     paper = load_dataset_spec("paper-hm3d")  # a shipped id
     assert paper.path == REPO / "manifests" / "datasets" / "paper-hm3d.json"
+    assert paper.needs_scenes_root()  # HM3D scan roots have no default
     assert sum(s["episodes"] for s in paper.splits) == 100244 + 9933
 
 
@@ -103,9 +105,9 @@ def test_spec_run_writes_the_bytes_of_the_equivalent_generate_commands(tmp_path)
 
 def test_spec_errors_are_one_line_and_write_nothing(tmp_path):
     doc = json.loads(json.dumps(TINY))
-    doc["splits"][1]["scenes"].append("room.glb")
+    doc["splits"][1]["scenes"].append("hm3d:scans:val")
     spec = _write(tmp_path, doc)
-    for extra, words in (([], "names scene files or scan roots: give --scenes-root DIR"),
+    for extra, words in (([], "names scan roots (hm3d:/mp3d:): give --scenes-root DIR"),
                          (["--only", "test"], "--only test: no such split in the spec")):
         if extra:
             spec = _write(tmp_path, TINY)

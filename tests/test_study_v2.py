@@ -1,6 +1,6 @@
 """Study v2's splits (issue 13, must-show 1): the dataset spec's train, val and test scenes are
 disjoint by scene id, content hash and procedural seed, the real scenes follow the split column of
-../shared/scenes/SOURCES.md, the test benchmark ``test-v2`` is made from test scenes only, and
+scenes/ATTRIBUTION.md, the test benchmark ``test-v2`` is made from test scenes only, and
 ``model-best.pt`` is selected on the val split only."""
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ def _split_scenes(spec) -> dict[str, list[str]]:
 
 
 def _sources_splits() -> dict[str, str]:
-    """file -> split, from the table of ../shared/scenes/SOURCES.md."""
-    text = (SCENES_DIR / "SOURCES.md").read_text(encoding="utf-8")
+    """file -> split, from the table of scenes/ATTRIBUTION.md."""
+    text = (SCENES_DIR / "ATTRIBUTION.md").read_text(encoding="utf-8")
     return {m.group(1): m.group(2) for m in re.finditer(r"^\| (\S+\.glb) \| (train|val|test) \|", text, re.M)}
 
 
@@ -66,8 +66,8 @@ def test_spec_procedural_seeds_ids_and_hashes_are_disjoint():
     _disjoint({s: {r.content_hash for r in rs} for s, rs in refs.items()})
 
 
-def test_spec_real_scenes_follow_sources_md_and_are_disjoint_by_id_and_hash():
-    require((SCENES_DIR / "SOURCES.md").is_file() and all((SCENES_DIR / f).is_file() for f in _sources_splits()),
+def test_spec_real_scenes_follow_the_attribution_splits_and_are_disjoint_by_id_and_hash():
+    require((SCENES_DIR / "ATTRIBUTION.md").is_file() and all((SCENES_DIR / f).is_file() for f in _sources_splits()),
             f"{SCENES_DIR} with the seven real scenes")
     sources = _sources_splits()
     assert len(sources) == 7

@@ -11,6 +11,10 @@ scene id, up axis and content hash that manifests and benchmark files store;
 ``load_scene`` turns a reference into a ``SceneMesh``, ``find_scene`` a recorded id
 and hash back into a reference.
 
+File ids recorded without a scenes root, and bare file names typed as specs, are looked up
+under ``DEFAULT_SCENES_ROOT``: the ``scenes/`` folder beside the packages, which a checkout
+(or an editable install) has and a wheel does not carry; ``--scenes-root`` names another.
+
 Loading one mesh file (``load_mesh``, the resolver confining what it reads to the
 scene root, the texture checks) is ``pixnav_data.sim.meshload``; its public names
 are re-exported here.
@@ -29,6 +33,10 @@ from .errors import SceneError
 from .mesh import SceneMesh
 from .meshload import (BASIS_HINT, MESH_SUFFIXES, UNTEXTURED_FLAG, UNTEXTURED_GREY,  # noqa: F401 (re-exported)
                        _Z_UP_TO_Y_UP, RootedResolver, _check_up, load_mesh)
+
+#: where file scenes are found when no scenes root is given: the repository's ``scenes/``
+#: (the seven real scenes, scenes/ATTRIBUTION.md); absent in a wheel's site-packages
+DEFAULT_SCENES_ROOT = Path(__file__).resolve().parents[2] / "scenes"
 
 # ---------------------------------------------------------------------------
 # scene specs
@@ -152,7 +160,12 @@ def _resolve_one(spec: str, up: str, allow_untextured: bool, root: Path | None) 
         if p.suffix.lower() not in MESH_SUFFIXES:
             raise SceneError(spec, f"unsupported mesh format {p.suffix!r} (expected one of {', '.join(MESH_SUFFIXES)})")
         return [_file_ref(p, root or p.parent, up, allow_untextured, spec)]
-    raise SceneError(spec, "no such file or folder, and not a hm3d:/mp3d:/procedural: spec")
+    bare = len(p.parts) == 1 and root is None
+    shipped = DEFAULT_SCENES_ROOT / p
+    if bare and shipped.is_file() and p.suffix.lower() in MESH_SUFFIXES:
+        return [_file_ref(shipped, DEFAULT_SCENES_ROOT, up, allow_untextured, spec)]  # a bare name: scenes/NAME
+    elsewhere = f" (nor under the default scenes root {DEFAULT_SCENES_ROOT})" if bare else ""
+    raise SceneError(spec, f"no such file or folder{elsewhere}, and not a hm3d:/mp3d:/procedural: spec")
 
 
 def _glob_base(spec: str) -> Path:
@@ -263,8 +276,9 @@ def find_scene(scene_id: str, content_hash: str, scenes_root: str | Path | None,
                up: str = "y", allow_untextured: bool = False) -> SceneRef:
     """The SceneRef for a recorded scene id and hash (benchmark files, manifests).
 
-    File ids are looked up under ``scenes_root`` (``--scenes-root``); SceneError
-    when the file is missing or its SHA-256 differs from the recorded one.
+    File ids are looked up under ``scenes_root`` (``--scenes-root``), or under
+    ``DEFAULT_SCENES_ROOT`` when it is None; SceneError when the file is missing or its
+    SHA-256 differs from the recorded one.
     """
     if procedural.is_procedural(scene_id):
         try:
@@ -276,12 +290,13 @@ def find_scene(scene_id: str, content_hash: str, scenes_root: str | Path | None,
             raise SceneError(scene_id, f"content hash differs: recorded {content_hash[:12]}, generator {version} "
                                        f"makes {ref.content_hash[:12]}")
         return ref
-    if scenes_root is None:
-        raise SceneError(scene_id, "a file scene needs --scenes-root to be found")
-    path = Path(scenes_root) / scene_id
+    root = Path(scenes_root) if scenes_root is not None else DEFAULT_SCENES_ROOT
+    path = root / scene_id
     if not path.is_file():
-        raise SceneError(path, f"scene {scene_id!r} not found under --scenes-root {scenes_root}")
-    ref = _file_ref(path, Path(scenes_root), up, allow_untextured, str(path))
+        where = (f"--scenes-root {scenes_root}" if scenes_root is not None else
+                 f"the default scenes root {root} (a checkout's scenes/): give --scenes-root DIR")
+        raise SceneError(path, f"scene {scene_id!r} not found under {where}")
+    ref = _file_ref(path, root, up, allow_untextured, str(path))
     if ref.content_hash != content_hash:
         raise SceneError(path, f"content hash differs: recorded {content_hash[:12]}, file has {ref.content_hash[:12]}")
     return ref
