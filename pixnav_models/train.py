@@ -509,6 +509,13 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
             dist.destroy_process_group()
 
 
+def steps_note(max_steps: int, steps_per_epoch: int, epochs: int) -> str:
+    """What a run whose epochs end before ``--max-steps`` says at its start (it stops with the epochs)."""
+    total = steps_per_epoch * epochs
+    return (f"--max-steps {max_steps} > the {total} steps of {epochs} epochs: training stops at {total}; "
+            f"pass --epochs {math.ceil(max_steps / steps_per_epoch)}")
+
+
 def _loop(run: _Run) -> TrainSummary:
     from tqdm import tqdm
 
@@ -518,6 +525,8 @@ def _loop(run: _Run) -> TrainSummary:
     if run.resumed and run.finished:
         raise NothingToResume(run.out, run.step, run.epoch, s.epochs, s.max_steps)
     run.restore_rng()
+    if env.is_main and s.max_steps is not None and s.max_steps > run.total_steps:
+        print(steps_note(s.max_steps, run.steps_per_epoch, s.epochs), file=sys.stderr, flush=True)
     t0 = time.monotonic()
     train_means, val_means = {}, {}
     stopped = False
@@ -525,18 +534,18 @@ def _loop(run: _Run) -> TrainSummary:
         if s.max_steps is not None and run.step >= s.max_steps:
             break  # a resumed run that had already reached its limit
         loader = run.epoch_loader()
-        bar = tqdm(total=run.steps_per_epoch, initial=run.batch, desc=f"epoch {run.epoch + 1}/{s.epochs}",
-                   file=sys.stderr, disable=not env.is_main, dynamic_ncols=True, leave=False)
-        for indices, batch in loader:
-            sums = run.train_step(batch, indices)
-            bar.update(1)
-            bar.set_postfix(loss=f"{sums.means()['total']:.4f}", lr=f"{run.lr:.2e}")
-            if s.max_steps is not None and run.step >= s.max_steps:
-                stopped = run.batch < run.steps_per_epoch
-                break
-            if run.step % s.save_every == 0 and run.batch < run.steps_per_epoch:
-                run.save(t0)
-        bar.close()
+        # a with-block: an error from the loader (a damaged shard) clears the bar before it is printed
+        with tqdm(total=run.steps_per_epoch, initial=run.batch, desc=f"epoch {run.epoch + 1}/{s.epochs}",
+                  file=sys.stderr, disable=not env.is_main, dynamic_ncols=True, leave=False) as bar:
+            for indices, batch in loader:
+                sums = run.train_step(batch, indices)
+                bar.update(1)
+                bar.set_postfix(loss=f"{sums.means()['total']:.4f}", lr=f"{run.lr:.2e}")
+                if s.max_steps is not None and run.step >= s.max_steps:
+                    stopped = run.batch < run.steps_per_epoch
+                    break
+                if run.step % s.save_every == 0 and run.batch < run.steps_per_epoch:
+                    run.save(t0)
         train_means, val_means, score = run.end_epoch(t0)
         if stopped:  # max_steps mid-epoch: metrics row for the partial epoch, resumable position
             run.save(t0)

@@ -295,6 +295,20 @@ def test_resume_refuses_a_changed_dataset_or_setting_and_start_refuses_an_existi
         train(make_settings(MODEL, data, tmp_path / "empty", preset="cpu-small"), resume=True, model=_small())
 
 
+def test_a_step_limit_past_the_last_epoch_is_said_at_the_start(data, tmp_path, capsys):
+    """Issue 30: --max-steps beyond the epochs' steps ends with the epochs; the run says so first."""
+    long = make_settings(MODEL, data, tmp_path / "long", preset="cpu-small", window=4, batch_size=8, epochs=2,
+                         max_steps=5)  # 8 episodes in batches of 8: one step an epoch, two in all
+    assert train(long, model=_small()).step == 2
+    err = capsys.readouterr().err
+    note = "--max-steps 5 > the 2 steps of 2 epochs: training stops at 2; pass --epochs 5"
+    assert note in err and err.index(note) < err.index("epoch 1/2"), err
+    exact = make_settings(MODEL, data, tmp_path / "exact", preset="cpu-small", window=4, batch_size=8, epochs=2,
+                          max_steps=2)
+    assert train(exact, model=_small()).step == 2
+    assert "training stops at" not in capsys.readouterr().err
+
+
 # ---------------------------------------------------------------- the command line
 
 
@@ -365,6 +379,21 @@ def test_help_documents_every_option_with_its_default():
                 "--save-every", "--window"):
         assert opt in text
     assert "causal-ssm-rgb-pixnav" in text and "ReduceLROnPlateau" in text  # the Table 7 setups
+
+
+def test_a_damaged_shard_met_in_training_prints_its_error_on_a_line_of_its_own(tmp_path):
+    """Issue 30: the error of a shard that fails its CRC mid-epoch is not appended to the progress bar."""
+    root = write_tiny_dataset(tmp_path / "data")
+    shard = root / SHARDS_DIR / shard_file("train", 1)
+    damaged = bytearray(shard.read_bytes())
+    damaged[len(damaged) // 2: len(damaged) // 2 + 64] = bytes(64)
+    shard.write_bytes(bytes(damaged))
+    res = _cli(*RUN_ARGS, "--data", root, "--out", tmp_path / "run")
+    assert res.returncode == 1, res.stderr[-1000:]
+    assert "epoch 1/2" in res.stderr  # the bar was drawn before the damaged episode came up
+    pieces = [p for p in res.stderr.replace("\r", "\n").split("\n") if "error" in p]
+    assert len(pieces) == 1 and pieces[0].startswith("pixnav-train: error: train-00001.mcap "), res.stderr[-1000:]
+    assert res.stderr.rstrip().splitlines()[-1] == pieces[0]
 
 
 def test_missing_data_dir_exits_1_with_one_line(tmp_path, capsys):
