@@ -7,6 +7,7 @@ import argparse
 
 from pixnav_data import DEFAULT_HISTORY
 from pixnav_data.cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int as _nonneg, positive_int as _positive
+from pixnav_data.cli_args import add_version
 
 from .paths import shipped_benchmarks
 
@@ -74,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = Parser(prog=PROG, description=DESCRIPTION,
                                      formatter_class=_Formatter)
+    add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     fmt = _Formatter
 

@@ -25,6 +25,9 @@ from .errors import SpecError
 from .sim.config import Difficulty, SimConfig
 from .sim.errors import ConfigError, PixNavDataError
 
+#: rows of the dry run's capacity and shard lists (then a count of the rest; --json has them all)
+DRY_RUN_ROWS = 12
+
 
 def natural_key(text: str) -> tuple:
     """Sort key reading digit runs as numbers: ``procedural:1:2`` before ``procedural:1:10``."""
@@ -114,11 +117,14 @@ def report_generate(args, res: dict) -> str:
              "fits on disk" if res["fits"] else
              "DOES NOT FIT on disk: the real run would refuse to start",
              "capacity (share of probe start/goal pairs per difficulty; under 1% gets no quota):"]
-    lines += [f"  {sid}: " + ", ".join(f"{d} {v:.1%}" for d, v in c.items())
-              for sid, c in list(plan["capacity"].items())[:12]]
-    lines += ["shards:"] + [f"  shard {s['index']:05d}: {s['scene']} {s['quotas']}" for s in plan["shards_detail"][:12]]
-    if len(plan["shards_detail"]) > 12:
-        lines.append(f"  ... {len(plan['shards_detail']) - 12} more shards")
+    capacity = list(plan["capacity"].items())
+    lines += [f"  {sid}: " + ", ".join(f"{d} {v:.1%}" for d, v in c.items()) for sid, c in capacity[:DRY_RUN_ROWS]]
+    if len(capacity) > DRY_RUN_ROWS:
+        lines.append(f"  ... and {len(capacity) - DRY_RUN_ROWS} more scenes (--json for all)")
+    shards = plan["shards_detail"]
+    lines += ["shards:"] + [f"  shard {s['index']:05d}: {s['scene']} {s['quotas']}" for s in shards[:DRY_RUN_ROWS]]
+    if len(shards) > DRY_RUN_ROWS:
+        lines.append(f"  ... and {len(shards) - DRY_RUN_ROWS} more shards (--json for all)")
     return "\n".join(lines)
 
 
@@ -468,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # `pixnav-gen --episodes N ...` is `generate`; a bare word that is no subcommand (`verfy`) is
     # left to argparse, which says "invalid choice" instead of asking for --episodes
-    if argv and argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+    if argv and argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["generate"] + argv
     command = None
 

@@ -45,6 +45,18 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False)
 
 
+def add_version(parser: argparse.ArgumentParser) -> None:
+    """``--version``: ``PROG VERSION`` on stdout, the installed ``pixnav`` distribution's version."""
+    import importlib.metadata
+
+    try:
+        version = importlib.metadata.version("pixnav")
+    except importlib.metadata.PackageNotFoundError:
+        version = "(not installed: pip install -e .)"
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version}",
+                        help="print the toolkit's version and exit")
+
+
 def int_at_least(minimum: int):
     """argparse type for an integer >= ``minimum``: anything else is a usage error (exit 2)."""
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int, positive_int, resolution
+from .cli_args import HelpFormatter, Parser, add_version, difficulty_list, nonneg_int, positive_int, resolution
 from .codecs import RGB_CODECS, RgbCodec
 from .executor import available_cores
 from .sim.config import Difficulty
@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, formatter_class=HelpFormatter,
         description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
                     "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
+    add_version(ap)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",

@@ -19,7 +19,7 @@ import argparse
 import math
 import sys
 
-from pixnav_data.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
+from pixnav_data.cli_args import HelpFormatter, Parser, add_version, nonneg_int, positive_int
 from pixnav_data.cli_run import print_json, run_command
 from pixnav_data.sim.errors import ConfigError
 from pixnav_models.mamba import SCANS
@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "model-best.pt, state-last.pt, steps.csv, batches.csv, metrics.csv, loss.png. "
                     "Under torchrun it trains with DDP (gloo on the CPU, nccl on CUDA).",
         epilog=_presets_help())
+    add_version(p)
     p.add_argument("--model", help="registry name (pixnav_models.names()); required unless --resume")
     p.add_argument("--data", help="dataset folder (manifest.json + shards/); required unless --resume")
     p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")

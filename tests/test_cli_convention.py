@@ -73,6 +73,16 @@ def a_file(tmp_path) -> Path:
     return tmp_path / "a-file"
 
 
+@pytest.mark.parametrize("prog", sorted(MODULES))
+def test_version_prints_the_installed_package_version_and_exits_0(prog):
+    """Issue 30: ``--version`` on each command, before any required option (pixnav-train's --out)."""
+    import importlib.metadata
+
+    res = run(prog, "--version")
+    assert (res.returncode, res.stderr) == (0, "")
+    assert res.stdout == f"{prog} {importlib.metadata.version('pixnav')}\n"
+
+
 # ---------------------------------------------------------------- the four failures, per command
 
 

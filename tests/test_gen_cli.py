@@ -95,6 +95,23 @@ def test_dry_run_of_300000_episodes_plans_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_dry_run_lists_say_how_many_rows_they_leave_out(tmp_path):
+    """Issue 30: past 12 rows the capacity and shard lists say how many more there are, and where."""
+    from pixnav_data.cli import DRY_RUN_ROWS, build_parser, report_generate, run_generate
+
+    args = build_parser().parse_args(["generate", "--episodes", "30", "--out", str(tmp_path / "ds"), "--scenes",
+                                      "procedural:1:0", "--episodes-per-shard", "2", "--resolution", "48x64",
+                                      "--workers", "1", "--dry-run", "--quiet"])
+    res = run_generate(args)
+    [(scene, capacity)] = res["plan"]["capacity"].items()
+    res["plan"]["capacity"] = {f"procedural-v2:1:{i}": capacity for i in range(64)}  # what a 64-scene plan holds
+    lines = report_generate(args, res).splitlines()
+    assert DRY_RUN_ROWS == 12 and sum(ln.startswith("  procedural-v2:1:") for ln in lines) == 12
+    assert sum(ln.startswith("  shard ") for ln in lines) == 12 and len(res["plan"]["shards_detail"]) == 15
+    assert "  ... and 52 more scenes (--json for all)" in lines and "  ... and 3 more shards (--json for all)" in lines
+    assert not (tmp_path / "ds").exists()
+
+
 def test_a_mistyped_subcommand_is_an_invalid_choice(tmp_path):
     p = cli("verfy", tmp_path)
     assert p.returncode == 2 and "invalid choice: 'verfy'" in p.stderr and "--episodes" not in p.stderr

@@ -370,7 +370,7 @@ def test_help_documents_every_option_with_its_default():
     parser = build_parser()
     text = parser.format_help()
     for action in parser._actions:
-        if action.dest in ("help", "out", "model", "data"):
+        if action.dest in ("help", "version", "out", "model", "data"):
             continue
         assert action.help and "default" in action.help, action.dest
         assert action.option_strings[0] in text
