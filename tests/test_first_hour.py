@@ -32,6 +32,24 @@ def smaller(argv: list[str]) -> list[str]:
     return out
 
 
+def _option(argv: list[str], name: str) -> str:
+    return argv[argv.index(name) + 1]
+
+
+def test_the_training_command_runs_the_steps_its_text_promises():
+    """Issue 30: the guide's --max-steps fit in its epochs (cpu-small's 5 would stop at step 190)."""
+    import math
+
+    from pixnav_models.train_settings import CPU_SMALL_PRESET
+
+    gen, train = guide_commands()[0], guide_commands()[4]
+    assert _option(train, "--preset") == "cpu-small" and "--split" not in gen  # gen makes the train split
+    steps_per_epoch = math.ceil(int(_option(gen, "--episodes")) / CPU_SMALL_PRESET.batch_size)
+    epochs, max_steps = int(_option(train, "--epochs")), int(_option(train, "--max-steps"))
+    assert steps_per_epoch * epochs >= max_steps == 400
+    assert steps_per_epoch * CPU_SMALL_PRESET.epochs < max_steps  # without --epochs it would not
+
+
 @pytest.mark.slow
 def test_the_first_hour_commands_run(tmp_path):
     cmds = guide_commands()
@@ -46,6 +64,7 @@ def test_the_first_hour_commands_run(tmp_path):
         res = subprocess.run([str(exe), *argv[1:]], cwd=tmp_path, env=env, capture_output=True, text=True,
                              timeout=600)
         assert res.returncode == 0, (argv, res.stderr[-2000:])
+        assert "training stops at" not in res.stderr, argv  # the steps asked for are the steps run
     assert (tmp_path / "first-episode.mp4").stat().st_size > 1000
     assert (tmp_path / "runs" / "first" / "model-last.pt").is_file()
     assert len(list((tmp_path / "results" / "first").glob("*.json"))) == 2

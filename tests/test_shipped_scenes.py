@@ -77,3 +77,18 @@ def test_recorded_ids_and_bare_names_resolve_under_the_default_root(tmp_path, mo
         find_scene("tb3_house.glb", digest, "own")  # a user's own root is searched alone
     with pytest.raises(SceneError, match="nor under the default scenes root"):
         resolve_scenes(["no_such_home.glb"])
+
+
+def test_a_shipped_result_replays_its_real_scene_episode_when_its_saved_path_is_gone(tmp_path, monkeypatch):
+    """Study v2's results saved ../shared/scenes paths; from a folder where those do not exist,
+    ``pixnav-bench show`` finds the scene by id and hash under scenes/."""
+    from pixnav_bench.show import load_trajectories, show_episode
+
+    result = REPO / "docs" / "results" / "study-v2" / "test-v2__causal-lstm-rgb-pixnav__20261221T224130Z__17c9df33.json"
+    _, doc = load_trajectories(result)
+    i = next(k for k, e in enumerate(doc["episodes"]) if e["scene"] == "tb3_house.glb")
+    saved = doc["scenes"]["tb3_house.glb"]["path"]
+    monkeypatch.chdir(tmp_path)
+    assert saved == "../shared/scenes/tb3_house.glb" and not Path(saved).exists()
+    out = show_episode(result, i, tmp_path / "ep.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
