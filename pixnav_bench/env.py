@@ -6,10 +6,11 @@
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
 Episodes come from a benchmark file (``benchmark``: a shipped id or a path; ``scenes_root`` finds
-its mesh files, the repository's ``scenes/`` by default) or are sampled on the fly from scene specs (``scenes=[...]``, ``episodes`` of them,
-seeded by ``sample_seed``) with the benchmark's sampler. ``reset(seed=S)`` draws the episode from
-the environment's generator (``options={"episode": i}`` picks one); the same seed gives the same
-episode, so ``gymnasium.vector.AsyncVectorEnv`` with a fixed seed is deterministic.
+its mesh files, the repository's ``scenes/`` by default) or are sampled on the fly from scene
+specs (``scenes=[...]``, ``episodes`` of them, seeded by ``sample_seed``) with the benchmark's
+sampler. ``reset(seed=S)`` draws the episode from the environment's generator
+(``options={"episode": i}`` picks one); the same seed gives the same episode, so
+``gymnasium.vector.AsyncVectorEnv`` with a fixed seed is deterministic.
 
 Spaces (H x W = ``SimConfig`` height x width, 120 x 160 by default):
 
