@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int, positive_int, resolution
+from .cli_args import HelpFormatter, Parser, add_version, difficulty_list, nonneg_int, positive_int, resolution
 from .codecs import RGB_CODECS, RgbCodec
 from .executor import available_cores
 from .sim.config import Difficulty
@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, formatter_class=HelpFormatter,
         description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
                     "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
+    add_version(ap)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",
@@ -69,8 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset spec file, or the id of a shipped one (learning-study, paper-hm3d)")
     d.add_argument("--out", type=Path, required=True, help="dataset folder")
     d.add_argument("--scenes-root", type=Path, default=None,
-                   help="folder the spec's scene files and scan roots are relative to (default: none; "
-                        "needed unless every scene is procedural)")
+                   help="folder the spec's scene files and scan roots are relative to (default: the "
+                        "repository's scenes/ for files; needed for hm3d:/mp3d: scan roots)")
     d.add_argument("--only", action="append", default=None, metavar="SPLIT",
                    help="run only this split (repeatable; default: every split)")
     d.add_argument("--workers", type=positive_int, default=available_cores(),
@@ -139,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="video to write: H.264 MP4, or a GIF for slides")
     sh.add_argument("--fps", type=positive_int, default=4, help="video frames per second")
     sh.add_argument("--scale", type=positive_int, default=2, help="video pixels per image pixel")
-    sh.add_argument("--scenes-root", type=Path, default=None, help="where the dataset's mesh files are")
+    sh.add_argument("--scenes-root", type=Path, default=None,
+                    help="where the dataset's mesh files are (default: the repository's scenes/)")
     sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
     _add_scene_options(sh)
 
