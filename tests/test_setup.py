@@ -1,5 +1,5 @@
-"""scripts/setup.sh's PyTorch choice: this venv holds the CPU build at its CPU size (the build
-CI installs with --cpu), the script refuses unknown options before installing anything, and
+"""scripts/setup.sh's PyTorch choice: this venv holds the CPU build at its CPU size (what this
+machine's pip and CI serve, and what --cpu asks for), the script refuses unknown options before installing anything, and
 scripts/torch_build.py, its last line, refuses a CUDA build when --cpu asked for the CPU one."""
 
 from __future__ import annotations
