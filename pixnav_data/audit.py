@@ -97,6 +97,9 @@ class EpisodeLabels:
     """(S,) radians"""
     tracked_visible: np.ndarray
     """(S,) bool"""
+    executed: np.ndarray | None = None
+    """(S,) int64 the actions taken where they may differ from the oracle's labels (closed-loop
+    rounds' ``executed_action``); None when the oracle's were taken"""
 
     @property
     def num_steps(self) -> int:
@@ -125,7 +128,9 @@ def read_labels(reader: ShardReader, entry: EpisodeEntry) -> EpisodeLabels:
             position=np.array([s["position"] for s in steps], np.float64).reshape(-1, 3),
             yaw=np.array([s["yaw"] for s in steps], np.float64),
             pitch=np.array([s["pitch"] for s in steps], np.float64),
-            tracked_visible=np.array([s["tracked_visible"] for s in steps], bool))
+            tracked_visible=np.array([s["tracked_visible"] for s in steps], bool),
+            executed=(np.array([s["executed_action"] for s in steps], np.int64)
+                      if all("executed_action" in s for s in steps) else None))
     except (StopIteration, *DECODE_ERRORS) as e:
         raise ShardError(reader.name, f"unreadable labels ({type(e).__name__}: {e})", entry.id) from None
 
@@ -143,10 +148,12 @@ def collisions(ep: EpisodeLabels, cfg: SimConfig) -> tuple[int, int]:
     """(forward moves judged, collisions) of one episode, from its positions: a move_forward at
     step t collided when it got less far than asked, by Habitat's test (DESIGN §3)
     ``|p[t+1] - p[t]|² + 1e-5 < |forward_step · heading(yaw[t])|²``. A forward move at the last
-    recorded step has no recorded end and is not judged."""
+    recorded step has no recorded end and is not judged. The actions judged are those taken
+    (``executed`` where the episode records it, else the oracle's labels)."""
+    taken = ep.action if ep.executed is None else ep.executed
     moves = hits = 0
     for t in range(ep.num_steps - 1):
-        if ep.action[t] != Action.MOVE_FORWARD:
+        if taken[t] != Action.MOVE_FORWARD:
             continue
         moves += 1
         asked = cfg.forward_step * heading_vector(float(ep.yaw[t]))

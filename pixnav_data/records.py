@@ -154,10 +154,16 @@ class EpisodeRecord:
     """p: length of the path walked, metres"""
     intrinsics: CameraIntrinsics
     """camera intrinsics the images were rendered with"""
+    executed_action: np.ndarray | None = None
+    """(S,) int64 the action actually taken at each step, where it may differ from the oracle's
+    ``action`` (closed-loop rounds, ``pixnav_data.closed_loop``); None for the generator's own
+    episodes, which execute the oracle's action"""
 
     def __post_init__(self):
         for name, (dtype, _) in ARRAY_FIELDS.items():
             setattr(self, name, np.asarray(getattr(self, name), dtype=dtype))
+        if self.executed_action is not None:
+            self.executed_action = np.asarray(self.executed_action, dtype=np.int64)
         self.goal_pixel = (int(self.goal_pixel[0]), int(self.goal_pixel[1]))
         self.start_yaw = float(self.start_yaw)
         self.geodesic = float(self.geodesic)
@@ -209,6 +215,12 @@ class EpisodeRecord:
                 problems.append(f"{name}: values other than 0/1")
         if ((self.action < 0) | (self.action >= NUM_ACTIONS)).any():
             problems.append(f"action: ids outside 0..{NUM_ACTIONS - 1}")
+        ex = self.executed_action
+        if ex is not None:
+            if ex.shape != (S,):
+                problems.append(f"executed_action: shape {ex.shape}, expected {(S,)}")
+            elif ((ex < 0) | (ex >= NUM_ACTIONS)).any():
+                problems.append(f"executed_action: ids outside 0..{NUM_ACTIONS - 1}")
         r, c = self.goal_pixel
         if not (0 <= r < H and 0 <= c < W):
             problems.append(f"goal_pixel {self.goal_pixel} outside the {H} x {W} image")

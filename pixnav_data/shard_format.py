@@ -140,6 +140,10 @@ EPISODE_EXTRA = ("num_steps", "rgb_codec", "generator_version")
 STEP_FIELDS: dict[str, dict] = {
     "step": _INT, "action": _INT, "distance": _NUM, "position": _VEC3, "yaw": _NUM, "pitch": _NUM,
     "tracked_pixel": _PIX, "tracked_visible": _BOOL}
+#: /step fields written only by records that carry them (``EpisodeRecord.executed_action`` of closed-loop
+#: rounds): the schema lists only the required STEP_FIELDS (JSON Schema allows more properties), so
+#: every shard keeps the one schema and readers that do not know a field ignore it
+OPTIONAL_STEP_FIELDS: dict[str, dict] = {"executed_action": _INT}
 EPISODE_SCHEMA = _json_schema("pixnav.Episode", EPISODE_FIELDS)
 STEP_SCHEMA = _json_schema("pixnav.Step", STEP_FIELDS)
 

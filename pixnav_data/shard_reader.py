@@ -37,7 +37,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from .errors import ShardError
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (CHANNELS, CHANNELS_V1, EPISODE_EXTRA, EPISODE_FIELDS, FOOTER_LEN, FOXGLOVE_CHANNELS,
-                           INDEX_METADATA, MAGIC, PROTOBUF_TYPES, READABLE_SHARD_VERSIONS, RECORD_HEADER,
+                           INDEX_METADATA, MAGIC, OPTIONAL_STEP_FIELDS, PROTOBUF_TYPES, READABLE_SHARD_VERSIONS, RECORD_HEADER,
                            RECORD_HEADER_FMT, STEP_FIELDS, EpisodeEntry, episode_checksum, expected_schema)
 
 # Errors the decoding of damaged bytes may raise; each becomes a ShardError.
@@ -228,6 +228,13 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
     steps = [json.loads(d) for d in by_topic["/step"]]
     if [st["step"] for st in steps] != list(range(S)):
         raise ValueError("/step messages are not steps 0..S-1 in order")
+    optional = {}
+    for name in OPTIONAL_STEP_FIELDS:
+        has = [name in st for st in steps]
+        if any(has) and not all(has):
+            raise ValueError(f"/step field {name} on {sum(has)} of {S} steps (all or none)")
+        if all(has):
+            optional[name] = [st[name] for st in steps]
     if any(by_topic[t] for t in FOXGLOVE_CHANNELS):  # format 2: the Foxglove view, checked and decoded too
         visible = sum(bool(st["tracked_visible"]) for st in steps)
         view = {"/tf_static": 1, "/goal/annotations": 1, "/camera/annotations": visible, "/scene": S + 1}
@@ -248,7 +255,7 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
         goal_rgb=_rgb(_decode_proto(CompressedImage, by_topic["/goal/rgb"][0]), h, w, "/goal/rgb"),
         goal_depth=_depth(_decode_proto(RawImage, by_topic["/goal/depth"][0]), h, w, "/goal/depth"),
         goal_mask=_mask(_decode_proto(RawImage, by_topic["/goal/mask"][0]), h, w, "/goal/mask"),
-        rgb=rgb, depth=depth, tracked_mask=tracked_mask, intrinsics=intrinsics)
+        rgb=rgb, depth=depth, tracked_mask=tracked_mask, intrinsics=intrinsics, **optional)
 
 
 def decode_episode(entry: EpisodeEntry, messages: list[tuple[str, int, bytes]],

@@ -32,8 +32,8 @@ from .errors import ShardError
 from .fileio import AtomicFile
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, CHANNELS, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
-                           JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, PNG_FILTER, PNG_LEVEL,
-                           SHARD_FORMAT_VERSION, STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
+                           JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, OPTIONAL_STEP_FIELDS,
+                           PNG_FILTER, PNG_LEVEL, SHARD_FORMAT_VERSION, STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
                            canonical_json, difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
 from .sim.config import SimConfig
 
@@ -235,10 +235,11 @@ def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int,
              ("/scene", t0, _scene_start_msg(t0, rec))]
     # the episode's depth and masks converted once, not frame by frame (elementwise: the same values)
     mm, masks, path = depth_mm(rec.depth), mask_255(rec.tracked_mask), _PathMessages()
+    optional = {name: schema for name, schema in OPTIONAL_STEP_FIELDS.items() if getattr(rec, name) is not None}
     for s in range(rec.num_steps):
         t = t0 + (s + 1) * STEP_NS
         label = {"step": s, **{name: json_value(schema, getattr(rec, name)[s])
-                               for name, schema in STEP_FIELDS.items() if name != "step"}}
+                               for name, schema in (*STEP_FIELDS.items(), *optional.items()) if name != "step"}}
         msgs += [("/camera/rgb", t, _rgb_msg(t, rec.rgb[s], codec)),
                  ("/camera/depth", t, _depth_msg(t, mm[s])),
                  ("/goal/tracked_mask", t, _mask_msg(t, masks[s]))]

@@ -18,9 +18,13 @@ On disk (``torch.save`` of a dict, read back with ``weights_only=True``), in thi
     world_size             processes of the run (a resume needs as many)
     sampler                ResumableSampler.state_dict() of rank 0
     data_manifest_sha256   the dataset manifest's own SHA-256 (a resume checks it)
+    cpu_seconds            process CPU time (user + system, DataLoader workers included) trained
+                           before this save (issue 24; older files lack it: read as 0)
 
-Files written before this module existed have exactly this layout, and ``TrainState.to_dict``
-writes it unchanged, so a run started by older code resumes here and the other way round.
+Files written before this module existed have exactly this layout but ``cpu_seconds``, and
+``TrainState.to_dict`` writes it unchanged otherwise (the settings added since, ``init`` and
+``cpu_budget``, are left out of the settings dict while unset), so a run started by older code
+resumes here and the other way round.
 The model files beside it (``model-last.pt``, ``model-best.pt``) are ``pixnav_models.save``'s.
 """
 
@@ -38,6 +42,8 @@ from pixnav_data.sim.errors import ConfigError
 from pixnav_models.train_settings import RESUMABLE_CHANGES, TrainError, TrainSettings
 
 STATE_FORMAT = 1
+#: settings added after the format was fixed, written only when set (older code reads the rest)
+UNSET_OMITTED = ("init", "cpu_budget")
 #: the state file of a run folder
 STATE_FILE = "state-last.pt"
 
@@ -117,15 +123,18 @@ class TrainState:
     sampler: dict
     """rank 0's ResumableSampler.state_dict()"""
     data_manifest_sha256: str
+    cpu_seconds: float = 0.0
+    """process CPU seconds (user + system, DataLoader workers included) trained up to this save"""
 
     def to_dict(self) -> dict:
-        """The state file's dict: the keys (and their order) the format has always had."""
-        return {"format": STATE_FORMAT, "settings": asdict(self.settings), "model_name": self.settings.model,
+        """The state file's dict: the keys (and their order) the format has always had, then cpu_seconds."""
+        settings = {k: v for k, v in asdict(self.settings).items() if not (k in UNSET_OMITTED and v is None)}
+        return {"format": STATE_FORMAT, "settings": settings, "model_name": self.settings.model,
                 "model_state": self.model_state, "optimizer": self.optimizer, "scheduler": self.scheduler,
                 "epoch": self.epoch, "batch": self.batch, "step": self.step, "epoch_sums": self.epoch_sums,
                 "best": self.best, "elapsed": self.elapsed, "rng": [r.to_dict() for r in self.rng],
                 "world_size": self.world_size, "sampler": self.sampler,
-                "data_manifest_sha256": self.data_manifest_sha256}
+                "data_manifest_sha256": self.data_manifest_sha256, "cpu_seconds": self.cpu_seconds}
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainState":
@@ -133,7 +142,8 @@ class TrainState:
                    scheduler=d["scheduler"], epoch=d["epoch"], batch=d["batch"], step=d["step"],
                    epoch_sums=d["epoch_sums"], best=d["best"], elapsed=d["elapsed"],
                    rng=[RngState.from_dict(r) for r in d["rng"]], world_size=d["world_size"],
-                   sampler=d["sampler"], data_manifest_sha256=d["data_manifest_sha256"])
+                   sampler=d["sampler"], data_manifest_sha256=d["data_manifest_sha256"],
+                   cpu_seconds=float(d.get("cpu_seconds", 0.0)))
 
     def check_resumes(self, path: Path, data_dir: str, data_hash: str, world: int) -> None:
         """TrainError unless a resume on this dataset (manifest hash) with ``world`` processes may

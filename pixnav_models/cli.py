@@ -2,6 +2,8 @@
 
     pixnav-train --model causal-ssm-rgb-pixnav --data DATA --out RUN [--preset cpu-small] ...
     pixnav-train --out RUN --resume
+    pixnav-train --init MODEL.pt --data DATA --out RUN --cpu-budget SECONDS   (continue a model, CPU-bounded)
+    pixnav-train dagger --checkpoint MODEL.pt --data DATA --out RUN [--rounds N] ...   (pixnav_models.dagger)
     pixnav-train export --checkpoint MODEL.pt --format onnx --out policy.onnx
     torchrun --nproc_per_node 2 -m pixnav_models.cli --model ... --data DATA --out RUN
 
@@ -26,12 +28,23 @@ from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
                                  TrainError, TrainSettings, make_settings, resume_settings, train)
 
+def positive_float(text: str) -> float:
+    """argparse type for a finite number > 0: anything else is a usage error (exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return value
+
+
 #: options whose default comes from the preset (None on the command line = the preset's)
 _PRESET_OPTIONS = ("epochs", "batch_size", "lr", "weight_decay", "optimizer", "scheduler", "grad_clip")
 _DEFAULTS = TrainSettings(model="", data="", out="")
 PROG = "pixnav-train"
 #: the subcommands beside the implicit train form (``pixnav-train --model ... --out RUN``)
-SUBCOMMANDS = ("export",)
+SUBCOMMANDS = ("export", "dagger")
 
 
 def _presets_help() -> str:
@@ -52,7 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "model-best.pt, state-last.pt, steps.csv, batches.csv, metrics.csv, loss.png. "
                     "Under torchrun it trains with DDP (gloo on the CPU, nccl on CUDA).",
         epilog=_presets_help())
-    p.add_argument("--model", help="registry name (pixnav_models.names()); required unless --resume")
+    p.add_argument("--model", help="registry name (pixnav_models.names()); required unless --resume or --init")
+    p.add_argument("--init", metavar="MODEL.pt", default=None,
+                   help="start from this model file's weights and config instead of fresh weights (its registry "
+                        "name is the run's; --preset defaults to the preset its config matches) (default: fresh)")
     p.add_argument("--data", help="dataset folder (manifest.json + shards/); required unless --resume")
     p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")
     p.add_argument("--preset", choices=PRESETS, default=None,
@@ -80,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many optimiser steps in all; the schedule still spans every "
                         "epoch, so a later --resume with a larger value continues the same run "
                         "(default: no limit)")
+    p.add_argument("--cpu-budget", type=positive_float, default=None, metavar="SECONDS",
+                   help="stop once the run's process CPU time (user + system, DataLoader workers included, summed "
+                        "across resumes) reaches SECONDS, after that step; a later --resume with a larger value "
+                        "continues it (the equal-compute control of pixnav-train dagger) (default: no limit)")
     p.add_argument("--save-every", type=positive_int, default=None,
                    help=f"save the training state every N steps as well as at each epoch's end "
                         f"(default: {_DEFAULTS.save_every})")
@@ -103,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _overrides(args: argparse.Namespace) -> dict:
     keys = (*_PRESET_OPTIONS, "device", "seed", "workers", "val_split", "max_steps", "save_every", "window", "cache",
-            "scan")
+            "scan", "init", "cpu_budget")
     return {k: getattr(args, k) for k in keys}
 
 
@@ -146,20 +166,29 @@ def train_main(argv: list[str], stopped: dict) -> int:
             settings = resume_settings(args.out, model=args.model, data=args.data, preset=args.preset,
                                        **_overrides(args))
         else:
-            if not args.model or not args.data:
-                parser.error("--model and --data are required to start a run (only --out with --resume)")
             import pixnav_models
 
+            preset = args.preset
+            if args.init:
+                from pixnav_models.registry import preset_of
+
+                start = pixnav_models.load(args.init)
+                if args.model and args.model != start.name:
+                    parser.error(f"--model: {args.init} holds {start.name!r}, not {args.model!r}")
+                args.model = start.name
+                preset = preset or preset_of(start)
+            if not args.model or not args.data:
+                parser.error("--model (or --init) and --data are required to start a run (only --out with --resume)")
             if args.model not in pixnav_models.names():
                 parser.error(f"--model: unknown model {args.model!r}; choose from {', '.join(pixnav_models.names())}")
-            settings = make_settings(args.model, args.data, args.out, preset=args.preset or "paper",
+            settings = make_settings(args.model, args.data, args.out, preset=preset or "paper",
                                      **_overrides(args))
     except ConfigError as exc:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
     stopped["out"] = settings.out
     summary = train(settings, resume=args.resume)
     doc = {"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch, "best": summary.best,
-           "train": summary.last_train, "val": summary.last_val}
+           "cpu_seconds": summary.cpu_seconds, "train": summary.last_train, "val": summary.last_val}
     if args.json:
         print_json(doc)
     else:
@@ -191,6 +220,12 @@ def main(argv: list[str] | None = None) -> int:
 
     if argv[:1] == ["export"]:
         return run_command(f"{PROG} export", lambda: export_main(argv[1:]), errors=(TrainError,))
+    if argv[:1] == ["dagger"]:
+        from pixnav_models.dagger_cli import dagger_main
+
+        return run_command(f"{PROG} dagger", lambda: dagger_main(argv[1:], stopped), errors=(TrainError,),
+                           interrupted=lambda: (f"interrupted; continue with: {PROG} dagger --out {stopped['out']} "
+                                                f"--resume" if "out" in stopped else "interrupted"))
     return run_command(PROG, lambda: train_main(argv, stopped), errors=(TrainError,), interrupted=interrupted)
 
 

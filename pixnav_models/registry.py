@@ -116,6 +116,21 @@ def build(name: str, preset: str = "paper", **overrides: Any) -> Policy:
     return model
 
 
+#: config fields a rollout or training setting may change: not part of what a preset fixes
+_RUN_FIELDS = ("history", "streaming", "scan")
+
+
+def preset_of(model: Policy) -> str | None:
+    """The preset ("paper", "cpu-small") whose config ``model`` has, the run settings (history,
+    streaming, scan) aside; None when it matches neither (a config with overrides)."""
+    mine = {k: v for k, v in dataclasses.asdict(model.config).items() if k not in _RUN_FIELDS}
+    for preset in presets(model.name):
+        cfg = _variant(model.name).policy.config_class.from_preset(preset, _variant(model.name).fixed, {})
+        if {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RUN_FIELDS} == mine:
+            return preset
+    return None
+
+
 def save(model: Policy, path: str | os.PathLike) -> Path:
     """Write a model file (weights, config, registry name; nothing else). Atomic: a crash leaves no
     half-written file under ``path``. Returns the path."""

@@ -16,7 +16,7 @@ Run folder (``--out RUN``), written by rank 0 only::
                        (training total loss when the dataset has no validation split;
                        the last model when --max-steps stops before any epoch ends)
       state-last.pt    training state (checkpoint.TrainState): weights, optimiser, scheduler,
-                       position (epoch, batch, step), epoch sums so far, RNG states of every
+                       position (epoch, batch, step), epoch sums so far, CPU seconds, RNG states of every
                        rank (torch, CUDA, numpy, python), sampler state, data manifest SHA-256,
                        the run's settings
       steps.csv        one row per optimiser step: the batch's loss terms and lr
@@ -35,6 +35,12 @@ rows written after it, and replays the same batches with the same dropout draws,
 its steps.csv equals an uninterrupted run's row for row (same thread count and device
 assumed: floating-point reductions depend on both; on CUDA, cuDNN's nondeterministic
 kernels make the curve equal only to within rounding).
+
+CPU budget (``cpu_budget``, issue 24's equal-compute control): the run's process CPU time,
+user + system of this process and of its finished DataLoader workers (``cpu_now``), is summed
+across resumes in the state file; once it reaches the budget the run stops after that optimiser
+step as ``max_steps`` stops it (a partial epoch's metrics row, validation, a resumable save). A
+run started from a model file (``init``) takes its registry name, config and weights.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import resource
 import sys
 import time
 from dataclasses import dataclass, field
@@ -67,11 +74,21 @@ _VISIBLE_TERMS = ("tracking", "mask_tracking")
 _TERMS = ("total", "action", "distance", "tracking", "accuracy")
 
 
-class NothingToResume(TrainError):
-    """``--resume`` of a run that has already reached its ``max_steps`` or its last epoch."""
+def cpu_now() -> float:
+    """CPU seconds (user + system) of this process and of its children that have ended."""
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
 
-    def __init__(self, out: Path, step: int, epochs_done: int, epochs: int, max_steps: int | None):
-        if max_steps is not None and step >= max_steps:
+
+class NothingToResume(TrainError):
+    """``--resume`` of a run that has already reached its ``max_steps``, its CPU budget or its last epoch."""
+
+    def __init__(self, out: Path, step: int, epochs_done: int, epochs: int, max_steps: int | None,
+                 cpu: tuple[float, float | None] = (0.0, None)):
+        if cpu[1] is not None and cpu[0] >= cpu[1]:
+            why = (f"already at its CPU budget ({cpu[0]:.0f} of --cpu-budget {cpu[1]:g} s); pass a larger "
+                   f"--cpu-budget to extend it")
+        elif max_steps is not None and step >= max_steps:
             why = (f"already at its step limit (step {step} of --max-steps {max_steps}); "
                    f"pass a larger --max-steps to extend it")
         else:
@@ -93,6 +110,10 @@ class TrainSummary:
     """lowest epoch loss used to pick model-best.pt"""
     last_train: dict[str, float] = field(default_factory=dict)
     last_val: dict[str, float] = field(default_factory=dict)
+    cpu_seconds: float = 0.0
+    """process CPU seconds trained, across resumes"""
+    elapsed: float = 0.0
+    """wall seconds trained, across resumes"""
 
 
 # ---------------------------------------------------------------- processes
@@ -298,6 +319,9 @@ class _Run:
         self.epoch_sums = _Sums()
         self.best: float | None = None
         self.elapsed = 0.0
+        self.cpu_before = 0.0
+        """CPU seconds trained before this process took the run over"""
+        self.cpu_t0 = cpu_now()
         self.ddp = None
         self._rng_on_resume: RngState | None = None
         self.resumed = resume
@@ -343,6 +367,7 @@ class _Run:
         self.epoch, self.batch, self.step = state.epoch, state.batch, state.step
         self.epoch_sums.values = state.epoch_sums.clone()
         self.best, self.elapsed = state.best, state.elapsed
+        self.cpu_before = state.cpu_seconds
         self._rng_on_resume = state.rng[self.env.rank]
         if self.env.is_main:
             step, epoch = self.step, self.epoch
@@ -362,7 +387,8 @@ class _Run:
                           epoch=self.epoch, batch=self.batch, step=self.step,
                           epoch_sums=self.epoch_sums.values.clone(), best=self.best,
                           elapsed=self.elapsed + time.monotonic() - t0, rng=rngs, world_size=self.env.world,
-                          sampler=self.sampler.state_dict(), data_manifest_sha256=self.data_hash)
+                          sampler=self.sampler.state_dict(), data_manifest_sha256=self.data_hash,
+                          cpu_seconds=self.cpu_seconds)
 
     def save(self, t0: float) -> None:
         """Write state-last.pt and model-last.pt atomically (rank 0; all ranks give their RNG)."""
@@ -376,9 +402,20 @@ class _Run:
         save_state(state, self.out / "state-last.pt")
 
     @property
+    def cpu_seconds(self) -> float:
+        """CPU seconds the run has trained, across resumes (``cpu_now``)."""
+        return self.cpu_before + cpu_now() - self.cpu_t0
+
+    @property
+    def at_limit(self) -> bool:
+        """The run has reached its step limit or its CPU budget."""
+        return ((self.s.max_steps is not None and self.step >= self.s.max_steps)
+                or (self.s.cpu_budget is not None and self.cpu_seconds >= self.s.cpu_budget))
+
+    @property
     def finished(self) -> bool:
-        """The run has reached its last epoch or its step limit."""
-        return self.epoch >= self.s.epochs or (self.s.max_steps is not None and self.step >= self.s.max_steps)
+        """The run has reached its last epoch, its step limit or its CPU budget."""
+        return self.epoch >= self.s.epochs or self.at_limit
 
     def epoch_loader(self) -> DataLoader:
         """The loader of the rest of the current epoch (from batch ``self.batch`` on)."""
@@ -477,6 +514,8 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
     and trains with DDP; only rank 0 writes files.
     """
     env = dist_env_from_environ()
+    if env.distributed and settings.cpu_budget is not None:
+        raise TrainError("--cpu-budget counts one process's CPU time: train without torchrun to use it")
     set_threads(env)
     out = Path(settings.out)
     if train_set is None and not (Path(settings.data) / "manifest.json").is_file():
@@ -495,9 +534,7 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
     try:
         seed_everything(settings.seed)
         if model is None:
-            import pixnav_models
-
-            model = pixnav_models.build(settings.model, preset=settings.preset, **settings.model_overrides())
+            model = initial_model(settings)
         if train_set is None:
             train_set, val_set, data_hash = open_datasets(settings, model)
         if data_hash is None:
@@ -509,20 +546,38 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
             dist.destroy_process_group()
 
 
+def initial_model(settings: TrainSettings):
+    """The model a new run starts from: ``settings.init``'s weights and config (its registry name must be
+    ``settings.model``), else a fresh ``build`` of the preset; ``model_overrides`` applied either way."""
+    import dataclasses
+
+    import pixnav_models
+
+    if settings.init is None:
+        return pixnav_models.build(settings.model, preset=settings.preset, **settings.model_overrides())
+    start = pixnav_models.load(settings.init)
+    if start.name != settings.model:
+        raise TrainError(f"{settings.init}: holds {start.name!r}, not --model {settings.model!r}")
+    model = pixnav_models.build(start.name, **{**dataclasses.asdict(start.config), **settings.model_overrides()})
+    model.load_state_dict(start.state_dict())
+    return model.train()
+
+
 def _loop(run: _Run) -> TrainSummary:
     from tqdm import tqdm
 
     s, env = run.s, run.env
     # different dropout draws per rank, identical initial weights (seeded before building)
     torch.manual_seed(s.seed * 1_000_003 + 7919 * env.rank + 1)
+    run.cpu_t0 = cpu_now()
     if run.resumed and run.finished:
-        raise NothingToResume(run.out, run.step, run.epoch, s.epochs, s.max_steps)
+        raise NothingToResume(run.out, run.step, run.epoch, s.epochs, s.max_steps, (run.cpu_seconds, s.cpu_budget))
     run.restore_rng()
     t0 = time.monotonic()
     train_means, val_means = {}, {}
     stopped = False
     while run.epoch < s.epochs and not stopped:
-        if s.max_steps is not None and run.step >= s.max_steps:
+        if run.at_limit:
             break  # a resumed run that had already reached its limit
         loader = run.epoch_loader()
         bar = tqdm(total=run.steps_per_epoch, initial=run.batch, desc=f"epoch {run.epoch + 1}/{s.epochs}",
@@ -531,14 +586,14 @@ def _loop(run: _Run) -> TrainSummary:
             sums = run.train_step(batch, indices)
             bar.update(1)
             bar.set_postfix(loss=f"{sums.means()['total']:.4f}", lr=f"{run.lr:.2e}")
-            if s.max_steps is not None and run.step >= s.max_steps:
+            if run.at_limit:
                 stopped = run.batch < run.steps_per_epoch
                 break
             if run.step % s.save_every == 0 and run.batch < run.steps_per_epoch:
                 run.save(t0)
         bar.close()
         train_means, val_means, score = run.end_epoch(t0)
-        if stopped:  # max_steps mid-epoch: metrics row for the partial epoch, resumable position
+        if stopped:  # max_steps or the CPU budget mid-epoch: metrics row for the partial epoch, resumable position
             run.save(t0)
             break
         improved = run.next_epoch(score)
@@ -553,7 +608,8 @@ def _loop(run: _Run) -> TrainSummary:
 
         shutil.copyfile(run.out / "model-last.pt", run.out / "model-best.pt")
     return TrainSummary(out=run.out, step=run.step, epoch=run.epoch, best=run.best,
-                        last_train=train_means, last_val=val_means)
+                        last_train=train_means, last_val=val_means, cpu_seconds=run.cpu_seconds,
+                        elapsed=run.elapsed + time.monotonic() - t0)
 
 
 def read_steps(run: str | Path) -> list[dict[str, str]]:

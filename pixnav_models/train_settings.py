@@ -119,6 +119,11 @@ class TrainSettings:
     skip PNG decoding; exact, and only with workers = 0 (each worker would keep its own copy)"""
     scan: str | None = None
     """Mamba scan of an SSM model (pixnav_models.mamba.SCANS); None = the model's own ("auto")"""
+    init: str | None = None
+    """model file whose weights (and config) a new run starts from instead of fresh ones; None = fresh"""
+    cpu_budget: float | None = None
+    """stop once the run's process CPU time (user + system, this process and its DataLoader workers,
+    counted across resumes) reaches this many seconds; None = no limit"""
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -140,6 +145,8 @@ class TrainSettings:
             raise ConfigError("weight_decay", f"must be >= 0, got {self.weight_decay}")
         if self.grad_clip is not None and not (self.grad_clip > 0 and math.isfinite(self.grad_clip)):
             raise ConfigError("grad_clip", f"must be a positive number, got {self.grad_clip}")
+        if self.cpu_budget is not None and not (self.cpu_budget > 0 and math.isfinite(self.cpu_budget)):
+            raise ConfigError("cpu_budget", f"must be a positive number of seconds, got {self.cpu_budget}")
         if self.window is not None and self.window <= 0:
             raise ConfigError("window", f"must be positive, got {self.window}")
         if self.workers < 0:
@@ -165,7 +172,7 @@ class TrainSettings:
 
 DEFAULT_VAL_SPLIT = "val"
 #: settings a resumed run may change: they do not alter the loss curve
-RESUMABLE_CHANGES = ("workers", "max_steps", "device", "data", "cache")
+RESUMABLE_CHANGES = ("workers", "max_steps", "device", "data", "cache", "cpu_budget", "init")
 
 
 def make_settings(model: str, data: str, out: str, preset: str = "paper", **overrides) -> TrainSettings:

@@ -29,9 +29,10 @@ from pixnav_models.train import make_settings
 
 REPO = Path(__file__).resolve().parents[1]
 CFG = SimConfig()
-#: the keys of state-last.pt, in the order every version has written them
+#: the keys of state-last.pt, in the order every version has written them (cpu_seconds appended by issue 24;
+#: older files lack it and read as 0)
 STATE_KEYS = ["format", "settings", "model_name", "model_state", "optimizer", "scheduler", "epoch", "batch", "step",
-              "epoch_sums", "best", "elapsed", "rng", "world_size", "sampler", "data_manifest_sha256"]
+              "epoch_sums", "best", "elapsed", "rng", "world_size", "sampler", "data_manifest_sha256", "cpu_seconds"]
 
 
 def _same(a) -> None:

@@ -137,6 +137,19 @@ class ShortestPathFollower:
         self.history.append(action)
         return action
 
+    def took(self, action) -> None:
+        """Tell the follower which action was taken at the state of its last answer, when another
+        policy chose it (closed-loop rounds): its memory of recent actions, which the anti-thrashing
+        rule reads, holds the action taken, and a committed primitive is dropped once the agent left
+        it. Taking the follower's own answer changes nothing, so an oracle-driven episode is the
+        generator's."""
+        action = Action(int(action))
+        if not self.history:
+            raise ConfigError("action", "took() before any next_action()")
+        if action != self.history[-1]:
+            self.history[-1] = action
+            self._queue = []
+
     def _next(self, state: AgentState) -> Action:
         self.error = False
         if self._queue:
