@@ -197,13 +197,25 @@ def _weights(path: Path) -> dict:
     return pixnav_models.load(path).state_dict()
 
 
-def test_a_run_stopped_between_rounds_and_resumed_equals_one_left_alone(data, policy, tmp_path):
+def _cli(argv: list[str], capsys) -> dict:
+    """``pixnav-train ARGV --json`` in this process: its exit status must be 0; returns its JSON."""
+    from pixnav_models.cli import main
+
+    capsys.readouterr()
+    assert main([*argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_a_run_stopped_between_rounds_and_resumed_equals_one_left_alone(data, policy, tmp_path, capsys):
     whole = tmp_path / "whole"
     run_dagger(_settings(data, policy, whole, rounds=2), progress=False)
     parts = tmp_path / "parts"
-    run_dagger(_settings(data, policy, parts, rounds=1), progress=False)
-    assert len(read_rounds(parts)) == 1
-    run_dagger(_settings(data, policy, parts, rounds=2), resume=True, progress=False)
+    args = ["dagger", "--checkpoint", str(policy), "--data", str(data), "--out", str(parts), "--episodes-per-round",
+            "4", "--rollout-batch", "2", "--preset", "cpu-small", "--batch-size", "16", "--seed", "5"]
+    doc = _cli([*args, "--rounds", "1"], capsys)
+    assert [r["round"] for r in doc["rounds"]] == [0] and Path(doc["model_best"]).is_file()
+    doc = _cli(["dagger", "--out", str(parts), "--resume", "--rounds", "2"], capsys)
+    assert [r["round"] for r in doc["rounds"]] == [0, 1]
     for r in range(2):
         assert _files(DaggerRun(parts).data(r)) == _files(DaggerRun(whole).data(r))
         for name in ("model-best.pt", "model-last.pt"):
@@ -218,19 +230,23 @@ def test_a_run_stopped_between_rounds_and_resumed_equals_one_left_alone(data, po
         run_dagger(_settings(data, policy, parts, rounds=2, beta=0.5), resume=True, progress=False)
 
 
-def test_cpu_budget_stops_training_and_resume_extends_it(data, policy, tmp_path):
+def test_cpu_budget_stops_training_and_resume_extends_it(data, policy, tmp_path, capsys):
     out = tmp_path / "control"
     s = make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=50, batch_size=2,
                       cpu_budget=1.0, save_every=1)
-    summary = train(s)
+    summary = _cli(["--init", str(policy), "--data", str(data), "--out", str(out), "--epochs", "50", "--batch-size",
+                    "2", "--cpu-budget", "1", "--save-every", "1", "--preset", "cpu-small"], capsys)  # --model: the file's
     state = load_state(out / "state-last.pt")
-    assert 1.0 <= state.cpu_seconds and summary.step < 50 * 3 and state.step == summary.step
+    assert state.settings == s and 1.0 <= state.cpu_seconds <= summary["cpu_seconds"]
+    assert summary["step"] < 50 * 3 and state.step == summary["step"]
+    started = pixnav_models.load(policy).state_dict()
+    assert any(not torch.equal(v, state.model_state[k]) for k, v in started.items())
     with pytest.raises(NothingToResume, match="CPU budget"):
         train(s, resume=True)
     longer = train(make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=50,
                                  batch_size=2, cpu_budget=2.0 + state.cpu_seconds, save_every=1), resume=True)
     after = load_state(out / "state-last.pt")
-    assert longer.step > summary.step and after.cpu_seconds >= 2.0 + state.cpu_seconds > state.cpu_seconds
+    assert longer.step > summary["step"] and after.cpu_seconds >= 2.0 + state.cpu_seconds > state.cpu_seconds
     with open(out / "steps.csv", newline="") as f:
         assert [int(r["step"]) for r in csv.DictReader(f)] == list(range(1, longer.step + 1))
     assert json.loads(json.dumps(after.cpu_seconds)) == after.cpu_seconds
