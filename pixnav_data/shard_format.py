@@ -28,7 +28,9 @@ Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
                                                              navigable goal as spheres (format 2)
   each step  /camera/rgb, /camera/depth, /goal/tracked_mask  as above
              /tf                 world->base_link, base_link->camera
-             /step               pixnav.Step (JSON)          action, distance, pose, tracked goal
+             /step               pixnav.Step (JSON)          action, distance, pose, tracked goal (and the
+                                                             action taken, closed-loop rounds only:
+                                                             OPTIONAL_STEP_FIELDS)
              /camera/annotations foxglove.ImageAnnotations   tracked goal: a circle at the tracked
                                                              pixel and the mask's square; logged only
                                                              on steps where it is visible (format 2)

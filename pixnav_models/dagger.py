@@ -295,9 +295,9 @@ def rollout_round(settings: DaggerSettings, run: DaggerRun, source: dict, r: int
     finally:
         bar.close()
         ex.close()
-    finish_round(out_dir, tasks, results, source, Path(settings.data), drawn)
     stats = {**round_stats(results), "policy_sha256": tasks[0].policy_sha256}
     atomic_write_bytes(stats_file, (json.dumps(stats, indent=1, sort_keys=True) + "\n").encode())
+    finish_round(out_dir, tasks, results, source, Path(settings.data), drawn)  # last: it drops the sidecars
     return stats
 
 

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import fields
 
 from pixnav_data.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
 from pixnav_data.cli_run import print_json

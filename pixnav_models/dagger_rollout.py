@@ -135,7 +135,8 @@ class RoundShardResult:
     """steps whose action taken equals the oracle's label"""
 
     def to_dict(self) -> dict:
-        return {"index": self.index, "info": {**self.info.to_dict(), "entries": [e.to_dict() for e in self.info.entries]},
+        info = {**self.info.to_dict(), "entries": [e.to_dict() for e in self.info.entries]}
+        return {"index": self.index, "info": info,
                 "cpu_seconds": self.cpu_seconds, "seconds": self.seconds, "steps": self.steps,
                 "policy_steps": self.policy_steps, "agree_steps": self.agree_steps}
 

@@ -271,7 +271,7 @@ def test_every_json_option_parses_and_holds_no_nan(dataset, tmp_path, capsys, mo
     monkeypatch.setattr(train, "train", stopped_at_once)
     argv = ["--model", MODEL, "--preset", "cpu-small", "--data", ds, "--out", str(tmp_path / "run")]
     doc = out_of(train.main, [*argv, "--json"])
-    assert doc == {"out": str(tmp_path / "run"), "step": 0, "epochs_done": 0, "best": None,
+    assert doc == {"out": str(tmp_path / "run"), "step": 0, "epochs_done": 0, "best": None, "cpu_seconds": 0.0,
                    "train": {"total": None}, "val": {}}
     assert train.main(argv) == 0
     assert capsys.readouterr().out == (f"{tmp_path / 'run'}: step 0, 0 epoch(s) done, best epoch loss -\n"

@@ -189,8 +189,8 @@ def test_round_dataset_reads_with_verify_audit_show_and_the_loader(data, mixed, 
     assert rec.executed_action is not None and item["action"][:rec.num_steps].tolist() == rec.action.tolist()
     gen_dataset = PixNavDataset(data, "train")
     assert gen_dataset.read_record(0).executed_action is None  # the generator's episodes carry no such field
-    gen_dm = load_manifest(mixed)["splits"]["dagger-r00"]["generation"]["dagger"]
-    assert (gen_dm["round"], gen_dm["beta"], gen_dm["seed"]) == (0, 0.5, RUN["seed"]) and len(gen_dm["policy_sha256"]) == 64
+    made = load_manifest(mixed)["splits"]["dagger-r00"]["generation"]["dagger"]
+    assert (made["round"], made["beta"], made["seed"]) == (0, 0.5, RUN["seed"]) and len(made["policy_sha256"]) == 64
 
 
 def _weights(path: Path) -> dict:
@@ -214,8 +214,33 @@ def test_a_run_stopped_between_rounds_and_resumed_equals_one_left_alone(data, po
             "4", "--rollout-batch", "2", "--preset", "cpu-small", "--batch-size", "16", "--seed", "5"]
     doc = _cli([*args, "--rounds", "1"], capsys)
     assert [r["round"] for r in doc["rounds"]] == [0] and Path(doc["model_best"]).is_file()
-    doc = _cli(["dagger", "--out", str(parts), "--resume", "--rounds", "2"], capsys)
-    assert [r["round"] for r in doc["rounds"]] == [0, 1]
+    # round 1 stopped after its first rollout shard: the shard and its sidecar stay, nothing else of the round
+    import pixnav_models.dagger_rollout as dr
+
+    real, calls = dr.rollout_shard, []
+
+    def stop_at_second(task, *a, **kw):
+        calls.append(task.index)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(task, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dr, "rollout_shard", stop_at_second)
+        with pytest.raises(KeyboardInterrupt):
+            run_dagger(_settings(data, policy, parts, rounds=2), resume=True, progress=False)
+    assert calls == [0, 1] and len(list((DaggerRun(parts).data(1) / "shards").glob("*.mcap"))) == 1
+    assert not (DaggerRun(parts).data(1) / "manifest.json").exists() and len(read_rounds(parts)) == 1
+    resumed = []
+
+    def record(task, *a, **kw):
+        resumed.append(task.index)
+        return real(task, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dr, "rollout_shard", record)
+        doc = _cli(["dagger", "--out", str(parts), "--resume", "--rounds", "2"], capsys)
+    assert resumed == [1] and [r["round"] for r in doc["rounds"]] == [0, 1]
     for r in range(2):
         assert _files(DaggerRun(parts).data(r)) == _files(DaggerRun(whole).data(r))
         for name in ("model-best.pt", "model-last.pt"):
@@ -234,8 +259,9 @@ def test_cpu_budget_stops_training_and_resume_extends_it(data, policy, tmp_path,
     out = tmp_path / "control"
     s = make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=50, batch_size=2,
                       cpu_budget=1.0, save_every=1)
+    # --model comes from the file
     summary = _cli(["--init", str(policy), "--data", str(data), "--out", str(out), "--epochs", "50", "--batch-size",
-                    "2", "--cpu-budget", "1", "--save-every", "1", "--preset", "cpu-small"], capsys)  # --model: the file's
+                    "2", "--cpu-budget", "1", "--save-every", "1", "--preset", "cpu-small"], capsys)
     state = load_state(out / "state-last.pt")
     assert state.settings == s and 1.0 <= state.cpu_seconds <= summary["cpu_seconds"]
     assert summary["step"] < 50 * 3 and state.step == summary["step"]
