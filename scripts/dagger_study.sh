@@ -11,8 +11,10 @@
 # The estimate uses these timings:
 #   rollouts: 10 ms CPU a step (cpu-small causal-ssm-rgb-pixnav, 120 x 160 frames, lock-step batches of 8,
 #             a procedural-v2 apartment: 283 steps in 2.8 CPU-s with scene and policy loading, on the
-#             shared 2-core box, 2026-12-24). Counted here as 20 ms a step, 35 steps an episode (the policy
-#             wanders longer than the oracle), plus 100 s of scene loading a round: 0.7 s an episode.
+#             shared 2-core box, 2026-12-24); 19 ms with causal-ssm-rgbd-pixnav-gate in willow_garage_office
+#             (219 steps in 4.2 CPU-s, its mesh load included). Counted here as 20 ms a step, 35 steps an
+#             episode (the policy wanders longer than the oracle), plus 100 s of scene loading a round:
+#             0.7 s an episode.
 #   training: study v2's own metrics.csv (docs/results/*-metrics.csv, one thread): after the first epoch
 #             (PNG decoding) 650 s an epoch of 4,500 train + 450 val episodes for RGB, 1,050 s for RGB-D
 #             gate, i.e. 0.13 and 0.21 s an item; 0.17 s more an item the first time it is decoded.
