@@ -179,7 +179,13 @@ def test_round_dataset_reads_with_verify_audit_show_and_the_loader(data, mixed, 
 
     assert verify_dataset(mixed) == []
     audit = audit_dataset(mixed, progress=False)
-    assert audit["splits"]["dagger-r00"]["episodes"] == RUN["episodes_per_round"]
+    split = audit["splits"]["dagger-r00"]
+    assert split["episodes"] == RUN["episodes_per_round"]
+    # collisions are judged on the forward moves taken (the last step's has no recorded end), not the labels'
+    recs = _records(mixed)
+    taken = sum(int((r.executed_action[:-1] == Action.MOVE_FORWARD).sum()) for r in recs)
+    labelled = sum(int((r.action[:-1] == Action.MOVE_FORWARD).sum()) for r in recs)
+    assert split["all"]["collisions"]["forward_moves"] == taken != labelled
     first = load_manifest(mixed)["episodes"][0]["id"]
     assert gen_main(["show", str(mixed), "--episode", first, "--out", str(tmp_path / "sheet.png")]) == 0
     assert (tmp_path / "sheet.png").stat().st_size > 0
