@@ -28,7 +28,9 @@ Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
                                                              navigable goal as spheres (format 2)
   each step  /camera/rgb, /camera/depth, /goal/tracked_mask  as above
              /tf                 world->base_link, base_link->camera
-             /step               pixnav.Step (JSON)          action, distance, pose, tracked goal
+             /step               pixnav.Step (JSON)          action, distance, pose, tracked goal (and the
+                                                             action taken, closed-loop rounds only:
+                                                             OPTIONAL_STEP_FIELDS)
              /camera/annotations foxglove.ImageAnnotations   tracked goal: a circle at the tracked
                                                              pixel and the mask's square; logged only
                                                              on steps where it is visible (format 2)
@@ -140,6 +142,10 @@ EPISODE_EXTRA = ("num_steps", "rgb_codec", "generator_version")
 STEP_FIELDS: dict[str, dict] = {
     "step": _INT, "action": _INT, "distance": _NUM, "position": _VEC3, "yaw": _NUM, "pitch": _NUM,
     "tracked_pixel": _PIX, "tracked_visible": _BOOL}
+#: /step fields written only by records that carry them (``EpisodeRecord.executed_action`` of closed-loop
+#: rounds): the schema lists only the required STEP_FIELDS (JSON Schema allows more properties), so
+#: every shard keeps the one schema and readers that do not know a field ignore it
+OPTIONAL_STEP_FIELDS: dict[str, dict] = {"executed_action": _INT}
 EPISODE_SCHEMA = _json_schema("pixnav.Episode", EPISODE_FIELDS)
 STEP_SCHEMA = _json_schema("pixnav.Step", STEP_FIELDS)
 
