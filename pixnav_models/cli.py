@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 from pixnav_data.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
 from pixnav_data.cli_run import print_json, run_command
@@ -94,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "parallel scan), chunked, sequential, cuda. On a 1-thread CPU the sequential scan runs "
                         "the Mamba block 1.5-3x faster, a whole cpu-small step within a few percent "
                         "(benchmarks/mamba_scan.py) (default: auto)")
+    p.add_argument("--tensorboard", nargs="?", const="", default=None, metavar="DIR",
+                   help="also write the steps.csv and metrics.csv rows as TensorBoard scalars to DIR "
+                        "(given without DIR: RUN/tensorboard); needs pip install 'pixnav[tensorboard]'; "
+                        "give it again on --resume (default: off)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out exactly where its last save left it (default: off)")
     p.add_argument("--json", action="store_true",
@@ -157,7 +162,8 @@ def train_main(argv: list[str], stopped: dict) -> int:
     except ConfigError as exc:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
     stopped["out"] = settings.out
-    summary = train(settings, resume=args.resume)
+    tensorboard = None if args.tensorboard is None else args.tensorboard or str(Path(settings.out) / "tensorboard")
+    summary = train(settings, resume=args.resume, tensorboard=tensorboard)
     doc = {"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch, "best": summary.best,
            "train": summary.last_train, "val": summary.last_val}
     if args.json:

@@ -25,6 +25,8 @@ Run folder (``--out RUN``), written by rank 0 only::
                        (a --max-steps stop mid-epoch writes that epoch's partial row,
                        "batches" < steps per epoch; a resume replaces it)
       loss.png         loss curves (matplotlib, Agg)
+      tensorboard/     with --tensorboard (or the folder it names): the same rows as TensorBoard
+                       scalars (pixnav_models.tensorboard_log)
 
 Exact resume: the batch order of epoch e is a permutation drawn from a torch.Generator
 seeded with (seed, e) and dealt out to the ranks, so a position (epoch, batch) fixes
@@ -280,7 +282,7 @@ class _Run:
     """One process's view of a run: model, optimiser, loaders, position, files."""
 
     def __init__(self, settings: TrainSettings, env: DistEnv, device: torch.device, model, train_set, val_set,
-                 data_hash: str, resume: bool):
+                 data_hash: str, resume: bool, tensorboard: str | Path | None = None):
         self.s, self.env = settings, env
         self.out = Path(settings.out)
         self.device = device
@@ -306,6 +308,11 @@ class _Run:
         self.metrics_csv = _Csv(self.out / "metrics.csv", METRIC_COLUMNS)
         if resume:
             self._load()
+        self.tb = None
+        if tensorboard is not None and env.is_main:
+            from pixnav_models.tensorboard_log import TensorBoardLog
+
+            self.tb = TensorBoardLog(tensorboard, self.out, resume)
         if env.distributed:
             from torch.nn.parallel import DistributedDataParallel
 
@@ -415,8 +422,10 @@ class _Run:
         self.batch += 1
         self.epoch_sums.add(sums)
         if self.env.is_main:
-            self.steps_csv.append({"step": self.step, "epoch": self.epoch, "batch": self.batch,
-                                   **sums.means(), "lr": self.lr})
+            row = {"step": self.step, "epoch": self.epoch, "batch": self.batch, **sums.means(), "lr": self.lr}
+            self.steps_csv.append(row)
+            if self.tb is not None:
+                self.tb.step_row(row)
             for r, idx in enumerate(gathered):
                 self.batches_csv.append({"step": self.step, "rank": r, "indices": " ".join(map(str, idx))})
         return sums
@@ -453,10 +462,12 @@ class _Run:
             self.scheduler.step(val.get("total", train["total"]))
         score = val.get("total", train["total"])
         if self.env.is_main:
-            self.metrics_csv.append({"epoch": self.epoch, "step": self.step, "batches": self.batch,
-                                     **{f"train_{k}": v for k, v in train.items()},
-                                     **{f"val_{k}": v for k, v in val.items()}, "lr": self.lr,
-                                     "time_s": round(self.elapsed + time.monotonic() - t0, 3)})
+            row = {"epoch": self.epoch, "step": self.step, "batches": self.batch,
+                   **{f"train_{k}": v for k, v in train.items()}, **{f"val_{k}": v for k, v in val.items()},
+                   "lr": self.lr, "time_s": round(self.elapsed + time.monotonic() - t0, 3)}
+            self.metrics_csv.append(row)
+            if self.tb is not None:
+                self.tb.epoch_row(row)
             plot_losses(self.out)
             line = (f"epoch {self.epoch + 1}/{self.s.epochs} step {self.step}: train {train['total']:.4f} "
                     f"(acc {train['accuracy']:.3f})")
@@ -467,14 +478,16 @@ class _Run:
 
 
 def train(settings: TrainSettings, resume: bool = False, model=None, train_set: Dataset | None = None,
-          val_set: Dataset | None = None, data_hash: str | None = None) -> TrainSummary:
+          val_set: Dataset | None = None, data_hash: str | None = None,
+          tensorboard: str | Path | None = None) -> TrainSummary:
     """Train (or with ``resume`` continue) the run ``settings.out``; returns where it ended.
 
     Without ``model``/``train_set`` the model comes from ``pixnav_models.build(settings.model,
     preset=settings.preset)`` and the data from ``settings.data``; passing them (with
     ``data_hash`` standing for the manifest's SHA-256) trains on in-memory data. Under
     torchrun (WORLD_SIZE > 1) it joins the process group (nccl on CUDA, gloo on the CPU)
-    and trains with DDP; only rank 0 writes files.
+    and trains with DDP; only rank 0 writes files. ``tensorboard``: a folder for TensorBoard
+    event files of the CSVs' rows (``pixnav_models.tensorboard_log``).
     """
     env = dist_env_from_environ()
     set_threads(env)
@@ -502,8 +515,12 @@ def train(settings: TrainSettings, resume: bool = False, model=None, train_set: 
             train_set, val_set, data_hash = open_datasets(settings, model)
         if data_hash is None:
             raise TrainError("train(): data_hash is required with an in-memory train_set")
-        run = _Run(settings, env, device, model, train_set, val_set, data_hash, resume)
-        return _loop(run)
+        run = _Run(settings, env, device, model, train_set, val_set, data_hash, resume, tensorboard)
+        try:
+            return _loop(run)
+        finally:
+            if run.tb is not None:
+                run.tb.close()
     finally:
         if started_group:
             dist.destroy_process_group()

@@ -25,4 +25,4 @@ PY="${PYTHON:-python3.11}"
 .venv/bin/python -m pip install -q --upgrade pip
 # torch first, pinned to the CPU wheel; the project's looser torch range is then already met.
 .venv/bin/python -m pip install -q "torch==2.13.0"
-.venv/bin/python -m pip install -q -e ".[test,ray,deploy]"
+.venv/bin/python -m pip install -q -e ".[test,ray,deploy,lerobot,tensorboard]"
