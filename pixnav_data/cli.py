@@ -449,6 +449,16 @@ def record_frames(rec, cfg: SimConfig):
 
 
 def cmd_export(args) -> int:
+    if args.format == "lerobot":
+        from .lerobot_export import export_lerobot
+
+        res = export_lerobot(args.dir, args.out, args.split, args.episodes)
+        print(f"wrote {res['episodes']} episodes ({res['frames']} frames) as a LeRobot {res['codebase_version']} "
+              f"dataset to {args.out}", file=sys.stderr)
+        print_json(res)
+        return 0
+    if args.episodes is not None:
+        raise ConfigError("--episodes", "only with --format lerobot")
     from .habitat import export_dataset
 
     counts = export_dataset(args.dir, args.out, args.split)

@@ -143,13 +143,19 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
     _add_scene_options(sh)
 
-    ex = sub.add_parser("export", formatter_class=HelpFormatter, help="a dataset as Habitat episode files",
-                        description="Every split as habitat-lab PointNav-v1 files (DIR/SPLIT/SPLIT.json.gz and "
-                                    "DIR/SPLIT/content/SCENE.json.gz, NavigationEpisode JSON, gzip) with the "
-                                    "oracle's shortest_paths and our labels in info (pixnav_data/habitat.py).")
+    ex = sub.add_parser("export", formatter_class=HelpFormatter,
+                        help="a dataset as Habitat episode files or a LeRobot dataset",
+                        description="habitat: every split as habitat-lab PointNav-v1 files (DIR/SPLIT/SPLIT.json.gz "
+                                    "and DIR/SPLIT/content/SCENE.json.gz, NavigationEpisode JSON, gzip) with the "
+                                    "oracle's shortest_paths and our labels in info (pixnav_data/habitat.py). "
+                                    "lerobot: a LeRobotDataset v3.0 (LeRobot 0.4), one episode per PixNav episode, "
+                                    "lossless H.264 videos, Parquet frames and meta/ (pixnav_data/lerobot_export.py, "
+                                    "docs/lerobot.md); needs pip install 'pixnav[lerobot]'.")
     ex.add_argument("dir", type=Path, help="dataset folder")
-    ex.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
+    ex.add_argument("--format", choices=("habitat", "lerobot"), default="habitat", help="export format")
     ex.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
     ex.add_argument("--split", action="append", default=None, help="only this split (repeatable; default: all)")
+    ex.add_argument("--episodes", type=positive_int, default=None, metavar="N",
+                    help="lerobot: only the first N episodes (default: all)")
     return ap
 
