@@ -9,7 +9,9 @@ Episodes come from a benchmark file (``benchmark``: a shipped id or a path; ``sc
 its mesh files) or are sampled on the fly from scene specs (``scenes=[...]``, ``episodes`` of them,
 seeded by ``sample_seed``) with the benchmark's sampler. ``reset(seed=S)`` draws the episode from
 the environment's generator (``options={"episode": i}`` picks one); the same seed gives the same
-episode, so ``gymnasium.vector.AsyncVectorEnv`` with a fixed seed is deterministic.
+episode, so ``gymnasium.vector.AsyncVectorEnv`` with a fixed seed is deterministic, and under
+``gymnasium.make_vec(..., vectorization_mode="sync"|"async")`` each sub-environment plays what a single
+environment reset with its seed plays, autoreset included (tests/test_env_vector.py).
 
 Spaces (H x W = ``SimConfig`` height x width, 120 x 160 by default):
 

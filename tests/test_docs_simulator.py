@@ -21,11 +21,12 @@ def blocks(lang: str) -> list[str]:
 
 def test_the_doc_has_its_examples():
     py = blocks("python")
-    assert len(py) == 4 and any(b.startswith("# my_policy.py") for b in py)
+    assert len(py) == 5 and any(b.startswith("# my_policy.py") for b in py)
     assert len(blocks("sh")) == 1
 
 
-@pytest.mark.parametrize("index", [0, 1, 2], ids=["simulator-oracle", "env-random-agent", "evaluate"])
+@pytest.mark.parametrize("index", [0, 1, 2, 3], ids=["simulator-oracle", "env-random-agent", "vector-env",
+                                                   "evaluate"])
 def test_python_examples_run(index, tmp_path, monkeypatch, capsys):
     code = [b for b in blocks("python") if not b.startswith("# my_policy.py")]
     monkeypatch.chdir(tmp_path)
