@@ -117,23 +117,27 @@ def arrow_column(pa, values: np.ndarray, shape: list[int]):
 
 class _VideoFile:
     """One MP4 file of a video feature: consecutive episodes' frames in one lossless stream,
-    frame k of the file at pts k / fps."""
+    frame k of the file at pts k / fps, each episode's first frame a keyframe."""
 
-    def __init__(self, path: Path, cfg: SimConfig):
+    def __init__(self, path: Path, cfg: SimConfig, options: dict[str, str]):
         import av
 
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path, self.frames = path, 0
         self._c = av.open(str(path), "w")
-        self._s = self._c.add_stream(VideoCodec.H264_RGB_LOSSLESS.value, rate=FPS, options=dict(VIDEO_OPTIONS))
+        self._s = self._c.add_stream(VideoCodec.H264_RGB_LOSSLESS.value, rate=FPS, options=dict(options))
         self._s.pix_fmt, self._s.width, self._s.height = "rgb24", cfg.width, cfg.height
 
     def add(self, frames: np.ndarray) -> None:
+        """Append one episode's (S, H, W, 3) frames."""
         import av
+        from av.video.frame import PictureType
 
-        for f in frames:
+        for t, f in enumerate(frames):
             vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")
             vf.pts = self.frames
+            if t == 0:
+                vf.pict_type = PictureType.I
             self._c.mux(self._s.encode(vf))
             self.frames += 1
 
@@ -217,7 +221,8 @@ class _Writer:
             p.frames, v = 0, None
         if v is None:
             v = self._videos[key] = _VideoFile(
-                self.tmp / VIDEO_PATH.format(video_key=key, chunk_index=p.chunk, file_index=p.file), self.cfg)
+                self.tmp / VIDEO_PATH.format(video_key=key, chunk_index=p.chunk, file_index=p.file), self.cfg,
+                VIDEO_OPTIONS[key])
         start = p.frames
         v.add(frames)
         p.frames += S

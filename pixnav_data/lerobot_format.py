@@ -67,9 +67,13 @@ class VideoCodec(str, Enum):
     encodes it and FFmpeg's native h264 decoder (torchcodec's and PyAV's) reads it"""
 
 
-#: encoder options: qp 0 lossless; a keyframe every 2 frames as LeRobot's default (video_utils.py
-#: L396 ``g=2``, cheap random access); no B-frames, so packets come in presentation order
-VIDEO_OPTIONS = {"qp": "0", "g": "2", "bf": "0", "preset": "veryfast"}
+#: encoder options per video feature: qp 0 lossless, no B-frames (packets in presentation order), and
+#: every episode starts on a keyframe. The agent's view keeps a keyframe every 2 frames, LeRobot's
+#: default (video_utils.py L396 ``g=2``: cheap random access); the goal image, the same picture all
+#: episode long, only its episode-start keyframe (the repeats cost bytes only as keyframes: on
+#: 120 x 160 renders g=2 made the goal video 5.2 KB a frame)
+VIDEO_OPTIONS = {"observation.images.rgb": {"qp": "0", "g": "2", "bf": "0", "preset": "veryfast"},
+                 "observation.images.goal": {"qp": "0", "g": "1000", "bf": "0", "preset": "veryfast"}}
 #: what PyAV reports for such a stream (``video_utils.get_video_info`` L990-1000 reads these)
 VIDEO_STREAM = {"codec": "h264", "pix_fmt": "gbrp"}
 #: depth is stored in millimetres (as the shards store it), clipped at 65.535 m
@@ -88,7 +92,7 @@ def video_feature(cfg: SimConfig) -> dict:
 
 def _numeric(dtype: str, shape: list[int], names, **extra) -> dict:
     # every non-video feature carries the fps, as LeRobot's v2.1 -> v3.0 conversion writes it
-    # (v30/convert_dataset_v21_to_v30.py L440-444)
+    # (v30/convert_dataset_v21_to_v30.py L439-443)
     return {"dtype": dtype, "shape": shape, "names": names, "fps": FPS, **extra}
 
 

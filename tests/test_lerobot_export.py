@@ -117,6 +117,20 @@ def test_features_match_the_parquet_schema_and_the_video_streams(export):
         assert s["fps"] == s["base_rate"] == vi["video.fps"] == info["fps"]
 
 
+def _keyframes(path: Path) -> list[int]:
+    with av.open(str(path)) as c:
+        return [i for i, pk in enumerate(p for p in c.demux(video=0) if p.size) if pk.is_keyframe]
+
+
+def test_every_episode_starts_on_a_keyframe_and_the_goal_has_no_other(export):
+    info = _info(export)
+    starts = [e["dataset_from_index"] for e in _episodes(export)]
+    path = lambda k: export / info["video_path"].format(video_key=k, chunk_index=0, file_index=0)  # noqa: E731
+    rgb = _keyframes(path("observation.images.rgb"))
+    assert set(starts) <= set(rgb) and len(rgb) > len(starts)  # and more: LeRobot's g=2
+    assert _keyframes(path("observation.images.goal")) == starts
+
+
 def test_every_frame_and_field_equals_the_shard(export, source):
     _, records = source
     info = _info(export)
