@@ -264,7 +264,7 @@ def test_every_json_option_parses_and_holds_no_nan(dataset, tmp_path, capsys, mo
     assert len(docs["models"]) == len(pixnav_models.names()) and docs["leaderboard"]
 
     # pixnav-train --json: the summary of a run that ends with no finite loss writes null, not NaN
-    def stopped_at_once(settings, resume=False):
+    def stopped_at_once(settings, resume=False, tensorboard=None):
         return TrainSummary(out=Path(settings.out), step=0, epoch=0, best=math.inf,
                             last_train={"total": math.nan}, last_val={})
 
