@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,18 +54,17 @@ def _pyarrow():
     return pa, pq
 
 
-def _natural(text: str) -> tuple:
-    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text))
-
-
 def select_episodes(manifest: dict, root: Path, splits: list[str] | None, limit: int | None) -> list[dict]:
     """The manifest rows exported, in order (module doc)."""
+    from .cli import natural_key
+
     order = list(splits) if splits else list(manifest["splits"])
     for s in order:
         if s not in manifest["splits"]:
-            raise LeRobotExportError(root / "manifest.json", f"no split {s!r} (splits: {', '.join(manifest['splits'])})")
+            raise LeRobotExportError(root / "manifest.json",
+                                     f"no split {s!r} (splits: {', '.join(manifest['splits'])})")
     rows = sorted((e for e in manifest["episodes"] if e["split"] in order),
-                  key=lambda e: (order.index(e["split"]), _natural(e["id"])))
+                  key=lambda e: (order.index(e["split"]), natural_key(e["id"])))
     rows = rows[:limit] if limit is not None else rows
     if not rows:
         raise LeRobotExportError(root / "manifest.json", f"no episode in split(s) {', '.join(order)}")
@@ -286,8 +284,9 @@ def export_lerobot(root: str | Path, out: str | Path, splits: list[str] | None =
         frames = 0
         for e_idx, row in enumerate(rows):
             entry = EpisodeEntry.from_dict(row)
-            reader = readers.get(entry.shard) or readers.setdefault(entry.shard, ShardReader(shard_path(root, entry.shard)))
-            rec = reader.read_episode(entry)
+            if entry.shard not in readers:
+                readers[entry.shard] = ShardReader(shard_path(root, entry.shard))
+            rec = readers[entry.shard].read_episode(entry)
             cols = frame_columns(rec, e_idx, frames)
             vids = video_frames(rec)
             S = rec.num_steps

@@ -153,7 +153,8 @@ def test_every_frame_and_field_equals_the_shard(export, source):
         # the shard's depth: millimetres, clipped at 65.535 m (shard_format.MAX_DEPTH_MM)
         mm = np.clip(np.rint(rec.depth.astype(np.float64) * 1000), 0, MAX_DEPTH_MM)
         np.testing.assert_array_equal(np.array(d["observation.depth"]), mm)
-        np.testing.assert_array_equal(np.array(d["observation.goal_mask"]), np.broadcast_to(rec.goal_mask, (S, *rec.goal_mask.shape)))
+        np.testing.assert_array_equal(np.array(d["observation.goal_mask"]),
+                                      np.broadcast_to(rec.goal_mask, (S, *rec.goal_mask.shape)))
         np.testing.assert_array_equal(d["observation.goal_pixel"], [list(rec.goal_pixel)] * S)
         np.testing.assert_array_equal(d["label.tracked_pixel"], rec.tracked_pixel)
         np.testing.assert_array_equal(d["label.tracked_visible"], rec.tracked_visible)
@@ -201,7 +202,8 @@ def test_stats_equal_a_recomputation_from_the_files(export):
             want = _stats(rows, S)
             for name, value in want.items():
                 got = np.array(ep[f"stats/{key}/{name}"], np.float64).reshape(np.shape(value))
-                np.testing.assert_allclose(got, value, rtol=1e-12, atol=1e-12, err_msg=f"{ep['episode_index']} {key} {name}")
+                np.testing.assert_allclose(got, value, rtol=1e-12, atol=1e-12,
+                                           err_msg=f"{ep['episode_index']} {key} {name}")
     stats = json.loads((export / "meta" / "stats.json").read_text())
     assert set(stats) == set(feats)
     for key, eps in per.items():
@@ -213,7 +215,8 @@ def test_stats_equal_a_recomputation_from_the_files(export):
         # (LeRobot's aggregate_feature_stats, compute_stats.py L565-602)
         exact = {"min": rows.min(0), "max": rows.max(0), "mean": rows.mean(0), "std": rows.std(0)}
         for name, value in exact.items():
-            np.testing.assert_allclose(np.array(s[name]).reshape(-1), value, rtol=1e-9, atol=1e-9, err_msg=f"{key} {name}")
+            np.testing.assert_allclose(np.array(s[name]).reshape(-1), value, rtol=1e-9, atol=1e-9,
+                                       err_msg=f"{key} {name}")
             assert np.array(s[name]).shape == shape
         assert s["count"] == [int(counts.sum())]
         for name in QUANTILE_KEYS:

@@ -48,7 +48,7 @@ def logged_scalars(logdir: Path) -> dict[str, list[tuple[int, float]]]:
 
 
 def _train(data: Path, out: Path, *extra: str) -> None:
-    args = [a for a in RUN_ARGS]
+    args = list(RUN_ARGS)
     args[args.index("--epochs") + 1] = "5"  # 8 train episodes, batches of 2: 4 steps an epoch, 20 in all
     assert main([*args, "--data", str(data), "--out", str(out), *extra]) == 0
 
