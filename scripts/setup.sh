@@ -33,7 +33,7 @@ PY="${PYTHON:-python3.11}"
 .venv/bin/python -m pip install -q --upgrade pip
 # torch first, pinned; the project's looser torch range is then already met.
 .venv/bin/python -m pip install -q "torch==2.13.0" ${TORCH_INDEX:+--index-url "$TORCH_INDEX"}
-.venv/bin/python -m pip install -q -e ".[test,ray,deploy]"
+.venv/bin/python -m pip install -q -e ".[test,ray,deploy,lerobot,tensorboard]"
 if [ "$WANT_CPU" = 1 ]; then
   .venv/bin/python scripts/torch_build.py --require-cpu
 else
