@@ -38,7 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pixnav_data.sim import procedural
+from pixnav_data.sim.procgen import procedural
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
 from pixnav_data.sim.render import Renderer

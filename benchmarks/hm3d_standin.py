@@ -104,7 +104,7 @@ def build_standin(path: Path, triangles: int, n_textures: int, tex_size: int, se
     from trimesh.visual.material import PBRMaterial
     from trimesh.visual.texture import TextureVisuals
 
-    from pixnav_data.sim import procedural
+    from pixnav_data.sim.procgen import procedural
 
     base = procedural.generate("v2", seed, two_storey=True)
     tri = subdivide(base.triangles.astype(np.float64), triangles)
@@ -201,7 +201,7 @@ def measure(glb: Path, episodes: int, frames: int, reduce: int, views: Path | No
     then, on the scene it loaded, single-pose renders beside the unsubdivided apartment; last,
     a second timed load for the split of the load time."""
     from pixnav_data import generate as gen
-    from pixnav_data.sim import procedural
+    from pixnav_data.sim.procgen import procedural
     from pixnav_data.sim.config import SimConfig
     from pixnav_data.sim.scenes import load_scene, resolve_scenes
     from pixnav_data.sim.simulator import Simulator

@@ -20,7 +20,7 @@ from pixnav_data.sim.agent import AgentState
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.navmesh import NavMesh
 from pixnav_data.sim.oracle import run_oracle
-from pixnav_data.sim.procgen import box_room
+from pixnav_data.sim.procgen.primitives import box_room
 from pixnav_data.sim.scenes import load_mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -111,12 +111,9 @@ def main() -> None:
             bench_scene(path.stem, load_mesh(path), cfg, args)
     else:
         print(f"{args.scenes_dir} not found: shared scenes skipped")
-    try:
-        from pixnav_data.sim.procgen import generate_apartment
-    except ImportError:
-        print("procedural apartment: pixnav_data.sim.procgen is not there yet, skipped")
-        return
-    bench_scene("procedural apartment 0", generate_apartment(0), cfg, args)
+    from pixnav_data.sim.procgen import procedural
+
+    bench_scene("procedural apartment 0", procedural.generate("v1", 0), cfg, args)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from pathlib import Path
 from .errors import SpecError
 from .fileio import read_json
 from .paths import shipped, shipped_or_path
-from .sim.procedural import is_procedural
+from .sim.procgen.procedural import is_procedural
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)

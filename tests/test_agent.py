@@ -12,7 +12,7 @@ from pixnav_data.sim.agent import AgentState, heading_vector, step
 from pixnav_data.sim.config import Action, SimConfig
 from pixnav_data.sim.errors import ConfigError, NavmeshError
 from pixnav_data.sim.navmesh import NavMesh
-from pixnav_data.sim.procgen import box_room, step_scene
+from pixnav_data.sim.procgen.primitives import box_room, step_scene
 
 CFG = SimConfig()
 HALF = 2.0  # box_room(4, 4): interior |x|, |z| <= 2

@@ -14,8 +14,8 @@ from scipy.stats import ks_2samp
 from pixnav_data.sim import camera
 from pixnav_data.sim.config import Difficulty, SimConfig
 from pixnav_data.episodes import SceneContext, bin_mask, draft_episode, eye_of, sample_view, track_goal
-from pixnav_data.sim.primitives import box_room, room_with_wall
-from pixnav_data.sim.procgen import generate_apartment
+from pixnav_data.sim.procgen.primitives import box_room, room_with_wall
+from pixnav_data.sim.procgen.v1 import generate_apartment
 
 CFG = SimConfig()
 FIXTURE = Path(__file__).parent / "fixtures" / "v1-dataset"

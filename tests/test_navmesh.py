@@ -14,7 +14,8 @@ from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.errors import NavmeshError
 from pixnav_data.sim.mesh import SceneMesh
 from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
-from pixnav_data.sim.procgen import MeshBuilder, box_room, build_apartment, generate_apartment, room_with_wall, step_scene
+from pixnav_data.sim.procgen.primitives import MeshBuilder, box_room, room_with_wall, step_scene
+from pixnav_data.sim.procgen.v1 import build_apartment, generate_apartment
 
 CFG = SimConfig()
 ERODE = CFG.agent_radius + CFG.cell_size / 2  # documented erosion distance to a boundary edge

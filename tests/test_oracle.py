@@ -15,7 +15,8 @@ from pixnav_data.sim.config import Action, SimConfig
 from pixnav_data.sim.errors import NavmeshError
 from pixnav_data.sim.navmesh import NavMesh
 from pixnav_data.sim.oracle import THRASH_WINDOW, ShortestPathFollower, _simulate, habitat_turn_count, run_oracle
-from pixnav_data.sim.procgen import box_room, generate_apartment, room_with_wall
+from pixnav_data.sim.procgen.primitives import box_room, room_with_wall
+from pixnav_data.sim.procgen.v1 import generate_apartment
 
 CFG = SimConfig()
 PAIRS = 200

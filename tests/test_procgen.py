@@ -13,8 +13,8 @@ import pytest
 from scipy import ndimage
 
 from pixnav_data.sim.mesh import SceneMesh
-from pixnav_data.sim.primitives import BOX_ROOM_COLORS, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
-from pixnav_data.sim.procgen import (DOOR_WIDTH, STAIR_MAX_RISE, UPPER_FLOOR_Y, WALL, build_apartment,
+from pixnav_data.sim.procgen.primitives import BOX_ROOM_COLORS, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
+from pixnav_data.sim.procgen.v1 import (DOOR_WIDTH, STAIR_MAX_RISE, UPPER_FLOOR_Y, WALL, build_apartment,
                                  generate_apartment, procedural_hash)
 
 SEEDS = range(8)
@@ -49,7 +49,7 @@ def box_faces(apt, role_prefix):
 
 def test_same_seed_same_arrays_across_processes():
     here = digest(generate_apartment(7))
-    code = ("import hashlib, numpy as np; from pixnav_data.sim.procgen import generate_apartment as g; m = g(7); h = hashlib.sha256()\n"
+    code = ("import hashlib, numpy as np; from pixnav_data.sim.procgen.v1 import generate_apartment as g; m = g(7); h = hashlib.sha256()\n"
             "for a in (m.vertices, m.faces, m.corner_colors, m.face_texture, m.face_uv, *m.textures):"
             " h.update(np.ascontiguousarray(a).tobytes())\nprint(h.hexdigest())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -12,12 +12,14 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from pixnav_data.sim import procedural, procgen, procgen_v2
+from pixnav_data.sim.procgen import procedural
+from pixnav_data.sim.procgen import v1 as procgen_v1
+from pixnav_data.sim.procgen import v2 as procgen_v2
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.errors import SceneError
 from pixnav_data.generate import MIN_CAPACITY, probe_scene
 from pixnav_data.sim.navmesh import MAIN_ISLAND, NavMesh
-from pixnav_data.sim.palette_v2 import FAMILIES
+from pixnav_data.sim.procgen.palette_v2 import FAMILIES
 from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
 from pixnav_data.sim.sceneqa import oracle_trials
 
@@ -51,7 +53,7 @@ def apartments():
 
 def test_v1_is_byte_identical_and_keeps_its_ids_and_hashes():
     for (seed, two), (arrays, content) in V1_DIGESTS.items():
-        m = procgen.generate_apartment(seed, two_storey=two)
+        m = procgen_v1.generate_apartment(seed, two_storey=two)
         assert digest(m) == arrays and m.content_hash == content
     ref = find_scene("procedural:1:7", V1_DIGESTS[(7, False)][1], None)
     assert digest(load_scene(ref)) == V1_DIGESTS[(7, False)][0]
@@ -63,12 +65,12 @@ def test_v1_is_byte_identical_and_keeps_its_ids_and_hashes():
 def test_specs_and_ids_name_their_version():
     refs = resolve_scenes(["procedural:2:5"])
     assert [r.id for r in refs] == ["procedural-v2:1:5", "procedural-v2:1:6"]
-    assert refs[0].content_hash == procgen_v2.procedural_hash(5) != procgen.procedural_hash(5)
+    assert refs[0].content_hash == procgen_v2.procedural_hash(5) != procgen_v1.procedural_hash(5)
     assert [r.id for r in resolve_scenes(["procedural-v2:1:5"])] == ["procedural-v2:1:5"]
     assert load_scene(refs[0]).id == "procedural-v2:1:5"
     assert find_scene("procedural-v2:1:5", refs[0].content_hash, None).seed == 5
     with pytest.raises(SceneError, match="generator v2"):
-        find_scene("procedural-v2:1:5", procgen.procedural_hash(5), None)
+        find_scene("procedural-v2:1:5", procgen_v1.procedural_hash(5), None)
     with pytest.raises(SceneError, match="generator v1"):
         find_scene("procedural:1:5", refs[0].content_hash, None)
     for bad in ("procedural-v2:0", "procedural-v1:1:-1", "procedural-v2:x"):
@@ -79,7 +81,7 @@ def test_specs_and_ids_name_their_version():
 
 def test_v2_same_seed_same_arrays_across_processes():
     here = digest(procgen_v2.generate_apartment(7))
-    code = ("import hashlib, numpy as np; from pixnav_data.sim.procgen_v2 import generate_apartment as g; m = g(7)\n"
+    code = ("import hashlib, numpy as np; from pixnav_data.sim.procgen.v2 import generate_apartment as g; m = g(7)\n"
             "h = hashlib.sha256()\nfor a in (m.vertices, m.faces, m.corner_colors, m.face_texture, m.face_uv, *m.textures):"
             " h.update(np.ascontiguousarray(a).tobytes())\nprint(h.hexdigest())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -11,9 +11,11 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from pixnav_data.sim import procedural, procgen_v2, procgen_v3, textures
+from pixnav_data.sim.procgen import procedural, textures
+from pixnav_data.sim.procgen import v2 as procgen_v2
+from pixnav_data.sim.procgen import v3 as procgen_v3
 from pixnav_data.sim.errors import SceneError
-from pixnav_data.sim.palette_v3 import FAMILIES, LOOKS
+from pixnav_data.sim.procgen.palette_v3 import FAMILIES, LOOKS
 from pixnav_data.sim.scenes import find_scene, load_scene, resolve_scenes
 from test_procgen_v2 import assert_navigable, digest
 
@@ -57,7 +59,7 @@ def test_v3_specs_ids_and_hashes_name_their_version():
 def test_v3_same_seed_same_arrays_across_processes_and_differs_from_v2():
     here = digest(procgen_v3.generate_apartment(7))
     code = ("import sys; sys.path.insert(0, 'tests'); from test_procgen_v2 import digest; "
-            "from pixnav_data.sim.procgen_v3 import generate_apartment as g; print(digest(g(7)))")
+            "from pixnav_data.sim.procgen.v3 import generate_apartment as g; print(digest(g(7)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=__file__.rsplit("/tests/", 1)[0])
     assert out.stdout.strip() == here == digest(procgen_v3.generate_apartment(7))

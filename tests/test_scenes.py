@@ -16,8 +16,8 @@ import trimesh
 from PIL import Image
 
 from pixnav_data.sim.errors import SceneError
-from pixnav_data.sim.procgen import procedural_hash
-from pixnav_data.sim.procgen_v2 import procedural_hash as procedural_hash_v2
+from pixnav_data.sim.procgen.v1 import procedural_hash
+from pixnav_data.sim.procgen.v2 import procedural_hash as procedural_hash_v2
 from pixnav_data.sim.scenes import find_scene, load_mesh, load_scene, resolve_scenes
 
 CHECKER = np.zeros((8, 8, 3), np.uint8)

@@ -13,10 +13,10 @@ SIM = Path(pixnav_data.__file__).parent / "sim"
 PACKAGES = ("pixnav_data", "pixnav_models", "pixnav_bench")
 
 
-def imported_modules(path: Path) -> list[tuple[int, str]]:
-    """(line, absolute module name) of every import in a module of pixnav_data.sim."""
+def imported_modules(path: Path, package: tuple[str, ...] = ("pixnav_data", "sim")) -> list[tuple[int, str]]:
+    """(line, absolute module name) of every import in a module of ``package`` (pixnav_data.sim)."""
     tree = ast.parse(path.read_text(), filename=str(path))
-    here = ["pixnav_data", "sim"]  # the package a relative import in sim/*.py starts from
+    here = list(package)  # the package a relative import in the module starts from
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -33,16 +33,17 @@ def imported_modules(path: Path) -> list[tuple[int, str]]:
 
 
 def test_sim_imports_no_dataset_module_nor_other_package():
-    files = sorted(SIM.glob("*.py"))
+    files = sorted(SIM.rglob("*.py"))
     assert len(files) >= 15, files
     bad = []
     for f in files:
-        for line, mod in imported_modules(f):
+        name = f.relative_to(SIM)
+        for line, mod in imported_modules(f, ("pixnav_data", "sim", *name.parent.parts)):
             top = mod.split(".")[0]
             if top in ("pixnav_models", "pixnav_bench"):
-                bad.append(f"{f.name}:{line} imports {mod}")
+                bad.append(f"{name}:{line} imports {mod}")
             elif top == "pixnav_data" and not (mod == "pixnav_data.sim" or mod.startswith("pixnav_data.sim.")):
-                bad.append(f"{f.name}:{line} imports {mod}")
+                bad.append(f"{name}:{line} imports {mod}")
     assert not bad, "\n".join(bad)
 
 
@@ -55,6 +56,6 @@ def test_the_checker_sees_relative_and_lazy_imports(tmp_path):
 def test_dataset_modules_stay_beside_the_simulator():
     data = {p.stem for p in SIM.parent.glob("*.py")}
     assert {"episodes", "shards", "records", "manifest", "verify", "generate", "dataset", "batch"} <= data
-    sim = {p.stem for p in SIM.glob("*.py")}
+    sim = {p.stem for p in SIM.glob("*.py")} | {p.name for p in SIM.iterdir() if (p / "__init__.py").is_file()}
     assert {"scenes", "procgen", "render", "navmesh", "agent", "oracle", "simulator"} <= sim
     assert not data & (sim - {"__init__", "errors"})

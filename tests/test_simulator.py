@@ -13,7 +13,7 @@ from pixnav_data.episodes import SceneContext, draft_episode, record_episode
 from pixnav_data.sim import Action, AgentState, Simulator
 from pixnav_data.sim.config import Difficulty, SimConfig
 from pixnav_data.sim.errors import ConfigError, NavmeshError
-from pixnav_data.sim.procgen import generate_apartment
+from pixnav_data.sim.procgen.v1 import generate_apartment
 
 from conftest import SCENES_DIR, require
 

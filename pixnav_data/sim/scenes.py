@@ -24,7 +24,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import procedural
+from .procgen import procedural
 from .errors import SceneError
 from .mesh import SceneMesh
 from .meshload import (BASIS_HINT, MESH_SUFFIXES, UNTEXTURED_FLAG, UNTEXTURED_GREY,  # noqa: F401 (re-exported)

@@ -17,10 +17,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pixnav_data.sim import palette_v2
-from pixnav_data.sim import textures as tx
-from pixnav_data.sim.palette_v2 import _hsv
-from pixnav_data.sim.primitives import Material
+from pixnav_data.sim.procgen import palette_v2
+from pixnav_data.sim.procgen import textures as tx
+from pixnav_data.sim.procgen.palette_v2 import _hsv
+from pixnav_data.sim.procgen.primitives import Material
 
 FAMILIES = palette_v2.FAMILIES
 

@@ -9,9 +9,9 @@ above the agent's max climb, so it never changes the walkable floor.
 
 from __future__ import annotations
 
-from pixnav_data.sim.palette_v2 import Palette
-from pixnav_data.sim.procgen import _Item, _q
-from pixnav_data.sim.room_kinds import RoomKind
+from pixnav_data.sim.procgen.palette_v2 import Palette
+from pixnav_data.sim.procgen.v1 import _Item, _q
+from pixnav_data.sim.procgen.room_kinds import RoomKind
 
 
 def _clutter(rng, m: Palette, parts: list, u0: float, u1: float, v0: float, v1: float, y: float, n: int) -> None:

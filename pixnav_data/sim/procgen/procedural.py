@@ -17,10 +17,10 @@ id the old v1 one. Two-storey variants (no spec names them) append ``:two-storey
 
 from __future__ import annotations
 
-from pixnav_data.sim import procgen, procgen_v2, procgen_v3
+from pixnav_data.sim.procgen import v1, v2, v3
 from pixnav_data.sim.mesh import SceneMesh
 
-VERSIONS = {"v1": procgen, "v2": procgen_v2, "v3": procgen_v3}
+VERSIONS = {"v1": v1, "v2": v2, "v3": v3}
 """generator version -> its module (``generate_apartment``, ``procedural_id``, ``procedural_hash``)"""
 LATEST = "v2"
 SPEC_PREFIXES = {"procedural": LATEST, "procedural-v1": "v1", "procedural-v2": "v2", "procedural-v3": "v3"}

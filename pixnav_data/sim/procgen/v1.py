@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pixnav_data.sim import textures as tx
+from pixnav_data.sim.procgen import textures as tx
 from pixnav_data.sim.mesh import SceneMesh
-from pixnav_data.sim.primitives import Box, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
+from pixnav_data.sim.procgen.primitives import Box, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
 
 __all__ = [
     "Apartment", "Door", "Room", "Stair", "build_apartment", "generate_apartment", "procedural_hash", "procedural_id",

@@ -29,14 +29,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pixnav_data.sim import furniture_v2 as fu
 from pixnav_data.sim.mesh import SceneMesh
-from pixnav_data.sim.palette_v2 import Palette
-from pixnav_data.sim.primitives import Box, MeshBuilder, add_wall
-from pixnav_data.sim.procgen import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY, STAIR_MAX_RISE,
-                                 STAIR_TREAD, STAIR_WIDTH, UPPER_CEILING, UPPER_FLOOR_Y, Stair, _emit, _minus, _q,
-                                 _rect_gap, _try_place)
-from pixnav_data.sim.room_kinds import HOME_ROOMS, OFFICE_ROOMS, OPEN_KINDS, RUG_KINDS, WINDOWLESS_KINDS, RoomKind
+from pixnav_data.sim.procgen import furniture_v2 as fu
+from pixnav_data.sim.procgen.palette_v2 import Palette
+from pixnav_data.sim.procgen.primitives import Box, MeshBuilder, add_wall
+from pixnav_data.sim.procgen.room_kinds import HOME_ROOMS, OFFICE_ROOMS, OPEN_KINDS, RUG_KINDS, WINDOWLESS_KINDS, RoomKind
+from pixnav_data.sim.procgen.v1 import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY,
+                                        STAIR_MAX_RISE, STAIR_TREAD, STAIR_WIDTH, UPPER_CEILING, UPPER_FLOOR_Y, Stair,
+                                        _emit, _minus, _q, _rect_gap, _try_place)
 
 HASH_VERSION = "pixnav-gen/procgen-v2.0"
 """generator string in v2's content hashes: bump it whenever v2's output changes"""

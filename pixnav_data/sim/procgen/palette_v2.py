@@ -14,9 +14,9 @@ import colorsys
 
 import numpy as np
 
-from pixnav_data.sim import textures as tx
-from pixnav_data.sim.primitives import Material
-from pixnav_data.sim.room_kinds import WET_KINDS, RoomKind
+from pixnav_data.sim.procgen import textures as tx
+from pixnav_data.sim.procgen.primitives import Material
+from pixnav_data.sim.procgen.room_kinds import WET_KINDS, RoomKind
 
 FAMILIES = ("wood", "laminate", "tile", "carpet", "plaster", "paint", "brick", "wallpaper", "concrete", "stone",
             "fabric")

@@ -9,20 +9,20 @@ train and val scenes. Ids ``procedural-v3:1:SEED``; v2 is unchanged.
 
 from __future__ import annotations
 
-from pixnav_data.sim import procgen_v2
 from pixnav_data.sim.mesh import SceneMesh
-from pixnav_data.sim.palette_v3 import Palette
+from pixnav_data.sim.procgen import v2
+from pixnav_data.sim.procgen.palette_v3 import Palette
 
 HASH_VERSION = "pixnav-gen/procgen-v3.0"
 """generator string in v3's content hashes: bump it whenever v3's output changes"""
-STYLE = procgen_v2.Style("procedural-v3", HASH_VERSION, seed_key=3, palette=Palette, ceiling=(2.3, 2.8),
-                         office_ceiling=(2.5, 3.2))
-ARCHETYPES = procgen_v2.ARCHETYPES
+STYLE = v2.Style("procedural-v3", HASH_VERSION, seed_key=3, palette=Palette, ceiling=(2.3, 2.8),
+                 office_ceiling=(2.5, 3.2))
+ARCHETYPES = v2.ARCHETYPES
 
 
-def build_apartment(seed: int, two_storey: bool = False) -> procgen_v2.Apartment:
+def build_apartment(seed: int, two_storey: bool = False) -> v2.Apartment:
     """Plan, furnish and mesh the v3 apartment of ``seed``."""
-    return procgen_v2.build_apartment(seed, two_storey, style=STYLE)
+    return v2.build_apartment(seed, two_storey, style=STYLE)
 
 
 def generate_apartment(seed: int, two_storey: bool = False) -> SceneMesh:
@@ -31,9 +31,9 @@ def generate_apartment(seed: int, two_storey: bool = False) -> SceneMesh:
 
 
 def procedural_id(seed: int, two_storey: bool = False) -> str:
-    return procgen_v2.procedural_id(seed, two_storey, STYLE)
+    return v2.procedural_id(seed, two_storey, STYLE)
 
 
 def procedural_hash(seed: int, two_storey: bool = False) -> str:
     """SHA-256 of the frozen ``HASH_VERSION`` and the seed."""
-    return procgen_v2.procedural_hash(seed, two_storey, STYLE)
+    return v2.procedural_hash(seed, two_storey, STYLE)
