@@ -1,7 +1,7 @@
 """pixnav_data.sim: the simulator as a public API (DESIGN §1, §6): scene in, observations out.
 
-Scenes and their specs (``scenes``; mesh files read by ``meshload``; ``procedural`` and the
-procedural apartments of ``procgen``/``procgen_v2``), the in-memory mesh (``mesh``), the camera and the RGB-D
+Scenes and their specs (``scenes``; mesh files read by ``meshload``; procedural apartments
+in ``procgen``, reached through ``procgen.procedural``), the in-memory mesh (``mesh``), the camera and the RGB-D
 renderer (``camera``, ``render``), the walkable grid and its geodesics (``navmesh``,
 ``geodesic``), the agent and its six actions (``agent``), Habitat's shortest-path
 follower (``oracle``), scene QA (``sceneqa``), settings and tolerances (``config``)

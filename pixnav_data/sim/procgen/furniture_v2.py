@@ -1,8 +1,8 @@
 """Furniture of generator v2: more kinds, sizes and colours per room kind, and small clutter on top.
 
-Each builder returns a v1 ``_Item`` (local frame: u along its wall [0, w], v out
+Each builder returns a ``plan_parts.Item`` (local frame: u along its wall [0, w], v out
 from the wall [0, d], y up; parts ``(u0, y0, v0, u1, y1, v1, material)``);
-placement is v1's (``procgen._try_place`` / ``_emit``), so the passage rules are
+placement is ``plan_parts.try_place`` / ``emit_item``, v1's rules, so the passage rules are
 the same. Clutter (books, vases, boxes, a laptop) sits on tops and shelves,
 above the agent's max climb, so it never changes the walkable floor.
 """
@@ -10,7 +10,7 @@ above the agent's max climb, so it never changes the walkable floor.
 from __future__ import annotations
 
 from pixnav_data.sim.procgen.palette_v2 import Palette
-from pixnav_data.sim.procgen.v1 import _Item, _q
+from pixnav_data.sim.procgen.plan_parts import Item, snap
 from pixnav_data.sim.procgen.room_kinds import RoomKind
 
 
@@ -45,8 +45,8 @@ def chair(u0, v0, back_at_high_v: bool, frame, seat, s=0.44):
 
 
 def bed(rng, m):
-    w = _q(rng.choice([rng.uniform(0.9, 1.1), rng.uniform(1.4, 1.9)]))
-    d = _q(rng.uniform(1.95, 2.15))
+    w = snap(rng.choice([rng.uniform(0.9, 1.1), rng.uniform(1.4, 1.9)]))
+    d = snap(rng.uniform(1.95, 2.15))
     frame, cover, sheet = m.furniture(), m.upholstery(), m.flat(m.neutral((0.7, 0.97)))
     head = rng.uniform(0.8, 1.2)
     parts = [(0, 0, 0, w, head, 0.08, frame), (0, 0, 0.08, w, rng.uniform(0.25, 0.4), d, frame),
@@ -55,11 +55,11 @@ def bed(rng, m):
     pw = (w - 0.2) / pillows
     for i in range(pillows):
         parts.append((0.1 + i * pw, 0.52, 0.12, 0.1 + (i + 1) * pw - 0.05, 0.66, 0.45, m.upholstery()))
-    return _Item("bed", w, d, parts)
+    return Item("bed", w, d, parts)
 
 
 def wardrobe(rng, m):
-    w, h, d = _q(rng.uniform(0.8, 2.0)), _q(rng.uniform(1.8, 2.3)), _q(rng.uniform(0.5, 0.65))
+    w, h, d = snap(rng.uniform(0.8, 2.0)), snap(rng.uniform(1.8, 2.3)), snap(rng.uniform(0.5, 0.65))
     body, handle = m.furniture(), m.metal if rng.random() < 0.7 else m.black
     doors = max(1, int(w / 0.5))
     parts = [(0, 0, 0, w, h, d - 0.02, body)]
@@ -68,11 +68,11 @@ def wardrobe(rng, m):
     for i in range(doors):
         u = (i + 0.5) * w / doors + (0.15 if i % 2 else -0.15) * (w / doors)
         parts.append((u - 0.015, 0.9, d - 0.02, u + 0.015, 1.2, d + 0.02, handle))
-    return _Item("wardrobe", w, d, parts)
+    return Item("wardrobe", w, d, parts)
 
 
 def dresser(rng, m):
-    w, h = _q(rng.uniform(0.8, 1.6)), _q(rng.uniform(0.7, 1.2))
+    w, h = snap(rng.uniform(0.8, 1.6)), snap(rng.uniform(0.7, 1.2))
     body = m.furniture()
     parts = [(0, 0, 0, w, h, 0.45, body)]
     rows = int(rng.integers(2, 5))
@@ -80,37 +80,37 @@ def dresser(rng, m):
         y = i * h / rows
         parts.append((0.03, y - 0.006, 0.45, w - 0.03, y + 0.006, 0.46, m.black))
     _clutter(rng, m, parts, 0, w, 0, 0.45, h, int(rng.integers(0, 4)))
-    return _Item("dresser", w, 0.46, parts)
+    return Item("dresser", w, 0.46, parts)
 
 
 def cabinet(rng, m, kind="cabinet"):
-    w, h, d = _q(rng.uniform(0.6, 1.6)), _q(rng.uniform(0.6, 1.3)), _q(rng.uniform(0.35, 0.55))
+    w, h, d = snap(rng.uniform(0.6, 1.6)), snap(rng.uniform(0.6, 1.3)), snap(rng.uniform(0.35, 0.55))
     parts = [(0, 0, 0, w, h, d, m.furniture())]
     parts.append((0.05, h / 2 - 0.006, d, w - 0.05, h / 2 + 0.006, d + 0.01, m.black))
     _clutter(rng, m, parts, 0, w, 0, d, h, int(rng.integers(0, 4)))
-    return _Item(kind, w, d + 0.01, parts)
+    return Item(kind, w, d + 0.01, parts)
 
 
 def filing_cabinet(rng, m):
-    w, h = 0.45, _q(rng.uniform(0.7, 1.35))
+    w, h = 0.45, snap(rng.uniform(0.7, 1.35))
     body = m.flat(m.neutral((0.3, 0.85), (0.0, 0.1)))
     parts = [(0, 0, 0, w, h, 0.6, body)]
     for i in range(1, int(h / 0.33) + 1):
         parts.append((0.15, i * 0.33 - 0.1, 0.6, 0.3, i * 0.33 - 0.08, 0.62, m.metal))
-    return _Item("filing_cabinet", w, 0.62, parts)
+    return Item("filing_cabinet", w, 0.62, parts)
 
 
 def nightstand(rng, m):
-    w = _q(rng.uniform(0.4, 0.55))
+    w = snap(rng.uniform(0.4, 0.55))
     parts = [(0, 0, 0, w, 0.5, 0.4, m.furniture())]
     if rng.random() < 0.7:  # a lamp
         parts += [(w / 2 - 0.02, 0.5, 0.18, w / 2 + 0.02, 0.75, 0.22, m.metal),
                   (w / 2 - 0.12, 0.75, 0.08, w / 2 + 0.12, 0.92, 0.32, m.flat(m.neutral((0.7, 0.97))))]
-    return _Item("nightstand", w, 0.4, parts)
+    return Item("nightstand", w, 0.4, parts)
 
 
 def shelf(rng, m, kind="shelf"):
-    w, h, d = _q(rng.uniform(0.6, 1.6)), _q(rng.uniform(1.0, 2.2)), _q(rng.uniform(0.28, 0.45))
+    w, h, d = snap(rng.uniform(0.6, 1.6)), snap(rng.uniform(1.0, 2.2)), snap(rng.uniform(0.28, 0.45))
     mat = m.furniture()
     parts = [(0, 0, 0, 0.03, h, d, mat), (w - 0.03, 0, 0, w, h, d, mat), (0, 0, 0, w, h, 0.02, mat)]
     boards = max(2, int(h / rng.uniform(0.3, 0.45)))
@@ -129,11 +129,11 @@ def shelf(rng, m, kind="shelf"):
             bh = rng.uniform(0.12, max(0.13, min(0.32, (h - 0.03) / boards - 0.05)))
             parts.append((u0, y + 0.03, 0.05, u0 + bw, y + 0.03 + bh, d - rng.uniform(0.02, 0.1), m.flat()))
             u0 += bw + 0.004
-    return _Item(kind, w, d, parts)
+    return Item(kind, w, d, parts)
 
 
 def sofa(rng, m):
-    w, d = _q(rng.uniform(1.5, 2.8)), _q(rng.uniform(0.8, 1.0))
+    w, d = snap(rng.uniform(1.5, 2.8)), snap(rng.uniform(0.8, 1.0))
     cloth = m.upholstery()
     arm, seat_h, back_h = rng.uniform(0.1, 0.25), rng.uniform(0.38, 0.46), rng.uniform(0.7, 0.95)
     parts = [(0, 0, 0, w, seat_h, d, cloth), (0, seat_h, 0, w, back_h, 0.2, cloth),
@@ -145,52 +145,52 @@ def sofa(rng, m):
         parts.append((arm + i * cw + 0.01, seat_h, 0.2, arm + (i + 1) * cw - 0.01, seat_h + 0.08, d - 0.02, cushion))
     if rng.random() < 0.5:
         parts.append((arm + 0.05, seat_h + 0.08, 0.2, arm + 0.45, seat_h + 0.45, 0.35, m.upholstery()))
-    return _Item("sofa", w, d, parts)
+    return Item("sofa", w, d, parts)
 
 
 def armchair(rng, m):
-    s = _q(rng.uniform(0.7, 0.95))
+    s = snap(rng.uniform(0.7, 0.95))
     cloth = m.upholstery()
-    return _Item("armchair", s, s, [(0, 0, 0, s, 0.42, s, cloth), (0, 0.42, 0, s, rng.uniform(0.75, 1.0), 0.18, cloth),
-                                    (0, 0.42, 0.18, 0.14, 0.62, s, cloth), (s - 0.14, 0.42, 0.18, s, 0.62, s, cloth)])
+    return Item("armchair", s, s, [(0, 0, 0, s, 0.42, s, cloth), (0, 0.42, 0, s, rng.uniform(0.75, 1.0), 0.18, cloth),
+                                   (0, 0.42, 0.18, 0.14, 0.62, s, cloth), (s - 0.14, 0.42, 0.18, s, 0.62, s, cloth)])
 
 
 def tv_stand(rng, m):
-    w = _q(rng.uniform(1.0, 2.0))
-    tw = _q(min(w, rng.uniform(0.8, 1.6)))
+    w = snap(rng.uniform(1.0, 2.0))
+    tw = snap(min(w, rng.uniform(0.8, 1.6)))
     th = tw * 0.58
     parts = [(0, 0, 0, w, rng.uniform(0.4, 0.6), 0.45, m.furniture()),
              ((w - tw) / 2, 0.62, 0.15, (w + tw) / 2, 0.62 + th, 0.2, m.black),
              (w / 2 - 0.1, 0.55, 0.1, w / 2 + 0.1, 0.62, 0.3, m.black)]
-    return _Item("tv", w, 0.45, parts)
+    return Item("tv", w, 0.45, parts)
 
 
 def coffee_table(rng, m):
-    w, d = _q(rng.uniform(0.6, 1.3)), _q(rng.uniform(0.45, 0.8))
+    w, d = snap(rng.uniform(0.6, 1.3)), snap(rng.uniform(0.45, 0.8))
     mat = m.furniture(("wood", "paint", "stone"))
     parts = _legs_table(w, d, rng.uniform(0.35, 0.48), mat, mat)
     _clutter(rng, m, parts, 0, w, 0, d, parts[0][4], int(rng.integers(0, 4)))
-    return _Item("coffee_table", w, d, parts, place="center")
+    return Item("coffee_table", w, d, parts, place="center")
 
 
 def side_table(rng, m):
-    s = _q(rng.uniform(0.35, 0.55))
+    s = snap(rng.uniform(0.35, 0.55))
     mat = m.furniture()
     parts = _legs_table(s, s, rng.uniform(0.45, 0.65), mat, mat)
     _clutter(rng, m, parts, 0, s, 0, s, parts[0][4], int(rng.integers(0, 3)))
-    return _Item("side_table", s, s, parts)
+    return Item("side_table", s, s, parts)
 
 
 def floor_lamp(rng, m):
     h = rng.uniform(1.4, 1.8)
     shade = m.flat(m.neutral((0.6, 0.97)))
-    return _Item("lamp", 0.4, 0.4, [(0.12, 0, 0.12, 0.28, 0.03, 0.28, m.black), (0.19, 0.03, 0.19, 0.21, h, 0.21, m.metal),
-                                    (0.02, h, 0.02, 0.38, h + 0.3, 0.38, shade)])
+    return Item("lamp", 0.4, 0.4, [(0.12, 0, 0.12, 0.28, 0.03, 0.28, m.black), (0.19, 0.03, 0.19, 0.21, h, 0.21, m.metal),
+                                   (0.02, h, 0.02, 0.38, h + 0.3, 0.38, shade)])
 
 
 def dining_table(rng, m, seats: int):
     per_side = max(1, seats // 2)
-    tw, td = _q(max(0.8, per_side * rng.uniform(0.55, 0.7))), _q(rng.uniform(0.75, 1.05))
+    tw, td = snap(max(0.8, per_side * rng.uniform(0.55, 0.7))), snap(rng.uniform(0.75, 1.05))
     top, seat = m.furniture(("wood", "paint", "stone", "laminate")), m.upholstery()
     frame = m.furniture()
     margin = 0.5
@@ -200,11 +200,11 @@ def dining_table(rng, m, seats: int):
         u0 = (i + 0.5) * tw / per_side - 0.22
         parts += chair(u0, 0.0, False, frame, seat)
         parts += chair(u0, td + 2 * margin - 0.44, True, frame, seat)
-    return _Item("dining_table", tw, td + 2 * margin, parts, place="center")
+    return Item("dining_table", tw, td + 2 * margin, parts, place="center")
 
 
 def desk(rng, m, kind="desk"):
-    w, dd = _q(rng.uniform(1.0, 1.8)), _q(rng.uniform(0.6, 0.8))
+    w, dd = snap(rng.uniform(1.0, 1.8)), snap(rng.uniform(0.6, 0.8))
     top = m.furniture()
     parts = _legs_table(w, dd, 0.74, top, m.furniture(("paint",)))
     if rng.random() < 0.8:
@@ -212,13 +212,13 @@ def desk(rng, m, kind="desk"):
         parts.append((w / 2 - mw / 2, 0.74, 0.05, w / 2 + mw / 2, 0.74 + mw * 0.6, 0.08, m.black))
     _clutter(rng, m, parts, 0, w, 0.15, dd, 0.74, int(rng.integers(1, 5)))
     parts += chair(w / 2 - 0.24, dd + 0.05, True, m.black, m.upholstery(), s=0.48)
-    return _Item(kind, w, dd + 0.55, parts)
+    return Item(kind, w, dd + 0.55, parts)
 
 
 def office_desks(rng, m):
     """A block of two to four desks face to face, with chairs: the unit of an open-plan office."""
     n = int(rng.integers(1, 3))
-    dw, dd = _q(rng.uniform(1.2, 1.6)), _q(rng.uniform(0.7, 0.8))
+    dw, dd = snap(rng.uniform(1.2, 1.6)), snap(rng.uniform(0.7, 0.8))
     top, leg = m.furniture(("laminate", "paint", "wood")), m.flat(m.neutral((0.2, 0.8), (0, 0.05)))
     w, d = n * dw, 2 * dd + 2 * 0.55
     parts = []
@@ -230,7 +230,7 @@ def office_desks(rng, m):
             _clutter(rng, m, parts, i * dw, (i + 1) * dw - 0.02, v0, v0 + dd, 0.74, int(rng.integers(1, 4)))
             parts += chair(i * dw + dw / 2 - 0.24, 0.0 if side == 0 else d - 0.48, side == 1, m.black, m.upholstery(), s=0.48)
     parts.append((0, 0.74, 0.55 + dd - 0.01, w - 0.02, 1.1, 0.55 + dd + 0.01, m.flat(m.neutral())))  # screen
-    return _Item("office_desks", w, d, parts, place="center")
+    return Item("office_desks", w, d, parts, place="center")
 
 
 def meeting_table(rng, m, per_side: int):
@@ -241,7 +241,7 @@ def meeting_table(rng, m, per_side: int):
 
 
 def counter(rng, m):
-    w = _q(rng.uniform(1.6, 3.6))
+    w = snap(rng.uniform(1.6, 3.6))
     body, top = m.furniture(("paint", "wood", "laminate")), m.furniture(("stone", "paint", "wood", "concrete"))
     parts = [(0, 0, 0, w, 0.88, 0.6, body), (0, 0.88, 0, w, 0.92, 0.62, top)]
     if rng.random() < 0.7:
@@ -254,55 +254,55 @@ def counter(rng, m):
     hob = (su + 0.8) if su + 1.4 < w else max(0.0, su - 0.8)
     parts.append((hob, 0.92, 0.05, hob + 0.6, 0.935, 0.55, m.black))
     _clutter(rng, m, parts, 0, w, 0.05, 0.55, 0.92, int(rng.integers(1, 5)))
-    return _Item("counter", w, 0.62, parts)
+    return Item("counter", w, 0.62, parts)
 
 
 def kitchen_island(rng, m):
-    w, d = _q(rng.uniform(1.2, 2.0)), _q(rng.uniform(0.7, 1.0))
+    w, d = snap(rng.uniform(1.2, 2.0)), snap(rng.uniform(0.7, 1.0))
     parts = [(0, 0, 0, w, 0.88, d, m.furniture(("paint", "wood"))), (0, 0.88, 0, w, 0.92, d, m.furniture(("stone", "wood")))]
     _clutter(rng, m, parts, 0, w, 0, d, 0.92, int(rng.integers(0, 4)))
-    return _Item("island", w, d, parts, place="center")
+    return Item("island", w, d, parts, place="center")
 
 
 def fridge(rng, m):
-    w = _q(rng.uniform(0.6, 0.9))
+    w = snap(rng.uniform(0.6, 0.9))
     body = m.white if rng.random() < 0.5 else m.flat(m.neutral((0.4, 0.9), (0, 0.05)))
-    return _Item("fridge", w, 0.7, [(0, 0, 0, w, rng.uniform(1.5, 2.0), 0.68, body),
-                                    (w - 0.1, 0.9, 0.68, w - 0.07, 1.5, 0.7, m.metal)])
+    return Item("fridge", w, 0.7, [(0, 0, 0, w, rng.uniform(1.5, 2.0), 0.68, body),
+                                   (w - 0.1, 0.9, 0.68, w - 0.07, 1.5, 0.7, m.metal)])
 
 
 def bathtub(rng, m):
     if rng.random() < 0.4:  # a shower tray with a glass screen
-        s = _q(rng.uniform(0.8, 1.0))
-        return _Item("shower", s, s, [(0, 0, 0, s, 0.06, s, m.white), (0, 0.06, s - 0.02, s, 2.0, s, m.flat((0.8, 0.86, 0.88)))])
-    w = _q(rng.uniform(1.4, 1.8))
-    return _Item("bathtub", w, 0.75, [(0, 0, 0, w, 0.55, 0.75, m.white), (0.08, 0.55, 0.08, w - 0.08, 0.56, 0.67, m.metal)])
+        s = snap(rng.uniform(0.8, 1.0))
+        return Item("shower", s, s, [(0, 0, 0, s, 0.06, s, m.white), (0, 0.06, s - 0.02, s, 2.0, s, m.flat((0.8, 0.86, 0.88)))])
+    w = snap(rng.uniform(1.4, 1.8))
+    return Item("bathtub", w, 0.75, [(0, 0, 0, w, 0.55, 0.75, m.white), (0.08, 0.55, 0.08, w - 0.08, 0.56, 0.67, m.metal)])
 
 
 def sink(rng, m):
-    w = _q(rng.uniform(0.5, 1.0))
+    w = snap(rng.uniform(0.5, 1.0))
     parts = [(0, 0, 0, w, 0.85, 0.45, m.white if rng.random() < 0.5 else m.furniture()),
              (0.08, 0.85, 0.08, w - 0.08, 0.86, 0.4, m.metal), (0.05, 1.15, 0, w - 0.05, 1.8, 0.02, m.flat((0.78, 0.82, 0.85)))]
-    return _Item("sink", w, 0.45, parts)
+    return Item("sink", w, 0.45, parts)
 
 
 def toilet(rng, m):
-    return _Item("toilet", 0.4, 0.65, [(0, 0, 0, 0.4, 0.8, 0.18, m.white), (0.03, 0, 0.18, 0.37, 0.42, 0.65, m.white)])
+    return Item("toilet", 0.4, 0.65, [(0, 0, 0, 0.4, 0.8, 0.18, m.white), (0.03, 0, 0.18, 0.37, 0.42, 0.65, m.white)])
 
 
 def plant(rng, m):
-    s, h = _q(rng.uniform(0.3, 0.6)), rng.uniform(0.5, 1.6)
+    s, h = snap(rng.uniform(0.3, 0.6)), rng.uniform(0.5, 1.6)
     leaf = m.flat((rng.uniform(0.1, 0.3), rng.uniform(0.3, 0.55), rng.uniform(0.1, 0.25)))
-    return _Item("plant", s, s, [(0.05, 0, 0.05, s - 0.05, 0.3, s - 0.05, m.flat()), (0, 0.3, 0, s, h, s, leaf)])
+    return Item("plant", s, s, [(0.05, 0, 0.05, s - 0.05, 0.3, s - 0.05, m.flat()), (0, 0.3, 0, s, h, s, leaf)])
 
 
 def bin_box(rng, m):
-    s = _q(rng.uniform(0.3, 0.5))
-    return _Item("clutter", s, s, [(0, 0, 0, s, rng.uniform(0.3, 0.6), s, m.flat())])
+    s = snap(rng.uniform(0.3, 0.5))
+    return Item("clutter", s, s, [(0, 0, 0, s, rng.uniform(0.3, 0.6), s, m.flat())])
 
 
 def boxes(rng, m):
-    w = _q(rng.uniform(0.4, 1.0))
+    w = snap(rng.uniform(0.4, 1.0))
     parts, u = [], 0.0
     card = m.flat((rng.uniform(0.5, 0.7), rng.uniform(0.4, 0.5), rng.uniform(0.25, 0.35)))
     while u < w - 0.25:
@@ -312,31 +312,31 @@ def boxes(rng, m):
         if rng.random() < 0.4:
             parts.append((u + 0.02, h, 0.02, u + bw - 0.03, h + rng.uniform(0.2, 0.4), 0.38, card))
         u += bw
-    return _Item("boxes", w, 0.4, parts or [(0, 0, 0, w, 0.4, 0.4, card)])
+    return Item("boxes", w, 0.4, parts or [(0, 0, 0, w, 0.4, 0.4, card)])
 
 
 def bench(rng, m):
-    w = _q(rng.uniform(0.8, 1.6))
+    w = snap(rng.uniform(0.8, 1.6))
     mat = m.furniture()
-    return _Item("bench", w, 0.4, _legs_table(w, 0.4, 0.45, mat, mat))
+    return Item("bench", w, 0.4, _legs_table(w, 0.4, 0.45, mat, mat))
 
 
 def coat_rack(rng, m):
-    return _Item("coat_rack", 0.4, 0.4, [(0.1, 0, 0.1, 0.3, 0.03, 0.3, m.black), (0.18, 0, 0.18, 0.22, 1.75, 0.22, m.furniture()),
-                                         (0.05, 1.3, 0.05, 0.35, 1.7, 0.35, m.upholstery())])
+    return Item("coat_rack", 0.4, 0.4, [(0.1, 0, 0.1, 0.3, 0.03, 0.3, m.black), (0.18, 0, 0.18, 0.22, 1.75, 0.22, m.furniture()),
+                                        (0.05, 1.3, 0.05, 0.35, 1.7, 0.35, m.upholstery())])
 
 
 def piano(rng, m):
     body = m.black if rng.random() < 0.6 else m.furniture(("wood",))
-    return _Item("piano", 1.5, 0.6, [(0, 0, 0, 1.5, 1.25, 0.35, body), (0, 0.65, 0.35, 1.5, 0.75, 0.6, body),
-                                     (0.05, 0.75, 0.35, 1.45, 0.78, 0.55, m.white), (0, 0, 0.35, 0.06, 0.65, 0.6, body),
-                                     (1.44, 0, 0.35, 1.5, 0.65, 0.6, body)])
+    return Item("piano", 1.5, 0.6, [(0, 0, 0, 1.5, 1.25, 0.35, body), (0, 0.65, 0.35, 1.5, 0.75, 0.6, body),
+                                    (0.05, 0.75, 0.35, 1.45, 0.78, 0.55, m.white), (0, 0, 0.35, 0.06, 0.65, 0.6, body),
+                                    (1.44, 0, 0.35, 1.5, 0.65, 0.6, body)])
 
 
-def library(kind: RoomKind, rng, m: Palette) -> list[_Item]:
+def library(kind: RoomKind, rng, m: Palette) -> list[Item]:
     """The pieces a room of ``kind`` asks for, largest first (placement is greedy), randomly thinned."""
     r = rng.random
-    items: list[_Item] = []
+    items: list[Item] = []
     if kind == RoomKind.BEDROOM:
         items += [bed(rng, m), wardrobe(rng, m)]
         items += [nightstand(rng, m) for _ in range(int(rng.integers(1, 3)))]

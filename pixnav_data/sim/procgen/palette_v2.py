@@ -29,7 +29,8 @@ _WALL_WET = {"tile": 0.5, "paint": 0.35, "plaster": 0.15}
 _CEILING = {"paint": 0.75, "plaster": 0.15, "tile": 0.1}
 
 
-def _hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
+def hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
+    """An RGB colour from hue (wrapped into [0, 1)), saturation and value (clipped to [0, 1])."""
     return tuple(float(c) for c in colorsys.hsv_to_rgb(h % 1.0, min(max(s, 0), 1), min(max(v, 0), 1)))
 
 
@@ -74,16 +75,16 @@ class Palette:
     def neutral(self, v=(0.78, 1.0), s=(0.0, 0.08)) -> tuple[float, float, float]:
         """A whitish, grey or beige colour: most real walls, ceilings and many floors."""
         r = self.rng
-        return _hsv(r.uniform(0.05, 0.6), r.uniform(*s), r.uniform(*v))
+        return hsv(r.uniform(0.05, 0.6), r.uniform(*s), r.uniform(*v))
 
     def accent(self) -> tuple[float, float, float]:
         """Any hue at moderate saturation (accent walls, upholstery, plastic)."""
         r = self.rng
-        return _hsv(r.random(), r.uniform(0.2, 0.6), r.uniform(0.3, 0.85))
+        return hsv(r.random(), r.uniform(0.2, 0.6), r.uniform(0.3, 0.85))
 
     def wood_tone(self) -> tuple[float, float, float]:
         r = self.rng
-        return _hsv(r.uniform(0.05, 0.1), r.uniform(0.3, 0.65), r.uniform(0.3, 0.85))
+        return hsv(r.uniform(0.05, 0.1), r.uniform(0.3, 0.65), r.uniform(0.3, 0.85))
 
     def tables(self, surface: str, wet: bool) -> dict:
         """Family weights of ``surface`` ("floor", "wall", "ceiling"), of a wet room or not."""
@@ -132,7 +133,7 @@ class Palette:
                                                                                r.uniform(0.2, 0.8)),
                                        float(r.uniform(1.0, 3.0))), family)
         if family == "brick":
-            base = _hsv(r.uniform(0.0, 0.08), r.uniform(0.1, 0.6), r.uniform(0.35, 0.9))
+            base = hsv(r.uniform(0.0, 0.08), r.uniform(0.1, 0.6), r.uniform(0.35, 0.9))
             mortar = np.clip(np.asarray(self.neutral((0.5, 0.9))) / np.maximum(base, 1e-3), 0, 3)
             tex = tx.bricks(r, (1, 1, 1), mortar=tuple(np.clip(mortar, 0, 1)), size=128, rows=int(r.integers(4, 9)))
             return self._keep(Material(base, tex, float(r.uniform(0.5, 1.3))), family)

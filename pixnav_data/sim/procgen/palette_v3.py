@@ -19,7 +19,7 @@ import numpy as np
 
 from pixnav_data.sim.procgen import palette_v2
 from pixnav_data.sim.procgen import textures as tx
-from pixnav_data.sim.procgen.palette_v2 import _hsv
+from pixnav_data.sim.procgen.palette_v2 import hsv
 from pixnav_data.sim.procgen.primitives import Material
 
 FAMILIES = palette_v2.FAMILIES
@@ -88,7 +88,7 @@ class Palette(palette_v2.Palette):
         self.look_name = names[int(rng.choice(len(names), p=p / p.sum()))]
         self.look = LOOKS[self.look_name]
         self.open_top, self.archetypes, self.open_plan = self.look.open_top, self.look.archetypes, self.look.open_plan
-        pale = _hsv(rng.uniform(0.55, 0.6), rng.uniform(0.05, 0.2), rng.uniform(0.85, 1.0))
+        pale = hsv(rng.uniform(0.55, 0.6), rng.uniform(0.05, 0.2), rng.uniform(0.85, 1.0))
         self.glass = self._keep(Material(color=pale), "paint")
         if self.look_name == "shop":
             self.plain, self.contrast = 0.0, float(rng.uniform(1.6, 2.4))
@@ -105,7 +105,7 @@ class Palette(palette_v2.Palette):
         r = self.rng
         p = np.array([row[0] for row in rows])
         _, h, s, v = rows[int(r.choice(len(rows), p=p / p.sum()))]
-        return _hsv(r.uniform(*h), r.uniform(*s), r.uniform(*v))
+        return hsv(r.uniform(*h), r.uniform(*s), r.uniform(*v))
 
     def wood_tone(self) -> tuple[float, float, float]:
         """Paler, less saturated wood than v2's; in homes half of it rich hardwood."""
@@ -113,14 +113,14 @@ class Palette(palette_v2.Palette):
             return super().wood_tone()
         r = self.rng
         if self.look_name == "home" and r.random() < 0.5:  # rich, orange-brown hardwood
-            return _hsv(r.uniform(0.06, 0.09), r.uniform(0.5, 0.72), r.uniform(0.55, 0.75))
-        return _hsv(r.uniform(0.06, 0.1), r.uniform(0.2, 0.45), r.uniform(0.45, 0.9))
+            return hsv(r.uniform(0.06, 0.09), r.uniform(0.5, 0.72), r.uniform(0.55, 0.75))
+        return hsv(r.uniform(0.06, 0.1), r.uniform(0.2, 0.45), r.uniform(0.45, 0.9))
 
     def accent(self) -> tuple[float, float, float]:
         """A muted colour, warm hues twice as likely (furnishings, books, art)."""
         r = self.rng
         h = r.uniform(0.05, 0.12) if r.random() < 0.5 else r.random()
-        return _hsv(h, r.uniform(0.1, 0.4), r.uniform(0.3, 0.8))
+        return hsv(h, r.uniform(0.1, 0.4), r.uniform(0.3, 0.8))
 
     def neutral(self, v=(0.78, 1.0), s=(0.0, 0.08)) -> tuple[float, float, float]:
         """A whitish, grey or beige colour with a warm or cool tint (few greens), half of those in the
@@ -132,7 +132,7 @@ class Palette(palette_v2.Palette):
         sat, val = r.uniform(*s) * (1.0 if warm else 0.4), r.uniform(*v)
         if 0.52 < val < 0.74 and r.random() < 0.5:
             val = 0.5 if val < 0.63 else 0.78
-        return _hsv(h, sat, val)
+        return hsv(h, sat, val)
 
     def family(self, family: str, surface: str = "wall") -> Material:
         """v2's families, with the look's paint colours, speckled carpet, shelving walls in shops and
@@ -143,7 +143,7 @@ class Palette(palette_v2.Palette):
             return self._keep(Material(color=self._from(self.look.floor_hsv if floor else self.look.wall_hsv)), family)
         if family == "carpet" and floor and (self.look_name == "office" or r.random() < 0.3):
             tex = tx.speckle(r, size=64, density=r.uniform(0.6, 0.9), contrast=r.uniform(0.8, 1.0))
-            c = _hsv(r.uniform(0.0, 1.0), r.uniform(0.0, 0.06), r.uniform(0.6, 0.85))
+            c = hsv(r.uniform(0.0, 1.0), r.uniform(0.0, 0.06), r.uniform(0.6, 0.85))
             return self._keep(Material(c, tex, float(r.uniform(0.15, 0.35))), family)
         if family == "wallpaper" and self.look_name == "shop" and r.random() < 0.6:
             tex = tx.book_spines(r, size=128, rows=int(r.integers(3, 6)))

@@ -1,11 +1,13 @@
 """Procedural scene specs and ids: which generator version a spec or a recorded id means.
 
+The one module that imports the generators (``v1``, ``v2``, ``v3``); everything else asks it.
+
 | spec | apartments | their ids |
 |---|---|---|
 | ``procedural:N[:SEED]`` | the latest generator (v2), seeds SEED .. SEED+N-1 | ``procedural-v2:1:S`` |
 | ``procedural-v2:N[:SEED]`` | v2 | ``procedural-v2:1:S`` |
-| ``procedural-v3:N[:SEED]`` | v3: v2's plans in the looks of real scans (``procgen_v3``) | ``procedural-v3:1:S`` |
-| ``procedural-v1:N[:SEED]`` | v1, today's apartments before v2 (``procgen``) | ``procedural:1:S`` |
+| ``procedural-v3:N[:SEED]`` | v3: v2's plans in the looks of real scans (``v3``) | ``procedural-v3:1:S`` |
+| ``procedural-v1:N[:SEED]`` | v1, today's apartments before v2 (``v1``) | ``procedural:1:S`` |
 
 A recorded id (benchmark files, manifests, shipped checkpoints' replays) keeps
 the version it was made with: ``procedural:1:S`` is always v1, since every

@@ -1,9 +1,9 @@
-"""Room kinds of generator v2 (``procgen_v2``): what a room is for. The kind picks the
+"""Room kinds of generator v2 (``v2``, and v3 through it): what a room is for. The kind picks the
 room's furniture (``furniture_v2.library``), its materials (``palette_v2``: wet rooms get
 tiles), whether it gets windows and a rug, and whether it may join a neighbour without a
 wall (open plan).
 
-Generator v1 (``procgen``) keeps its own strings: its output is frozen byte for byte.
+Generator v1 (``v1``) keeps its own strings: its output is frozen byte for byte.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ class RoomKind(enum.StrEnum):
     such as ``kitchen-0-3`` are built from them)."""
 
     UNASSIGNED = ""
-    """a plan rectangle before ``procgen_v2._assign_kinds`` gives it a kind"""
+    """a plan rectangle before v2's planner gives it a kind"""
     CORRIDOR = "corridor"
     LIVING = "living"
     HALL = "hall"

@@ -1,8 +1,9 @@
-"""Procedural furnished apartments, generator v1 (kept byte-identical; ``procgen_v2`` is the default).
+"""Procedural furnished apartments, generator v1 (kept byte-identical; ``v2`` is the default).
 
 Scenes named ``procedural:1:SEED`` in benchmark files, manifests and shipped
-checkpoints' replays are these apartments; ``pixnav_data.sim.procedural`` maps
-specs and ids to a generator version. Do not change what this module builds.
+checkpoints' replays are these apartments; ``pixnav_data.sim.procgen.procedural`` maps
+specs and ids to a generator version and is the only module that imports this one.
+Do not change what this module builds.
 
 ``generate_apartment(seed)`` builds a deterministic multi-room apartment from
 one integer seed: a rectangular footprint (10-16 m x 8-12 m) holding a living
@@ -16,8 +17,11 @@ Plan frame: x in [0, W], z in [0, D] on wall centre lines; the ground floor
 top is y = 0, the upper floor top y = ``UPPER_FLOOR_Y``. Walls are closed
 boxes ``WALL`` thick, centred on their plan lines.
 
-The test-room builders (``box_room``, ``room_with_wall``, ``step_scene``) and
-``MeshBuilder`` live in ``pixnav_data.sim.primitives`` and are re-exported here.
+v1 stands alone: v2 and v3 share ``plan_parts``, which began as copies of this module's
+helpers, and v1 keeps its own (and its own ``Room`` and ``Door``), so tuning a shared
+piece for v2 cannot move a v1 apartment. Boxes, walls and the mesh builder come from
+``primitives`` and the textures from ``textures``, the layer every version draws with: a
+change there moves all versions' digests (``tests/test_procgen.py`` holds v1's).
 """
 
 from __future__ import annotations
@@ -27,14 +31,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pixnav_data.sim.procgen import textures as tx
 from pixnav_data.sim.mesh import SceneMesh
-from pixnav_data.sim.procgen.primitives import Box, Material, MeshBuilder, add_wall, box_room, room_with_wall, step_scene
+from pixnav_data.sim.procgen import textures as tx
+from pixnav_data.sim.procgen.primitives import Box, Material, MeshBuilder, add_wall
 
-__all__ = [
-    "Apartment", "Door", "Room", "Stair", "build_apartment", "generate_apartment", "procedural_hash", "procedural_id",
-    "MeshBuilder", "Material", "box_room", "room_with_wall", "step_scene",
-]
+__all__ = ["Apartment", "Door", "Room", "Stair", "build_apartment", "generate_apartment", "procedural_hash",
+           "procedural_id"]
 
 WALL = 0.10
 """wall thickness (m)"""

@@ -17,8 +17,9 @@ colour times a fixed light term of its orientation, ``shading=True``) is off:
 measured with ``benchmarks/appearance.py`` it moved the colour and brightness
 statistics away from the real scenes (rgb 0.42 -> 0.50, value 0.06 -> 0.09, 200 views).
 
-Plan frame and units as v1 (``procgen``): x in [0, W], z in [0, D] on wall
-centre lines, ground floor top y = 0. Ids ``procedural-v2:1:SEED``.
+Plan frame and units as v1's: x in [0, W], z in [0, D] on wall centre lines, ground
+floor top y = 0; rooms, openings, the stair and furniture placement come from
+``plan_parts`` (shared with v3, not with v1). Ids ``procedural-v2:1:SEED``.
 """
 
 from __future__ import annotations
@@ -32,15 +33,15 @@ import numpy as np
 from pixnav_data.sim.mesh import SceneMesh
 from pixnav_data.sim.procgen import furniture_v2 as fu
 from pixnav_data.sim.procgen.palette_v2 import Palette
+from pixnav_data.sim.procgen.plan_parts import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY,
+                                                STAIR_MAX_RISE, STAIR_TREAD, STAIR_WIDTH, UPPER_CEILING, UPPER_FLOOR_Y,
+                                                WALL, Door, Room, Stair, emit_item, rect_gap, rect_minus, snap,
+                                                try_place)
 from pixnav_data.sim.procgen.primitives import Box, MeshBuilder, add_wall
 from pixnav_data.sim.procgen.room_kinds import HOME_ROOMS, OFFICE_ROOMS, OPEN_KINDS, RUG_KINDS, WINDOWLESS_KINDS, RoomKind
-from pixnav_data.sim.procgen.v1 import (DOOR_CLEAR, DOOR_SIDE_CLEAR, ITEM_GAP, LOWER_CEILING_TWO_STOREY,
-                                        STAIR_MAX_RISE, STAIR_TREAD, STAIR_WIDTH, UPPER_CEILING, UPPER_FLOOR_Y, Stair,
-                                        _emit, _minus, _q, _rect_gap, _try_place)
 
 HASH_VERSION = "pixnav-gen/procgen-v2.0"
 """generator string in v2's content hashes: bump it whenever v2's output changes"""
-WALL = 0.10
 DOOR_WIDTH = (0.8, 1.1)
 WIDE_WIDTH = (1.4, 3.0)
 MIN_SIDE = 2.0
@@ -59,7 +60,7 @@ SHADING = {1: 1.0, -1: 0.8, 0: 0.95, 2: 0.88}
 class Style:
     """What a generator version built on this planner draws its own way: ids, hash string, seeds, look.
 
-    v2 is ``V2``; a later version (``procgen_v3``) is a new ``Style`` with the same plan
+    v2 is ``V2``; a later version (``v3``) is a new ``Style`` with the same plan
     code, so v2's apartments stay byte-identical while the next one changes its look.
     """
 
@@ -78,44 +79,6 @@ class Style:
 
 
 V2 = Style("procedural-v2", HASH_VERSION, 2)
-
-
-@dataclass
-class Room:
-    """One plan rectangle on wall centre lines; rooms of one ``group`` are one open-plan space."""
-
-    name: str
-    kind: RoomKind
-    x0: float
-    z0: float
-    x1: float
-    z1: float
-    level: int = 0
-    group: int = -1
-    ceiling: float = 2.6
-
-    def interior(self):
-        h = WALL / 2
-        return self.x0 + h, self.z0 + h, self.x1 - h, self.z1 - h
-
-    @property
-    def area(self) -> float:
-        x0, z0, x1, z1 = self.interior()
-        return (x1 - x0) * (z1 - z0)
-
-
-@dataclass
-class Door:
-    """An opening on a wall centre line: "door", "wide" (no leaf, up to 3 m) or "open" (no wall at all)."""
-
-    x: float
-    z: float
-    width: float
-    height: float
-    along: str
-    kind: str = "door"
-    level: int = 0
-    rooms: tuple[str, str] = ("", "")
 
 
 @dataclass
@@ -170,7 +133,7 @@ def build_apartment(seed: int, two_storey: bool = False, shading: bool = False, 
     rng = np.random.default_rng(s_layout)
     pal = style.palette(np.random.default_rng(s_tex))
     arch, asked, W, D = _draw_footprint(rng, two_storey, pal.archetypes)
-    head_w = _q(rng.uniform(STAIR_WIDTH + 2.0, min(5.5, 0.45 * W))) if two_storey else None
+    head_w = snap(rng.uniform(STAIR_WIDTH + 2.0, min(5.5, 0.45 * W))) if two_storey else None
     levels = 2 if two_storey else 1
     open_top = (not two_storey) and rng.random() < pal.open_top
     floors = [0.0, UPPER_FLOOR_Y][:levels]
@@ -187,7 +150,7 @@ def build_apartment(seed: int, two_storey: bool = False, shading: bool = False, 
     if two_storey:
         n = int(np.ceil(UPPER_FLOOR_Y / STAIR_MAX_RISE))
         run = (n - 1) * STAIR_TREAD
-        z0 = _q(rng.uniform(1.0, D - WALL / 2 - run - 1.0))
+        z0 = snap(rng.uniform(1.0, D - WALL / 2 - run - 1.0))
         stair = Stair(x0=WALL / 2, x1=WALL / 2 + STAIR_WIDTH, z0=z0, rise=UPPER_FLOOR_Y / n, tread=STAIR_TREAD, steps=n)
         hole = (0.0, stair.z0, stair.x1, stair.z_top)
         keepout[0].append((0.0, stair.z0 - 1.0, stair.x1 + ITEM_GAP, stair.z_top + 0.1))
@@ -245,7 +208,7 @@ def _draw_footprint(rng, two_storey: bool, weights: dict | None = None):
     D = area / W
     if two_storey:
         D = max(D, 7.2)
-    return arch, asked, _q(W), _q(max(D, 4.2))
+    return arch, asked, snap(W), snap(max(D, 4.2))
 
 
 def _plan_level(rng, arch, asked, W, D, level, head_w, style: Style = V2, open_plan: float = 0.0):
@@ -267,11 +230,11 @@ def _plan_level(rng, arch, asked, W, D, level, head_w, style: Style = V2, open_p
 
 
 def _corridor_rooms(rng, arch, asked, W, D, level, head_w):
-    cw = _q(rng.uniform(1.2, 1.8) if arch != "office" else rng.uniform(1.5, 2.4))
-    head = head_w if head_w is not None else _q(rng.uniform(2.8, min(6.0, 0.4 * W)))
-    zc0 = _q(rng.uniform(2.4, max(2.45, D - cw - 2.4)))
+    cw = snap(rng.uniform(1.2, 1.8) if arch != "office" else rng.uniform(1.5, 2.4))
+    head = head_w if head_w is not None else snap(rng.uniform(2.8, min(6.0, 0.4 * W)))
+    zc0 = snap(rng.uniform(2.4, max(2.45, D - cw - 2.4)))
     zc1 = zc0 + cw
-    end = _q(rng.uniform(2.6, 4.5)) if rng.random() < 0.4 and W - head > 8.0 else 0.0
+    end = snap(rng.uniform(2.6, 4.5)) if rng.random() < 0.4 and W - head > 8.0 else 0.0
     xs, xe = head, W - end
     rooms = [Room("head", RoomKind.UNASSIGNED, 0.0, 0.0, head, D, level),
              Room("corridor", RoomKind.CORRIDOR, xs, zc0, xe, zc1, level)]
@@ -283,7 +246,7 @@ def _corridor_rooms(rng, arch, asked, W, D, level, head_w):
     for side, z0, z1, k in (("n", 0.0, zc0, kn), ("s", zc1, D, ks)):
         base = min(2.2, L / k)
         widths = base + (L - base * k) * rng.dirichlet(np.ones(k))
-        edges = [xs] + [_q(xs + c) for c in np.cumsum(widths)[:-1]] + [xe]
+        edges = [xs] + [snap(xs + c) for c in np.cumsum(widths)[:-1]] + [xe]
         for i in range(k):
             rooms.append(Room(f"{side}{i}", RoomKind.UNASSIGNED, edges[i], z0, edges[i + 1], z1, level))
     if end:
@@ -301,10 +264,10 @@ def _split_largest(rng, rooms, protect=None, small_end: str | None = None) -> bo
     r = max(cand, key=lambda q: (q.x1 - q.x0) * (q.z1 - q.z0))
     along_x = (r.x1 - r.x0) >= (r.z1 - r.z0)
     lo, hi = (r.x0, r.x1) if along_x else (r.z0, r.z1)
-    cut = _q(rng.uniform(lo + MIN_SIDE, hi - MIN_SIDE) if hi - lo > 2 * MIN_SIDE else (lo + hi) / 2)
+    cut = snap(rng.uniform(lo + MIN_SIDE, hi - MIN_SIDE) if hi - lo > 2 * MIN_SIDE else (lo + hi) / 2)
     if small_end is not None and hi - lo > 2 * 2.6:
         piece = rng.uniform(MIN_SIDE, 2.6)
-        cut = _q(lo + piece if small_end == "lo" else hi - piece)
+        cut = snap(lo + piece if small_end == "lo" else hi - piece)
     if along_x:
         new = Room(r.name + "b", RoomKind.UNASSIGNED, cut, r.z0, r.x1, r.z1, r.level)
         r.x1 = cut
@@ -374,7 +337,7 @@ def _connect(rng, rooms, level, open_share: float, any_open: float = 0.0) -> lis
         tree.append((k, s))
         seen |= set(k)
     if len(seen) < n:
-        raise RuntimeError(f"procgen_v2: rooms {sorted(set(range(n)) - seen)} cannot be reached")
+        raise RuntimeError(f"generator v2: rooms {sorted(set(range(n)) - seen)} cannot be reached")
     extra = [(k, v) for k, v in links.items() if (k, v) not in tree and rng.random() < 0.2]
     parent = list(range(n))
 
@@ -393,13 +356,13 @@ def _connect(rng, rooms, level, open_share: float, any_open: float = 0.0) -> lis
             kind, width = "open", L
         elif u < 0.7 and L >= WIDE_WIDTH[0] + 0.4 and RoomKind.BATHROOM not in (a.kind, b.kind) and \
                 (both_open or rng.random() < 0.3):
-            kind, width = "wide", _q(rng.uniform(WIDE_WIDTH[0], min(WIDE_WIDTH[1], L - 0.4)), 0.01)
+            kind, width = "wide", snap(rng.uniform(WIDE_WIDTH[0], min(WIDE_WIDTH[1], L - 0.4)), 0.01)
         else:
-            kind, width = "door", _q(rng.uniform(DOOR_WIDTH[0], min(DOOR_WIDTH[1], L - 0.4)), 0.01)
+            kind, width = "door", snap(rng.uniform(DOOR_WIDTH[0], min(DOOR_WIDTH[1], L - 0.4)), 0.01)
         width = min(width, round(L - 0.4, 2)) if kind != "open" else width
         mid = (lo + hi) / 2 if kind == "open" else \
-            _q(rng.uniform(lo + 0.2 + width / 2, max(lo + 0.2 + width / 2, hi - 0.2 - width / 2)), 0.01)
-        height = _q(rng.uniform(2.0, 2.1), 0.01) if kind == "door" else _q(rng.uniform(2.1, 2.4), 0.01)
+            snap(rng.uniform(lo + 0.2 + width / 2, max(lo + 0.2 + width / 2, hi - 0.2 - width / 2)), 0.01)
+        height = snap(rng.uniform(2.0, 2.1), 0.01) if kind == "door" else snap(rng.uniform(2.1, 2.4), 0.01)
         x, z = (c, mid) if along == "z" else (mid, c)
         doors.append(Door(x, z, width, height, along, kind, level, (a.name, b.name)))
         if kind == "open":
@@ -415,7 +378,7 @@ def _ceilings(rng, rooms, span):
     per_group = {}
     for r in rooms:
         if r.group not in per_group:
-            per_group[r.group] = _q(base + (rng.uniform(-0.3, 0.4) if rng.random() < 0.3 else 0.0))
+            per_group[r.group] = snap(base + (rng.uniform(-0.3, 0.4) if rng.random() < 0.3 else 0.0))
         r.ceiling = max(2.3, per_group[r.group])
 
 
@@ -449,13 +412,13 @@ def _room_materials(pal: Palette, rooms) -> dict:
 
 def _build_floors_ceilings(b, mats, rooms, fy, hole, level, two_storey, open_top) -> None:
     for r in rooms:
-        for x0, z0, x1, z1 in _minus((r.x0, r.z0, r.x1, r.z1), hole if level == 1 else None):
+        for x0, z0, x1, z1 in rect_minus((r.x0, r.z0, r.x1, r.z1), hole if level == 1 else None):
             b.add_box((x0, fy - 0.1, z0), (x1, fy, z1), mats[r.name]["floor"], "floor")
         if open_top:
             continue
         y = fy + r.ceiling
-        for x0, z0, x1, z1 in _minus((r.x0 - WALL / 2, r.z0 - WALL / 2, r.x1 + WALL / 2, r.z1 + WALL / 2),
-                                     hole if (two_storey and level == 0) else None):
+        for x0, z0, x1, z1 in rect_minus((r.x0 - WALL / 2, r.z0 - WALL / 2, r.x1 + WALL / 2, r.z1 + WALL / 2),
+                                         hole if (two_storey and level == 0) else None):
             b.add_box((x0, y, z0), (x1, y + 0.1, z1), mats[r.name]["ceiling"], "ceiling")
 
 
@@ -478,7 +441,7 @@ def _build_walls(b, pal, mats, rooms, doors, fy, rng) -> None:
                         (("z", r.x0), (r.z0, r.z1)), (("z", r.x1), (r.z0, r.z1))):
             lines.setdefault(key, set()).update(iv)
     h = WALL / 2
-    skirt_h = _q(rng.uniform(0.06, 0.14), 0.01) if rng.random() < 0.75 else 0.0
+    skirt_h = snap(rng.uniform(0.06, 0.14), 0.01) if rng.random() < 0.75 else 0.0
     for (along, c), pts in sorted(lines.items()):
         pts = sorted(pts)
         runs = {-1: [], 1: []}  # side -> [(a0, a1, room, height)]
@@ -575,13 +538,13 @@ def _furnish(b, pal, rng, room: Room, fy: float, zones, placed: list) -> None:
     ix0, iz0, ix1, iz1 = room.interior()
     for item in fu.library(room.kind, rng, pal):
         for _ in range(30):
-            rect, rot = _try_place(rng, item, (ix0, iz0, ix1, iz1))
+            rect, rot = try_place(rng, item, (ix0, iz0, ix1, iz1))
             if rect is None:
                 continue
-            if any(_rect_gap(rect, z) < 0.0 for z in zones) or any(_rect_gap(rect, p) < ITEM_GAP for p in placed):
+            if any(rect_gap(rect, z) < 0.0 for z in zones) or any(rect_gap(rect, p) < ITEM_GAP for p in placed):
                 continue
             placed.append(rect)
-            _emit(b, item, rect, rot, fy)
+            emit_item(b, item, rect, rot, fy)
             break
     if room.kind in RUG_KINDS and room.area > 8 and rng.random() < 0.6:
         rw, rd = min(2.4, (ix1 - ix0) * rng.uniform(0.3, 0.6)), min(1.8, (iz1 - iz0) * rng.uniform(0.3, 0.5))
@@ -595,7 +558,7 @@ def _furnish(b, pal, rng, room: Room, fy: float, zones, placed: list) -> None:
 def _hang(b, pal, rng, room: Room, fy: float) -> None:
     """A picture, mirror or whiteboard on an interior wall face, above 1.2 m."""
     ix0, iz0, ix1, iz1 = room.interior()
-    w, hh = _q(rng.uniform(0.3, 1.2)), _q(rng.uniform(0.3, 0.9))
+    w, hh = snap(rng.uniform(0.3, 1.2)), snap(rng.uniform(0.3, 0.9))
     y0 = fy + rng.uniform(1.2, max(1.21, room.ceiling - hh - 0.25))
     side = int(rng.integers(4))
     mat = pal.art(rng)

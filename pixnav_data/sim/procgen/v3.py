@@ -1,6 +1,6 @@
 """Procedural furnished apartments, generator v3: v2's plans in the look of real scans.
 
-Same planner, furniture and meshing as ``procgen_v2`` (a ``Style`` of it), with
+Same planner, furniture and meshing as ``v2`` (a ``Style`` of it), with
 ``palette_v3``'s materials (white-heavy paint, grey and tan floors, speckled
 carpet, painted art), more apartments without a ceiling and lower walls, which
 moves every image statistic of ``benchmarks/appearance.py`` toward the real
