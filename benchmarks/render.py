@@ -126,12 +126,9 @@ def main() -> None:
             rows += bench_scene(path.stem, load_mesh(path), cfg, args)
     else:
         print(f"{args.scenes_dir} not found: shared scenes skipped")
-    try:
-        from pixnav_data.sim.procgen import generate_apartment
-    except ImportError:
-        print("procedural apartment: pixnav_data.sim.procgen is not there yet, skipped")
-    else:
-        rows += bench_scene("procedural apartment 0", generate_apartment(0), cfg, args)
+    from pixnav_data.sim.procgen import procedural
+
+    rows += bench_scene("procedural apartment 0", procedural.generate("v1", 0), cfg, args)
     rec.write({"repeats": args.repeats, "threads": args.threads, "rows": rows})
 
 

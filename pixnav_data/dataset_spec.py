@@ -27,7 +27,7 @@ from pathlib import Path
 from .errors import SpecError
 from .fileio import read_json
 from .paths import shipped, shipped_or_path
-from .sim.procedural import is_procedural
+from .sim.procgen.procedural import is_procedural
 from .sim.scenes import DEFAULT_SCENES_ROOT
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"

@@ -5,7 +5,7 @@ Specs (``resolve_scenes``): a mesh file, a folder of meshes, a glob,
 (``ROOT/ID/ID.glb``, Z-up; LIST a text file of ids) and
 ``procedural:N[:SEED]`` (the latest generator, v2; ``procedural-v1:`` and
 ``procedural-v2:`` name a version, and recorded ``procedural:1:S`` ids are v1:
-see ``pixnav_data.sim.procedural``). Each resolves to ``SceneRef`` records carrying the
+see ``pixnav_data.sim.procgen.procedural``). Each resolves to ``SceneRef`` records carrying the
 scene id, up axis and content hash that manifests and benchmark files store;
 ``SceneRef.to_dict``/``from_dict`` is their form in plan files and worker tasks.
 ``load_scene`` turns a reference into a ``SceneMesh``, ``find_scene`` a recorded id
@@ -28,7 +28,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import procedural
+from .procgen import procedural
 from .errors import SceneError
 from .mesh import SceneMesh
 from .meshload import (BASIS_HINT, MESH_SUFFIXES, UNTEXTURED_FLAG, UNTEXTURED_GREY,  # noqa: F401 (re-exported)

@@ -1,11 +1,13 @@
 """Procedural scene specs and ids: which generator version a spec or a recorded id means.
 
+The one module that imports the generators (``v1``, ``v2``, ``v3``); everything else asks it.
+
 | spec | apartments | their ids |
 |---|---|---|
 | ``procedural:N[:SEED]`` | the latest generator (v2), seeds SEED .. SEED+N-1 | ``procedural-v2:1:S`` |
 | ``procedural-v2:N[:SEED]`` | v2 | ``procedural-v2:1:S`` |
-| ``procedural-v3:N[:SEED]`` | v3: v2's plans in the looks of real scans (``procgen_v3``) | ``procedural-v3:1:S`` |
-| ``procedural-v1:N[:SEED]`` | v1, today's apartments before v2 (``procgen``) | ``procedural:1:S`` |
+| ``procedural-v3:N[:SEED]`` | v3: v2's plans in the looks of real scans (``v3``) | ``procedural-v3:1:S`` |
+| ``procedural-v1:N[:SEED]`` | v1, today's apartments before v2 (``v1``) | ``procedural:1:S`` |
 
 A recorded id (benchmark files, manifests, shipped checkpoints' replays) keeps
 the version it was made with: ``procedural:1:S`` is always v1, since every
@@ -17,10 +19,10 @@ id the old v1 one. Two-storey variants (no spec names them) append ``:two-storey
 
 from __future__ import annotations
 
-from pixnav_data.sim import procgen, procgen_v2, procgen_v3
+from pixnav_data.sim.procgen import v1, v2, v3
 from pixnav_data.sim.mesh import SceneMesh
 
-VERSIONS = {"v1": procgen, "v2": procgen_v2, "v3": procgen_v3}
+VERSIONS = {"v1": v1, "v2": v2, "v3": v3}
 """generator version -> its module (``generate_apartment``, ``procedural_id``, ``procedural_hash``)"""
 LATEST = "v2"
 SPEC_PREFIXES = {"procedural": LATEST, "procedural-v1": "v1", "procedural-v2": "v2", "procedural-v3": "v3"}
