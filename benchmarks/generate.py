@@ -157,7 +157,7 @@ class StageTimer:
         return timed
 
     def __enter__(self):
-        from pixnav_data.fileio import HashingFile
+        from pixnav_core.fileio import HashingFile
 
         # the renderer's entry points: rendering seconds, and frames per call
         from pixnav_data.sim import render

@@ -206,7 +206,7 @@ def measure(glb: Path, episodes: int, frames: int, reduce: int, views: Path | No
     from pixnav_data.sim.scenes import load_scene, resolve_scenes
     from pixnav_data.sim.simulator import Simulator
 
-    from pixnav_data.executor import return_freed_memory
+    from pixnav_core.executor import return_freed_memory
 
     if reduce > 1:
         reduced_decoding(reduce)

@@ -25,7 +25,7 @@ import statistics
 from pathlib import Path
 
 from pixnav_bench.agents import AgentSpec
-from pixnav_bench.benchmarks import DEFAULT_BENCHMARK, load_benchmark
+from pixnav_bench.episode_sets import DEFAULT_BENCHMARK, load_benchmark
 from pixnav_bench.rollout import RolloutSettings, rollout
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "causal-ssm-rgb-pixnav-procedural.pt"

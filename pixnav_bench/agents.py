@@ -30,9 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from pixnav_data.executor import set_threads
+from pixnav_core.executor import set_threads
 from pixnav_data.sim.config import NUM_ACTIONS, Action
-from pixnav_data.sim.errors import PixNavDataError
 
 from .errors import BenchConfigError, CheckpointError
 from .plugins import PluginAgent, agent_kwargs, is_agent_path, load_factory, module_file
@@ -233,12 +232,13 @@ class ForwardStopAgent:
 def build_model(spec: AgentSpec):
     """The registry model of a spec, in eval mode on its device; untrained weights are seeded."""
     import pixnav_models
+    from pixnav_models.errors import PixNavModelsError
 
     try:
         if spec.checkpoint is not None:
             try:
                 model = pixnav_models.load(spec.checkpoint, map_location=spec.device)
-            except PixNavDataError as exc:
+            except PixNavModelsError as exc:
                 model = _authors_file(spec) if spec.protocol is Protocol.AUTHORS else None
                 if model is None:
                     raise CheckpointError(spec.checkpoint, str(exc).removeprefix(f"{spec.checkpoint}: ")) from None
@@ -256,7 +256,7 @@ def build_model(spec: AgentSpec):
                 torch.manual_seed(seed)
                 model = pixnav_models.build(spec.name, preset=spec.preset, **overrides)
             model = model.to(spec.device)
-    except PixNavDataError as exc:
+    except PixNavModelsError as exc:
         raise BenchConfigError("--model", f"{spec.name}: {exc}") from None
     if spec.protocol is Protocol.AUTHORS:
         model = _at_authors_size(model, spec.device)

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import math
 
+from pixnav_core.errors import PixNavError
 from pixnav_data.sim.config import Difficulty, SimConfig
-from pixnav_data.sim.errors import PixNavDataError
 
 from .errors import BenchmarkFileError
 from .results import check_fields
@@ -86,7 +86,7 @@ def check_doc(path, doc: object) -> None:
         raise BenchmarkFileError(path, "sim_config: must be an object")
     try:
         SimConfig.from_dict(doc["sim_config"])
-    except (PixNavDataError, TypeError) as exc:
+    except (PixNavError, TypeError) as exc:
         raise BenchmarkFileError(path, f"sim_config: {exc}") from None
     scenes = doc["scenes"]
     if not isinstance(scenes, list) or not scenes:

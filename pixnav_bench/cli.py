@@ -11,7 +11,7 @@ validation, latency, the model table, episode figures and the leaderboard.
     pixnav-bench report RESULTS... --out DIR
 
 The parser is ``pixnav_bench/cli_parser.py``; this module holds the subcommands and ``main``.
-The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 success, 1 a
+The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 success, 1 a
 failure (the toolkit's error or an OSError: one line on stderr), 2 a usage error or an
 impossible setting (``BenchConfigError``), 130 Ctrl-C. Results (tables, reports, ``--json``)
 on stdout; progress, notes of the files written and warnings on stderr.
@@ -23,10 +23,11 @@ import json
 import sys
 from pathlib import Path
 
-from pixnav_data.cli_run import print_json, run_command
+from pixnav_core.cli_run import print_json, run_command
 
 from .cli_parser import PROG, build_parser
-from .errors import BenchConfigError, PixNavBenchError
+from .errors import BenchConfigError
+from .metrics import TABLE_GROUPS
 
 
 def _check_device(device: str) -> None:
@@ -51,7 +52,7 @@ def _benchmark_for(args):
     from pixnav_data.sim.config import SimConfig
     from pixnav_data.sim.scenes import resolve_scenes
 
-    from .benchmarks import DEFAULT_BENCHMARK, load_benchmark, make_benchmark
+    from .episode_sets import DEFAULT_BENCHMARK, load_benchmark, make_benchmark
     from .results import self_hash
 
     if args.scenes:
@@ -106,7 +107,7 @@ def format_run(model: str, bench, metrics: dict, settings: dict, path: Path, twi
              f"max steps {settings['max_steps']}, noise std {settings['noise_std']:g}"
              + (f", goal control {control}" if control != "none" else "")
              + (", stop required" if settings["require_stop"] else ""), head]
-    for grp in ("easy", "medium", "hard", "overall"):
+    for grp in TABLE_GROUPS:
         g = metrics[grp]
         if g["episodes"] == 0:
             lines.append(f"{grp:8s} {0:4d}  (no episodes)")
@@ -119,7 +120,7 @@ def format_run(model: str, bench, metrics: dict, settings: dict, path: Path, twi
     if twins is not None:
         lines += ["", f"twin goals: {'group':8s} {'pairs':>5s}  {'mask-following [95% CI]':26s} "
                       f"{'cross-success [95% CI]':26s} {'SR':>6s} {'twin SR':>7s}"]
-        for grp in ("easy", "medium", "hard", "overall"):
+        for grp in TABLE_GROUPS:
             g = twins["metrics"][grp]
             if g["pairs"] == 0:
                 lines.append(f"            {grp:8s} {0:5d}  (no pairs)")
@@ -144,7 +145,7 @@ def format_sweep(model: str, sweep: str, rows: list[tuple[object, dict]]) -> str
     lines = [title, head]
     for i, (value, m) in enumerate(rows):
         cells = ""
-        for grp in ("easy", "medium", "hard", "overall"):
+        for grp in TABLE_GROUPS:
             g = m[grp]
             sr = "-" if g["sr"]["mean"] is None else f"{g['sr']['mean']:.4f}"
             spl = "-" if g["spl"]["mean"] is None else f"{g['spl']['mean']:.4f}"
@@ -229,7 +230,7 @@ def cmd_make_benchmark(args) -> int:
     from pixnav_data.sim.config import SimConfig
     from pixnav_data.sim.scenes import resolve_scenes
 
-    from .benchmarks import make_benchmark, write_benchmark
+    from .episode_sets import make_benchmark, write_benchmark
 
     refs = resolve_scenes(args.scenes, up=args.up or "y", allow_untextured=args.allow_untextured,
                           root=args.scenes_root)
@@ -262,7 +263,7 @@ def cmd_validate(args) -> int:
 
 def cmd_latency(args) -> int:
     from .agents import AgentSpec, check_spec
-    from .benchmarks import DEFAULT_BENCHMARK, load_benchmark
+    from .episode_sets import DEFAULT_BENCHMARK, load_benchmark
     from .latency import format_latency, measure_latency
     from .results import new_result, write_result
     from .rollout import result_settings
@@ -375,7 +376,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .benchmarks import load_benchmark
+    from .episode_sets import load_benchmark
     from .habitat import export_benchmark
 
     bench = load_benchmark(args.benchmark)
@@ -398,8 +399,8 @@ COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pixnav-bench``; returns the exit status (``pixnav_data/cli_run.py``)."""
-    return run_command(PROG, lambda: _dispatch(argv), errors=(PixNavBenchError,), usage_errors=(BenchConfigError,))
+    """Entry point of ``pixnav-bench``; returns the exit status (``pixnav_core/cli_run.py``)."""
+    return run_command(PROG, lambda: _dispatch(argv))
 
 
 def _dispatch(argv: list[str] | None) -> int:

@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import argparse
 
+from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, difficulty_list, nonneg_int as _nonneg,
+                                  positive_int as _positive, setting_default)
 from pixnav_data import DEFAULT_HISTORY
-from pixnav_data.cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int as _nonneg, positive_int as _positive
+from pixnav_data.sim.config import DIFFICULTIES
 
 from .paths import shipped_benchmarks
+from .rollout_settings import RolloutSettings
 
 PROG = "pixnav-bench"
 #: the first line of ``pixnav-bench --help``
@@ -70,14 +73,20 @@ def _add_scene_flags(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .leaderboard import COLUMNS, DEFAULT_COLUMNS, FORMATS
-
-    parser = Parser(prog=PROG, description=DESCRIPTION,
-                                     formatter_class=_Formatter)
+    parser = Parser(prog=PROG, description=DESCRIPTION, formatter_class=_Formatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    fmt = _Formatter
+    for add in (_add_eval, _add_make_benchmark, _add_validate, _add_latency, _add_models, _add_show, _add_compare,
+                _add_export, _add_import, _add_leaderboard, _add_report):
+        add(sub)
+    for choice in sub._choices_actions:  # a description line for every subcommand: its summary, when it has none
+        sp = sub.choices[choice.dest]
+        sp.description = sp.description or choice.help[0].upper() + choice.help[1:] + "."
+    return parser
 
-    p = sub.add_parser("eval", formatter_class=fmt, help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", formatter_class=_Formatter,
+                       help="roll an agent out on a benchmark (SR, SPL, Soft SPL, DTG)")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--model", metavar="NAME",
                      help=f"registry model ({MODEL_NAMES}) or built-in agent (oracle, random, forward, stop, "
@@ -102,9 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, default=None,
                    help="first N episodes of the benchmark, or N sampled with --scenes (default: all / 90)")
-    p.add_argument("--seed", type=_nonneg, default=0, help="seed of every random stream of the run")
-    p.add_argument("--noise-std", type=_floats, default=[0.0], metavar="LIST",
-                   help="std of Gaussian noise on the [0, 1] RGB and depth inputs; a list runs Table 5's sweep")
+    add_setting(p, RolloutSettings, "seed", type=_nonneg, help="seed of every random stream of the run")
+    add_setting(p, RolloutSettings, "noise_std", type=_floats, default=[setting_default(RolloutSettings, "noise_std")],
+                metavar="LIST", help="std of Gaussian noise on the [0, 1] RGB and depth inputs; a list runs Table 5's "
+                                     "sweep")
     p.add_argument("--history", type=_ints, default=None, metavar="LIST",
                    help="K history frames of a registry model; a list runs Table 6's sweep (default: the model's)")
     p.add_argument("--goal-control", choices=("none", "same-scene-shuffle", "cross-scene-shuffle"), default=None,
@@ -115,8 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-twins", action="store_true",
                    help="on a benchmark with twin goals, do not roll the twins out (no mask-following metrics)")
     p.add_argument("--require-stop", action="store_true", help="success needs stop to be called (Habitat's rule)")
-    p.add_argument("--max-steps", type=_positive, default=64, help="steps per episode")
-    p.add_argument("--batch-size", type=_positive, default=8, help="episodes per policy batch (fixed groups)")
+    add_setting(p, RolloutSettings, "max_steps", type=_positive, help="steps per episode")
+    add_setting(p, RolloutSettings, "batch_size", type=_positive, help="episodes per policy batch (fixed groups)")
     p.add_argument("--workers", type=_positive, default=1, help="worker processes (whole batches each)")
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="where workers run")
     p.add_argument("--threads", type=_positive, default=None,
@@ -129,11 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-trajectories", action="store_true",
                    help="save positions, actions and model outputs beside the result, for show")
 
-    p = sub.add_parser("make-benchmark", formatter_class=fmt, help="sample a benchmark file")
+
+def _add_make_benchmark(sub) -> None:
+    p = sub.add_parser("make-benchmark", formatter_class=_Formatter, help="sample a benchmark file")
     p.add_argument("--scenes", action="append", required=True, metavar="SPEC", help="scene specs (repeatable)")
     _add_scene_flags(p)
     p.add_argument("--episodes", type=_positive, required=True, help="episodes, balanced by difficulty")
-    p.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
+    p.add_argument("--difficulties", type=difficulty_list, default=DIFFICULTIES,
                    help="comma-separated difficulties to sample")
     p.add_argument("--seed", type=_nonneg, default=0, help="sampler seed")
     p.add_argument("--out", required=True, metavar="FILE", help="benchmark file to write")
@@ -144,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="give each episode whose view allows it a twin goal (same start and goal image, the mask "
                         "on another candidate >= 2 m away; DESIGN §6)")
 
-    p = sub.add_parser("validate", formatter_class=fmt, help="losses and accuracy over a dataset split (Table 1)")
+def _add_validate(sub) -> None:
+    p = sub.add_parser("validate", formatter_class=_Formatter, help="losses and accuracy over a dataset split (Table 1)")
     p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
     p.add_argument("--checkpoint", required=True, metavar="PATH", help="model file")
     p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (pixnav-gen output)")
@@ -154,7 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_device(p, "of the model")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
-    p = sub.add_parser("latency", formatter_class=fmt, help="per-step inference time along real rollouts (Table 11)")
+
+def _add_latency(sub) -> None:
+    p = sub.add_parser("latency", formatter_class=_Formatter, help="per-step inference time along real rollouts (Table 11)")
     p.add_argument("--model", required=True, metavar="NAME", help=f"registry model: {MODEL_NAMES}")
     _add_weights(p)
     p.add_argument("--history", type=_positive, default=DEFAULT_HISTORY, help="K history frames")
@@ -173,10 +188,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", metavar="DIR", help="results folder")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
-    p = sub.add_parser("models", formatter_class=fmt, help="the registry with measured and paper parameter counts")
+
+def _add_models(sub) -> None:
+    p = sub.add_parser("models", formatter_class=_Formatter, help="the registry with measured and paper parameter counts")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
-    p = sub.add_parser("show", formatter_class=fmt, help="draw a saved episode (map, frames, goal pixels, gate)",
+
+def _add_show(sub) -> None:
+    p = sub.add_parser("show", formatter_class=_Formatter, help="draw a saved episode (map, frames, goal pixels, gate)",
                        description="A saved episode (eval --save-trajectories) re-simulated: a figure (--out), a "
                                    "video with a frame for the start and one per step (--video: RGB with the true "
                                    "and predicted goal pixels, depth, the map with the path so far and the "
@@ -195,26 +214,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
     p.add_argument("--max-frames", type=_positive, default=12, help="frames drawn in the figure")
 
-    p = sub.add_parser("compare", formatter_class=fmt,
+
+def _add_compare(sub) -> None:
+    p = sub.add_parser("compare", formatter_class=_Formatter,
                        help="two results on the same benchmark, episode by episode (paired intervals, McNemar)")
     p.add_argument("a", metavar="A", help="result file")
     p.add_argument("b", metavar="B", help="result file of the same benchmark")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
 
-    p = sub.add_parser("export", formatter_class=fmt, help="a benchmark as a Habitat episode file",
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", formatter_class=_Formatter, help="a benchmark as a Habitat episode file",
                        description="habitat-lab NavigationEpisode JSON, gzip (pixnav_data/habitat.py)")
     p.add_argument("benchmark", metavar="BENCHMARK", help="benchmark file or shipped id")
     p.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
     p.add_argument("--out", required=True, metavar="FILE.json.gz", help="episode file to write")
 
-    p = sub.add_parser("import", formatter_class=fmt, help="a benchmark file from a Habitat episode file",
+
+def _add_import(sub) -> None:
+    p = sub.add_parser("import", formatter_class=_Formatter, help="a benchmark file from a Habitat episode file",
                        description="episodes exported by pixnav-bench export (they carry our info) back into "
                                    "a benchmark file that evaluates identically")
     p.add_argument("file", metavar="FILE.json.gz", help="Habitat episode file")
     p.add_argument("--format", choices=("habitat",), default="habitat", help="import format")
     p.add_argument("--out", required=True, metavar="BENCH.json", help="benchmark file to write")
 
-    p = sub.add_parser("leaderboard", formatter_class=fmt, help="rank the results per benchmark")
+
+def _add_leaderboard(sub) -> None:
+    from .leaderboard import COLUMNS, DEFAULT_COLUMNS, FORMATS
+
+    p = sub.add_parser("leaderboard", formatter_class=_Formatter, help="rank the results per benchmark")
     p.add_argument("--results", default="results", metavar="DIR", help="results folder")
     p.add_argument("--benchmark", default=None, metavar="ID", help="only this benchmark id")
     p.add_argument("--format", choices=FORMATS, default="table", help="output form")
@@ -230,7 +259,10 @@ def build_parser() -> argparse.ArgumentParser:
     cols.add_argument("--columns", metavar="LIST", default=None,
                       help="comma-separated columns to show, from: " + ", ".join(COLUMNS)
                            + " (default: " + ",".join(DEFAULT_COLUMNS) + ")")
-    p = sub.add_parser("report", formatter_class=fmt, help="the results as a static site (open DIR/index.html)",
+
+
+def _add_report(sub) -> None:
+    p = sub.add_parser("report", formatter_class=_Formatter, help="the results as a static site (open DIR/index.html)",
                        description="Per benchmark: the leaderboard (sortable), SR per difficulty with intervals, "
                                    "paired comparisons with the top row and the paper's reported rows; per result a "
                                    "page with its settings, metrics and a gallery of videos (results saved with "
@@ -240,7 +272,3 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gallery", type=_nonneg, default=3, help="successes and failures each shown per result")
     p.add_argument("--no-reported", action="store_true", help="leave out the paper's reported numbers")
     p.add_argument("--scenes-root", metavar="DIR", help="find file scenes here instead of the saved paths")
-    for choice in sub._choices_actions:  # a description line for every subcommand: its summary, when it has none
-        sp = sub.choices[choice.dest]
-        sp.description = sp.description or choice.help[0].upper() + choice.help[1:] + "."
-    return parser

@@ -81,14 +81,14 @@ class PixNavEnv(gym.Env):
                  episodes: int | None = None, sample_seed: int = 0, max_steps: int = 64,
                  require_stop: bool = False, reward: RewardConfig | dict | None = None,
                  allow_untextured: bool = False, threads: int = 1, render_mode: str | None = None):
-        from .benchmarks import DEFAULT_BENCHMARK, load_benchmark
+        from .episode_sets import DEFAULT_BENCHMARK, load_benchmark
 
         if benchmark is not None and scenes:
             raise BenchConfigError("benchmark/scenes", "give a benchmark file or scene specs, not both")
         if scenes:
             from pixnav_data.sim.scenes import resolve_scenes
 
-            from .benchmarks import make_benchmark
+            from .episode_sets import make_benchmark
 
             refs = resolve_scenes(list(scenes), allow_untextured=allow_untextured, root=scenes_root)
             bench = make_benchmark(refs, SimConfig(), episodes or 16, sample_seed, bench_id="sampled",
@@ -127,7 +127,7 @@ class PixNavEnv(gym.Env):
         from pixnav_data.sim.scenes import load_scene
         from pixnav_data.sim.simulator import Simulator
 
-        from .benchmarks import resolve_refs
+        from .episode_sets import resolve_refs
 
         if scene_id in self._sims:
             self._sims[scene_id] = self._sims.pop(scene_id)
@@ -146,7 +146,7 @@ class PixNavEnv(gym.Env):
         the environment's generator. Returns (obs, info)."""
         from pixnav_data.episodes import goal_mask
 
-        from .benchmarks import check_episode
+        from .episode_sets import check_episode
 
         super().reset(seed=seed)
         n = len(self.bench.episodes)

@@ -1,24 +1,23 @@
 """The one exception family of ``pixnav_bench``: every error a user can cause
 (a bad setting, a damaged result or benchmark file, a scene that no longer
 matches its benchmark) is a ``PixNavBenchError`` whose constructor formats a
-one-line message from the facts (file, field, episode, values)."""
+one-line message from the facts (file, field, episode, values). Each also takes
+one branch of the toolkit's root (``pixnav_core.errors``), which sets the exit status."""
 
 from __future__ import annotations
 
+from pixnav_core.errors import DataError, FileError, PixNavError, UsageError
 
-class PixNavBenchError(Exception):
+
+class PixNavBenchError(PixNavError):
     """Base of every error raised by pixnav_bench on user input."""
 
 
-class BenchConfigError(PixNavBenchError, ValueError):
+class BenchConfigError(PixNavBenchError, UsageError):
     """An impossible or inconsistent benchmark setting or option; names the field."""
 
-    def __init__(self, field: str, problem: str):
-        self.field = field
-        super().__init__(f"{field}: {problem}")
 
-
-class MetricError(PixNavBenchError, ValueError):
+class MetricError(PixNavBenchError, DataError, ValueError):
     """A per-episode quantity that no metric is defined for (NaN, negative, l <= 0); names the field."""
 
     def __init__(self, field: str, value: object, problem: str):
@@ -26,30 +25,24 @@ class MetricError(PixNavBenchError, ValueError):
         super().__init__(f"{field}: {problem}, got {value!r}")
 
 
-class ResultError(PixNavBenchError):
+class ResultError(PixNavBenchError, FileError):
     """A result file that is missing, damaged, edited or inconsistent; names the file."""
 
-    def __init__(self, path: object, problem: str):
-        self.path = str(path)
-        super().__init__(f"{path}: {problem}")
 
-
-class ReportedError(PixNavBenchError):
+class ReportedError(PixNavBenchError, FileError):
     """A broken file of the paper's reported numbers (manifests/reported); names the file and entry."""
 
     def __init__(self, path: object, problem: str, entry: str | None = None):
+        super().__init__(f"{path} entry {entry}" if entry is not None else path, problem)
         self.path, self.entry = str(path), entry
-        where = f"{path} entry {entry}" if entry is not None else str(path)
-        super().__init__(f"{where}: {problem}")
 
 
-class BenchmarkFileError(PixNavBenchError):
+class BenchmarkFileError(PixNavBenchError, FileError):
     """A missing, edited or inconsistent benchmark file; names the file, and the episode when known."""
 
     def __init__(self, path: object, problem: str, episode: str | None = None):
+        super().__init__(f"{path} episode {episode}" if episode is not None else path, problem)
         self.path, self.episode = str(path), episode
-        where = f"{path} episode {episode}" if episode is not None else str(path)
-        super().__init__(f"{where}: {problem}")
 
 
 class GeodesicMismatchError(BenchmarkFileError):
@@ -62,15 +55,11 @@ class GeodesicMismatchError(BenchmarkFileError):
                                f"{stored:.4f} m by more than {tol} m (scene or simulator changed)", episode)
 
 
-class CheckpointError(PixNavBenchError):
+class CheckpointError(PixNavBenchError, FileError):
     """A model file that cannot be read, hashed or loaded; names the file."""
 
-    def __init__(self, path: object, problem: str):
-        self.path = str(path)
-        super().__init__(f"{path}: {problem}")
 
-
-class AgentError(PixNavBenchError):
+class AgentError(PixNavBenchError, DataError):
     """A user's agent (``--agent package.module:factory``) that failed or answered wrongly; names the
     agent, the episode and the step (None: before the first step, e.g. in its factory or ``start``)."""
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 from .agents import AgentSpec
 from .errors import BenchConfigError
 from .plugins import is_agent_path, parse_agent_args, path_of
+from .rollout_settings import RolloutSettings
 
 
 def agent_spec(agent, *, checkpoint=None, preset=None, k=None, seed: int = 0, device: str = "cpu",
@@ -56,9 +57,11 @@ def run_results(runs, bench, *, workers: int, executor: str, scenes_root=None) -
     return out
 
 
-def evaluate(agent, benchmark=None, *, scenes_root=None, episodes: int | None = None, seed: int = 0,
-             max_steps: int = 64, batch_size: int = 8, require_stop: bool = False, goal_control: str = "none",
-             run_twins: bool = True, noise_std: float = 0.0, history: int | None = None, checkpoint=None,
+def evaluate(agent, benchmark=None, *, scenes_root=None, episodes: int | None = None,
+             seed: int = RolloutSettings.seed, max_steps: int = RolloutSettings.max_steps,
+             batch_size: int = RolloutSettings.batch_size, require_stop: bool = RolloutSettings.require_stop,
+             goal_control: str = "none", run_twins: bool = RolloutSettings.run_twins,
+             noise_std: float = RolloutSettings.noise_std, history: int | None = None, checkpoint=None,
              preset: str | None = None, k: int | None = None, device: str = "cpu", agent_args: dict | None = None,
              protocol: str = "toolkit", workers: int = 1, executor: str = "local", threads: int | None = None,
              allow_untextured: bool = False, out=None, progress: bool = False) -> dict:
@@ -68,9 +71,9 @@ def evaluate(agent, benchmark=None, *, scenes_root=None, episodes: int | None = 
     benchmark's first N). ``out``: also write the result into that folder."""
     from dataclasses import replace
 
-    from .benchmarks import DEFAULT_BENCHMARK, Benchmark, load_benchmark
+    from .episode_sets import DEFAULT_BENCHMARK, Benchmark, load_benchmark
     from .results import write_result
-    from .rollout import RolloutSettings, run_many
+    from .rollout import run_many
 
     spec = agent_spec(agent, checkpoint=checkpoint, preset=preset, k=k, seed=seed, device=device,
                       agent_args=agent_args, protocol=protocol)

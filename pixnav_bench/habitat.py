@@ -13,7 +13,7 @@ from pathlib import Path
 
 from pixnav_data.habitat import habitat_episode, quaternion_yaw, read_json_gz, write_json_gz
 
-from .benchmarks import BenchEpisode, Benchmark
+from .episode_sets import BenchEpisode, Benchmark
 from .errors import BenchmarkFileError
 
 #: the top-level key of our benchmark settings in an exported file (ignored by habitat-lab's loader)
@@ -53,7 +53,7 @@ def _episode(path: Path, ep: dict) -> BenchEpisode:
 def import_benchmark(path: str | Path, out: str | Path) -> Benchmark:
     """``pixnav-bench import --format habitat FILE.json.gz --out BENCH.json``: episodes that carry our
     ``info`` back into a benchmark file (needs the file's ``pixnav_benchmark`` settings)."""
-    from .benchmarks import load_benchmark, write_benchmark
+    from .episode_sets import load_benchmark, write_benchmark
     from pixnav_data.sim.config import SimConfig
 
     path = Path(path)

@@ -38,10 +38,10 @@ import numpy as np
 import torch
 
 from .agents import AgentSpec, ModelAgent, build_model, torch_threads
-from .benchmarks import Benchmark, check_episode, resolve_refs
+from .episode_sets import Benchmark, check_episode, resolve_refs
 from .errors import BenchConfigError
 from .rollout import RolloutSettings, rollout
-from .rollout_batch import _contexts
+from .rollout_batch import scene_contexts
 
 BASELINE = "rgb-pixnav"
 RUNTIMES = ("torch", "onnxruntime")
@@ -170,7 +170,7 @@ def measure_latency(bench: Benchmark, spec: AgentSpec, *, steps: int = 64, episo
                   scenes_root=scenes_root, threads=threads)
     refs = resolve_refs(sub, scenes_root)
     n_threads = threads or 1
-    ctxs = _contexts(refs, list(dict.fromkeys(e.scene for e in sub.episodes)), sub.sim_config, n_threads)
+    ctxs = scene_contexts(refs, list(dict.fromkeys(e.scene for e in sub.episodes)), sub.sim_config, n_threads)
     recorded = []
     for ep, traj in zip(sub.episodes, run.trajectories):
         f = _Frames(ep, ctxs[ep.scene], traj, bench.l_from)

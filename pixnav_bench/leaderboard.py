@@ -22,14 +22,13 @@ from collections.abc import Mapping, Sequence
 from typing import TextIO
 
 from pixnav_data import DEFAULT_HISTORY
-from pixnav_data.cli_run import to_json
+from pixnav_core.cli_run import to_json
 
 from .errors import BenchConfigError
-from .metrics import GROUPS
+from .metrics import DIFFICULTIES
 from .results import DEFAULT_OUT, DEFAULT_REPORTED, goal_control_of, load_reported, load_results
 
 FORMATS = ("table", "md", "csv", "json")
-DIFFICULTIES = tuple(g for g in GROUPS if g != "overall")
 #: settings worth showing beside a row when they differ from the plain run
 _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
                    ("history", lambda v: f"K {v}" if v not in (None, DEFAULT_HISTORY) else None),

@@ -34,12 +34,14 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from pixnav_data.sim.config import Difficulty
+from pixnav_data.sim.config import DIFFICULTIES, Difficulty
 
 from .errors import MetricError
 
 #: aggregation groups, in report order
-GROUPS = ("overall",) + tuple(d.value for d in Difficulty)
+GROUPS = ("overall", *DIFFICULTIES)
+#: the same groups in the order the tables print them: each difficulty, then overall
+TABLE_GROUPS = (*DIFFICULTIES, "overall")
 #: percentile bootstrap settings (fixed, so aggregation is deterministic)
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0

@@ -1,8 +1,8 @@
-"""The shipped benchmark files (``manifests/benchmarks``, found by ``pixnav_data.paths``)."""
+"""The shipped benchmark files (``manifests/benchmarks``, found by ``pixnav_core.paths``)."""
 
 from __future__ import annotations
 
-from pixnav_data.paths import MANIFESTS_DIR, shipped
+from pixnav_core.paths import MANIFESTS_DIR, shipped
 
 BENCHMARKS_DIR = MANIFESTS_DIR / "benchmarks"
 

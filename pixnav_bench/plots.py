@@ -19,7 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import BenchConfigError
-from .leaderboard import DIFFICULTIES
+from .metrics import DIFFICULTIES
 
 def _colours(groups: Sequence[Mapping]) -> dict[str, tuple]:
     """One colour per model (its name without the authors'-weights "*"), the same in

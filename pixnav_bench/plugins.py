@@ -36,8 +36,8 @@ import sys
 
 import numpy as np
 
+from pixnav_core.errors import one_line
 from pixnav_data.sim.config import NUM_ACTIONS, Action
-from pixnav_data.sim.errors import one_line
 
 from .errors import AgentError, BenchConfigError
 

@@ -28,8 +28,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from .errors import BenchConfigError, PixNavBenchError
-from .leaderboard import DIFFICULTIES, REPORTED_NOTE, build_leaderboard
-from .metrics import paired_difference
+from .leaderboard import REPORTED_NOTE, build_leaderboard
+from .metrics import DIFFICULTIES, TABLE_GROUPS, paired_difference
 from .results import load_reported, load_result
 
 #: successes and failures each shown per model page (when saved trajectories allow)
@@ -191,7 +191,7 @@ def _gallery(path: Path, result: dict, out: Path, per_kind: int, scenes_root, er
     import numpy as np
     from PIL import Image
 
-    from .show import _frames, _view, load_trajectories, trajectories_path
+    from .show import episode_view, load_trajectories, trajectories_path, view_frames
     from pixnav_data.video import render_frames, write_video
 
     if not trajectories_path(path).is_file():
@@ -211,8 +211,8 @@ def _gallery(path: Path, result: dict, out: Path, per_kind: int, scenes_root, er
     for ok, label in ((True, "successes"), (False, "failures")):
         figs = []
         for i in chosen[ok]:
-            v = _view(result, doc, i, scenes_root, contexts)
-            frames = _frames(result, v)
+            v = episode_view(result, doc, i, scenes_root, contexts)
+            frames = view_frames(result, v)
             middle, kept = frames.steps // 2, {}
 
             def keep(it, middle=middle, kept=kept):
@@ -239,7 +239,7 @@ def _model_page(path: Path, result: dict, out: Path, per_kind: int, scenes_root,
     m = result["metrics"]
     rows = ["<tr><th>group</th><th>episodes</th><th>SR [95% CI]</th><th>SPL [95% CI]</th><th>Soft SPL</th>"
             "<th>DTG (m)</th></tr>"]
-    for g in (*DIFFICULTIES, "overall"):
+    for g in TABLE_GROUPS:
         x = m[g]
         rows.append(f"<tr><td>{g}</td><td>{x['episodes']}</td><td>{_f(x['sr']['mean'])}{_ci(x['sr']['ci95'])}</td>"
                     f"<td>{_f(x['spl']['mean'])}{_ci(x['spl']['ci95'])}</td><td>{_f(x['soft_spl']['mean'])}</td>"

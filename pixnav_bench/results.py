@@ -55,11 +55,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from pixnav_data.fileio import atomic_write_bytes, file_sha256, read_json
-from pixnav_data.paths import MANIFESTS_DIR
+from pixnav_core.fileio import atomic_write_bytes, file_sha256, read_json
+from pixnav_core.paths import MANIFESTS_DIR
 
 from .errors import MetricError, ReportedError, ResultError
-from .metrics import GROUPS, aggregate, episode_metrics, twin_metrics
+from .metrics import DIFFICULTIES, aggregate, episode_metrics, twin_metrics
 
 RESULT_FORMAT = "pixnav-bench-result/2"
 RESULT_FORMAT_V1 = "pixnav-bench-result/1"
@@ -364,9 +364,6 @@ def load_results(results_dir: str | os.PathLike = DEFAULT_OUT) -> tuple[list[dic
 
 # ---- the paper's reported numbers ----------------------------------------
 
-_DIFFS = tuple(g for g in GROUPS if g != "overall")
-
-
 def _check_reported_entry(path: Path, e: object, kind: str) -> str:
     if not isinstance(e, dict) or not isinstance(e.get("id"), str):
         raise ReportedError(path, f"{kind} entry without a string id")
@@ -378,9 +375,9 @@ def _check_reported_entry(path: Path, e: object, kind: str) -> str:
         raise ReportedError(path, "model: must be a registry name or null", eid)
     if kind == "rollout":
         m = e.get("metrics")
-        if not isinstance(m, dict) or set(m) != set(_DIFFS):
-            raise ReportedError(path, f"metrics: must hold exactly {', '.join(_DIFFS)}", eid)
-        for d in _DIFFS:
+        if not isinstance(m, dict) or set(m) != set(DIFFICULTIES):
+            raise ReportedError(path, f"metrics: must hold exactly {', '.join(DIFFICULTIES)}", eid)
+        for d in DIFFICULTIES:
             if not isinstance(m[d], dict) or set(m[d]) != {"sr", "spl"}:
                 raise ReportedError(path, f"metrics.{d}: must hold exactly sr and spl", eid)
             for k, v in m[d].items():

@@ -19,7 +19,7 @@ on its scene (``Simulator.fork``), stepped by ``Simulator.move``; the active epi
 scene are rendered in one ray cast (``Simulator.render_states``).
 
 Each episode, before its first step: l is recomputed and the goal view re-rendered
-from the stored start (``benchmarks.check_episode``); a mismatch stops the run.
+from the stored start (``episode_sets.check_episode``); a mismatch stops the run.
 Per step, the policy's wall time is the batched call's time divided by the
 episodes it served (amortised; ``latency`` measures batch 1).
 
@@ -32,7 +32,7 @@ keeps its own goal (a conservative choice: it can only raise the control's score
 result lists it (``settings.goal_control_unshuffled``); a benchmark where no scene has two
 episodes is refused.
 
-Twins (``benchmarks.Twin``): on a benchmark whose episodes carry twins, a run with goal
+Twins (``episode_sets.Twin``): on a benchmark whose episodes carry twins, a run with goal
 control ``none`` (and ``run_twins``) also rolls out every twin. A twin batch is its primary
 batch with each twinned episode swapped for its twin (the others run again and are
 dropped), under the same batch index and episode indices, so every random stream (the
@@ -43,7 +43,7 @@ read from the same distance fields d_T is, for ``metrics.twin_metrics``.
 
 Threads: each worker gets cores / W threads for torch and Open3D (or ``threads``).
 
-This module is the parent side (settings, goal donors, the batch jobs, gathering the runs);
+This module is the parent side (goal donors, the batch jobs, gathering the runs);
 one batch on a worker (``BatchJob`` in, ``BatchResult`` out, both frozen dataclasses that
 pickle as they are) is ``pixnav_bench.rollout_batch``.
 
@@ -52,7 +52,6 @@ Symbols: B episodes of a batch, S steps of an episode, H0 x W0 the simulator's i
 
 from __future__ import annotations
 
-import enum
 import hashlib
 import math
 import sys
@@ -62,66 +61,21 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from tqdm import tqdm
 
-from pixnav_data.sim.config import Action, SimConfig
-from pixnav_data.sim.errors import PixNavDataError
+from pixnav_core.executor import Executor
 from pixnav_data import DEFAULT_HISTORY
-from pixnav_data.executor import Executor
+from pixnav_data.sim.config import Action, SimConfig
 
 from .agents import AgentSpec, BuiltinAgent, check_spec, stream_seed
-from .benchmarks import TWIN_SUFFIX, BenchEpisode, Benchmark, resolve_refs
-from .errors import BenchConfigError, PixNavBenchError
+from .episode_sets import TWIN_SUFFIX, BenchEpisode, Benchmark, resolve_refs
+from .errors import BenchConfigError
 from .metrics import episode_metrics, episode_record
 from .rollout_batch import (KEEP_SCENES, BatchFailure, BatchJob, BatchResult, EpisodeSim,  # noqa: F401 (re-exported)
                             StopTable, run_batch)
+from .rollout_settings import GoalControl, RolloutSettings
 
 #: seed-key tag of the goal derangement (cross-scene) and of the per-scene ones (same-scene)
 SHUFFLE_TAG = 0x73687566
 SAME_SCENE_TAG = 0x73616D65
-
-
-class GoalControl(str, enum.Enum):
-    """Which goal an episode is shown (see the module docstring)."""
-
-    NONE = "none"
-    SAME_SCENE = "same-scene-shuffle"
-    CROSS_SCENE = "cross-scene-shuffle"
-
-
-@dataclass(frozen=True)
-class RolloutSettings:
-    """Settings of one rollout run (recorded in the result)."""
-
-    max_steps: int = 64
-    """an episode ends on stop or after this many steps"""
-    batch_size: int = 8
-    """episodes per policy batch (fixed groups in benchmark order)"""
-    seed: int = 0
-    """seed of every random stream of the run"""
-    noise_std: float = 0.0
-    """std of Gaussian noise on the [0, 1]-scaled RGB and depth inputs"""
-    goal_control: GoalControl = GoalControl.NONE
-    """none, same-scene-shuffle or cross-scene-shuffle (another episode's goal image and mask)"""
-    require_stop: bool = False
-    """success needs the agent to have called stop (Habitat's rule)"""
-    save_trajectories: bool = False
-    """keep per-episode positions, actions and model outputs"""
-    run_twins: bool = True
-    """on a benchmark with twins and goal control none, roll the twins out too"""
-
-    def __post_init__(self):
-        try:
-            object.__setattr__(self, "goal_control", GoalControl(self.goal_control))
-        except ValueError:
-            raise BenchConfigError("--goal-control", f"{self.goal_control!r} is not one of "
-                                                     f"{', '.join(g.value for g in GoalControl)}") from None
-        for name in ("max_steps", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise BenchConfigError(f"--{name.replace('_', '-')}", f"must be an integer >= 1, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise BenchConfigError("--seed", f"must be an integer >= 0, got {self.seed!r}")
-        if not (isinstance(self.noise_std, (int, float)) and math.isfinite(self.noise_std) and self.noise_std >= 0):
-            raise BenchConfigError("--noise-std", f"must be a number >= 0, got {self.noise_std!r}")
 
 
 @dataclass
@@ -250,7 +204,7 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
         jobs += batch_jobs(bench, run, spec, st, donors, refs, in_process=workers == 1 and executor == "local")
     # batch-major order: the runs of a sweep share each batch's scenes while they are loaded
     jobs.sort(key=lambda j: (j.batch, j.run, j.twin))
-    ex = Executor(executor, workers, threads=threads, passthrough=(PixNavDataError, PixNavBenchError))
+    ex = Executor(executor, workers, threads=threads)
     out: dict[tuple[int, int, bool], BatchResult] = {}
     t0 = time.perf_counter()
     bar = tqdm(total=sum(len(j.episodes) for j in jobs), unit="ep", desc="episodes", disable=not progress,

@@ -28,12 +28,12 @@ from pixnav_data.sim.scenes import SceneRef
 from pixnav_data.sim.simulator import Simulator
 
 from .agents import AgentSpec, AuthorsPixNavAgent, BuiltinAgent, ModelAgent, build_model, make_agent, torch_threads
-from .benchmarks import BenchEpisode, check_episode
+from .episode_sets import BenchEpisode, check_episode
 from .errors import PixNavBenchError
 from .metrics import episode_record, walked_length
 
 if TYPE_CHECKING:
-    from .rollout import RolloutSettings
+    from .rollout_settings import RolloutSettings
 
 #: scene contexts a worker keeps beyond the ones its current batch needs
 KEEP_SCENES = 3
@@ -97,7 +97,7 @@ class BatchJob:
     source: str
     """the benchmark file (for error messages)"""
     l_from: str
-    """how the benchmark's l was computed (``benchmarks.recompute_l``)"""
+    """how the benchmark's l was computed (``episode_sets.recompute_l``)"""
     in_process: bool = False
     """the caller's own process runs the job: errors propagate as they are"""
     twin: bool = False
@@ -183,7 +183,7 @@ _CONTEXTS: dict = {}
 _MODELS: dict = {}
 
 
-def _contexts(refs: dict[str, SceneRef], needed: list[str], cfg: SimConfig, threads: int) -> dict:
+def scene_contexts(refs: dict[str, SceneRef], needed: list[str], cfg: SimConfig, threads: int) -> dict:
     """The Simulator of each needed scene; those of other scenes beyond KEEP_SCENES are dropped."""
     from pixnav_data.sim.scenes import load_scene
 
@@ -234,7 +234,7 @@ def run_batch(job: BatchJob, threads: int = 1, progress=None) -> BatchResult | B
 
 def _run_batch(job: BatchJob, threads: int) -> BatchResult:
     t_start = time.perf_counter()
-    ctxs = _contexts(job.refs, _scenes_needed(job), job.cfg, threads)
+    ctxs = scene_contexts(job.refs, _scenes_needed(job), job.cfg, threads)
     t_loaded = time.perf_counter()
     spec, st = job.spec, job.settings
     best_k = spec.name == BuiltinAgent.FORWARD_STOP and spec.k is None
@@ -260,7 +260,7 @@ def _scenes_needed(job: BatchJob) -> list[str]:
 
 
 def _place_episodes(job: BatchJob, ctxs: dict) -> list[EpisodeSim]:
-    """Each episode checked against its scene (``benchmarks.check_episode``), given the goal it is
+    """Each episode checked against its scene (``episode_sets.check_episode``), given the goal it is
     shown and its own agent at its start."""
     from pixnav_data.episodes import goal_mask
 

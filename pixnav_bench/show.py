@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data.fileio import atomic_path
+from pixnav_core.fileio import atomic_path
 
-from .benchmarks import BenchEpisode, Benchmark
+from .episode_sets import BenchEpisode, Benchmark
 from .errors import ResultError
 from .results import load_result
 
@@ -116,7 +116,7 @@ class _View:
     """the result's record of the episode"""
 
 
-def _view(result: dict, doc: dict, i: int, scenes_root=None, contexts: dict | None = None) -> _View:
+def episode_view(result: dict, doc: dict, i: int, scenes_root=None, contexts: dict | None = None) -> _View:
     """Re-simulate saved episode ``i``; ``contexts`` caches scene contexts across calls."""
     from pixnav_data.episodes import SceneContext, track_goal
     from pixnav_data.sim.agent import AgentState
@@ -165,7 +165,7 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
     from pixnav_data.viz import ACTION_NAMES, draw_map
 
     result, doc = load_trajectories(result_path)
-    v = _view(result, doc, _episode_index(doc, episode), scenes_root)
+    v = episode_view(result, doc, _episode_index(doc, episode), scenes_root)
     ep, traj, cfg, ctx, opath, pos = v.ep, v.traj, v.cfg, v.ctx, v.opath, v.pos
     rgb, pixels, visible, dist_true, outputs, g_rgb = v.rgb, v.pixels, v.visible, v.dist_true, v.outputs, v.g_rgb
     nav_goal, n = np.asarray(ep.nav_goal), len(traj["actions"])
@@ -228,7 +228,7 @@ def show_episode(result_path: str | os.PathLike, episode: str | int, out: str | 
     return out
 
 
-def _frames(result: dict, v: _View):
+def view_frames(result: dict, v: _View):
     """A saved episode as ``pixnav_data.video.EpisodeFrames``."""
     from pixnav_data.episodes import goal_mask
     from pixnav_data.video import EpisodeFrames, collisions
@@ -255,8 +255,8 @@ def _video(result: dict, doc: dict, i: int, out, scenes_root, fps: int, scale: i
            contexts: dict | None) -> tuple[Path, int, tuple[int, int]]:
     from pixnav_data.video import render_frames, write_video
 
-    v = _view(result, doc, i, scenes_root, contexts)
-    n, size = write_video(out, render_frames(_frames(result, v), v.ctx.navmesh, float(v.ep.start_position[1]),
+    v = episode_view(result, doc, i, scenes_root, contexts)
+    n, size = write_video(out, render_frames(view_frames(result, v), v.ctx.navmesh, float(v.ep.start_position[1]),
                                              scale), fps)
     return Path(out), n, size
 

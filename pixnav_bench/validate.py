@@ -76,11 +76,11 @@ def validate_model(model, data: str | Path, split: str = "val", *, batch_size: i
 def load_for_validation(name: str, checkpoint: str | Path, device: str = "cpu"):
     """The model file's model, checked against --model."""
     import pixnav_models
-    from pixnav_data.sim.errors import PixNavDataError
+    from pixnav_models.errors import PixNavModelsError
 
     try:
         model = pixnav_models.load(checkpoint, map_location=device)
-    except PixNavDataError as exc:
+    except PixNavModelsError as exc:
         raise CheckpointError(checkpoint, str(exc).removeprefix(f"{checkpoint}: ")) from None
     if model.name != name:
         raise CheckpointError(checkpoint, f"holds {model.name!r}, not --model {name!r}")

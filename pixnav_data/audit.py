@@ -339,8 +339,6 @@ def audit_dataset(root: str | Path, split: str | None = None, scenes_root: str |
     ``recheck``: how many sampled steps to re-derive the visibility of (0: none).
     Raises ManifestError (no dataset, no such split), SceneError (a scene the audit needs
     cannot be found, or --recheck on file scenes without ``scenes_root``), ShardError."""
-    from .sim.scenes import find_scene, load_scene
-
     root = Path(root)
     if not root.is_dir():
         raise ManifestError(str(root), "no such dataset folder")
@@ -353,7 +351,34 @@ def audit_dataset(root: str | Path, split: str | None = None, scenes_root: str |
         raise ManifestError(str(manifest_path(root)), f"no split {split!r} (has {', '.join(sorted(m['splits']))})")
     cfg = SimConfig.from_dict(m["config"]["sim"])
     names = [split] if split is not None else list(m["splits"])
+    eps = _read_labels(root, m, names, progress)
 
+    # Steps to recheck, sampled over every audited split together.
+    flat = [e for s in names for e in eps[s]]
+    sample = recheck_sample(flat, recheck) if recheck else []
+    scene_rows = {s["id"]: s for sp in (m["splits"][n] for n in names) for s in sp["scenes"]}
+    surfaces, derived = _scan_scenes(flat, sample, scene_rows, scenes_root, cfg, progress)
+
+    out_splits = {}
+    offset = 0
+    for name in names:
+        mine = eps[name]
+        picks = [(i, t) for i, t in sample if offset <= i < offset + len(mine)]
+        out_splits[name] = _split_audit(m["splits"][name], mine, surfaces, cfg)
+        if recheck:
+            out_splits[name]["recheck"] = _recheck_of(flat, picks, derived)
+        offset += len(mine)
+    return {"dataset": str(root), "format_version": m["format_version"],
+            "generator_version": m["generator_version"],
+            "scenes_root": str(scenes_root) if scenes_root is not None else None,
+            "config": {"max_steps": cfg.max_steps, "forward_step": cfg.forward_step,
+                       "success_distance": cfg.success_distance, "camera_height": cfg.camera_height},
+            "splits": out_splits,
+            "recheck": _recheck_of(flat, sample, derived) if recheck else None}
+
+
+def _read_labels(root: Path, m: dict, names: list[str], progress: bool) -> dict[str, list[EpisodeLabels]]:
+    """{split: the labels of its episodes, in manifest order} for the splits in ``names``."""
     eps: dict[str, list[EpisodeLabels]] = {s: [] for s in names}
     rows = [r for r in m["episodes"] if r["split"] in eps]
     readers: dict[str, ShardReader] = {}
@@ -369,15 +394,19 @@ def audit_dataset(root: str | Path, split: str | None = None, scenes_root: str |
     finally:
         for r in readers.values():
             r.close()
+    return eps
 
-    # Steps to recheck, sampled over every audited split together.
-    flat = [e for s in names for e in eps[s]]
-    sample = recheck_sample(flat, recheck) if recheck else []
+
+def _scan_scenes(flat: list[EpisodeLabels], sample: list[tuple[int, int]], scene_rows: dict, scenes_root,
+                 cfg: SimConfig, progress: bool) -> tuple[dict[str, str], dict[tuple[int, int], bool]]:
+    """Each scene the episodes use, loaded once (procedural ones rebuilt, file scenes when
+    ``scenes_root`` is given): the goal surfaces of its episodes and the ray-cast visibility of
+    the sampled steps in it. Returns (surfaces by episode, {(episode, step): visible})."""
+    from .sim.scenes import find_scene, load_scene
+
     by_scene_sample: dict[str, list[tuple[int, int]]] = {}
     for i, t in sample:
         by_scene_sample.setdefault(flat[i].scene, []).append((i, t))
-
-    scene_rows = {s["id"]: s for sp in (m["splits"][n] for n in names) for s in sp["scenes"]}
     used = sorted({e.scene for e in flat})
     surfaces: dict[str, str] = {}
     derived: dict[tuple[int, int], bool] = {}
@@ -406,33 +435,21 @@ def audit_dataset(root: str | Path, split: str | None = None, scenes_root: str |
                     derived.update({p: bool(v) for p, v in zip(picks, vis)})
                 del scene, mesh
             bar.update()
+    return surfaces, derived
 
-    out_splits = {}
-    offset = 0
-    for name in names:
-        sp, mine = m["splits"][name], eps[name]
-        rej = {k: int(v) for k, v in sp["statistics"]["rejections"].items()}
-        res = {"episodes": len(mine), "steps": int(sum(e.num_steps for e in mine)),
-               "scenes": sorted({e.scene for e in mine}),
-               "rejections": rej, "attempts": len(mine) + sum(rej.values()),
-               "all": group_stats(mine, surfaces, cfg),
-               "by_difficulty": {d.value: group_stats([e for e in mine if e.difficulty == d.value], surfaces, cfg)
-                                 for d in Difficulty},
-               "by_scene": {s: group_stats([e for e in mine if e.scene == s], surfaces, cfg)
-                            for s in sorted({e.scene for e in mine})},
-               "recheck": None}
-        picks = [(i, t) for i, t in sample if offset <= i < offset + len(mine)]
-        if recheck:
-            res["recheck"] = _recheck_of(flat, picks, derived)
-        out_splits[name] = res
-        offset += len(mine)
-    return {"dataset": str(root), "format_version": m["format_version"],
-            "generator_version": m["generator_version"],
-            "scenes_root": str(scenes_root) if scenes_root is not None else None,
-            "config": {"max_steps": cfg.max_steps, "forward_step": cfg.forward_step,
-                       "success_distance": cfg.success_distance, "camera_height": cfg.camera_height},
-            "splits": out_splits,
-            "recheck": _recheck_of(flat, sample, derived) if recheck else None}
+
+def _split_audit(sp: dict, mine: list[EpisodeLabels], surfaces: dict[str, str], cfg: SimConfig) -> dict:
+    """One split's part of the audit (its ``recheck`` left None for the caller to fill)."""
+    rej = {k: int(v) for k, v in sp["statistics"]["rejections"].items()}
+    return {"episodes": len(mine), "steps": int(sum(e.num_steps for e in mine)),
+            "scenes": sorted({e.scene for e in mine}),
+            "rejections": rej, "attempts": len(mine) + sum(rej.values()),
+            "all": group_stats(mine, surfaces, cfg),
+            "by_difficulty": {d.value: group_stats([e for e in mine if e.difficulty == d.value], surfaces, cfg)
+                              for d in Difficulty},
+            "by_scene": {s: group_stats([e for e in mine if e.scene == s], surfaces, cfg)
+                         for s in sorted({e.scene for e in mine})},
+            "recheck": None}
 
 
 def _recheck_of(flat: list[EpisodeLabels], picks: list[tuple[int, int]], derived: dict) -> dict:

@@ -4,7 +4,7 @@ Subcommands: ``generate`` (also ``pixnav-gen --episodes N ...``), ``spec`` (ever
 of a dataset spec), ``scene-info``, ``verify``, ``info``, ``list``, ``audit``, ``show``, ``export``.
 Their parser is ``pixnav_data/cli_parser.py``; this module holds the subcommands and ``main``.
 
-The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 success,
+The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 success,
 1 a failure (the toolkit's error or an OSError: one line on stderr naming the file or
 setting), 2 a usage error or an impossible setting, 130 Ctrl-C. Results (reports, tables,
 ``verify``'s verdict, ``--json``) go to stdout; progress, notes of the files written and
@@ -18,9 +18,9 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_args import HelpFormatter, difficulty_list, nonneg_int, positive_int  # noqa: F401  (re-exported)
+from pixnav_core.cli_run import print_json, run_command
+
 from .cli_parser import PROG, build_parser
-from .cli_run import print_json, quiet_broken_pipe, run_command  # noqa: F401  (quiet_broken_pipe re-exported)
 from .errors import SpecError
 from .sim.config import Difficulty, SimConfig
 from .sim.errors import ConfigError, PixNavDataError
@@ -62,7 +62,8 @@ def run_generate(args) -> dict:
                                           f"give one split per run")
         split = hints.pop() if hints else "train"
     h, w = args.resolution
-    cfg = SimConfig(height=h, width=w, hfov_deg=args.hfov, camera_height=args.camera_height, max_steps=args.max_steps)
+    cfg = SimConfig(height=h, width=w, hfov_deg=args.hfov_deg, camera_height=args.camera_height,
+                    max_steps=args.max_steps)
     settings = GenSettings(episodes=args.episodes, split=split, seed=args.seed,
                            episodes_per_shard=args.episodes_per_shard, difficulties=args.difficulties,
                            rgb_codec=args.rgb_codec)
@@ -464,7 +465,7 @@ COMMANDS = {"generate": cmd_generate, "spec": cmd_spec, "scene-info": cmd_scene_
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pixnav-gen``; returns the exit status (``pixnav_data/cli_run.py``)."""
+    """Entry point of ``pixnav-gen``; returns the exit status (``pixnav_core/cli_run.py``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     # `pixnav-gen --episodes N ...` is `generate`; a bare word that is no subcommand (`verfy`) is
     # left to argparse, which says "invalid choice" instead of asking for --episodes

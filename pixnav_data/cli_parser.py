@@ -6,10 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli_args import HelpFormatter, Parser, difficulty_list, nonneg_int, positive_int, resolution
-from .codecs import RGB_CODECS, RgbCodec
-from .executor import available_cores
-from .sim.config import Difficulty
+from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, difficulty_list, nonneg_int, positive_int,
+                                  resolution, setting_default)
+from pixnav_core.executor import available_cores
+
+from .codecs import RGB_CODECS
+from .planning import GenSettings
+from .sim.config import DIFFICULTIES, SimConfig
 
 PROG = "pixnav-gen"
 
@@ -39,7 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Balanced pixel-goal navigation episodes to MCAP shards, and scene/dataset tools.\n"
                     "`pixnav-gen --episodes N --out DIR ...` is the same as `pixnav-gen generate ...`.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_generate, _add_spec, _add_scene_info, _add_verify, _add_info, _add_list, _add_audit, _add_show,
+                _add_export):
+        add(sub)
+    return ap
 
+
+def _add_generate(sub) -> None:
     g = sub.add_parser("generate", formatter_class=HelpFormatter, help="generate one split of a dataset",
                        description="Generate N kept episodes (N/3 per difficulty) of one split into DIR.")
     g.add_argument("--episodes", type=positive_int, required=True, help="episodes to keep (split evenly by difficulty)")
@@ -48,20 +57,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scene spec (file, folder, glob, hm3d:ROOT[:SPLIT], mp3d:ROOT[:LIST], procedural:N[:SEED]); "
                         "repeatable; default procedural:64:0 for train, procedural:16:100000 otherwise")
     g.add_argument("--split", default=None, help="split name (default train, or the hm3d:ROOT:SPLIT spec's split)")
-    g.add_argument("--seed", type=nonneg_int, default=0, help="dataset seed")
+    add_setting(g, GenSettings, "seed", type=nonneg_int, help="dataset seed")
     g.add_argument("--workers", type=positive_int, default=available_cores(),
                    help="parallel worker processes (each gets cores / workers threads)")
-    g.add_argument("--episodes-per-shard", type=positive_int, default=100, help="episodes per MCAP shard")
-    g.add_argument("--difficulties", type=difficulty_list, default="easy,medium,hard",
-                   help="comma-separated difficulties to generate")
-    g.add_argument("--resolution", type=resolution, default="120x160", help="image size HxW")
-    g.add_argument("--hfov", type=float, default=79.0, help="horizontal field of view, degrees")
-    g.add_argument("--camera-height", type=float, default=0.88, help="camera height above the floor, metres")
-    g.add_argument("--max-steps", type=positive_int, default=64, help="oracle steps per episode")
-    g.add_argument("--rgb-codec", choices=RGB_CODECS, default=RgbCodec.PNG.value, help="RGB compression (png is lossless)")
+    add_setting(g, GenSettings, "episodes_per_shard", type=positive_int, help="episodes per MCAP shard")
+    add_setting(g, GenSettings, "difficulties", type=difficulty_list, help="comma-separated difficulties to generate")
+    size = f"{setting_default(SimConfig, 'height')}x{setting_default(SimConfig, 'width')}"
+    g.add_argument("--resolution", type=resolution, default=size, help="image size HxW")
+    add_setting(g, SimConfig, "hfov_deg", "--hfov", type=float, metavar="HFOV", help="horizontal field of view, degrees")
+    add_setting(g, SimConfig, "camera_height", type=float, help="camera height above the floor, metres")
+    add_setting(g, SimConfig, "max_steps", type=positive_int, help="oracle steps per episode")
+    add_setting(g, GenSettings, "rgb_codec", choices=RGB_CODECS, help="RGB compression (png is lossless)")
     _add_scene_options(g)
     _add_run_options(g)
 
+
+def _add_spec(sub) -> None:
     d = sub.add_parser("spec", formatter_class=HelpFormatter, help="generate every split of a dataset spec",
                        description="Run a dataset spec (manifests/datasets/*.json): each split as `generate` "
                                    "with the spec's options, in file order, into one dataset folder.")
@@ -77,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel worker processes (each gets cores / workers threads)")
     _add_run_options(d)
 
+
+def _add_scene_info(sub) -> None:
     s = sub.add_parser("scene-info", formatter_class=HelpFormatter, help="scene QA: geometry, navmesh, oracle",
                        description="Triangles, bounds, walkable area and islands of one scene; with "
                                    "--oracle-trials N, the SPF oracle's success and SPL over N random pairs "
@@ -89,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--oracle-trials", type=nonneg_int, default=0, metavar="N", help="oracle trials to run")
     s.add_argument("--seed", type=nonneg_int, default=0, help="seed of the trial pairs and views")
 
+
+def _add_verify(sub) -> None:
     v = sub.add_parser("verify", formatter_class=HelpFormatter, help="check every shard, episode and count",
                        description="Recompute every checksum, decode every message, check counts, balance, "
                                    "schemas and time ranges. Exit 0 only when all hold.")
@@ -96,22 +111,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset folder (a single shard file is checked alone, against its own index)")
     v.add_argument("--json", action="store_true", help="print the problems and what was checked as JSON on stdout")
 
+
+def _add_info(sub) -> None:
     i = sub.add_parser("info", formatter_class=HelpFormatter, help="dataset statistics",
                        description="Counts per split and difficulty, oracle success, rejections, path lengths, "
                                    "bytes per frame, scenes.")
     i.add_argument("dir", type=Path, help="dataset folder")
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
+
+def _add_list(sub) -> None:
     ls = sub.add_parser("list", formatter_class=HelpFormatter, help="episode ids with scene, difficulty, l and steps",
                         description="One line per episode of the manifest (id, split, scene, difficulty, geodesic "
                                     "distance l in metres, oracle steps): the ids `show` takes.")
     ls.add_argument("dir", type=Path, help="dataset folder")
     ls.add_argument("--split", default=None, help="only this split (default: every split)")
-    ls.add_argument("--difficulty", choices=[d.value for d in Difficulty], default=None,
-                    help="only this difficulty (default: all)")
+    ls.add_argument("--difficulty", choices=DIFFICULTIES, default=None, help="only this difficulty (default: all)")
     ls.add_argument("--scene", default=None, help="only episodes of this scene id (default: all)")
     ls.add_argument("--json", action="store_true", help="print a JSON list on stdout")
 
+
+def _add_audit(sub) -> None:
     au = sub.add_parser("audit", formatter_class=HelpFormatter, help="label quality of a dataset, before training",
                         description="Per split, difficulty and scene: episodes, oracle success, histograms of l, "
                                     "steps, path/l and goal height, goal surfaces, goal visibility by distance, "
@@ -128,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     au.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="draw the figures into one PNG")
     au.add_argument("--quiet", action="store_true", help="no progress bars")
 
+
+def _add_show(sub) -> None:
     sh = sub.add_parser("show", formatter_class=HelpFormatter, help="contact sheet or video of one episode",
                         description="Goal image with its mask, frames with the tracked goal, actions and a "
                                     "top-down map of the path, as one PNG (--out) and/or a video with a frame "
@@ -143,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--no-map", action="store_true", help="draw the path without loading the scene")
     _add_scene_options(sh)
 
+
+def _add_export(sub) -> None:
     ex = sub.add_parser("export", formatter_class=HelpFormatter, help="a dataset as Habitat episode files",
                         description="Every split as habitat-lab PointNav-v1 files (DIR/SPLIT/SPLIT.json.gz and "
                                     "DIR/SPLIT/content/SCENE.json.gz, NavigationEpisode JSON, gzip) with the "
@@ -151,5 +175,3 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--format", choices=("habitat",), default="habitat", help="export format")
     ex.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
     ex.add_argument("--split", action="append", default=None, help="only this split (repeatable; default: all)")
-    return ap
-

@@ -22,9 +22,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pixnav_core.fileio import read_json
+from pixnav_core.paths import shipped, shipped_or_path
+
 from .errors import SpecError
-from .fileio import read_json
-from .paths import shipped, shipped_or_path
 from .sim.procedural import is_procedural
 
 SPEC_FORMAT = "pixnav-dataset-spec/1"

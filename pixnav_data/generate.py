@@ -47,9 +47,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pixnav_core.executor import Executor, available_cores, set_threads
+
 from .sim.config import Difficulty, SimConfig
 from .errors import GenerationError
-from .executor import Executor, available_cores, set_threads
 from .planning import (ATTEMPT_CAP, ATTEMPT_MARGIN, MIN_CAPACITY, PROBE_ATTEMPTS, PROBE_STEP,  # noqa: F401
                        GenSettings, Plan, ShardPlan, capacities, difficulty_totals, make_plan, probe_needed)
 from .sim.scenes import SceneRef, load_scene
@@ -493,7 +494,7 @@ def work_dir(out: Path, split: str) -> Path:
 
 
 def _write_json(path: Path, obj) -> None:
-    from .fileio import atomic_write_bytes
+    from pixnav_core.fileio import atomic_write_bytes
 
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, (json.dumps(obj, sort_keys=True, indent=1) + "\n").encode())
@@ -706,7 +707,7 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
     """Add the split made of ``results`` (every shard of ``plan``) to the manifest and write it;
     ``projected`` (the run's projection at its start) goes beside what the run measured."""
     from .manifest import add_split, manifest_path, new_manifest, write_manifest
-    from .shards import RgbCodec, rgb_encoding
+    from .shards import rgb_encoding
 
     infos, rejections = [], {}
     for idx in sorted(results):
@@ -715,8 +716,8 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
         for k, v in res.rejections.items():
             rejections[k] = rejections.get(k, 0) + v
     generation = {"episodes": settings.episodes, "episodes_per_shard": settings.episodes_per_shard,
-                  "difficulties": list(settings.difficulties), "rgb_codec": settings.rgb_codec,
-                  "rgb_encoding": rgb_encoding(RgbCodec.parse(settings.rgb_codec)),
+                  "difficulties": [d.value for d in settings.difficulties], "rgb_codec": settings.rgb_codec.value,
+                  "rgb_encoding": rgb_encoding(settings.rgb_codec),
                   "attempts": sum(r.attempts for r in results.values()),
                   "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS,
                   "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards}}
@@ -730,7 +731,7 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
             "bytes": sum(r.info.bytes for r in results.values()),
             "frames": sum(e.length for r in results.values() for e in r.info.entries),
             "attempts": sum(r.attempts for r in results.values())}
-    base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec)
+    base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec.value)
     m = add_split(base, settings.split, cfg=cfg, seed=settings.seed,
                   scenes=[{"id": r.id, "content_hash": r.content_hash, "up": r.up} for r in refs],
                   shards=infos, difficulties=settings.difficulties, generation=generation,

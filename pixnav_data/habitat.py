@@ -17,7 +17,7 @@ extension), so ``content_scenes: [<scene>]`` selects it.
 
 Coordinates. Our world is Habitat's (Y up, the agent looking along -Z at yaw 0; DESIGN §2), so
 positions are exported as they are. MP3D ``.glb`` files are stored Z-up; we rotate them on load
-by (x, y, z) -> (x, z, -y) (``sim.meshload._Z_UP_TO_Y_UP``), and habitat-sim does the same: its
+by (x, y, z) -> (x, z, -y) (``sim.meshload.Z_UP_TO_Y_UP``), and habitat-sim does the same: its
 ``SceneAttributesManager::initNewAttribsInternal`` gives a ``.glb`` stage (``AssetType::MP3D_MESH``,
 "assumes MP3D glb with gravity = -Z") ``setOrientUp({0, 0, 1})`` and ``setOrientFront({0, 1, 0})``
 against its default frame up (0, 1, 0), front (0, 0, -1) — the rotation taking file +Z to world +Y
@@ -163,7 +163,7 @@ def shortest_path(positions, yaws, actions) -> list[dict]:
 
 def write_json_gz(path: str | Path, doc: dict) -> Path:
     """gzip JSON, byte-reproducible (mtime 0, no file name in the header), atomically."""
-    from .fileio import atomic_write_bytes
+    from pixnav_core.fileio import atomic_write_bytes
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -36,11 +36,12 @@ import sys
 import math
 from pathlib import Path
 
+from pixnav_core.fileio import atomic_write_bytes
+
 from . import GENERATOR_VERSION
 from .sim.config import Difficulty, SimConfig
 from .errors import ManifestError
 from .sim.errors import ConfigError
-from .fileio import atomic_write_bytes
 from .records import episode_id
 from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_counts, shard_file
 

@@ -17,11 +17,15 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
-from .codecs import RGB_CODECS
+from .codecs import RGB_CODECS, RgbCodec
 from .errors import GenerationError
-from .sim.config import Difficulty, SimConfig
-from .sim.scenes import SceneRef
+from .sim.config import DIFFICULTIES, Difficulty, SimConfig
+from .sim.errors import ConfigError
+
+if TYPE_CHECKING:  # planning runs no scene; the command line imports it for GenSettings's defaults
+    from .sim.scenes import SceneRef
 
 #: start views drawn per scene to measure its capacity per difficulty
 PROBE_ATTEMPTS = 64
@@ -48,32 +52,33 @@ class GenSettings:
     """dataset seed, root of every random choice"""
     episodes_per_shard: int = 100
     """shard size; the plan has ceil(episodes / episodes_per_shard) shards"""
-    difficulties: tuple[str, ...] = ("easy", "medium", "hard")
-    """difficulties to generate, stored in easy/medium/hard order"""
-    rgb_codec: str = "png"
-    """png (lossless) or jpeg"""
+    difficulties: tuple[Difficulty, ...] = tuple(Difficulty)
+    """difficulties to generate (names are taken too), stored in easy/medium/hard order"""
+    rgb_codec: RgbCodec = RgbCodec.PNG
+    """png (lossless) or jpeg (a name is taken too)"""
 
     def __post_init__(self):
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
-            raise GenerationError(f"--episodes must be an integer >= 1, got {self.episodes!r}")
+            raise ConfigError("--episodes", f"must be an integer >= 1, got {self.episodes!r}")
         if self.episodes_per_shard < 1:
-            raise GenerationError(f"--episodes-per-shard must be at least 1, got {self.episodes_per_shard}")
+            raise ConfigError("--episodes-per-shard", f"must be at least 1, got {self.episodes_per_shard}")
         if self.seed < 0:
-            raise GenerationError(f"--seed must be >= 0, got {self.seed}")
+            raise ConfigError("--seed", f"must be >= 0, got {self.seed}")
         if not self.split or not self.split.replace("_", "").isalnum():
-            raise GenerationError(f"--split must be a plain name (letters, digits, _), got {self.split!r}")
-        valid = {d.value for d in Difficulty}
+            raise ConfigError("--split", f"must be a plain name (letters, digits, _), got {self.split!r}")
         diffs = tuple(self.difficulties)
-        if not diffs or any(d not in valid for d in diffs) or len(set(diffs)) != len(diffs):
-            raise GenerationError(f"--difficulties must be distinct names from easy,medium,hard, got {','.join(diffs)}")
-        order = [d.value for d in Difficulty]
-        object.__setattr__(self, "difficulties", tuple(sorted(diffs, key=order.index)))
+        if not diffs or any(d not in DIFFICULTIES for d in diffs) or len(set(diffs)) != len(diffs):
+            raise ConfigError("--difficulties", f"must be distinct names from {','.join(DIFFICULTIES)}, "
+                                                f"got {','.join(diffs)}")
+        object.__setattr__(self, "difficulties", tuple(d for d in Difficulty if d in diffs))
         if self.rgb_codec not in RGB_CODECS:
-            raise GenerationError(f"--rgb-codec must be {' or '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
+            raise ConfigError("--rgb-codec", f"must be {' or '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
+        object.__setattr__(self, "rgb_codec", RgbCodec(self.rgb_codec))
 
     def to_dict(self) -> dict:
-        """The settings as the plan and the manifest record them."""
-        return asdict(self)
+        """The settings as the plan and the manifest record them (enums by their names)."""
+        return {**asdict(self), "difficulties": tuple(d.value for d in self.difficulties),
+                "rgb_codec": self.rgb_codec.value}
 
     @classmethod
     def from_dict(cls, d: dict) -> "GenSettings":
@@ -118,6 +123,8 @@ class ShardPlan:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ShardPlan":
+        from .sim.scenes import SceneRef
+
         return cls(index=d["index"], ref=SceneRef.from_dict(d["scene"]), quotas=d["quotas"],
                    capacity=d.get("capacity", {}))
 
@@ -156,14 +163,14 @@ class Plan:
 
 
 def difficulty_totals(n: int, difficulties: tuple[str, ...]) -> dict[str, int]:
-    """N kept episodes as N/k per difficulty, the remainder (at most 1 each) to the first ones."""
+    """N kept episodes as N/k per difficulty (keyed by name), the remainder (at most 1 each) to the first ones."""
     k = len(difficulties)
-    return {d: n // k + (1 if i < n % k else 0) for i, d in enumerate(difficulties)}
+    return {str(d): n // k + (1 if i < n % k else 0) for i, d in enumerate(difficulties)}
 
 
 def capacities(refs: list[SceneRef], probes: dict[str, dict], difficulties) -> dict[str, dict[str, float]]:
     """{scene id: {difficulty: share of probe pairs in the difficulty's bin}} from the probes."""
-    return {r.id: {d: float(probes[r.id]["capacity"][d]) for d in difficulties} for r in refs}
+    return {r.id: {str(d): float(probes[r.id]["capacity"][d]) for d in difficulties} for r in refs}
 
 
 @dataclass
@@ -199,7 +206,7 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
                 f"add larger scenes or drop {d} from --difficulties")
     n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
     per_scene = [n_shards // len(refs) + (1 if i < n_shards % len(refs) else 0) for i in range(len(refs))]
-    zeros = lambda: {d: 0 for d in settings.difficulties}  # noqa: E731
+    zeros = lambda: {str(d): 0 for d in settings.difficulties}  # noqa: E731
     drafts = [_Draft(r, zeros()) for r, k in zip(refs, per_scene) for _ in range(k)]
     for d in settings.difficulties:
         able = [s for s in drafts if capacity[s.ref.id][d] >= MIN_CAPACITY]

@@ -27,9 +27,10 @@ from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletio
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from pixnav_core.fileio import AtomicFile
+
 from . import GENERATOR_VERSION
 from .errors import ShardError
-from .fileio import AtomicFile
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, CHANNELS, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
                            JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, PNG_FILTER, PNG_LEVEL,

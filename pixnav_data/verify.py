@@ -25,8 +25,9 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata, Schema
 
+from pixnav_core.fileio import file_sha256
+
 from .errors import ManifestError, ShardError
-from .fileio import file_sha256
 from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
 from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, RECORD_HEADER, RECORD_HEADER_FMT, SHARDS_DIR,
                      EpisodeEntry, ShardSummary, decode_episode, parse_chunk, read_index, read_summary,

@@ -244,7 +244,7 @@ def write_video(path: str | Path, frames: Iterator[np.ndarray], fps: int = 4) ->
     """Encode ``frames`` ((Hv, Wv, 3) uint8, all one size) to ``path``: H.264 (yuv420p) for .mp4, a
     palette GIF for .gif. Written to a temporary name and renamed, so a failure leaves no file.
     Returns (frames written, (width, height))."""
-    from .fileio import atomic_path
+    from pixnav_core.fileio import atomic_path
 
     try:
         import av

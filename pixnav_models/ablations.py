@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import torch
 import torch.nn as nn
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 from .ssm import SSMConfig, SSMPolicy
 

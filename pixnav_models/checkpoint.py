@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pixnav_data.fileio import atomic_path
-from pixnav_data.sim.errors import ConfigError
-from pixnav_models.train_settings import RESUMABLE_CHANGES, TrainError, TrainSettings
+from pixnav_core.fileio import atomic_path
+from pixnav_models.errors import ConfigError, TrainError
+from pixnav_models.train_settings import RESUMABLE_CHANGES, TrainSettings
 
 STATE_FORMAT = 1
 #: the state file of a run folder

@@ -5,7 +5,7 @@
     pixnav-train export --checkpoint MODEL.pt --format onnx --out policy.onnx
     torchrun --nproc_per_node 2 -m pixnav_models.cli --model ... --data DATA --out RUN
 
-The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 done, 1 a
+The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 done, 1 a
 failure (one line on stderr: missing data, a run folder that already holds a run, a state
 that does not match, an OSError), 2 a usage error or an impossible setting (a bad setting
 is named by its flag, with the usage), 130 Ctrl-C (the run continues with --resume).
@@ -19,12 +19,12 @@ import argparse
 import math
 import sys
 
-from pixnav_data.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
-from pixnav_data.cli_run import print_json, run_command
-from pixnav_data.sim.errors import ConfigError
+from pixnav_core.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
+from pixnav_core.cli_run import print_json, run_command
+from pixnav_models.errors import ConfigError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
-                                 TrainError, TrainSettings, make_settings, resume_settings, train)
+                                 TrainSettings, make_settings, resume_settings, train)
 
 #: options whose default comes from the preset (None on the command line = the preset's)
 _PRESET_OPTIONS = ("epochs", "batch_size", "lr", "weight_decay", "optimizer", "scheduler", "grad_clip")
@@ -180,7 +180,7 @@ def format_summary(doc: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pixnav-train``; returns the exit status (``pixnav_data/cli_run.py``)."""
+    """Entry point of ``pixnav-train``; returns the exit status (``pixnav_core/cli_run.py``)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     stopped: dict = {}
 
@@ -190,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         return "interrupted"
 
     if argv[:1] == ["export"]:
-        return run_command(f"{PROG} export", lambda: export_main(argv[1:]), errors=(TrainError,))
-    return run_command(PROG, lambda: train_main(argv, stopped), errors=(TrainError,), interrupted=interrupted)
+        return run_command(f"{PROG} export", lambda: export_main(argv[1:]))
+    return run_command(PROG, lambda: train_main(argv, stopped), interrupted=interrupted)
 
 
 if __name__ == "__main__":

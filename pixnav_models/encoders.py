@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 #: torchvision ResNet-18 stage widths at width_mult 1.0
 STAGE_WIDTHS = (64, 128, 256, 512)

@@ -40,7 +40,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 from .policy import OUTPUT_KEYS, Policy
 

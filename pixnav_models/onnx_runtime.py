@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 OUTPUT_KEYS = ("action_logits", "distance", "goal_pixel")
 

@@ -37,7 +37,7 @@ import torch
 import torch.nn as nn
 
 from pixnav_data import DEFAULT_HISTORY
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 #: number of discrete actions (DESIGN §3)
 NUM_ACTIONS = 6

@@ -25,8 +25,9 @@ from typing import Any
 
 import torch
 
-from pixnav_data.sim.errors import ConfigError, PixNavDataError, one_line
-from pixnav_data.fileio import atomic_path
+from pixnav_core.errors import one_line
+from pixnav_core.fileio import atomic_path
+from pixnav_models.errors import ConfigError, ModelFileError
 
 from .ablations import AblationPolicy
 from .policy import Policy
@@ -37,14 +38,6 @@ FILE_FORMAT = "pixnav-model"
 FILE_VERSION = 1
 FILE_KEYS = frozenset({"format", "version", "name", "config", "state_dict"})
 RGB, RGBD = ("rgb",), ("rgb", "depth")
-
-
-class ModelFileError(PixNavDataError):
-    """A model file that cannot be read back as a registry model; names the file."""
-
-    def __init__(self, path: str, problem: str):
-        self.path = str(path)
-        super().__init__(f"{path}: {problem}")
 
 
 @dataclass(frozen=True)

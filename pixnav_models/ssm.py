@@ -36,7 +36,7 @@ from typing import Any, ClassVar
 import torch
 import torch.nn as nn
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 from .encoders import ResNet18, feature_dim
 from .mamba import SCANS, Mamba

@@ -51,16 +51,17 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset
 
-from pixnav_data.executor import available_cores, set_threads as set_process_threads, threads_per_worker
-from pixnav_data.fileio import atomic_path
+from pixnav_core.executor import available_cores, set_threads as set_process_threads, threads_per_worker
+from pixnav_core.fileio import atomic_path
+from pixnav_models.errors import TrainError
 from pixnav_models.checkpoint import (STATE_FORMAT, RngState, TrainState, load_state,  # noqa: F401 (re-exported)
                                       resume_settings, save_state, seed_everything)
 from pixnav_models.loss import DISTANCE_WEIGHT, TRACKING_WEIGHT, LossTerms, mask_tracking_loss, pixnav_loss
-from pixnav_models.train_data import (MemoryCache, ResumableSampler, _collate_indexed, _Indexed,  # noqa: F401
-                                      _to_device, open_datasets)
+from pixnav_models.train_data import (IndexedDataset, MemoryCache, ResumableSampler, collate_indexed,  # noqa: F401
+                                      open_datasets, to_device)
 from pixnav_models.train_settings import (CPU_SMALL_PRESET, DEFAULT_VAL_SPLIT, DEVICES, HELD_OUT_SPLIT,  # noqa: F401
                                           OPTIMIZERS, PAPER_PRESETS, PRESETS, RESUMABLE_CHANGES, SCHEDULERS, Hyper,
-                                          TrainError, TrainSettings, make_settings, preset_hyper)
+                                          TrainSettings, make_settings, preset_hyper)
 
 #: terms averaged over visible steps (weight n_visible); the others over valid steps (n_valid)
 _VISIBLE_TERMS = ("tracking", "mask_tracking")
@@ -129,7 +130,7 @@ def set_threads(env: DistEnv) -> int:
     W processes each running all cores would oversubscribe them W times (DESIGN §10).
     torchrun exports OMP_NUM_THREADS=1 to every process whatever the cores, so under
     torchrun that variable is not read as the user's choice. The counts are the executor's
-    (``pixnav_data.executor``), the rule every worker of the toolkit follows."""
+    (``pixnav_core.executor``), the rule every worker of the toolkit follows."""
     if "LOCAL_WORLD_SIZE" in os.environ:
         set_process_threads(threads_per_worker(env.local_world), env=False)
     elif "OMP_NUM_THREADS" not in os.environ:
@@ -398,7 +399,7 @@ class _Run:
 
     # -- steps
     def train_step(self, batch: dict, indices: list[int]) -> _Sums:
-        batch = _to_device(batch, self.device)
+        batch = to_device(batch, self.device)
         out = self.forward(batch)
         terms = pixnav_loss(out, batch)
         self.optimizer.zero_grad(set_to_none=True)
@@ -432,7 +433,7 @@ class _Run:
         loader = self._loader(self.val_set, sampler, torch.Generator().manual_seed(0))
         self.model.eval()
         for _, batch in loader:
-            batch = _to_device(batch, self.device)
+            batch = to_device(batch, self.device)
             out = self.model(batch)  # not the DDP wrapper: ranks may have unequal batch counts
             terms = pixnav_loss(out, batch)
             sums.add(_Sums.of(terms, {"mask_tracking": mask_tracking_loss(out, batch)}, names))
@@ -442,8 +443,8 @@ class _Run:
 
     def _loader(self, dataset, sampler, generator) -> DataLoader:
         # a generator of our own, so creating an iterator draws nothing from the global RNG
-        return DataLoader(_Indexed(dataset), batch_size=self.s.batch_size, sampler=sampler,
-                          num_workers=self.s.workers, collate_fn=_collate_indexed,
+        return DataLoader(IndexedDataset(dataset), batch_size=self.s.batch_size, sampler=sampler,
+                          num_workers=self.s.workers, collate_fn=collate_indexed,
                           pin_memory=self.device.type == "cuda", generator=generator)
 
     def end_epoch(self, t0: float) -> tuple[dict, dict, float]:

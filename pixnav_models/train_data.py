@@ -14,8 +14,8 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from pixnav_data.dataset import collate_compact, to_float
-from pixnav_data.sim.errors import ConfigError
-from pixnav_models.train_settings import DEFAULT_VAL_SPLIT, TrainError, TrainSettings
+from pixnav_models.errors import ConfigError, TrainError
+from pixnav_models.train_settings import DEFAULT_VAL_SPLIT, TrainSettings
 
 
 class ResumableSampler(Sampler[int]):
@@ -76,7 +76,7 @@ def open_datasets(settings: TrainSettings, model) -> tuple[Dataset, Dataset | No
     if window > cfg.max_len:
         raise ConfigError("window", f"must be at most the model's max_len {cfg.max_len}, got {window}")
     # workers hand over compact items (uint8 images, uint16 depth) and the float conversion happens
-    # once per batch in _to_device; the in-memory cache re-packs float items and runs without workers
+    # once per batch in to_device; the in-memory cache re-packs float items and runs without workers
     kwargs = dict(modalities=tuple(cfg.modalities), history=window, image_size=tuple(cfg.image_size),
                   compact=not settings.cache)
     train_set = PixNavDataset(root, "train", **kwargs)
@@ -156,7 +156,7 @@ class MemoryCache(Dataset):
         return item
 
 
-class _Indexed(Dataset):
+class IndexedDataset(Dataset):
     """A dataset whose items carry their index, so the log records what was loaded."""
 
     def __init__(self, dataset: Dataset):
@@ -169,11 +169,11 @@ class _Indexed(Dataset):
         return i, self.dataset[i]
 
 
-def _collate_indexed(items: list[tuple[int, dict]]) -> tuple[list[int], dict[str, torch.Tensor]]:
+def collate_indexed(items: list[tuple[int, dict]]) -> tuple[list[int], dict[str, torch.Tensor]]:
     """(indices, batch of the DESIGN §6 contract)."""
     return [i for i, _ in items], collate_compact([item for _, item in items])
 
 
-def _to_device(batch: dict, device: torch.device) -> dict:
+def to_device(batch: dict, device: torch.device) -> dict:
     """The batch on ``device`` as float tensors (compact batches converted once, here)."""
     return to_float(batch, device, non_blocking=True)

@@ -11,17 +11,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 OPTIMIZERS = ("adam", "adamw")
 SCHEDULERS = ("linear", "cosine", "plateau")
 PRESETS = ("paper", "cpu-small")
 DEVICES = ("cpu", "cuda")
-
-
-class TrainError(Exception):
-    """A training run that cannot start or continue (missing data, a state that does
-    not match the run, no GPU); the message is one line naming the file or setting."""
 
 
 @dataclass(frozen=True)

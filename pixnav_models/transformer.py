@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 import torch
 import torch.nn as nn
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 
 from .encoders import feature_dim, sequential_backbone
 from .policy import Policy, PolicyConfig, check_positive

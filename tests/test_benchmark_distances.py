@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pixnav_bench.agents import AgentSpec
-from pixnav_bench.benchmarks import BENCHMARKS_DIR, LEGACY_L_GENERATORS, load_benchmark, resolve_refs
+from pixnav_bench.episode_sets import BENCHMARKS_DIR, LEGACY_L_GENERATORS, load_benchmark, resolve_refs
 from pixnav_bench.rollout import RolloutSettings, rollout
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.navmesh import NavMesh

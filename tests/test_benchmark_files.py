@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from pixnav_bench.benchmarks import (BENCHMARKS_DIR, DEFAULT_BENCHMARK, BenchEpisode, check_episode,
+from pixnav_bench.episode_sets import (BENCHMARKS_DIR, DEFAULT_BENCHMARK, BenchEpisode, check_episode,
                                      load_benchmark, make_benchmark, resolve_refs, shipped_benchmarks,
                                      write_benchmark)
 from pixnav_bench.errors import BenchmarkFileError, GeodesicMismatchError
@@ -91,7 +91,8 @@ def test_wheel_ships_the_manifests_and_finds_them_installed(tmp_path):
     require(importlib.util.find_spec("setuptools") is not None, "setuptools (the build backend)")
     src = tmp_path / "src"  # a clean copy of what the wheel is built from: no stale build/ of the checkout
     src.mkdir()
-    for name in ("pyproject.toml", "README.md", "manifests", "pixnav_data", "pixnav_models", "pixnav_bench"):
+    for name in ("pyproject.toml", "README.md", "manifests", "pixnav_core", "pixnav_data", "pixnav_models",
+                 "pixnav_bench"):
         copy = shutil.copytree if (REPO / name).is_dir() else shutil.copy2
         copy(REPO / name, src / name, **({"ignore": shutil.ignore_patterns("__pycache__")}
                                           if (REPO / name).is_dir() else {}))
@@ -103,10 +104,10 @@ def test_wheel_ships_the_manifests_and_finds_them_installed(tmp_path):
 
     zipfile.ZipFile(wheel).extractall(tmp_path / "site")
     shipped = sorted(p.relative_to(REPO / "manifests").as_posix() for p in (REPO / "manifests").rglob("*.json"))
-    assert sorted(p.relative_to(tmp_path / "site" / "pixnav_data" / "manifests").as_posix()
-                  for p in (tmp_path / "site" / "pixnav_data" / "manifests").rglob("*.json")) == shipped
+    assert sorted(p.relative_to(tmp_path / "site" / "pixnav_core" / "manifests").as_posix()
+                  for p in (tmp_path / "site" / "pixnav_core" / "manifests").rglob("*.json")) == shipped
     assert (tmp_path / "site" / "pixnav_data" / "sim" / "simulator.py").is_file()  # the simulator subpackage ships
-    probe = ("import pixnav_bench.benchmarks as b, pixnav_bench.results as r, pixnav_data.dataset_spec as d; "
+    probe = ("import pixnav_bench.episode_sets as b, pixnav_bench.results as r, pixnav_data.dataset_spec as d; "
              "print(b.__file__, b.load_benchmark('heldout-300').id, r.DEFAULT_REPORTED.is_file(), "
              "d.load_dataset_spec('learning-study').id)")
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, cwd=tmp_path,

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from pixnav_bench.benchmarks import GIVE_UP, make_benchmark
+from pixnav_bench.episode_sets import GIVE_UP, make_benchmark
 from pixnav_bench.errors import BenchConfigError
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import resolve_scenes

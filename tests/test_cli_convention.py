@@ -1,5 +1,5 @@
 """The one command-line convention of pixnav-gen, pixnav-train and pixnav-bench (issue 17,
-item 1; ``pixnav_data/cli_run.py``): a bad setting exits 2, a toolkit error 1, an output
+item 1; ``pixnav_core/cli_run.py``): a bad setting exits 2, a toolkit error 1, an output
 folder that cannot be written 1, a mistyped subcommand 2 — each with one error line naming
 the program and no traceback; Ctrl-C exits 130; every ``--json`` parses and holds no NaN."""
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from pixnav_data.cli_run import (EXIT_INTERRUPTED, os_error_message, print_json, run_command, to_json)
+from pixnav_core.cli_run import (EXIT_INTERRUPTED, os_error_message, print_json, run_command, to_json)
 from pixnav_data.errors import ManifestError
 from pixnav_data.sim.errors import ConfigError
 
@@ -155,9 +155,14 @@ def test_the_runner_maps_each_ending_to_its_exit_status(capsys):
             continue
         assert run_command("prog", raising(exc)) == code, exc
         assert capsys.readouterr().err == line + "\n"
-    assert run_command("prog", raising(LookupError("a")), errors=(LookupError,)) == 1
-    assert run_command("prog", raising(LookupError("a")), usage_errors=(LookupError,)) == 2
-    assert capsys.readouterr().err == "prog: error: a\n" * 2
+    # every package's family takes its exit status from its branch of the one root
+    from pixnav_bench.errors import BenchConfigError, ResultError
+    from pixnav_models.errors import ConfigError as ModelConfigError, TrainError
+
+    for exc, code in [(BenchConfigError("--a", "b"), 2), (ModelConfigError("a", "b"), 2), (ResultError("r", "b"), 1),
+                      (TrainError("a: b"), 1)]:
+        assert run_command("prog", raising(exc)) == code, exc
+        assert capsys.readouterr().err == f"prog: error: {exc}\n"
     assert run_command("prog", raising(KeyboardInterrupt()), interrupted=lambda: "stopped; rerun") == EXIT_INTERRUPTED
     assert capsys.readouterr().err == "prog: stopped; rerun\n"
     assert run_command("prog", raising(ConfigError("f", "two\nlines"))) == 2

@@ -58,8 +58,9 @@ def test_a_spec_is_checked_field_by_field(tmp_path):
             load_dataset_spec(_write(tmp_path, doc))
     with pytest.raises(SpecError, match="no such dataset spec"):
         load_dataset_spec(tmp_path / "missing.json")
-    with pytest.raises(SpecError, match="^paper: no such file nor shipped dataset spec; shipped: learning-study, "
-                                        "paper-hm3d, study-v2$"):
+    shipped = ", ".join(sorted(p.stem for p in (REPO / "manifests" / "datasets").glob("*.json")))
+    assert shipped.startswith("learning-study, paper-hm3d, study-v2")
+    with pytest.raises(SpecError, match=f"^paper: no such file nor shipped dataset spec; shipped: {shipped}$"):
         load_dataset_spec("paper")
 
 

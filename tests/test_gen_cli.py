@@ -53,6 +53,17 @@ def test_impossible_numbers_are_usage_errors_and_write_nothing(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_impossible_settings_exit_2_with_one_line(tmp_path):
+    """A value argparse lets through but the settings refuse (``GenSettings``) is a usage error
+    too: exit 2, one line naming the flag, nothing written."""
+    for flag, value, line in (("--split", "a-b", "--split: must be a plain name (letters, digits, _), got 'a-b'"),
+                              ("--difficulties", "easy,easy",
+                               "--difficulties: must be distinct names from easy,medium,hard, got easy,easy")):
+        p = cli("--episodes", "3", flag, value, "--out", tmp_path / "out", "--quiet")
+        assert (p.returncode, p.stderr) == (2, f"pixnav-gen: error: {line}\n"), (flag, p.stderr[-400:])
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("case", ["missing", "not a mesh", "empty", "no floor", "basis"])
 def test_scene_info_bad_input_is_one_line_and_exit_1(case, tmp_path, scenes_dir):
     path, extra, words = _bad_inputs(tmp_path, scenes_dir)[case]

@@ -27,7 +27,8 @@ from pixnav_data.sim import camera
 from pixnav_data.sim.config import Action, Difficulty, SimConfig
 from pixnav_data.episodes import bin_mask, eye_of, goal_mask
 from pixnav_data.errors import GenerationError
-from pixnav_data.executor import threads_per_worker
+from pixnav_data.sim.errors import ConfigError
+from pixnav_core.executor import threads_per_worker
 from pixnav_data.manifest import load_manifest
 from pixnav_data.sim.scenes import SceneRef, load_scene, resolve_scenes
 from pixnav_data.verify import verify_dataset, verify_shard
@@ -126,10 +127,14 @@ def test_only_the_scenes_that_get_shards_are_probed_and_the_plan_is_unchanged():
 def test_difficulty_totals_and_settings_validation():
     assert gen.difficulty_totals(302, ("easy", "medium", "hard")) == {"easy": 101, "medium": 101, "hard": 100}
     assert gen.GenSettings(episodes=3, difficulties=("hard", "easy")).difficulties == ("easy", "hard")
-    for bad in (dict(episodes=0), dict(episodes=3, split="a/b"), dict(episodes=3, difficulties=("easy", "easy")),
-                dict(episodes=3, difficulties=("extreme",)), dict(episodes=3, rgb_codec="webp")):
-        with pytest.raises(GenerationError):
+    # impossible settings are usage errors (exit 2) naming the flag
+    for bad, flag in ((dict(episodes=0), "--episodes"), (dict(episodes=3, split="a/b"), "--split"),
+                      (dict(episodes=3, difficulties=("easy", "easy")), "--difficulties"),
+                      (dict(episodes=3, difficulties=("extreme",)), "--difficulties"),
+                      (dict(episodes=3, rgb_codec="webp"), "--rgb-codec")):
+        with pytest.raises(ConfigError, match=f"^{flag}: ") as caught:
             gen.GenSettings(**bad)
+        assert caught.value.field == flag
 
 
 def test_random_streams_depend_on_the_key_only():

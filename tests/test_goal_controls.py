@@ -11,7 +11,7 @@ import pytest
 
 from pixnav_bench import cli
 from pixnav_bench.agents import AgentSpec
-from pixnav_bench.benchmarks import load_benchmark
+from pixnav_bench.episode_sets import load_benchmark
 from pixnav_bench.errors import BenchConfigError
 from pixnav_bench.results import goal_control_of
 from pixnav_bench.rollout import (GoalControl, RolloutSettings, derangement, goal_donors, result_settings, rollout,

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pixnav_bench.benchmarks import BenchEpisode, Benchmark, load_benchmark, scene_entry
+from pixnav_bench.episode_sets import BenchEpisode, Benchmark, load_benchmark, scene_entry
 from pixnav_bench.habitat import export_benchmark, import_benchmark
 from pixnav_data.habitat import (HABITAT_EPISODE_FIELDS, HABITAT_GOAL_FIELDS, HABITAT_POINT_FIELDS, INFO_KEYS,
                                  read_json_gz)
@@ -99,7 +99,7 @@ def test_imported_benchmark_evaluates_identically(tmp_path):
 
     bench = load_benchmark(SHIPPED)
     sub = Benchmark(**{**bench.__dict__, "episodes": bench.episodes[:2], "id": "h2", "path": None})
-    from pixnav_bench.benchmarks import write_benchmark
+    from pixnav_bench.episode_sets import write_benchmark
 
     write_benchmark(tmp_path / "orig.json", sub)
     orig = load_benchmark(tmp_path / "orig.json")

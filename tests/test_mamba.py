@@ -17,7 +17,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from pixnav_data.sim.errors import ConfigError
+from pixnav_models.errors import ConfigError
 from pixnav_models.mamba import (
     Mamba,
     MambaConfig,

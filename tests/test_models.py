@@ -12,8 +12,8 @@ import pytest
 import torch
 
 import pixnav_models
-from pixnav_data.sim.errors import ConfigError
 from pixnav_models.encoders import ResNet18, sequential_backbone
+from pixnav_models.errors import ConfigError
 
 TSV = Path(__file__).resolve().parents[2] / "shared" / "reference" / "pixnav_original_state_dict.tsv"
 CAUSAL = ["rgb-pixnav", "rgbd-pixnav", "causal-ssm-rgb-pixnav", "causal-ssm-rgbd-pixnav",

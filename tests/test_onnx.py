@@ -107,7 +107,7 @@ def test_onnx_transformer_window_slides(tmp_path):
 
 
 def test_onnx_recurrent_refuses_past_history(tmp_path):
-    from pixnav_data.sim.errors import ConfigError
+    from pixnav_models.errors import ConfigError
     from pixnav_models.onnx_export import export_onnx
     from pixnav_models.onnx_runtime import OnnxPolicy
 

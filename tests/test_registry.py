@@ -14,8 +14,8 @@ import pytest
 import torch
 
 import pixnav_models
-from pixnav_data.sim.errors import ConfigError
-from pixnav_models.registry import FILE_KEYS, MODELS, ModelFileError
+from pixnav_models.errors import ConfigError, ModelFileError
+from pixnav_models.registry import FILE_KEYS, MODELS
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ["rgb-pixnav", "rgbd-pixnav", "ssm-rgb-pixnav", "causal-ssm-rgb-pixnav", "ssm-rgbd-pixnav",

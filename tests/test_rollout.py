@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from pixnav_bench.agents import AgentSpec, ModelAgent, build_model
-from pixnav_bench.benchmarks import DEFAULT_BENCHMARK, load_benchmark
+from pixnav_bench.episode_sets import DEFAULT_BENCHMARK, load_benchmark
 from pixnav_bench.errors import GeodesicMismatchError
 from pixnav_bench.metrics import aggregate
 from pixnav_bench.rollout import RolloutSettings, derangement, rollout, run_many

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from replay import assert_replays
 
-from pixnav_data.fileio import file_sha256
+from pixnav_core.fileio import file_sha256
 
 REPO = Path(__file__).resolve().parents[1]
 BENCHMARK = REPO / "manifests" / "benchmarks" / "heldout-300.json"

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from pixnav_data.dataset_spec import load_dataset_spec
-from pixnav_data.sim.errors import ConfigError
 from pixnav_data.sim.scenes import resolve_scenes
+from pixnav_models.errors import ConfigError
 
 from conftest import REPO, SCENES_DIR, require
 
@@ -109,7 +109,7 @@ def test_test_v2_command_uses_test_scenes_only():
 def test_test_v2_file_holds_test_scenes_only():
     if not TEST_V2.is_file():
         pytest.skip("manifests/benchmarks/test-v2.json not generated yet (scripts/study_v2.sh STEP=bench)")
-    from pixnav_bench.benchmarks import load_benchmark
+    from pixnav_bench.episode_sets import load_benchmark
 
     bench = load_benchmark(TEST_V2)
     test_split = _split_scenes(load_dataset_spec(SPEC))["test"]

@@ -23,12 +23,12 @@ import torch
 
 import pixnav_models
 from pixnav_data.sim.config import SimConfig
-from pixnav_data.sim.errors import ConfigError
 from pixnav_data.manifest import add_split, load_manifest, new_manifest, write_manifest
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
 from pixnav_data.shards import SHARDS_DIR, shard_file, write_shard
+from pixnav_models.errors import ConfigError, TrainError
 from pixnav_models.mamba import Mamba
-from pixnav_models.train import (PAPER_PRESETS, NothingToResume, ResumableSampler, TrainError, make_settings,
+from pixnav_models.train import (PAPER_PRESETS, NothingToResume, ResumableSampler, make_settings,
                                  read_steps, resume_settings, train)
 
 REPO = Path(__file__).resolve().parents[1]

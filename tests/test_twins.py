@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pixnav_bench.agents import AgentSpec
-from pixnav_bench.benchmarks import (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS, TWIN_MIN_SEPARATION, load_benchmark,
+from pixnav_bench.episode_sets import (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS, TWIN_MIN_SEPARATION, load_benchmark,
                                      make_benchmark, masks_overlap, recompute_l, check_episode, resolve_refs,
                                      write_benchmark)
 from pixnav_bench.errors import BenchmarkFileError, ResultError

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from pixnav_bench.agents import AgentSpec
-from pixnav_bench.benchmarks import load_benchmark
+from pixnav_bench.episode_sets import load_benchmark
 from pixnav_bench.errors import BenchConfigError
 from pixnav_bench.rollout import RolloutSettings, batch_jobs
 from pixnav_bench.rollout_batch import BatchFailure, BatchResult, BatchTiming, StopTable

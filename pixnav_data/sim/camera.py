@@ -93,7 +93,7 @@ def ray_directions(height: int, width: int, hfov: float) -> np.ndarray:
     return d
 
 
-def _check_points(name: str, a, shape_tail: tuple[int, ...]) -> np.ndarray:
+def check_points(name: str, a, shape_tail: tuple[int, ...]) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
         raise ConfigError(name, f"must have shape (N, {', '.join(map(str, shape_tail))}), got {a.shape}")
@@ -102,7 +102,7 @@ def _check_points(name: str, a, shape_tail: tuple[int, ...]) -> np.ndarray:
     return a
 
 
-def _check_eye(eye) -> np.ndarray:
+def check_eye(eye) -> np.ndarray:
     eye = np.asarray(eye, dtype=np.float64)
     if eye.shape != (3,) or not np.all(np.isfinite(eye)):
         raise ConfigError("eye", f"must be a finite (3,) camera position, got shape {eye.shape}")
@@ -118,9 +118,9 @@ def project(points, eye, yaw: float, pitch: float, height: int, width: int, hfov
     is in the image when z > 0 and 0 <= row < H and 0 <= col < W.
     """
     _check_image(height, width, hfov)
-    p = _check_points("points", points, (3,))
+    p = check_points("points", points, (3,))
     R = rotation(yaw, pitch)
-    cam = (p - _check_eye(eye)) @ R  # (N, 3) camera frame: rows of R^T (p - eye)
+    cam = (p - check_eye(eye)) @ R  # (N, 3) camera frame: rows of R^T (p - eye)
     z = -cam[:, 2]
     f = focal_length(width, hfov)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -136,7 +136,7 @@ def unproject(rc, depth, eye, yaw: float, pitch: float, height: int, width: int,
     metres (a depth-map value; 0 gives the eye itself). The inverse of ``project``.
     """
     _check_image(height, width, hfov)
-    rc = _check_points("rc", rc, (2,))
+    rc = check_points("rc", rc, (2,))
     depth = np.asarray(depth, dtype=np.float64)
     if depth.shape != (len(rc),) or not np.all(np.isfinite(depth)):
         raise ConfigError("depth", f"must be a finite ({len(rc)},) array, got shape {depth.shape}")
@@ -145,4 +145,4 @@ def unproject(rc, depth, eye, yaw: float, pitch: float, height: int, width: int,
     cam[:, 0] = (rc[:, 1] - width / 2.0) / f * depth
     cam[:, 1] = -(rc[:, 0] - height / 2.0) / f * depth
     cam[:, 2] = -depth
-    return cam @ rotation(yaw, pitch).T + _check_eye(eye)
+    return cam @ rotation(yaw, pitch).T + check_eye(eye)

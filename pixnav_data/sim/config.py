@@ -28,7 +28,7 @@ class Action(enum.IntEnum):
 NUM_ACTIONS = len(Action)
 
 
-class Difficulty(str, enum.Enum):
+class Difficulty(enum.StrEnum):
     """Episode difficulty by geodesic distance l from start to navigable goal (paper Table 2)."""
 
     EASY = "easy"
@@ -71,6 +71,8 @@ DIFFICULTY_BOUNDS = {
     Difficulty.MEDIUM: (3.0, 5.0),
     Difficulty.HARD: (5.0, 8.0),
 }
+#: the difficulty names, easy to hard (command lines, files, tables)
+DIFFICULTIES = tuple(d.value for d in Difficulty)
 
 
 class Tol:

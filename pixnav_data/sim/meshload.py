@@ -26,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError, one_line
+from pixnav_core.errors import one_line
+
+from .errors import SceneError
 from .mesh import SceneMesh
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
@@ -42,7 +44,7 @@ BASIS_HINT = (
     "to load the geometry only"
 )
 _BASIS_EXTENSIONS = ("KHR_texture_basisu", "GOOGLE_texture_basis")
-_Z_UP_TO_Y_UP = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float64)
+Z_UP_TO_Y_UP = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float64)
 """(x, y, z) Z-up -> (x, z, -y) Y-up: a -90 degree turn about X (what Habitat does to MP3D)."""
 _WARNED: set[str] = set()
 
@@ -65,7 +67,7 @@ def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False,
     decoded unless ``allow_untextured`` (then it warns once per file and loads what it can).
     """
     path = Path(path)
-    _check_up(up, path)
+    check_up(up, path)
     root = Path(root) if root is not None else path.parent
     if not path.resolve().is_relative_to(root.resolve()):
         raise SceneError(path, f"is not under its scene root {root}")
@@ -105,7 +107,7 @@ def load_mesh(path: str | Path, up: str = "y", allow_untextured: bool = False,
     return mesh
 
 
-def _check_up(up: str, where) -> None:
+def check_up(up: str, where) -> None:
     if up not in ("y", "z"):
         raise SceneError(where, f"up must be 'y' or 'z', got {up!r}")
 
@@ -286,7 +288,7 @@ def _flatten(scene, path: Path, up: str, allow_untextured: bool, referenced,
     decoded_names: set[str] = set()
     failed = 0
     offset = 0
-    rot = _Z_UP_TO_Y_UP if up == "z" else None
+    rot = Z_UP_TO_Y_UP if up == "z" else None
     for node in scene.graph.nodes_geometry:
         transform, gname = scene.graph[node]
         geom = scene.geometry.get(gname)

@@ -323,8 +323,8 @@ class Renderer:
         (NaN where no hit), depth (K,) float64 z-depth (0 where no hit) and
         face_id (K,) int32 (-1 where no hit).
         """
-        eye = camera._check_eye(eye)
-        rc = camera._check_points("rc", rc, (2,))
+        eye = camera.check_eye(eye)
+        rc = camera.check_points("rc", rc, (2,))
         far = camera.unproject(rc, np.ones(len(rc)), eye, yaw, pitch, self.height, self.width, self.hfov)
         d = far - eye  # (K, 3): direction with camera-frame z = -1, so t = z-depth
         t_hit, face_id = self.cast(np.broadcast_to(eye, d.shape), d)

@@ -28,7 +28,7 @@ from . import procedural
 from .errors import SceneError
 from .mesh import SceneMesh
 from .meshload import (BASIS_HINT, MESH_SUFFIXES, UNTEXTURED_FLAG, UNTEXTURED_GREY,  # noqa: F401 (re-exported)
-                       _Z_UP_TO_Y_UP, RootedResolver, _check_up, load_mesh)
+                       RootedResolver, check_up, load_mesh)
 
 # ---------------------------------------------------------------------------
 # scene specs
@@ -108,7 +108,7 @@ def resolve_scenes(specs: list[str], up: str = "y", allow_untextured: bool = Fal
         specs = [str(specs)]
     if not specs:
         raise SceneError("<scenes>", "no scene spec given")
-    _check_up(up, "--up")
+    check_up(up, "--up")
     root = Path(root) if root is not None else None
     out: list[SceneRef] = []
     seen: dict[str, SceneRef] = {}

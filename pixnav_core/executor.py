@@ -17,8 +17,7 @@ import ctypes
 import os
 import sys
 
-from .errors import WorkerError
-from .sim.errors import ConfigError, PixNavDataError, one_line
+from .errors import PixNavError, UsageError, WorkerError, one_line
 
 #: seconds between progress polls while waiting on workers
 POLL_SECONDS = 0.2
@@ -104,9 +103,9 @@ class Executor:
     raised inside a Ray task reach the caller as themselves."""
 
     def __init__(self, kind: str, workers: int, ray_address: str | None = None, threads: int | None = None,
-                 passthrough: tuple[type[BaseException], ...] = (PixNavDataError,)):
+                 passthrough: tuple[type[BaseException], ...] = (PixNavError,)):
         if kind not in ("local", "ray"):
-            raise ConfigError("--executor", f"must be local or ray, got {kind!r}")
+            raise UsageError("--executor", f"must be local or ray, got {kind!r}")
         self.kind, self.workers = kind, max(1, workers)
         self.threads = threads or threads_per_worker(self.workers)
         self.passthrough = passthrough
@@ -117,7 +116,7 @@ class Executor:
             try:
                 import ray
             except ImportError:
-                raise ConfigError("--executor", "ray needs Ray: pip install '.[ray]'") from None
+                raise UsageError("--executor", "ray needs Ray: pip install '.[ray]'") from None
             if ray_address and threads is None:
                 self.threads = 1  # a cluster schedules one task per CPU it has
             if not ray.is_initialized():
@@ -125,7 +124,7 @@ class Executor:
                 try:
                     ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
                 except (ConnectionError, RuntimeError, ValueError) as e:
-                    raise ConfigError("--ray-address", f"{ray_address}: cannot connect to Ray ({one_line(e)})") from None
+                    raise UsageError("--ray-address", f"{ray_address}: cannot connect to Ray ({one_line(e)})") from None
                 self._started_ray = True
             self._ray = ray
 

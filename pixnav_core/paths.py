@@ -1,6 +1,6 @@
 """Where the toolkit's versioned data is (``manifests/``: dataset specs, benchmark files, the
 paper's reported numbers): the checkout's top-level folder, or the copy a wheel installs
-beside this module (``pixnav_data/manifests``, see pyproject.toml)."""
+beside this module (``pixnav_core/manifests``, see pyproject.toml)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,12 @@
 """argparse pieces the three commands share: the parser (a usage error is one line), the help
-formatter (defaults shown once, as typed) and the argument types whose refusals are usage
-errors (exit 2)."""
+formatter (defaults shown once, as typed), options whose default is a settings dataclass's
+(``add_setting``: the dataclass is the one source of a default) and the argument types whose
+refusals are usage errors (exit 2)."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 
@@ -43,6 +45,25 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
         # names such as causal-ssm-rgb-pixnav stay whole on one line
         return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False)
+
+
+def setting_default(settings: type, name: str):
+    """The default of field ``name`` of the dataclass ``settings`` (KeyError: no such field or no default)."""
+    for f in dataclasses.fields(settings):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            break
+    raise KeyError(f"{settings.__name__}.{name} has no default")
+
+
+def add_setting(parser, settings: type, name: str, *flags: str, **kwargs) -> argparse.Action:
+    """``parser.add_argument`` for field ``name`` of ``settings``: flag ``--name-with-dashes`` (or
+    ``flags``), ``dest`` the field's name, and the field's default unless ``default`` is given."""
+    kwargs.setdefault("default", setting_default(settings, name))
+    return parser.add_argument(*(flags or (f"--{name.replace('_', '-')}",)), dest=name, **kwargs)
 
 
 def int_at_least(minimum: int):

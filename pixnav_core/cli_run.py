@@ -5,12 +5,13 @@ Exit status (``run_command``):
 
 ====  =====================================================================================
 0     done
-1     a failure: the toolkit's own error (``PixNavDataError`` and the command's ``errors``,
-      e.g. ``PixNavBenchError``, ``TrainError``) or an ``OSError`` (full disk, permission
-      denied, a path through a file); one line on stderr, ``PROG: error: MESSAGE``
+1     a failure: the toolkit's own error (``pixnav_core.errors.PixNavError`` but not a
+      ``UsageError``: a ``FileError`` or ``DataError`` of any package, e.g. ``ShardError``,
+      ``TrainError``, ``ResultError``) or an ``OSError`` (full disk, permission denied, a path
+      through a file); one line on stderr, ``PROG: error: MESSAGE``
 2     a usage error: argparse's own (argparse prints the usage and one ``PROG: error:`` line
-      and exits 2 itself) or an impossible setting (``ConfigError`` and the command's
-      ``usage_errors``, e.g. ``BenchConfigError``); one line, ``PROG: error: MESSAGE``
+      and exits 2 itself) or an impossible setting (a ``UsageError``: ``ConfigError``,
+      ``BenchConfigError``, ...); one line, ``PROG: error: MESSAGE``
 130   Ctrl-C: one line, ``PROG: interrupted`` and what is kept / how to continue
 1     stdout closed by its reader (``pixnav-gen info DIR | head``): quietly, no traceback
 ====  =====================================================================================
@@ -37,27 +38,25 @@ import sys
 from collections.abc import Callable
 from pathlib import PurePath
 
-from .sim.errors import ConfigError, PixNavDataError
+from .errors import PixNavError, UsageError
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-def run_command(prog: str, command: Callable[[], int], *, errors: tuple[type[BaseException], ...] = (),
-                usage_errors: tuple[type[BaseException], ...] = (),
+def run_command(prog: str, command: Callable[[], int], *,
                 interrupted: str | Callable[[], str] = "interrupted") -> int:
     """Run ``command()`` (parse the arguments and dispatch) and map how it ends to the exit
-    status above; returns the status. ``errors`` and ``usage_errors`` add the command's own
-    exception families to ``PixNavDataError`` and ``ConfigError``; ``interrupted`` is the text
-    after ``PROG: `` on Ctrl-C (a callable is asked then, so it can name the run it stopped).
-    argparse's ``SystemExit`` passes through untouched."""
+    status above; returns the status. ``interrupted`` is the text after ``PROG: `` on Ctrl-C (a
+    callable is asked then, so it can name the run it stopped). argparse's ``SystemExit``
+    passes through untouched."""
     try:
         return command()
     except BrokenPipeError:
         return quiet_broken_pipe()
-    except (ConfigError, *usage_errors) as exc:
+    except UsageError as exc:
         error_line(prog, str(exc))
         return EXIT_USAGE
-    except (PixNavDataError, *errors) as exc:
+    except PixNavError as exc:
         error_line(prog, str(exc))
         return EXIT_FAILURE
     except OSError as exc:

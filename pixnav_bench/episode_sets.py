@@ -1,4 +1,4 @@
-"""Benchmark files (DESIGN §6): fixed episode sets for rollout evaluation, made
+"""Episode sets, the benchmark files of DESIGN §6: fixed episodes for rollout evaluation, made
 with the generator's sampler, written atomically with a SHA-256 of their own
 canonical JSON, and checked on load and again against the simulator at evaluation.
 
@@ -37,18 +37,18 @@ from pathlib import Path
 
 import numpy as np
 
+from pixnav_core.errors import PixNavError
+from pixnav_core.fileio import atomic_write_bytes, read_json
+from pixnav_core.paths import shipped_or_path
 from pixnav_data import GENERATOR_VERSION
 from pixnav_data.sim import camera
 from pixnav_data.sim.config import Difficulty, SimConfig, Tol
-from pixnav_data.sim.errors import PixNavDataError
-from pixnav_data.fileio import atomic_write_bytes, read_json
-from pixnav_data.paths import shipped_or_path
 from pixnav_data.sim.scenes import SceneRef, find_scene
 
 from .benchmark_format import (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS, EPISODE_KEYS, FILE_KEYS,  # noqa: F401
                                FORMATS, TWIN_KEYS, TWIN_MIN_SEPARATION, check_doc, masks_overlap)  # (re-exported)
 from .errors import BenchConfigError, BenchmarkFileError, GeodesicMismatchError
-from .metrics import TWIN_SUFFIX  # the id of an episode's twin: the episode's id with this suffix
+from .metrics import DIFFICULTIES, TWIN_SUFFIX  # the id of an episode's twin: the episode's id with this suffix
 from .paths import BENCHMARKS_DIR, shipped_benchmarks
 from .results import canonical_json, self_hash
 
@@ -63,7 +63,6 @@ GIVE_UP = 400
 _SAMPLER_TAG = 0x62656E63
 #: seed-key tag of the twin draws
 _TWIN_TAG = 0x7477696E
-DIFFICULTIES = tuple(d.value for d in Difficulty)
 #: samplers whose l came from a field from the start (checked that way, so their files still replay)
 LEGACY_L_GENERATORS = frozenset({"pixnav-gen/0.1.0"})
 
@@ -443,7 +442,7 @@ def resolve_refs(bench: Benchmark, scenes_root: str | os.PathLike | None,
         try:
             refs[s["id"]] = find_scene(s["id"], s["content_hash"], scenes_root, up=s["up"],
                                        allow_untextured=s["allow_untextured"] or allow_untextured)
-        except PixNavDataError as exc:
+        except PixNavError as exc:
             raise BenchmarkFileError(bench.source, f"scene {s['id']}: {exc}") from None
     bench.refs = refs
     return refs
