@@ -141,7 +141,7 @@ def format_sweep(model: str, sweep: str, rows: list[tuple[object, dict]]) -> str
     title = ("Table 5: robustness to Gaussian observation noise of mean zero" if sweep == "noise_std"
              else "Table 6: sensitivity to K, the number of history frames")
     head = f"{'Model':28s} {label:>18s}" + "".join(f" {d + ' SR':>10s} {d + ' SPL':>11s}"
-                                                    for d in ("Easy", "Medium", "Hard", "Overall"))
+                                                    for d in (g.capitalize() for g in TABLE_GROUPS))
     lines = [title, head]
     for i, (value, m) in enumerate(rows):
         cells = ""

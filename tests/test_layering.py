@@ -3,7 +3,7 @@ at the bottom importing none of the three packages, data flowing one way (``pixn
 neither other package, ``pixnav_models`` not ``pixnav_bench``), one exception root
 (``pixnav_core.errors.PixNavError``) that every exception class of the packages derives from, no
 import of the simulator's errors outside ``pixnav_data``, no private name taken from another
-module, and no function longer than 80 lines (issue 27)."""
+module, no two modules importing each other, and no function longer than 80 lines (issue 27)."""
 
 from __future__ import annotations
 
@@ -69,6 +69,13 @@ def test_packages_import_only_the_layers_below():
              if (pkg := target.split(".")[0]) in PACKAGES and pkg != m.split(".")[0]
              and pkg not in MAY_IMPORT[m.split(".")[0]]]
     assert wrong == []
+
+
+def test_no_two_modules_import_each_other():
+    """Lazy imports included: a pair that needs each other is one module, or wants a third below
+    both (``leaderboard`` and ``plots`` shared DIFFICULTIES that way until ``metrics`` held it)."""
+    edges = {m: {t for _, t, _ in imports(m) if t in modules() and t != m} for m in modules()}
+    assert sorted({tuple(sorted((a, b))) for a in edges for b in edges[a] if a in edges.get(b, ())}) == []
 
 
 def test_models_and_bench_take_no_error_from_the_simulator():
