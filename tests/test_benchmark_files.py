@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from pixnav_bench.episode_sets import (BENCHMARKS_DIR, DEFAULT_BENCHMARK, BenchEpisode, check_episode,
-                                     load_benchmark, make_benchmark, resolve_refs, shipped_benchmarks,
-                                     write_benchmark)
+                                       load_benchmark, make_benchmark, resolve_refs, shipped_benchmarks,
+                                       write_benchmark)
 from pixnav_bench.errors import BenchmarkFileError, GeodesicMismatchError
 from pixnav_bench.results import self_hash
 from pixnav_data.sim.config import Difficulty, SimConfig

@@ -15,8 +15,8 @@ import pytest
 
 from pixnav_bench.agents import AgentSpec
 from pixnav_bench.episode_sets import (BENCHMARK_FORMAT, BENCHMARK_FORMAT_TWINS, TWIN_MIN_SEPARATION, load_benchmark,
-                                     make_benchmark, masks_overlap, recompute_l, check_episode, resolve_refs,
-                                     write_benchmark)
+                                       make_benchmark, masks_overlap, recompute_l, check_episode, resolve_refs,
+                                       write_benchmark)
 from pixnav_bench.errors import BenchmarkFileError, ResultError
 from pixnav_bench.results import load_result, new_result, self_hash, write_result
 from pixnav_bench.rollout import RolloutSettings, result_settings, run_many
