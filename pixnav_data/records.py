@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .sim.config import NUM_ACTIONS, Difficulty, SimConfig
+from .sim.config import DIFFICULTIES, NUM_ACTIONS, SimConfig
 
 
 def episode_id(split: str, shard: int, index_in_shard: int) -> str:
@@ -182,7 +182,7 @@ class EpisodeRecord:
         if self.episode_id != episode_id(self.split, self.shard, self.index_in_shard):
             problems.append(f"episode_id {self.episode_id!r} is not "
                             f"{episode_id(self.split, self.shard, self.index_in_shard)!r}")
-        if self.difficulty not in {d.value for d in Difficulty}:
+        if self.difficulty not in DIFFICULTIES:
             problems.append(f"difficulty {self.difficulty!r} is not easy/medium/hard")
         if not 1 <= S <= cfg.max_steps:
             problems.append(f"action: {S} steps, need 1 to {cfg.max_steps}")

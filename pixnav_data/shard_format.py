@@ -70,7 +70,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from .codecs import RGB_CODECS, RgbCodec  # noqa: F401  (re-exported: part of the format)
-from .sim.config import Difficulty
+from .sim.config import DIFFICULTIES
 
 #: synthetic step period of log_time, nanoseconds (a nominal 10 Hz)
 STEP_NS = 100_000_000
@@ -129,7 +129,7 @@ _PIX = {"type": "array", "items": _INT, "minItems": 2, "maxItems": 2}
 #: EpisodeRecord attribute of that name, written as is (``json_value``) and handed back as read.
 EPISODE_FIELDS: dict[str, dict] = {
     "episode_id": _STR, "split": _STR, "shard": _INT, "index_in_shard": _INT, "scene_id": _STR,
-    "scene_hash": _STR, "difficulty": {"enum": [d.value for d in Difficulty]}, "attempt": _INT,
+    "scene_hash": _STR, "difficulty": {"enum": list(DIFFICULTIES)}, "attempt": _INT,
     "start_position": _VEC3, "start_yaw": _NUM, "goal_pixel": _PIX, "goal_point": _VEC3, "nav_goal": _VEC3,
     "geodesic": _NUM, "oracle_success": _BOOL, "path_length": _NUM, "num_steps": _INT,
     "rgb_codec": {"enum": list(RGB_CODECS)}, "generator_version": _STR}
@@ -272,7 +272,7 @@ class ShardInfo:
 
 def difficulty_counts(difficulties) -> dict[str, int]:
     """Episodes per difficulty, every difficulty present (0 when none)."""
-    counts = {d.value: 0 for d in Difficulty}
+    counts = dict.fromkeys(DIFFICULTIES, 0)
     for d in difficulties:
         counts[d] += 1
     return counts
