@@ -28,7 +28,7 @@ import sys
 from pathlib import Path
 
 from pixnav_bench.agents import AgentSpec
-from pixnav_bench.benchmarks import DEFAULT_BENCHMARK, load_benchmark
+from pixnav_bench.episode_sets import DEFAULT_BENCHMARK, load_benchmark
 from pixnav_bench.rollout import RolloutSettings, rollout
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

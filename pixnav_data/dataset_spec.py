@@ -24,9 +24,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pixnav_core.fileio import read_json
+from pixnav_core.paths import shipped, shipped_or_path
+
 from .errors import SpecError
-from .fileio import read_json
-from .paths import shipped, shipped_or_path
 from .sim.procgen.procedural import is_procedural
 from .sim.scenes import DEFAULT_SCENES_ROOT
 

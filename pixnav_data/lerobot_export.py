@@ -56,7 +56,7 @@ def _pyarrow():
 
 def select_episodes(manifest: dict, root: Path, splits: list[str] | None, limit: int | None) -> list[dict]:
     """The manifest rows exported, in order (module doc)."""
-    from .cli import natural_key
+    from pixnav_core.cli_args import natural_key
 
     order = list(splits) if splits else list(manifest["splits"])
     for s in order:

@@ -7,7 +7,7 @@
     pixnav-train export --checkpoint MODEL.pt --format onnx --out policy.onnx
     torchrun --nproc_per_node 2 -m pixnav_models.cli --model ... --data DATA --out RUN
 
-The toolkit's one command-line convention (``pixnav_data/cli_run.py``): exit 0 done, 1 a
+The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 done, 1 a
 failure (one line on stderr: missing data, a run folder that already holds a run, a state
 that does not match, an OSError), 2 a usage error or an impossible setting (a bad setting
 is named by its flag, with the usage), 130 Ctrl-C (the run continues with --resume).
@@ -22,12 +22,12 @@ import math
 import sys
 from pathlib import Path
 
-from pixnav_data.cli_args import HelpFormatter, Parser, add_version, nonneg_int, positive_int
-from pixnav_data.cli_run import print_json, run_command
-from pixnav_data.sim.errors import ConfigError
+from pixnav_core.cli_args import HelpFormatter, Parser, add_version, nonneg_int, positive_int
+from pixnav_core.cli_run import print_json, run_command
+from pixnav_models.errors import ConfigError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
-                                 TrainError, TrainSettings, make_settings, resume_settings, train)
+                                 TrainSettings, make_settings, resume_settings, train)
 
 def positive_float(text: str) -> float:
     """argparse type for a finite number > 0: anything else is a usage error (exit 2)."""
@@ -216,7 +216,7 @@ def format_summary(doc: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pixnav-train``; returns the exit status (``pixnav_data/cli_run.py``)."""
+    """Entry point of ``pixnav-train``; returns the exit status (``pixnav_core/cli_run.py``)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     stopped: dict = {}
 
@@ -226,14 +226,14 @@ def main(argv: list[str] | None = None) -> int:
         return "interrupted"
 
     if argv[:1] == ["export"]:
-        return run_command(f"{PROG} export", lambda: export_main(argv[1:]), errors=(TrainError,))
+        return run_command(f"{PROG} export", lambda: export_main(argv[1:]))
     if argv[:1] == ["dagger"]:
         from pixnav_models.dagger_cli import dagger_main
 
-        return run_command(f"{PROG} dagger", lambda: dagger_main(argv[1:], stopped), errors=(TrainError,),
+        return run_command(f"{PROG} dagger", lambda: dagger_main(argv[1:], stopped),
                            interrupted=lambda: (f"interrupted; continue with: {PROG} dagger --out {stopped['out']} "
                                                 f"--resume" if "out" in stopped else "interrupted"))
-    return run_command(PROG, lambda: train_main(argv, stopped), errors=(TrainError,), interrupted=interrupted)
+    return run_command(PROG, lambda: train_main(argv, stopped), interrupted=interrupted)
 
 
 if __name__ == "__main__":

@@ -51,9 +51,9 @@ import sys
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-from pixnav_data.fileio import atomic_path, atomic_write_bytes
-from pixnav_data.sim.errors import ConfigError
-from pixnav_models.train_settings import PRESETS, TrainError, make_settings
+from pixnav_core.fileio import atomic_path, atomic_write_bytes
+from pixnav_models.errors import ConfigError, TrainError
+from pixnav_models.train_settings import PRESETS, make_settings
 
 DAGGER_FILE = "dagger.json"
 ROUNDS_FILE = "rounds.csv"
@@ -261,9 +261,9 @@ def rollout_round(settings: DaggerSettings, run: DaggerRun, source: dict, r: int
     the policy's SHA-256."""
     from tqdm import tqdm
 
-    from pixnav_data.executor import Executor
+    from pixnav_core.executor import Executor
     from pixnav_data.manifest import manifest_path
-    from pixnav_data.sim.errors import PixNavDataError
+    from pixnav_core.errors import PixNavError
     from pixnav_data.sim.scenes import find_scene
     from pixnav_models.dagger_rollout import (draw_round, finish_round, round_stats, round_tasks, rollout_shard,
                                               shard_done, write_sidecar)
@@ -287,7 +287,7 @@ def rollout_round(settings: DaggerSettings, run: DaggerRun, source: dict, r: int
     done_eps = sum(len(t.sources) for t in tasks if t.index in results)
     bar = tqdm(total=len(drawn), initial=done_eps, desc=f"dagger r{r:02d} rollouts", unit="ep", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)
-    ex = Executor("local", settings.workers, threads=settings.threads, passthrough=(PixNavDataError, TrainError))
+    ex = Executor("local", settings.workers, threads=settings.threads, passthrough=(PixNavError,))
     try:
         for pos, res in ex.map(rollout_shard, [(t,) for t in todo], on_progress=bar.update):
             write_sidecar(todo[pos], res)

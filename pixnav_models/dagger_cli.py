@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-from pixnav_data.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
-from pixnav_data.cli_run import print_json
-from pixnav_data.sim.errors import ConfigError
+from pixnav_core.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
+from pixnav_core.cli_run import print_json
+from pixnav_models.errors import ConfigError
 from pixnav_models.dagger import DaggerSettings, resume_dagger_settings, run_dagger
 from pixnav_models.train_settings import PRESETS
 

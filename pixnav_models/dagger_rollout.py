@@ -31,7 +31,7 @@ import torch
 
 from pixnav_data.closed_loop import EpisodeStart, Slot, record_closed_loop
 from pixnav_data.episodes import SceneContext
-from pixnav_data.fileio import atomic_write_bytes
+from pixnav_core.fileio import atomic_write_bytes
 from pixnav_data.generate import attempt_rng, scene_context
 from pixnav_data.manifest import add_split, load_manifest, manifest_path, new_manifest, shard_path, write_manifest
 from pixnav_data.shards import EpisodeEntry, RgbCodec, ShardInfo, ShardReader, ShardWriter, rgb_encoding, shard_file
@@ -166,8 +166,8 @@ def _policy(path: str, sha: str):
 
 def rollout_shard(task: RoundShard, threads: int = 1, progress=None) -> RoundShardResult:
     """Roll one round shard out and write it to ``out_dir/shards`` (atomically); a work unit of
-    ``pixnav_data.executor.Executor`` (``progress.put(1)`` per episode)."""
-    from pixnav_data.executor import set_threads
+    ``pixnav_core.executor.Executor`` (``progress.put(1)`` per episode)."""
+    from pixnav_core.executor import set_threads
 
     cpu0, t0 = time.process_time(), time.perf_counter()
     before = torch.get_num_threads()

@@ -26,7 +26,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from .train_settings import TrainError
+from .errors import TrainError
 
 TENSORBOARD_HINT = "pip install 'pixnav[tensorboard]'"
 #: columns of steps.csv / metrics.csv that index a row rather than measure anything
