@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # DAgger study (issue 24, docs/dagger.md): DAgger with the oracle for causal-ssm-rgb-pixnav and
 # causal-ssm-rgbd-pixnav-gate at cpu-small, from study v2's shipped checkpoints, on data/study-v2
-# (pixnav-gen spec manifests/datasets/study-v2.json --out data/study-v2 the real scenes from the repository's scenes/,
+# (pixnav-gen spec manifests/datasets/study-v2.json --out data/study-v2, the real scenes from the repository's scenes/;
 # scripts/study_v2.sh STEP=data). Then the equal-compute control: the same checkpoint trained further
 # on the original data alone for the DAgger run's CPU seconds, rollouts included (rounds.csv's last
 # cpu_s_total). Both are evaluated on test-v2 (plain with twins, and same-scene-shuffle) with study
