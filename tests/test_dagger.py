@@ -263,19 +263,21 @@ def test_a_run_stopped_between_rounds_and_resumed_equals_one_left_alone(data, po
 
 def test_cpu_budget_stops_training_and_resume_extends_it(data, policy, tmp_path, capsys):
     out = tmp_path / "control"
-    s = make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=50, batch_size=2,
-                      cpu_budget=1.0, save_every=1)
+    # enough epochs that the budget, not the epochs, ends the run however fast this CPU trains
+    EPOCHS = 2000
+    s = make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=EPOCHS,
+                      batch_size=2, cpu_budget=1.0, save_every=1)
     # --model comes from the file
-    summary = _cli(["--init", str(policy), "--data", str(data), "--out", str(out), "--epochs", "50", "--batch-size",
-                    "2", "--cpu-budget", "1", "--save-every", "1", "--preset", "cpu-small"], capsys)
+    summary = _cli(["--init", str(policy), "--data", str(data), "--out", str(out), "--epochs", str(EPOCHS),
+                    "--batch-size", "2", "--cpu-budget", "1", "--save-every", "1", "--preset", "cpu-small"], capsys)
     state = load_state(out / "state-last.pt")
     assert state.settings == s and 1.0 <= state.cpu_seconds <= summary["cpu_seconds"]
-    assert summary["step"] < 50 * 3 and state.step == summary["step"]
+    assert summary["step"] < EPOCHS * 3 and state.step == summary["step"]
     started = pixnav_models.load(policy).state_dict()
     assert any(not torch.equal(v, state.model_state[k]) for k, v in started.items())
     with pytest.raises(NothingToResume, match="CPU budget"):
         train(s, resume=True)
-    longer = train(make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=50,
+    longer = train(make_settings(MODEL, str(data), str(out), preset="cpu-small", init=str(policy), epochs=EPOCHS,
                                  batch_size=2, cpu_budget=2.0 + state.cpu_seconds, save_every=1), resume=True)
     after = load_state(out / "state-last.pt")
     assert longer.step > summary["step"] and after.cpu_seconds >= 2.0 + state.cpu_seconds > state.cpu_seconds
