@@ -363,7 +363,8 @@ def cmd_leaderboard(args) -> int:
 
     columns = WIDE_COLUMNS if args.wide else None if args.columns is None else parse_columns(args.columns)
     return run_leaderboard(args.results, benchmark=args.benchmark, fmt=args.format, plot=args.plot,
-                           reported=args.reported, columns=columns, sweeps=not args.no_sweeps)
+                           reported=args.reported, columns=columns, sweeps=not args.no_sweeps,
+                           controls=not args.no_controls)
 
 
 def cmd_report(args) -> int:

@@ -245,7 +245,7 @@ def _add_leaderboard(sub) -> None:
     from .leaderboard import COLUMNS, DEFAULT_COLUMNS, FORMATS
 
     p = sub.add_parser("leaderboard", formatter_class=_Formatter, help="rank the results per benchmark")
-    p.add_argument("--results", default="results", metavar="DIR", help="results folder")
+    p.add_argument("--results", default="results", metavar="DIR", help="results folder (its subfolders too)")
     p.add_argument("--benchmark", default=None, metavar="ID", help="only this benchmark id")
     p.add_argument("--format", choices=FORMATS, default="table", help="output form")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the leaderboard")
@@ -253,6 +253,9 @@ def _add_leaderboard(sub) -> None:
     p.add_argument("--no-sweeps", action="store_true",
                    help="leave out the points of noise and history sweeps (runs with --noise-std > 0 or a history "
                         "other than the model's); goal controls stay")
+    p.add_argument("--no-controls", action="store_true",
+                   help="leave out the goal controls and runs under another success rule or non-streaming "
+                        "(by default they follow the plain runs, ranked among themselves)")
     cols = p.add_mutually_exclusive_group()
     cols.add_argument("--wide", action="store_true",
                       help="every column (episodes, Soft SPL, DTG, per-difficulty SPL, mask-following, parameters, "

@@ -9,6 +9,15 @@ only when asked for, in their own section of every table, marked *reported*,
 with no rank: they were measured on HM3D/MP3D in Habitat, not on this benchmark.
 A run on a benchmark with twin goals shows its overall mask-following rate (pairs
 solved both ways, ``metrics.twin_metrics``) as a column; "-" for runs without twins.
+
+Success rules: "SR" is the run's own rule (by default the paper's, no stop call needed);
+"SR stop" is recomputed from the stored records with stop required (Habitat's rule,
+``--require-stop``); "-" where the records do not tell.
+
+Controls (goal shuffles, another success rule, non-streaming) and sweep points (noise,
+another history) are ranked among themselves, in their own section after the plain runs,
+so the plain board reads alone; ``--no-controls`` and ``--no-sweeps`` leave them out.
+Text tables wrap long model and settings names onto further lines rather than cut them.
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ from pixnav_data import DEFAULT_HISTORY
 from pixnav_core.cli_run import to_json
 
 from .errors import BenchConfigError
-from .metrics import DIFFICULTIES
+from .metrics import DIFFICULTIES, success_rates_by_rule
 from .results import DEFAULT_OUT, DEFAULT_REPORTED, goal_control_of, load_reported, load_results
 
 FORMATS = ("table", "md", "csv", "json")
@@ -99,6 +108,7 @@ def _measured_row(r: Mapping) -> dict:
            "latency_device": None if lat is None else lat["device"],
            "settings": settings_summary(r["settings"]), "control": _is_control(r["settings"])}
     row["mask_following"], row["mask_following_ci95"] = _mask_following(r)
+    row.update(success_rates_by_rule(r["episodes"], r["settings"].get("success_distance")))
     for d in DIFFICULTIES:
         g = m[d]
         row[d] = {"episodes": g["episodes"], "sr": g["sr"]["mean"], "spl": g["spl"]["mean"],
@@ -118,14 +128,20 @@ def _reported_row(e: Mapping) -> dict:
            "soft_spl": None, "dtg": None, "dtg_infinite": None,
            "parameters": None if p is None else int(round(p * 1e6)),
            "step_latency_ms": None, "latency_device": None, "settings": "", "mask_following": None,
-           "mask_following_ci95": None}
+           "mask_following_ci95": None, "sr_any": None, "sr_stop": None}
     for d in DIFFICULTIES:
         row[d] = {"episodes": None, "sr": e["metrics"][d]["sr"], "spl": e["metrics"][d]["spl"], "sr_ci95": None}
     return row
 
 
 def _rank(rows: list[dict]) -> list[dict]:
-    """Sort by SR then SPL descending (model and run as tie-breaks for a stable order); competition ranks."""
+    """The plain rows, then the controls and sweep points: each part sorted by SR then SPL descending
+    (model and run as tie-breaks for a stable order) with competition ranks of its own."""
+    return (_rank_part([r for r in rows if not r["control"]])
+            + _rank_part([r for r in rows if r["control"]]))
+
+
+def _rank_part(rows: list[dict]) -> list[dict]:
     rows = sorted(rows, key=lambda r: (-r["sr"], -r["spl"], r["model"], r["run_id"]))
     for i, r in enumerate(rows):
         prev = rows[i - 1] if i else None
@@ -135,19 +151,22 @@ def _rank(rows: list[dict]) -> list[dict]:
 
 
 def build_leaderboard(results: Sequence[Mapping], benchmark: str | None = None,
-                      reported: Mapping | None = None, sweeps: bool = True) -> list[dict]:
+                      reported: Mapping | None = None, sweeps: bool = True, controls: bool = True) -> list[dict]:
     """Loaded results -> one group per benchmark (id, content hash), in id order.
 
     A group: {"benchmark_id", "benchmark_sha256", "title", "rows": ranked measured
-    rows, "reported": reported rows (empty unless ``reported``, the document of
+    rows (the plain runs ranked, then the controls and sweep points, ``"control": True``, ranked
+    among themselves), "reported": reported rows (empty unless ``reported``, the document of
     ``results.load_reported``)}. With ``benchmark`` only that id's groups; an id
     no result has raises BenchConfigError. With no results but ``reported``, one
     group holds the reported rows alone. ``sweeps=False`` leaves out the points of noise and
-    history sweeps (``is_sweep``); goal controls stay.
+    history sweeps (``is_sweep``); ``controls=False`` the other controls (goal controls, another
+    success rule, non-streaming).
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in results:
-        if not sweeps and is_sweep(r["settings"]):
+        sweep = is_sweep(r["settings"])
+        if not sweeps and sweep or not controls and not sweep and _is_control(r["settings"]):
             continue
         groups.setdefault((r["benchmark_id"], r["benchmark_sha256"]), []).append(_measured_row(r))
     if benchmark is not None:
@@ -203,6 +222,8 @@ COLUMNS: dict[str, tuple[str, object]] = {
     "settings": ("settings", lambda r: r["settings"] or "-"),
     "episodes": ("episodes", lambda r: "-" if r["episodes"] is None else str(r["episodes"])),
     "sr": ("SR [95% CI]", _sr_ci),
+    "sr-stop": ("SR stop", lambda r: _f(r["sr_stop"])),
+    "sr-any": ("SR no stop", lambda r: _f(r["sr_any"])),
     "spl": ("SPL", lambda r: _f(r["spl"])),
     "spl-ci": ("SPL 95% CI", lambda r: _ci(r["spl_ci95"])),
     "soft-spl": ("Soft SPL", lambda r: _f(r["soft_spl"])),
@@ -215,9 +236,9 @@ COLUMNS: dict[str, tuple[str, object]] = {
     "run": ("run / source", lambda r: r["run_id"] if r["section"] == "measured" else r["source"]),
 }
 #: the default table: fits DEFAULT_WIDTH columns of a terminal
-DEFAULT_COLUMNS = ("rank", "model", "settings", "sr", "spl", *DIFFICULTIES)
+DEFAULT_COLUMNS = ("rank", "model", "settings", "sr", "sr-stop", "spl", *DIFFICULTIES)
 #: ``--wide``: every column
-WIDE_COLUMNS = ("rank", "model", "episodes", "sr", "spl", "spl-ci", "soft-spl", "dtg",
+WIDE_COLUMNS = ("rank", "model", "episodes", "sr", "sr-stop", "sr-any", "spl", "spl-ci", "soft-spl", "dtg",
                 *(c for d in DIFFICULTIES for c in (d, f"{d}-spl")), "mask-following", "params", "latency",
                 "settings", "run")
 DEFAULT_WIDTH = 100
@@ -239,9 +260,20 @@ def _table_cells(rows: Sequence[Mapping], columns: Sequence[str]) -> list[list[s
     return [[_rank_cell(r, tied) if c == "rank" else COLUMNS[c][1](r) for c in columns] for r in rows]
 
 
+def _wrap(text: str, width: int) -> list[str]:
+    """text in lines of at most ``width`` characters, broken after a "-", "," or space where one is."""
+    lines = []
+    while len(text) > width:
+        cut = max(text.rfind(c, 0, width) for c in "-, ") + 1 or width
+        lines.append(text[:cut].rstrip())
+        text = text[cut:].lstrip()
+    return lines + [text]
+
+
 def _fit(header: list[str], rows: list[list[str]], width: int) -> list[list[str]]:
-    """Shorten the settings cells, then the model cells (an ellipsis at the end), down to 12
-    characters, until a line fits ``width``."""
+    """Narrow the settings column, then the model column, down to 12 characters, until a line fits
+    ``width``; their cells wrap onto further lines (joined by newlines), never cut, so two names
+    that share a prefix still read apart."""
     widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
     excess = sum(widths) + 2 * (len(widths) - 1) - width
     for name in ("settings", "model"):
@@ -250,17 +282,18 @@ def _fit(header: list[str], rows: list[list[str]], width: int) -> list[list[str]
             cut = min(excess, max(0, widths[i] - 12))
             widths[i] -= cut
             excess -= cut
-    for r in rows:
-        for i in range(len(header)):
-            if len(r[i]) > widths[i]:
-                r[i] = r[i][:widths[i] - 1] + "…"
-    return rows
+    return [[c if len(c) <= w else "\n".join(_wrap(c, w)) for c, w in zip(r, widths)] for r in rows]
 
 
 def _text_table(header: list[str], rows: list[list[str]]) -> list[str]:
-    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+    """Aligned columns; a cell with newlines (``_fit``'s wrapped names) takes further lines."""
+    widths = [max(len(ln) for r in [header] + rows for ln in r[i].split("\n")) for i in range(len(header))]
     line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()  # noqa: E731
-    return [line(header), line(["-" * w for w in widths])] + [line(r) for r in rows]
+    out = [line(header), line(["-" * w for w in widths])]
+    for r in rows:
+        parts = [c.split("\n") for c in r]
+        out += [line([p[k] if k < len(p) else "" for p in parts]) for k in range(max(map(len, parts)))]
+    return out
 
 
 def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -270,6 +303,7 @@ def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 REPORTED_NOTE = "reported in the paper (Habitat-sim; not ranked, not measured on this benchmark)"
+CONTROLS_NOTE = "controls and sweeps (goal shuffles, noise, history, other rules; ranked among themselves)"
 
 
 def _csv(groups: Sequence[Mapping]) -> str:
@@ -281,7 +315,7 @@ def _csv(groups: Sequence[Mapping]) -> str:
     for d in DIFFICULTIES:
         head += [f"{d}_episodes", f"{d}_sr", f"{d}_spl"]
     head += ["mask_following", "mask_following_ci95_lo", "mask_following_ci95_hi", "parameters", "step_latency_ms",
-             "latency_device", "settings"]
+             "latency_device", "settings", "control", "sr_any", "sr_stop"]
     w.writerow(head)
     blank = lambda v: "" if v is None else v  # noqa: E731
     for g in groups:
@@ -295,7 +329,7 @@ def _csv(groups: Sequence[Mapping]) -> str:
                 cells += [r[d]["episodes"], r[d]["sr"], r[d]["spl"]]
             mci = r["mask_following_ci95"] or [None, None]
             cells += [r["mask_following"], mci[0], mci[1], r["parameters"], r["step_latency_ms"], r["latency_device"],
-                      r["settings"]]
+                      r["settings"], r.get("control", ""), r["sr_any"], r["sr_stop"]]
             w.writerow([blank(c) for c in cells])
     return buf.getvalue()
 
@@ -327,10 +361,15 @@ def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table", columns: S
     lines: list[str] = []
     for g in groups:
         lines += [f"## {g['title']}" if fmt == "md" else g["title"], ""]
-        if g["rows"]:
-            lines += table(header, cells(g["rows"]))
-        else:
+        plain = [r for r in g["rows"] if not r["control"]]
+        controls = [r for r in g["rows"] if r["control"]]
+        if plain:
+            lines += table(header, cells(plain))
+        elif not controls:
             lines.append("no measured results")
+        if controls:
+            lines += ["", f"### {CONTROLS_NOTE}" if fmt == "md" else CONTROLS_NOTE, ""]
+            lines += table(header, cells(controls))
         if g["reported"]:
             lines += ["", f"### {REPORTED_NOTE}" if fmt == "md" else REPORTED_NOTE, ""]
             lines += table(header, cells(g["reported"]))
@@ -340,20 +379,23 @@ def format_leaderboard(groups: Sequence[Mapping], fmt: str = "table", columns: S
 
 def run_leaderboard(results_dir: str | os.PathLike = DEFAULT_OUT, *, benchmark: str | None = None,
                     fmt: str = "table", plot: str | os.PathLike | None = None, reported: bool = False,
-                    columns: Sequence[str] | None = None, sweeps: bool = True,
+                    columns: Sequence[str] | None = None, sweeps: bool = True, controls: bool = True,
                     reported_path: str | os.PathLike = DEFAULT_REPORTED, out: TextIO | None = None,
                     err: TextIO | None = None) -> int:
     """The ``pixnav-bench leaderboard`` command: load, rank, print, optionally plot.
 
-    ``columns``: the table's columns (``format_leaderboard``); ``sweeps=False``: without sweep points. Damaged result files are named on
-    ``err`` and skipped; the exit code is then 1 (the table is still printed), else 0.
+    ``columns``: the table's columns (``format_leaderboard``); ``sweeps=False``: without sweep points;
+    ``controls=False``: without the other controls. Result files are found in results_dir and its
+    subfolders. Damaged result files are named on ``err`` and skipped; the exit code is then 1 (the
+    table is still printed), else 0.
     """
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    results, problems = load_results(results_dir)
+    results, problems = load_results(results_dir, recursive=True)
     for p in problems:
         print(f"skipped damaged result {p}", file=err)
-    groups = build_leaderboard(results, benchmark, load_reported(reported_path) if reported else None, sweeps)
+    groups = build_leaderboard(results, benchmark, load_reported(reported_path) if reported else None, sweeps,
+                               controls)
     out.write(format_leaderboard(groups, fmt, columns))
     if plot is not None:
         from .plots import plot_leaderboard

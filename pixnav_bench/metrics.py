@@ -100,6 +100,25 @@ def episode_metrics(l: float, path_length: float, d_T: float, stop_called: bool,
             "soft_spl": soft * efficiency, "dtg": d}
 
 
+def success_rates_by_rule(records: Iterable[Mapping], success_distance: object) -> dict[str, float | None]:
+    """SR of stored records under both success rules: {"sr_any": no stop call needed (the paper's,
+    the default), "sr_stop": stop required (Habitat's, ``--require-stop``)}. A value is None (unknown)
+    when a record lacks a usable ``dtg`` or ``stop_called``, or success_distance is not a number."""
+    unknown = {"sr_any": None, "sr_stop": None}
+    if isinstance(success_distance, bool) or not isinstance(success_distance, (int, float)):
+        return unknown
+    reached = stopped = n = 0
+    for r in records:
+        d, stop = r.get("dtg", "missing"), r.get("stop_called")
+        if not isinstance(stop, bool) or isinstance(d, bool) or not (d is None or isinstance(d, (int, float))):
+            return unknown
+        ok = d is not None and d <= success_distance  # None: infinite, another island
+        reached += ok
+        stopped += ok and stop
+        n += 1
+    return {"sr_any": reached / n, "sr_stop": stopped / n} if n else unknown
+
+
 def episode_record(episode_id: str, l: float, path_length: float, d_T: float, stop_called: bool,
                    steps: int, step_times_s: Sequence[float], *, success_distance: float = 1.0,
                    require_stop: bool = False) -> dict:

@@ -31,6 +31,15 @@ def _colours(groups: Sequence[Mapping]) -> dict[str, tuple]:
     return {n: cmap(i % cmap.N) for i, n in enumerate(names)}
 
 
+def bar_label(r: Mapping) -> str:
+    """A row's legend entry: its whole model name and settings (never cut), after its rank ("#3"; a
+    control's "c3", as controls rank among themselves), or its source for a reported row."""
+    if r["section"] == "reported":
+        return f"{r['model']} (reported, {r['source']})"
+    rank = f"c{r['rank']}" if r.get("control") else f"#{r['rank']}"
+    return f"{rank} {r['model']}" + (f" ({r['settings']})" if r.get("settings") else "")
+
+
 def _bars(ax, rows: Sequence[Mapping], title: str, colours: Mapping[str, tuple]) -> None:
     n = len(rows)
     width = 0.8 / max(n, 1)
@@ -38,9 +47,7 @@ def _bars(ax, rows: Sequence[Mapping], title: str, colours: Mapping[str, tuple])
         xs = [k + (i - (n - 1) / 2) * width for k in range(len(DIFFICULTIES))]
         sr = [r[d]["sr"] if r[d]["sr"] is not None else 0.0 for d in DIFFICULTIES]
         reported = r["section"] == "reported"
-        label = f"{r['model']} (reported, {r['source']})" if reported else f"#{r['rank']} {r['model']}"
-        if not reported and r.get("settings"):
-            label += f" ({r['settings']})"
+        label = bar_label(r)
         colour = colours[r["model"].rstrip("*")]
         if reported:
             ax.bar(xs, sr, width, color="white", edgecolor=colour, hatch="///",

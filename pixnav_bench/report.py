@@ -109,14 +109,15 @@ def _slug(text: str) -> str:
 
 
 def collect(paths: Sequence[str | os.PathLike], err=None) -> list[tuple[Path, dict]]:
-    """(file, result) for every result file given or inside a given folder (not recursive); damaged
+    """(file, result) for every result file given or inside a given folder or its subfolders; damaged
     ones are named on ``err`` and skipped. BenchConfigError when a path does not exist."""
     err = sys.stderr if err is None else err
     out, seen = [], set()
     for p in map(Path, paths):
         if not p.exists():
             raise BenchConfigError("RESULTS", f"{p} does not exist")
-        files = sorted(q for q in p.glob("*.json") if not q.name.startswith(".")) if p.is_dir() else [p]
+        files = sorted(q for q in p.rglob("*.json")
+                       if not any(part.startswith(".") for part in q.relative_to(p).parts)) if p.is_dir() else [p]
         for f in files:
             try:
                 doc = load_result(f)
@@ -132,7 +133,7 @@ def collect(paths: Sequence[str | os.PathLike], err=None) -> list[tuple[Path, di
 
 
 _COLUMNS = (("rank", "rank"), ("model", "model"), ("settings", "settings"), ("episodes", "episodes"),
-            ("sr", "SR [95% CI]"), ("spl", "SPL"), ("soft_spl", "Soft SPL"), ("dtg", "DTG (m)"),
+            ("sr", "SR [95% CI]"), ("sr_stop", "SR stop"), ("spl", "SPL"), ("soft_spl", "Soft SPL"), ("dtg", "DTG (m)"),
             *((d, f"{d} SR") for d in DIFFICULTIES))
 
 
@@ -140,11 +141,13 @@ def _row_cells(r: Mapping, link: str | None) -> list[tuple[str, str]]:
     """(data-value, html) per column of _COLUMNS."""
     reported = r["section"] == "reported"
     name = _e(r["model"]) if link is None else f"<a href=\"{_e(link)}\">{_e(r['model'])}</a>"
-    rank = ("", "<span class=\"badge\">reported</span>") if reported else (str(r["rank"]), str(r["rank"]))
+    rank = (("", "<span class=\"badge\">reported</span>") if reported else
+            (str(r["rank"]), f"c{r['rank']}" if r.get("control") else str(r["rank"])))
     cells = [rank, (r["model"], name),
              (r["settings"] or "", _e(r["settings"] or ("-" if not reported else r["source"]))),
              ("" if r["episodes"] is None else str(r["episodes"]), _e(r["episodes"] if r["episodes"] else "-")),
              ("" if r["sr"] is None else repr(r["sr"]), _f(r["sr"]) + _ci(r["sr_ci95"])),
+             ("" if r["sr_stop"] is None else repr(r["sr_stop"]), _f(r["sr_stop"])),
              ("" if r["spl"] is None else repr(r["spl"]), _f(r["spl"])),
              ("" if r["soft_spl"] is None else repr(r["soft_spl"]), _f(r["soft_spl"])),
              ("" if r["dtg"] is None else repr(r["dtg"]), _f(r["dtg"], 2))]
@@ -276,7 +279,10 @@ def write_report(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, 
         plot_leaderboard([g], out / plot)
         parts = [f"<h2 id=\"{gid}\">{_e(g['title'])}</h2>",
                  "<p class=\"note\">Ranked by overall SR, then SPL; click a column head to sort. "
-                 "Control runs (shuffled goals, noise, other K) in grey.</p>",
+                 "Control runs (shuffled goals, noise, other K, another success rule) follow in grey, ranked "
+                 "among themselves (c1, c2, ...). SR is the run's own rule (by default the paper's: no stop "
+                 "call needed); SR stop requires the agent's stop call (Habitat's rule, --require-stop), "
+                 "recomputed from the stored episodes (- where they do not tell).</p>",
                  _table(g["rows"], links, "leaderboard sortable-table", True) if g["rows"] else
                  "<p>no measured results</p>",
                  f"<h3>SR per difficulty, 95 % bootstrap intervals</h3><img class=\"plot\" src=\"{plot}\" "

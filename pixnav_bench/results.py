@@ -342,8 +342,10 @@ def load_result(path: str | os.PathLike) -> dict:
     return doc
 
 
-def load_results(results_dir: str | os.PathLike = DEFAULT_OUT) -> tuple[list[dict], list[Problem]]:
-    """Every ``*.json`` result under results_dir (not recursive), in file-name order.
+def load_results(results_dir: str | os.PathLike = DEFAULT_OUT, *,
+                 recursive: bool = False) -> tuple[list[dict], list[Problem]]:
+    """Every ``*.json`` result in results_dir (and, ``recursive``, in its subfolders), in path order;
+    names starting with "." (files or folders: temporary files) are passed over.
 
     Returns (results, problems): a damaged file is skipped and listed in problems
     with its reason, never counted. A missing directory raises ResultError.
@@ -352,8 +354,8 @@ def load_results(results_dir: str | os.PathLike = DEFAULT_OUT) -> tuple[list[dic
     if not d.is_dir():
         raise ResultError(d, "no such results directory")
     results, problems = [], []
-    for p in sorted(d.glob("*.json")):
-        if p.name.startswith("."):
+    for p in sorted(d.rglob("*.json") if recursive else d.glob("*.json")):
+        if any(part.startswith(".") for part in p.relative_to(d).parts):
             continue
         try:
             results.append(load_result(p))

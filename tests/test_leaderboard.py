@@ -15,10 +15,11 @@ from PIL import Image
 
 from pixnav_bench.errors import BenchConfigError
 from pixnav_bench.cli import main as bench_main
-from pixnav_bench.leaderboard import WIDE_COLUMNS, build_leaderboard, format_leaderboard, run_leaderboard
+from pixnav_bench.leaderboard import (CONTROLS_NOTE, WIDE_COLUMNS, build_leaderboard, format_leaderboard,
+                                      run_leaderboard)
 from pixnav_bench.metrics import episode_record
-from pixnav_bench.plots import plot_leaderboard
-from pixnav_bench.results import load_reported, new_result, write_result
+from pixnav_bench.plots import bar_label, plot_leaderboard
+from pixnav_bench.results import load_reported, load_results, new_result, write_result
 
 SETTINGS = {"success_distance": 1.0, "require_stop": False, "device": "cpu"}
 SHA_A, SHA_B = "a1" * 32, "b2" * 32
@@ -172,10 +173,28 @@ def test_plot_is_a_real_png(tmp_path):
         plot_leaderboard([], tmp_path / "y.png")
 
 
+def _logical_rows(lines: list[str]) -> list[list[str]]:
+    """A text table's rows (from its header line on) as cells, the wrapped lines of a row joined."""
+    spans, start = [], 0
+    for dashes in lines[1].split("  "):
+        spans.append((start, start + len(dashes)))
+        start += len(dashes) + 2
+    rows = []
+    for ln in lines[2:]:
+        if not ln.strip():
+            break
+        cells = [ln[a:b].strip() for a, b in spans]
+        if cells[0]:
+            rows.append(cells)
+        else:
+            rows[-1] = [x + y for x, y in zip(rows[-1], cells)]
+    return rows
+
+
 def test_default_table_fits_100_columns_with_ties_as_ties_and_wide_shows_the_rest(tmp_path):
-    """Issue 16: the default table (rank, model, settings, SR with CI, SPL, SR per difficulty) fits 100
-    characters even with long names and the reported rows; numbers to 3 decimals; a tie reads "2=";
-    --wide and --columns show the rest."""
+    """Issue 16: the default table (rank, model, settings, SR with CI, SR with stop required, SPL, SR per
+    difficulty) fits 100 characters even with long names and the reported rows, wrapping the names
+    rather than cutting them; numbers to 3 decimals; a tie reads "1="; --wide and --columns show the rest."""
     long = {**SETTINGS, "noise_std": 0.05, "history": 32, "require_stop": True, "goal_control": "cross-scene-shuffle"}
     results = [_result("causal-ssm-rgbd-pixnav-gate", 7, settings=long), _result("rgbd-pixnav", 5),
                _result("transformer-rgbd-pixnav-gate", 5), _result("oracle", 3, detour=1.5)]
@@ -183,12 +202,16 @@ def test_default_table_fits_100_columns_with_ties_as_ties_and_wide_shows_the_res
     text = format_leaderboard(groups)
     assert max(len(ln) for ln in text.splitlines()) <= 100
     table = text.splitlines()
-    assert table[2].split() == ["rank", "model", "settings", "SR", "[95%", "CI]", "SPL", "easy", "SR", "medium", "SR",
-                                "hard", "SR"]
-    rows = [ln.split() for ln in table[4:8]]
-    assert [r[0] for r in rows] == ["1", "2=", "2=", "4"]
-    assert rows[0][1].startswith("causal-ssm-rgbd") and "…" in table[4]  # the long settings shortened
-    assert rows[1][1:4] == ["rgbd-pixnav", "-", "0.500"] and rows[1][-1] == "0.500"
+    assert table[2].split() == ["rank", "model", "settings", "SR", "[95%", "CI]", "SR", "stop", "SPL", "easy", "SR",
+                                "medium", "SR", "hard", "SR"]
+    rows = _logical_rows(table[2:])
+    assert [r[0] for r in rows] == ["1=", "1=", "3"]  # the plain runs; the control follows in its own table
+    assert rows[0][1:5] == ["rgbd-pixnav", "-", "0.500 [0.333, 0.667]", "0.500"] and rows[0][-1] == "0.500"
+    assert rows[1][1] == "transformer-rgbd-pixnav-gate" and "…" not in text  # wrapped, not cut
+    at = table.index(CONTROLS_NOTE)
+    (control,) = _logical_rows(table[at + 2:])
+    assert control[:2] == ["1", "causal-ssm-rgbd-pixnav-gate"]
+    assert control[2].replace(" ", "") == "noise0.05,K32,require-stop,cross-scene-shuffle"  # every part kept
     assert "*reported*" in text and "run / source" not in text
     wide = format_leaderboard(groups, columns=WIDE_COLUMNS)
     assert max(len(ln) for ln in wide.splitlines()) > 100
@@ -202,3 +225,97 @@ def test_default_table_fits_100_columns_with_ties_as_ties_and_wide_shows_the_res
     with contextlib.redirect_stderr(io.StringIO()) as err:
         assert bench_main(["leaderboard", "--results", str(tmp_path), "--columns", "model,bogus"]) == 2
     assert "--columns: unknown column(s) bogus; choose from rank, model" in err.getvalue()
+
+
+def _rule_result(model, require_stop, bench="bench-a"):
+    """Four easy episodes: reached and stopped, reached without stopping, stopped 3 m away, and ended
+    on another island without stopping: SR 0.5 with no stop needed, 0.25 with stop required."""
+    ends = ((0.4, True), (0.4, False), (3.0, True), (float("inf"), False))
+    recs = [episode_record(f"easy-{i}", 2.0, 2.0, d, stop, 20, [0.005], require_stop=require_stop)
+            for i, (d, stop) in enumerate(ends)]
+    return new_result(model, bench, SHA_A, {**SETTINGS, "require_stop": require_stop}, recs,
+                      created_utc="2025-03-01T00:00:00Z")
+
+
+def test_both_success_rules_from_the_stored_records(tmp_path):
+    """Issue 30, item 4: SR (the run's own rule) beside SR with stop required, recomputed from the
+    stored records of each result file; "-" where a record does not say whether the agent stopped."""
+    write_result(tmp_path, _rule_result("free-run", False))
+    write_result(tmp_path, _rule_result("stop-run", True))
+    (g,) = build_leaderboard(load_results(tmp_path)[0])
+    rows = {r["model"]: r for r in g["rows"]}
+    assert rows["free-run"]["sr"] == pytest.approx(0.5) and rows["free-run"]["sr_stop"] == pytest.approx(0.25)
+    assert rows["free-run"]["sr_any"] == pytest.approx(0.5)
+    assert rows["stop-run"]["sr"] == pytest.approx(0.25) and rows["stop-run"]["sr_stop"] == pytest.approx(0.25)
+    assert rows["stop-run"]["sr_any"] == pytest.approx(0.5) and rows["stop-run"]["control"]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--format", "md",
+                           "--columns", "model,sr,sr-stop,sr-any"]) == 0
+    md = out.getvalue()
+    assert "| model | SR [95% CI] | SR stop | SR no stop |" in md
+    assert "| free-run | 0.500 [" in md and md.split("| free-run |")[1].split("\n")[0].endswith("| 0.250 | 0.500 |")
+    assert md.split("| stop-run |")[1].split("\n")[0].endswith("| 0.250 | 0.500 |")
+    csv_rows = {r["model"]: r for r in csv.DictReader(io.StringIO(format_leaderboard([g], "csv")))}
+    assert float(csv_rows["free-run"]["sr_stop"]) == pytest.approx(0.25)
+    unknown = _rule_result("old-run", False)
+    for e in unknown["episodes"]:
+        del e["stop_called"]
+    (u,) = build_leaderboard([unknown])
+    assert u["rows"][0]["sr_stop"] is None and u["rows"][0]["sr"] == pytest.approx(0.5)
+    assert format_leaderboard([u], "md", columns=("model", "sr-stop")).splitlines()[4] == "| old-run | - |"
+
+
+def test_two_long_names_with_a_common_prefix_stay_apart():
+    """Issue 30, item 5: names sharing their first 20+ characters read apart in the text table (wrapped,
+    never cut), in Markdown and in the plot's legend."""
+    long = {**SETTINGS, "goal_control": "same-scene-shuffle"}
+    results = [_result("causal-ssm-rgbd-pixnav", 6), _result("causal-ssm-rgbd-pixnav-gate", 5),
+               _result("causal-ssm-rgbd-pixnav", 3, settings=long), _result("causal-ssm-rgbd-pixnav-gate", 2,
+                                                                            settings=long)]
+    groups = build_leaderboard(results)
+    text = format_leaderboard(groups).splitlines()
+    assert max(map(len, text)) <= 100 and "…" not in "\n".join(text)
+    assert any(ln.startswith("      ") and ln.strip() for ln in text)  # the names do wrap here
+    plain = _logical_rows(text[2:])
+    controls = _logical_rows(text[text.index(CONTROLS_NOTE) + 2:])
+    assert [r[1] for r in plain] == ["causal-ssm-rgbd-pixnav", "causal-ssm-rgbd-pixnav-gate"]
+    assert [(r[1], r[2]) for r in controls] == [("causal-ssm-rgbd-pixnav", "same-scene-shuffle"),
+                                              ("causal-ssm-rgbd-pixnav-gate", "same-scene-shuffle")]
+    md = format_leaderboard(groups, "md")
+    assert "| causal-ssm-rgbd-pixnav-gate | same-scene-shuffle |" in md and "…" not in md
+    labels = [bar_label(r) for r in groups[0]["rows"]]
+    assert labels == ["#1 causal-ssm-rgbd-pixnav", "#2 causal-ssm-rgbd-pixnav-gate",
+                      "c1 causal-ssm-rgbd-pixnav (same-scene-shuffle)",
+                      "c2 causal-ssm-rgbd-pixnav-gate (same-scene-shuffle)"]
+
+
+def test_controls_and_sweeps_follow_the_plain_runs_ranked_among_themselves(tmp_path):
+    results = [_result("policy", 2, settings={**SETTINGS, "goal_control": "same-scene-shuffle"}),
+               _result("policy", 6, settings={**SETTINGS, "noise_std": 0.05}), _result("policy", 5),
+               _result("forward-stop", 4, settings={**SETTINGS, "k": 23})]
+    (g,) = build_leaderboard(results)
+    assert [(r["rank"], r["settings"]) for r in g["rows"]] == [(1, ""), (2, "k 23"), (1, "noise 0.05"),
+                                                              (2, "same-scene-shuffle")]
+    (no_controls,) = build_leaderboard(results, controls=False)
+    assert [r["settings"] for r in no_controls["rows"]] == ["", "k 23", "noise 0.05"]
+    for r in results:
+        write_result(tmp_path, r)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--no-controls", "--no-sweeps"]) == 0
+    assert "shuffle" not in out.getvalue() and "noise" not in out.getvalue() and CONTROLS_NOTE not in out.getvalue()
+
+
+def test_results_are_found_in_subfolders(tmp_path):
+    """Issue 30, item 5: ``--results DIR`` looks into subfolders (the first hour's results/first);
+    hidden folders (temporary files) are passed over."""
+    write_result(tmp_path, _result("top", 5))
+    write_result(tmp_path / "first", _result("nested", 6))
+    write_result(tmp_path / "first" / "deeper", _result("deepest", 7))
+    write_result(tmp_path / ".tmp", _result("hidden", 8))
+    assert [r["model"] for r in load_results(tmp_path)[0]] == ["top"]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert bench_main(["leaderboard", "--results", str(tmp_path), "--format", "csv"]) == 0
+    assert [r["model"] for r in csv.DictReader(io.StringIO(out.getvalue()))] == ["deepest", "nested", "top"]

@@ -127,3 +127,28 @@ def test_report_in_headless_chromium(site, tmp_path):
     assert [sr[r] for r in probe["before"]] == sorted(sr.values())  # #sort=sr:asc
     assert [sr[r] for r in probe["clicked"]] == sorted(sr.values(), reverse=True)  # a click: descending
     assert probe["clicked"] != probe["before"]
+
+
+def test_report_shows_both_success_rules_from_the_stored_records(tmp_path):
+    """Issue 30, item 4: the report's leaderboard has SR (the run's rule) and SR with stop required,
+    recomputed from each file's records: one episode succeeds without stopping, so they differ."""
+    from pixnav_bench.metrics import episode_record
+    from pixnav_bench.report import write_report
+    from pixnav_bench.results import new_result, write_result
+
+    ends = ((0.4, True), (0.4, False), (3.0, True), (float("inf"), False))
+    for model, require_stop in (("free-run", False), ("stop-run", True)):
+        recs = [episode_record(f"easy-{i}", 2.0, 2.0, d, stop, 20, [0.005], require_stop=require_stop)
+                for i, (d, stop) in enumerate(ends)]
+        write_result(tmp_path / "results" / model, new_result(
+            model, "bench-a", "a1" * 32, {"success_distance": 1.0, "require_stop": require_stop, "device": "cpu"},
+            recs, created_utc="2025-03-01T00:00:00Z"))
+    index = write_report([tmp_path / "results"], tmp_path / "site", reported=False, gallery=0)
+    page = index.read_text(encoding="utf-8")
+    assert "<th class=\"sortable\" data-key=\"sr_stop\">SR stop</th>" in page
+    rows = dict(re.findall(r'<tr class="(?:measured|control)" data-run="[^"]*__([a-z-]+)__[^"]*">(.*?)</tr>', page))
+    cells = {m: re.findall(r"<td data-value=\"([^\"]*)\">(.*?)</td>", row) for m, row in rows.items()}
+    assert cells["free-run"][4][1].startswith("0.500") and cells["free-run"][5] == ("0.25", "0.250")
+    assert cells["stop-run"][4][1].startswith("0.250") and cells["stop-run"][5] == ("0.25", "0.250")
+    assert cells["free-run"][0][1] == "1" and cells["stop-run"][0][1] == "c1"  # another rule: a control
+    assert "Habitat's rule, --require-stop" in page
