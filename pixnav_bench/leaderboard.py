@@ -26,6 +26,7 @@ import csv
 import io
 import json
 import os
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from typing import TextIO
@@ -260,6 +261,10 @@ def _table_cells(rows: Sequence[Mapping], columns: Sequence[str]) -> list[list[s
     return [[_rank_cell(r, tied) if c == "rank" else COLUMNS[c][1](r) for c in columns] for r in rows]
 
 
+#: a name's pieces: each ends after a "-", "," or space, where ``_wrap`` may break a line
+_BREAKS = re.compile(r"[^-, ]*[-, ]|[^-, ]+$")
+
+
 def _wrap(text: str, width: int) -> list[str]:
     """text in lines of at most ``width`` characters, broken after a "-", "," or space where one is."""
     lines = []
@@ -271,7 +276,8 @@ def _wrap(text: str, width: int) -> list[str]:
 
 
 def _fit(header: list[str], rows: list[list[str]], width: int) -> list[list[str]]:
-    """Narrow the settings column, then the model column, down to 12 characters, until a line fits
+    """Narrow the settings column, then the model column, down to 12 characters (or the longest
+    piece between breaks of one of its names, as a name is never broken elsewhere), until a line fits
     ``width``; their cells wrap onto further lines (joined by newlines), never cut, so two names
     that share a prefix still read apart."""
     widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
@@ -279,7 +285,8 @@ def _fit(header: list[str], rows: list[list[str]], width: int) -> list[list[str]
     for name in ("settings", "model"):
         if name in header and excess > 0:
             i = header.index(name)
-            cut = min(excess, max(0, widths[i] - 12))
+            floor = max([12] + [len(piece) for r in rows for piece in _BREAKS.findall(r[i])])
+            cut = min(excess, max(0, widths[i] - floor))
             widths[i] -= cut
             excess -= cut
     return [[c if len(c) <= w else "\n".join(_wrap(c, w)) for c, w in zip(r, widths)] for r in rows]

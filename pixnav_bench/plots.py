@@ -75,9 +75,11 @@ def plot_leaderboard(groups: Sequence[Mapping], path: str | os.PathLike) -> Path
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise BenchConfigError("plot", f"{path}: must be a .png file")
-    fig = Figure(figsize=(11, 3.6 * len(groups)), dpi=100)
+    # each panel tall enough for its whole legend (one line of 7-point text per row)
+    heights = [max(3.6, 0.8 + 0.14 * len(g["rows"] + g["reported"])) for g in groups]
+    fig = Figure(figsize=(11, sum(heights)), dpi=100)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(len(groups), 1, squeeze=False)[:, 0]
+    axes = fig.subplots(len(groups), 1, squeeze=False, gridspec_kw={"height_ratios": heights})[:, 0]
     colours = _colours(groups)
     for ax, g in zip(axes, groups):
         _bars(ax, g["rows"] + g["reported"], g["title"], colours)

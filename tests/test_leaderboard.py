@@ -284,6 +284,8 @@ def test_two_long_names_with_a_common_prefix_stay_apart():
                                               ("causal-ssm-rgbd-pixnav-gate", "same-scene-shuffle")]
     md = format_leaderboard(groups, "md")
     assert "| causal-ssm-rgbd-pixnav-gate | same-scene-shuffle |" in md and "…" not in md
+    whole = format_leaderboard(build_leaderboard(results + [_result("plugin_module_v2:LongPolicyName", 1)]))
+    assert "plugin_module_v2:LongPolicyName" in whole  # no break in it: the name stays on one line
     labels = [bar_label(r) for r in groups[0]["rows"]]
     assert labels == ["#1 causal-ssm-rgbd-pixnav", "#2 causal-ssm-rgbd-pixnav-gate",
                       "c1 causal-ssm-rgbd-pixnav (same-scene-shuffle)",
