@@ -85,6 +85,8 @@ def plot(data: dict, path: Path) -> None:
             ax.errorbar([d["episodes"]], [d[g]["sr"]], yerr=err, marker="*", markersize=12, color="C3", capsize=3,
                         linestyle="none", label="DAgger (4,500 + rounds)")
         ax.set_xscale("log")
+        ax.minorticks_off()
+        ax.set_xlim(1100, 25000)
         ax.set_xticks([1500, 4500, 13500], ["1.5k", "4.5k", "13.5k"])
         ax.set_title(f"{g} SR")
         ax.set_xlabel("train episodes")
