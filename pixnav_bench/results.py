@@ -345,7 +345,9 @@ def load_result(path: str | os.PathLike) -> dict:
 def load_results(results_dir: str | os.PathLike = DEFAULT_OUT, *,
                  recursive: bool = False) -> tuple[list[dict], list[Problem]]:
     """Every ``*.json`` result in results_dir (and, ``recursive``, in its subfolders), in path order;
-    names starting with "." (files or folders: temporary files) are passed over.
+    names starting with "." (files or folders: temporary files) are passed over, and so are JSON
+    files in subfolders not named as results are (``BENCH__MODEL__TIME__ID.json``: a run folder's
+    settings or rounds beside its results are not results).
 
     Returns (results, problems): a damaged file is skipped and listed in problems
     with its reason, never counted. A missing directory raises ResultError.
@@ -355,7 +357,8 @@ def load_results(results_dir: str | os.PathLike = DEFAULT_OUT, *,
         raise ResultError(d, "no such results directory")
     results, problems = [], []
     for p in sorted(d.rglob("*.json") if recursive else d.glob("*.json")):
-        if any(part.startswith(".") for part in p.relative_to(d).parts):
+        rel = p.relative_to(d)
+        if any(part.startswith(".") for part in rel.parts) or (len(rel.parts) > 1 and "__" not in p.name):
             continue
         try:
             results.append(load_result(p))

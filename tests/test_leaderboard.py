@@ -311,12 +311,15 @@ def test_controls_and_sweeps_follow_the_plain_runs_ranked_among_themselves(tmp_p
 
 def test_results_are_found_in_subfolders(tmp_path):
     """Issue 30, item 5: ``--results DIR`` looks into subfolders (the first hour's results/first);
-    hidden folders (temporary files) are passed over."""
+    hidden folders (temporary files) and JSON files in subfolders not named as results are passed over."""
     write_result(tmp_path, _result("top", 5))
     write_result(tmp_path / "first", _result("nested", 6))
     write_result(tmp_path / "first" / "deeper", _result("deepest", 7))
     write_result(tmp_path / ".tmp", _result("hidden", 8))
+    (tmp_path / "first" / "dagger.json").write_text('{"rounds": 4}')  # a run's settings, not a result
     assert [r["model"] for r in load_results(tmp_path)[0]] == ["top"]
+    found, problems = load_results(tmp_path, recursive=True)
+    assert sorted(r["model"] for r in found) == ["deepest", "nested", "top"] and problems == []
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         assert bench_main(["leaderboard", "--results", str(tmp_path), "--format", "csv"]) == 0
