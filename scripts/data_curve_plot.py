@@ -6,7 +6,7 @@
 Points are read from result files (a size whose result is missing is left out and named on stderr):
 BC 1,500 and 13,500 from ``docs/results/data-curve/``, BC 4,500 from study v2's shipped plain run,
 DAgger from ``docs/results/dagger/dagger/`` (its x is the original 4,500 plus every round's episodes,
-from the run's ``rounds.csv`` beside the result when it is there)."""
+from the run's ``rounds.csv`` in ``docs/results/dagger/causal-ssm-rgb-pixnav/``)."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ BC_POINTS = {1500: ("docs/results/data-curve", "causal-ssm-rgb-pixnav-1k5.pt"),
              4500: ("docs/results/study-v2", "checkpoints/study-v2/causal-ssm-rgb-pixnav.pt"),
              13500: ("docs/results/data-curve", "causal-ssm-rgb-pixnav-13k5.pt")}
 DAGGER_DIR = "docs/results/dagger/dagger"
+DAGGER_ROUNDS = "docs/results/dagger/causal-ssm-rgb-pixnav/rounds.csv"
 
 
 def _plain_result(folder: Path, checkpoint_suffix: str | None) -> dict | None:
@@ -60,7 +61,7 @@ def collect(repo: Path = REPO) -> dict:
     if r is None:
         out["missing"].append(f"DAgger: no plain test-v2 result in {DAGGER_DIR}")
     else:
-        rounds = repo / DAGGER_DIR / "rounds.csv"
+        rounds = repo / DAGGER_ROUNDS
         extra = sum(int(row["episodes"]) for row in csv.DictReader(rounds.open())) if rounds.is_file() else 0
         out["dagger"] = {"episodes": 4500 + extra, **_row(r)}
     return out
