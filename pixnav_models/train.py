@@ -604,8 +604,9 @@ def _loop(run: _Run) -> TrainSummary:
     train_means, val_means = {}, {}
     stopped = False
     while run.epoch < s.epochs and not stopped:
-        if run.at_limit:
-            break  # a resumed run that had already reached its limit
+        if run.at_limit:  # the budget was crossed after the last epoch's save (by its validation): save the
+            run.save(t0)  # same position again, so the state records CPU at or past the budget
+            break
         loader = run.epoch_loader()
         # a with-block: an error from the loader (a damaged shard) clears the bar before it is printed
         with tqdm(total=run.steps_per_epoch, initial=run.batch, desc=f"epoch {run.epoch + 1}/{s.epochs}",
