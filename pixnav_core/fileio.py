@@ -2,14 +2,17 @@
 
 A file with its final name is always complete: writers go to ``.<name>.tmp`` in the
 same folder, fsync, and rename; a crash or an exception leaves the old file (or none).
+A write that fails (a full disk: ENOSPC) removes the temporary and raises an ``OSError``
+naming the file (``named_os_error``), which ``cli_run`` prints as one line.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -25,15 +28,27 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-class HashingFile:
-    """A write-only stream that hashes and counts what passes through (the mcap writer
-    needs only write, tell and flush)."""
+def named_os_error(exc: OSError, path: str | os.PathLike | None) -> OSError:
+    """``exc`` with ``path`` as its file name when it names none (a failed ``write`` or
+    ``fsync`` says only "No space left on device"); ``exc`` itself otherwise."""
+    if path is None or exc.filename is not None or exc.errno is None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror, os.fspath(path))
 
-    def __init__(self, f):
+
+class HashingFile:
+    """A write-only stream that hashes and counts what passes through (the mcap writer and
+    ``torch.save`` need only write, tell and flush); a failed write names ``name``."""
+
+    def __init__(self, f, name: str | os.PathLike | None = None):
         self._f, self._hash, self.size = f, hashlib.sha256(), 0
+        self.name = name
 
     def write(self, data) -> int:
-        self._f.write(data)
+        try:
+            self._f.write(data)
+        except OSError as e:
+            raise named_os_error(e, self.name) from None
         self._hash.update(data)
         self.size += len(data)
         return len(data)
@@ -42,7 +57,10 @@ class HashingFile:
         return self.size
 
     def flush(self) -> None:
-        self._f.flush()
+        try:
+            self._f.flush()
+        except OSError as e:
+            raise named_os_error(e, self.name) from None
 
     def hexdigest(self) -> str:
         return self._hash.hexdigest()
@@ -72,17 +90,29 @@ class AtomicFile:
         self.path = Path(path)
         self.tmp = temp_path(self.path)
         self._f = open(self.tmp, "wb")
-        self.out = HashingFile(self._f)
+        self.out = HashingFile(self._f, self.path)
 
     def commit(self) -> None:
-        self._f.flush()
-        os.fsync(self._f.fileno())
-        self._f.close()
-        _publish(self.tmp, self.path)
+        """Flush, fsync, close and rename; on an OSError (the disk full) the temporary is
+        removed and the error names ``path``."""
+        try:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+            _publish(self.tmp, self.path)
+        except OSError as e:
+            self.abort()
+            raise named_os_error(e, self.path) from None
 
     def abort(self) -> None:
-        self._f.close()
-        self.tmp.unlink(missing_ok=True)
+        """Remove the temporary. Closing it may fail again (the buffer it could not write on a
+        full disk): that second error is dropped, the first is the one to report."""
+        try:
+            self._f.close()
+        except OSError:
+            pass
+        finally:
+            self.tmp.unlink(missing_ok=True)
 
 
 @contextmanager
@@ -103,11 +133,22 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         out.write(data)
 
 
+def atomic_save(path: str | os.PathLike, save: Callable[[io.BytesIO], object]) -> None:
+    """``save(stream)`` into memory, then the bytes to ``path`` atomically, for serialisers that
+    take a file object (``torch.save``: given a file name it reports a full disk as a RuntimeError
+    of its own, and given a stream that fails it masks the OSError with one). A full disk is an
+    OSError naming ``path``."""
+    buf = io.BytesIO()
+    save(buf)
+    atomic_write_bytes(path, buf.getbuffer())
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """For writers that want a path, not a stream (``torch.save``, ``savefig``, ``gzip.open``):
+    """For writers that want a path, not a stream (``savefig``, ``gzip.open``, ``onnx.save``):
     yields the temporary path; on success it is fsynced and renamed onto ``path``, on an
-    exception removed. The temporary ends in ``.tmp``: pass file formats explicitly."""
+    exception removed (an OSError that names no file is given ``path``). The temporary ends
+    in ``.tmp``: pass file formats explicitly."""
     path = Path(path)
     tmp = temp_path(path)
     try:
@@ -118,6 +159,8 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         finally:
             os.close(fd)
         _publish(tmp, path)
+    except OSError as e:
+        raise named_os_error(e, path) from None
     finally:
         tmp.unlink(missing_ok=True)
 

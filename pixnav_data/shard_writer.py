@@ -327,10 +327,14 @@ class ShardWriter:
         if not self.entries:
             self.abort()
             raise ShardError(self.path.name, "no episodes to write")
-        self._w.add_metadata(INDEX_METADATA, {"format_version": str(SHARD_FORMAT_VERSION),
-                                              "episodes": canonical_json([e.to_dict() for e in self.entries]).decode()})
-        self._w.finish()
-        self._file.commit()
+        try:
+            self._w.add_metadata(INDEX_METADATA, {"format_version": str(SHARD_FORMAT_VERSION),
+                                                  "episodes": canonical_json([e.to_dict() for e in self.entries]).decode()})
+            self._w.finish()
+            self._file.commit()
+        except BaseException:  # a full disk while the summary is written: no temporary stays
+            self.abort()
+            raise
         self.info = ShardInfo(file=self.path.name, split=self._split, index=self._shard,
                               bytes=self._file.out.size, sha256=self._file.out.hexdigest(), episodes=len(self.entries),
                               difficulty_counts=difficulty_counts(e.difficulty for e in self.entries),

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pixnav_core.fileio import atomic_path
+from pixnav_core.fileio import atomic_save
 from pixnav_models.errors import ConfigError, TrainError
 from pixnav_models.train_settings import RESUMABLE_CHANGES, TrainSettings
 
@@ -204,6 +204,6 @@ def seed_everything(seed: int) -> None:
 
 
 def atomic_torch_save(obj, path: Path) -> None:
-    """torch.save to a temporary file renamed onto ``path``: a kill leaves the old file or the new."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
+    """torch.save to a temporary file renamed onto ``path``: a kill leaves the old file or the new,
+    a full disk an OSError naming ``path`` (``atomic_save``)."""
+    atomic_save(path, lambda out: torch.save(obj, out))

@@ -26,7 +26,7 @@ from typing import Any
 import torch
 
 from pixnav_core.errors import one_line
-from pixnav_core.fileio import atomic_path
+from pixnav_core.fileio import atomic_save
 from pixnav_models.errors import ConfigError, ModelFileError
 
 from .ablations import AblationPolicy
@@ -135,8 +135,7 @@ def save(model: Policy, path: str | os.PathLike) -> Path:
         "config": dataclasses.asdict(model.config),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
     }
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    atomic_save(path, lambda out: torch.save(payload, out))  # a full disk: an OSError naming path
     return path
 
 

@@ -1,0 +1,202 @@
+"""A disk that fills up mid-run (issue 26): on a real tmpfs, small enough to fill part-way,
+generation and evaluation stop with one line naming the file and "No space left on device"
+(exit 1, no traceback), leave no file with a final name that is not complete, and once the
+tmpfs is grown, ``--resume`` (or the same command again) ends with the bytes of a run that
+had room. The atomic writers every package uses are held to the same on the full tmpfs.
+
+Needs root (CI runs as root) to mount the tmpfs; elsewhere each test skips and says why."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+from pixnav_core.cli_run import os_error_message
+from pixnav_core.fileio import AtomicFile, atomic_path, atomic_save, atomic_write_bytes
+
+REPO = Path(__file__).resolve().parents[1]
+NO_SPACE = "No space left on device"
+
+
+def _mount(args: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run(["mount", *args], capture_output=True, text=True)
+
+
+@contextmanager
+def tmpfs(where: Path, kib: int):
+    """A tmpfs of ``kib`` KiB mounted on ``where`` (created), unmounted on the way out; skips
+    the test when this process may not mount one."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
+    where.mkdir(parents=True, exist_ok=True)
+    p = _mount(["-t", "tmpfs", "-o", f"size={kib}k", "tmpfs", str(where)])
+    if p.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {p.stderr.strip() or p.returncode}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+def grow(where: Path, kib: int) -> None:
+    """Free space: the mounted tmpfs remounted at ``kib`` KiB, its files kept."""
+    p = _mount(["-o", f"remount,size={kib}k", str(where)])
+    assert p.returncode == 0, p.stderr
+
+
+def fill(where: Path, leave: int = 0) -> None:
+    """Fill the tmpfs but for ``leave`` bytes (whole 4 KiB pages)."""
+    free = os.statvfs(where).f_bavail * os.statvfs(where).f_frsize
+    fd = os.open(where / "filler", os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    try:
+        os.write(fd, b"\0" * max(0, free - leave))
+    finally:
+        os.close(fd)
+    assert os.statvfs(where).f_bavail * os.statvfs(where).f_frsize == leave
+
+
+def files(root: Path) -> dict[str, bytes]:
+    """Every file under ``root`` by relative path (hidden ones included)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def error_line(p: subprocess.CompletedProcess, prog: str) -> str:
+    """The one ``PROG: error:`` line of a failed command (exit 1, no traceback)."""
+    lines = [ln for ln in p.stderr.replace("\r", "\n").splitlines() if ln.startswith(f"{prog}: error:")]
+    assert p.returncode == 1 and len(lines) == 1, (p.returncode, p.stderr[-1500:])
+    assert "Traceback" not in p.stderr, p.stderr[-1500:]
+    return lines[0]
+
+
+def run(module: str, *args, env_extra: dict | None = None, timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **(env_extra or {})}
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], capture_output=True, text=True,
+                          cwd=REPO, env=env, timeout=timeout)
+
+
+# --------------------------------------------------------------------------- the writers
+
+
+def test_every_atomic_writer_leaves_nothing_on_a_full_disk_and_names_the_file(tmp_path):
+    import torch
+
+    with tmpfs(tmp_path / "disk", 64) as disk:
+        (disk / "kept.json").write_bytes(b"old")
+        fill(disk)
+        big = os.urandom(256 * 1024)
+
+        def stream():
+            f = AtomicFile(disk / "shard.mcap")
+            try:
+                f.out.write(big)
+                f.commit()
+            except BaseException:
+                f.abort()
+                raise
+
+        def gz():
+            import gzip
+
+            with atomic_path(disk / "traj.json.gz") as tmp, gzip.open(tmp, "wb") as f:
+                f.write(big)
+
+        writers = {"manifest.json": lambda: atomic_write_bytes(disk / "manifest.json", big),
+                   "kept.json": lambda: atomic_write_bytes(disk / "kept.json", big),
+                   "shard.mcap": stream, "traj.json.gz": gz,
+                   "state-last.pt": lambda: atomic_save(disk / "state-last.pt",
+                                                        lambda out: torch.save({"w": torch.zeros(65536)}, out))}
+        for name, write in writers.items():
+            with pytest.raises(OSError) as e:
+                write()
+            assert os_error_message(e.value) == f"{disk / name}: {NO_SPACE}", name
+        assert sorted(p.name for p in disk.iterdir()) == ["filler", "kept.json"]  # no temporary left
+        assert (disk / "kept.json").read_bytes() == b"old"  # the old file stays whole
+
+
+# --------------------------------------------------------------------------- generation
+
+GEN = ["--episodes", "6", "--episodes-per-shard", "2", "--seed", "3", "--scenes", "procedural:1:5",
+       "--resolution", "48x64", "--workers", "1", "--quiet"]
+#: KiB of the tmpfs: the run's three shards are about 96, 75 and 128 KiB, its work files a few
+#: KiB, so the disk fills while the third shard is written
+GEN_DISK_KIB = 200
+#: what the projection sees as free, so the run starts and meets the real end of the disk
+NO_PROJECTION = {"PIXNAV_FREE_BYTES": str(10 ** 12)}
+
+
+@pytest.fixture(scope="module")
+def gen_reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen-ref") / "ds"
+    p = run("pixnav_data.cli", *GEN, "--out", out)
+    assert p.returncode == 0, p.stderr[-800:]
+    return files(out)
+
+
+def test_generation_on_a_full_disk_stops_with_one_line_then_resumes_to_the_same_bytes(gen_reference, tmp_path):
+    from pixnav_data.verify import verify_shard
+
+    with tmpfs(tmp_path / "disk", GEN_DISK_KIB) as disk:
+        out = disk / "ds"
+        p = run("pixnav_data.cli", *GEN, "--out", out, env_extra=NO_PROJECTION)
+        line = error_line(p, "pixnav-gen")
+        assert line.endswith(f": {NO_SPACE}") and str(out / "shards" / "train-00002.mcap") in line, line
+        assert not (out / "manifest.json").exists()
+        left = files(out)
+        assert not [k for k in left if k.endswith(".tmp")], sorted(left)  # the partial shard is gone
+        finals = sorted((out / "shards").glob("*.mcap"))
+        assert [s.name for s in finals] == ["train-00000.mcap", "train-00001.mcap"]
+        for s in finals:  # a final name is only ever a complete shard
+            assert verify_shard(s) == [] and s.read_bytes() == gen_reference[f"shards/{s.name}"]
+        again = run("pixnav_data.cli", *GEN, "--out", out, "--resume", env_extra=NO_PROJECTION)
+        assert NO_SPACE in error_line(again, "pixnav-gen")  # still full: the same one line
+        grow(disk, 4096)
+        done = run("pixnav_data.cli", *GEN, "--out", out, "--resume")
+        assert done.returncode == 0, done.stderr[-1500:]
+        got = files(out)
+    assert sorted(got) == sorted(gen_reference) and all(got[k] == gen_reference[k] for k in gen_reference)
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+@pytest.fixture(scope="module")
+def bench_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bench")
+    p = run("pixnav_bench.cli", "make-benchmark", "--scenes", "procedural:1:100002", "--episodes", "3", "--seed", "2",
+            "--out", d / "b.json")
+    assert p.returncode == 0, p.stderr
+    return d / "b.json"
+
+
+def _result_without_run(path: Path) -> dict:
+    """A result file's content less what differs from run to run (its id, times, self-hash)."""
+    doc = json.loads(path.read_text())
+    for k in ("run_id", "sha256", "created", "started", "finished", "seconds", "wall_seconds", "software"):
+        doc.pop(k, None)
+    return doc
+
+
+def test_evaluation_on_a_full_disk_stops_with_one_line_and_writes_no_result(bench_file, tmp_path):
+    args = ["eval", "--model", "oracle", "--benchmark", bench_file, "--save-trajectories", "--json"]
+    ref = run("pixnav_bench.cli", *args, "--out", tmp_path / "ref")
+    assert ref.returncode == 0, ref.stderr[-800:]
+    (ref_file,) = sorted((tmp_path / "ref").glob("*.json"))
+    with tmpfs(tmp_path / "disk", 16) as disk:
+        fill(disk, leave=4096)  # less than the result file
+        out = disk / "res"
+        p = run("pixnav_bench.cli", *args, "--out", out)
+        line = error_line(p, "pixnav-bench")
+        assert line.endswith(f": {NO_SPACE}") and str(out) in line, line
+        assert [f.name for f in out.iterdir()] == [] if out.is_dir() else True  # nothing half-written
+        grow(disk, 4096)
+        done = run("pixnav_bench.cli", *args, "--out", out)
+        assert done.returncode == 0, done.stderr[-1500:]
+        (got,) = sorted(out.glob("*.json"))
+        assert _result_without_run(got) == _result_without_run(ref_file)
+        assert len(list(out.glob("*.trajectories.json.gz"))) == 1
