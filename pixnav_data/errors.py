@@ -20,8 +20,13 @@ class ShardError(PixNavDataError, FileError):
         if offset is not None:
             where += f" offset {offset}"
         super().__init__(where, problem)
-        self.shard, self.episode, self.offset = str(shard), episode, offset
+        self.shard, self.episode, self.offset, self.problem = str(shard), episode, offset, problem
         self.path = self.shard
+
+    def of_episode(self, episode: str) -> "ShardError":
+        """This error as one of ``episode`` (a damaged summary or a missing file harms every
+        episode of the shard; the reader names the one it was asked for)."""
+        return self if self.episode is not None else ShardError(self.shard, self.problem, episode, self.offset)
 
 
 class ManifestError(PixNavDataError, FileError):

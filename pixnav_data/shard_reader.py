@@ -379,7 +379,10 @@ class ShardReader:
     def read_episode(self, entry: EpisodeEntry | dict, verify_checksum: bool = True) -> EpisodeRecord:
         """Read and decode one episode; with ``verify_checksum`` its SHA-256 must match the entry's."""
         entry = entry if isinstance(entry, EpisodeEntry) else EpisodeEntry.from_dict(entry)
-        messages = self.episode_messages(entry)
+        try:
+            messages = self.episode_messages(entry)
+        except ShardError as e:
+            raise e.of_episode(entry.id) from None
         at = next(c.chunk_start_offset for c in self.summary.chunk_indexes
                   if c.message_end_time >= entry.log_time_start)
         rec, problems = decode_episode(entry, messages, verify_checksum)

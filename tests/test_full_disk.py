@@ -174,12 +174,21 @@ def bench_file(tmp_path_factory):
     return d / "b.json"
 
 
-def _result_without_run(path: Path) -> dict:
-    """A result file's content less what differs from run to run (its id, times, self-hash)."""
-    doc = json.loads(path.read_text())
-    for k in ("run_id", "sha256", "created", "started", "finished", "seconds", "wall_seconds", "software"):
-        doc.pop(k, None)
+#: result fields that differ from run to run: its id and self-hash, when, with what, how fast (at any depth)
+RUN_FIELDS = {"run_id", "sha256", "created_utc", "software", "step_latency", "step_time_s", "step_times_s", "timing"}
+
+
+def _without_run(doc):
+    if isinstance(doc, dict):
+        return {k: _without_run(v) for k, v in doc.items() if k not in RUN_FIELDS}
+    if isinstance(doc, list):
+        return [_without_run(v) for v in doc]
     return doc
+
+
+def _result_without_run(path: Path) -> dict:
+    """A result file's content less what differs from run to run (``RUN_FIELDS``, at any depth)."""
+    return _without_run(json.loads(path.read_text()))
 
 
 def test_evaluation_on_a_full_disk_stops_with_one_line_and_writes_no_result(bench_file, tmp_path):
@@ -193,7 +202,7 @@ def test_evaluation_on_a_full_disk_stops_with_one_line_and_writes_no_result(benc
         p = run("pixnav_bench.cli", *args, "--out", out)
         line = error_line(p, "pixnav-bench")
         assert line.endswith(f": {NO_SPACE}") and str(out) in line, line
-        assert [f.name for f in out.iterdir()] == [] if out.is_dir() else True  # nothing half-written
+        assert not out.is_dir() or not list(out.iterdir())  # nothing half-written, no temporary
         grow(disk, 4096)
         done = run("pixnav_bench.cli", *args, "--out", out)
         assert done.returncode == 0, done.stderr[-1500:]
