@@ -273,16 +273,15 @@ def verify_dataset(root: str | Path, deep: bool = True, stats: dict | None = Non
             return problems
     try:
         problems += check_manifest(m, mpath)
-        rows = {s["file"]: s for s in m["shards"]}
+        rows = {s["file"]: (s["bytes"], s["sha256"]) for s in m["shards"]}  # a renamed key: KeyError here
         entries = {f: [] for f in rows}
         for row in m["episodes"]:
             entries.setdefault(row["shard"], []).append(EpisodeEntry.from_dict(row))
     except (KeyError, TypeError, AttributeError, ValueError) as e:
         problems.append(str(ManifestError(str(mpath), f"malformed ({type(e).__name__}: {e})")))
         return problems
-    for file, row in sorted(rows.items()):
-        problems += verify_shard(shard_path(root, file), entries.get(file, []), row["bytes"], row["sha256"], deep,
-                                 stats)
+    for file, (size, sha256) in sorted(rows.items()):
+        problems += verify_shard(shard_path(root, file), entries.get(file, []), size, sha256, deep, stats)
     shards_dir = root / SHARDS_DIR
     if shards_dir.is_dir():
         for p in sorted(shards_dir.glob("*.mcap")):
