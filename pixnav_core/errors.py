@@ -14,8 +14,21 @@ one line naming the file or field and the problem.
 from __future__ import annotations
 
 
+def _rebuild(cls: type, args: tuple, state: dict) -> "PixNavError":
+    """An unpickled PixNavError: its message and attributes back, its ``__init__`` not called."""
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, *args)
+    exc.__dict__.update(state)
+    return exc
+
+
 class PixNavError(Exception):
-    """Root of every error the toolkit raises on user input."""
+    """Root of every error the toolkit raises on user input. Pickles whatever a subclass's
+    ``__init__`` takes, so an error raised in a worker process reaches the caller as itself
+    (pickle would call ``__init__`` with the message alone)."""
+
+    def __reduce__(self):
+        return _rebuild, (type(self), self.args, dict(self.__dict__))
 
 
 class UsageError(PixNavError, ValueError):

@@ -316,10 +316,15 @@ def export_lerobot(root: str | Path, out: str | Path, splits: list[str] | None =
         total = {k: aggregate([s[k] for s in ep_stats]) for k in features}
         (tmp / STATS_PATH).write_text(json.dumps(to_json(total), indent=4) + "\n")
         os.rename(tmp, out)
-    except BaseException:
+    except BaseException as exc:
         if writer is not None:
-            writer.close()
+            try:
+                writer.close()
+            except Exception:  # noqa: BLE001  (a full disk fails the close too: the first error is the one to report)
+                pass
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError) and not exc.filename:  # pyarrow and PyAV name no file: say where
+            raise LeRobotExportError(out, f"cannot write the export ({' '.join(str(exc).split())})") from None
         raise
     finally:
         for r in readers.values():

@@ -40,6 +40,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
+from pixnav_core.fileio import atomic_path
 from pixnav_models.errors import ConfigError
 
 from .policy import OUTPUT_KEYS, Policy
@@ -249,8 +250,9 @@ def export_onnx(model: Policy, out: str | Path) -> tuple[Path, Path]:
         onnx.checker.check_model(proto, full_check=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     sp = start_path(out)
-    onnx.save(step, out)
-    onnx.save(start, sp)
+    for proto, path in ((start, sp), (step, out)):  # each whole or absent; a full disk names the file
+        with atomic_path(path) as tmp:
+            onnx.save(proto, tmp, format="protobuf")
     return out, sp
 
 

@@ -119,6 +119,36 @@ def test_every_atomic_writer_leaves_nothing_on_a_full_disk_and_names_the_file(tm
         assert (disk / "kept.json").read_bytes() == b"old"  # the old file stays whole
 
 
+def _write_in_worker(path: Path, size: int, threads: int, progress=None) -> None:
+    atomic_write_bytes(path, b"\0" * size)
+
+
+def _shard_error_in_worker(threads: int, progress=None) -> None:
+    from pixnav_data.errors import ShardError
+
+    raise ShardError("train-00003.mcap", "chunk: fails its CRC", "train-00003-0001", 4242)
+
+
+def test_a_full_disk_and_a_toolkit_error_in_a_worker_process_reach_the_caller_as_themselves(tmp_path):
+    from pixnav_core.executor import Executor
+    from pixnav_data.errors import ShardError
+
+    with tmpfs(tmp_path / "disk", 16) as disk:
+        fill(disk)
+        ex = Executor("local", 2)
+        try:
+            with pytest.raises(OSError) as e:
+                list(ex.map(_write_in_worker, [(disk / "a.json", 65536), (disk / "b.json", 65536)]))
+            assert os_error_message(e.value) in (f"{disk / n}: {NO_SPACE}" for n in ("a.json", "b.json"))
+            with pytest.raises(ShardError) as e:  # pickled back whole (its __init__ takes more than a message)
+                list(ex.map(_shard_error_in_worker, [(), ()]))
+            assert (e.value.shard, e.value.episode, e.value.offset) == ("train-00003.mcap", "train-00003-0001", 4242)
+            assert str(e.value) == "train-00003.mcap episode train-00003-0001 offset 4242: chunk: fails its CRC"
+        finally:
+            ex.close()
+        assert sorted(p.name for p in disk.iterdir()) == ["filler"]
+
+
 # --------------------------------------------------------------------------- generation
 
 GEN = ["--episodes", "6", "--episodes-per-shard", "2", "--seed", "3", "--scenes", "procedural:1:5",
@@ -191,21 +221,102 @@ def _result_without_run(path: Path) -> dict:
     return _without_run(json.loads(path.read_text()))
 
 
-def test_evaluation_on_a_full_disk_stops_with_one_line_and_writes_no_result(bench_file, tmp_path):
-    args = ["eval", "--model", "oracle", "--benchmark", bench_file, "--save-trajectories", "--json"]
-    ref = run("pixnav_bench.cli", *args, "--out", tmp_path / "ref")
-    assert ref.returncode == 0, ref.stderr[-800:]
-    (ref_file,) = sorted((tmp_path / "ref").glob("*.json"))
-    with tmpfs(tmp_path / "disk", 16) as disk:
-        fill(disk, leave=4096)  # less than the result file
+EVAL = ["eval", "--model", "oracle", "--save-trajectories", "--json"]
+
+
+@pytest.fixture(scope="module")
+def eval_reference(bench_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval-ref")
+    p = run("pixnav_bench.cli", *EVAL, "--benchmark", bench_file, "--out", out)
+    assert p.returncode == 0, p.stderr[-800:]
+    (result,) = [f for f in out.glob("*.json")]
+    (traj,) = list(out.glob("*.trajectories.json.gz"))
+    return result, traj
+
+
+@pytest.mark.parametrize("fills_at", ["result", "trajectories"])
+def test_evaluation_on_a_full_disk_stops_with_one_line_and_leaves_no_result(bench_file, eval_reference, tmp_path,
+                                                                            fills_at):
+    ref_result, ref_traj = eval_reference
+    page, size = 4096, ref_result.stat().st_size
+    # "trajectories": room for the result (its timing digits vary by a few bytes), less than the sidecar after it
+    room = 0 if fills_at == "result" else -(-(size + 256) // page) * page
+    assert fills_at == "result" or ref_traj.stat().st_size > room - size + 256, (size, ref_traj.stat().st_size)
+    with tmpfs(tmp_path / "disk", 64) as disk:
+        fill(disk, leave=room)
         out = disk / "res"
-        p = run("pixnav_bench.cli", *args, "--out", out)
+        p = run("pixnav_bench.cli", *EVAL, "--benchmark", bench_file, "--out", out)
         line = error_line(p, "pixnav-bench")
-        assert line.endswith(f": {NO_SPACE}") and str(out) in line, line
-        assert not out.is_dir() or not list(out.iterdir())  # nothing half-written, no temporary
+        suffix = ".trajectories.json.gz" if fills_at == "trajectories" else ".json"
+        assert line.endswith(f"{suffix}: {NO_SPACE}") and str(out) in line, line
+        assert not out.is_dir() or not list(out.iterdir())  # no result without its trajectories, no temporary
         grow(disk, 4096)
-        done = run("pixnav_bench.cli", *args, "--out", out)
+        done = run("pixnav_bench.cli", *EVAL, "--benchmark", bench_file, "--out", out)
         assert done.returncode == 0, done.stderr[-1500:]
         (got,) = sorted(out.glob("*.json"))
-        assert _result_without_run(got) == _result_without_run(ref_file)
+        assert _result_without_run(got) == _result_without_run(ref_result)
         assert len(list(out.glob("*.trajectories.json.gz"))) == 1
+
+
+# --------------------------------------------------------------------------- training
+
+#: MiB of the tmpfs: the first save (model-last.pt about 7 MB, state-last.pt about 21 MB) fits, the
+#: second does not (a new state goes to a temporary while the old one is still there)
+TRAIN_DISK_MIB = 40
+
+
+def test_training_on_a_full_disk_keeps_the_last_whole_state_and_resumes_to_the_same_run(tmp_path):
+    import torch
+
+    from test_train import LOSS_COLUMNS, MODEL, RUN_SETTINGS, write_tiny_dataset
+    from pixnav_models.train import make_settings, read_steps, resume_settings, train
+
+    data = write_tiny_dataset(tmp_path / "data")
+    settings = {**RUN_SETTINGS, "epochs": 1}  # 4 steps, saved at step 2 and at the epoch's end
+    ref = tmp_path / "ref"
+    train(make_settings(MODEL, data, ref, **settings))
+    with tmpfs(tmp_path / "disk", TRAIN_DISK_MIB * 1024) as disk:
+        out = disk / "run"
+        with pytest.raises(OSError) as e:
+            train(make_settings(MODEL, data, out, **settings))
+        assert os_error_message(e.value) == f"{out / 'state-last.pt'}: {NO_SPACE}"
+        assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
+        kept = torch.load(out / "state-last.pt", weights_only=True)
+        assert kept["step"] == 2  # the last whole state, the one before the disk filled
+        grow(disk, 256 * 1024)
+        train(resume_settings(out), resume=True)
+        losses = lambda run: [tuple(r[c] for c in LOSS_COLUMNS) for r in read_steps(run)]  # noqa: E731
+        assert losses(out) == losses(ref)
+        a = torch.load(out / "state-last.pt", weights_only=True)["model_state"]
+        b = torch.load(ref / "state-last.pt", weights_only=True)["model_state"]
+        assert all(torch.equal(a[k], b[k]) for k in b)
+        assert (out / "model-best.pt").read_bytes() == (ref / "model-best.pt").read_bytes()
+
+
+# --------------------------------------------------------------------------- export
+
+
+def test_onnx_export_on_a_full_disk_names_the_file_and_leaves_no_graph(tmp_path):
+    import importlib.util
+
+    import torch
+
+    import pixnav_models
+    from conftest import require
+    from pixnav_models.onnx_export import export_onnx, start_path
+
+    require(importlib.util.find_spec("onnx") is not None, "the deploy extra (onnx)")
+    torch.manual_seed(0)
+    model = pixnav_models.build("causal-ssm-rgb-pixnav", preset="cpu-small", image_size=(16, 20),
+                                resnet_width_mult=0.125)
+    ref_step, ref_start = export_onnx(model, tmp_path / "ref" / "policy.onnx")
+    with tmpfs(tmp_path / "disk", 64) as disk:
+        fill(disk, leave=8192)  # less than either graph
+        out = disk / "policy.onnx"
+        with pytest.raises(OSError) as e:
+            export_onnx(model, out)
+        assert os_error_message(e.value) == f"{start_path(out)}: {NO_SPACE}"
+        assert sorted(p.name for p in disk.iterdir()) == ["filler"]
+        grow(disk, 64 * 1024)
+        step, start = export_onnx(model, out)
+        assert step.read_bytes() == ref_step.read_bytes() and start.read_bytes() == ref_start.read_bytes()
