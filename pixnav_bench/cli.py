@@ -197,7 +197,11 @@ def cmd_eval(args) -> int:
         path = write_result(args.out, result)
         doc = json.loads(path.read_text(encoding="utf-8"))
         if args.save_trajectories:
-            tp = write_trajectories(path, doc, bench, run.trajectories)
+            try:
+                tp = write_trajectories(path, doc, bench, run.trajectories)
+            except BaseException:  # a full disk: a result without the trajectories asked for is not left
+                path.unlink(missing_ok=True)
+                raise
             _say(f"wrote {tp}")
         outputs.append((run, doc, path))
     if sweep is None:
