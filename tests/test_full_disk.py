@@ -168,25 +168,30 @@ def gen_reference(tmp_path_factory):
     return files(out)
 
 
-def test_generation_on_a_full_disk_stops_with_one_line_then_resumes_to_the_same_bytes(gen_reference, tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_generation_on_a_full_disk_stops_with_one_line_then_resumes_to_the_same_bytes(gen_reference, tmp_path,
+                                                                                      workers):
     from pixnav_data.verify import verify_shard
 
+    args = [*GEN, "--workers", str(workers)]  # the last --workers wins; 2: shards in pool workers
     with tmpfs(tmp_path / "disk", GEN_DISK_KIB) as disk:
         out = disk / "ds"
-        p = run("pixnav_data.cli", *GEN, "--out", out, env_extra=NO_PROJECTION)
+        p = run("pixnav_data.cli", *args, "--out", out, env_extra=NO_PROJECTION)
         line = error_line(p, "pixnav-gen")
-        assert line.endswith(f": {NO_SPACE}") and str(out / "shards" / "train-00002.mcap") in line, line
+        assert line.endswith(f": {NO_SPACE}") and f"{out / 'shards'}/train-0000" in line, line
+        if workers == 1:
+            assert str(out / "shards" / "train-00002.mcap") in line, line
         assert not (out / "manifest.json").exists()
         left = files(out)
         assert not [k for k in left if k.endswith(".tmp")], sorted(left)  # the partial shard is gone
         finals = sorted((out / "shards").glob("*.mcap"))
-        assert [s.name for s in finals] == ["train-00000.mcap", "train-00001.mcap"]
+        assert finals and len(finals) < 3
         for s in finals:  # a final name is only ever a complete shard
             assert verify_shard(s) == [] and s.read_bytes() == gen_reference[f"shards/{s.name}"]
-        again = run("pixnav_data.cli", *GEN, "--out", out, "--resume", env_extra=NO_PROJECTION)
+        again = run("pixnav_data.cli", *args, "--out", out, "--resume", env_extra=NO_PROJECTION)
         assert NO_SPACE in error_line(again, "pixnav-gen")  # still full: the same one line
         grow(disk, 4096)
-        done = run("pixnav_data.cli", *GEN, "--out", out, "--resume")
+        done = run("pixnav_data.cli", *args, "--out", out, "--resume")
         assert done.returncode == 0, done.stderr[-1500:]
         got = files(out)
     assert sorted(got) == sorted(gen_reference) and all(got[k] == gen_reference[k] for k in gen_reference)
