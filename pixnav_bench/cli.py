@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from pixnav_core.cli_run import print_json, run_command
+from pixnav_core.outputs import check_output
 
 from .cli_parser import PROG, build_parser
 from .errors import BenchConfigError
@@ -162,6 +163,7 @@ def cmd_eval(args) -> int:
     from .show import write_trajectories
 
     _check_device(args.device)
+    check_output(args.out, folder=True)
     control = args.goal_control or "none"
     if args.shuffle_goals:
         if control not in ("none", "cross-scene-shuffle"):
@@ -232,9 +234,9 @@ def cmd_make_benchmark(args) -> int:
 
     from .episode_sets import make_benchmark, write_benchmark
 
+    out = check_output(args.out, folder=False)
     refs = resolve_scenes(args.scenes, up=args.up or "y", allow_untextured=args.allow_untextured,
                           root=args.scenes_root)
-    out = Path(args.out)
     bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
                            version=args.version, notes=args.notes, specs=args.scenes, progress=True,
                            difficulties=args.difficulties, twins=args.twins)
@@ -269,6 +271,7 @@ def cmd_latency(args) -> int:
     from .rollout import result_settings
 
     _check_device(args.device)
+    check_output(args.out, folder=True)
     spec = AgentSpec(args.model, checkpoint=args.checkpoint, preset=args.preset, history=args.history,
                      weights_seed=args.seed, device=args.device)
     check_spec(spec, args.steps)
@@ -332,6 +335,9 @@ def cmd_show(args) -> int:
         raise BenchConfigError("--episode", "--out and --video draw one episode: give --episode I or ID")
     if args.gif and args.all_failures is None:
         raise BenchConfigError("--gif", "goes with --all-failures (for one video, name it FILE.gif)")
+    for path, folder in ((args.out, False), (args.video, False), (args.all_failures, True)):
+        if path is not None:
+            check_output(path, folder=folder, parents=folder)
     if args.out is not None:
         path = show_episode(args.result, args.episode, args.out, scenes_root=args.scenes_root,
                             max_frames=args.max_frames)
@@ -361,6 +367,8 @@ def cmd_compare(args) -> int:
 def cmd_leaderboard(args) -> int:
     from .leaderboard import WIDE_COLUMNS, parse_columns, run_leaderboard
 
+    if args.plot is not None:
+        check_output(args.plot, folder=False)
     columns = WIDE_COLUMNS if args.wide else None if args.columns is None else parse_columns(args.columns)
     return run_leaderboard(args.results, benchmark=args.benchmark, fmt=args.format, plot=args.plot,
                            reported=args.reported, columns=columns, sweeps=not args.no_sweeps,
@@ -370,6 +378,7 @@ def cmd_leaderboard(args) -> int:
 def cmd_report(args) -> int:
     from .report import write_report
 
+    check_output(args.out, folder=True)
     index = write_report(args.results, args.out, reported=not args.no_reported, gallery=args.gallery,
                          scenes_root=args.scenes_root)
     _say(f"wrote {index} (open it in a browser)")
@@ -380,6 +389,7 @@ def cmd_export(args) -> int:
     from .episode_sets import load_benchmark
     from .habitat import export_benchmark
 
+    check_output(args.out, folder=False)
     bench = load_benchmark(args.benchmark)
     path = export_benchmark(bench, args.out)
     print(f"{len(bench.episodes)} episodes of {bench.id} -> {path}", file=sys.stderr)
@@ -389,6 +399,7 @@ def cmd_export(args) -> int:
 def cmd_import(args) -> int:
     from .habitat import import_benchmark
 
+    check_output(args.out, folder=False)
     bench = import_benchmark(args.file, args.out)
     print(f"{len(bench.episodes)} episodes -> {bench.path} (sha256 {bench.sha256[:12]})", file=sys.stderr)
     return 0

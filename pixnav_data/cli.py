@@ -20,6 +20,7 @@ from pathlib import Path
 
 from pixnav_core.cli_args import natural_key
 from pixnav_core.cli_run import print_json, run_command
+from pixnav_core.outputs import check_output, episodes_need
 
 from .cli_parser import PROG, build_parser
 from .errors import SpecError
@@ -47,6 +48,8 @@ def run_generate(args) -> dict:
 
     if args.ray_address and args.executor != "ray":
         raise ConfigError("--ray-address", "needs --executor ray")
+    if not args.dry_run:  # a dry run writes nothing (its plan says whether the run would fit)
+        check_output(args.out, folder=True, **_episodes_need(args))
     specs = args.scenes
     split = args.split
     if specs is None:
@@ -76,6 +79,14 @@ def run_generate(args) -> dict:
                                         for s in plan.shards]
         res["plan"]["capacity"] = plan.capacity
     return res
+
+
+def _episodes_need(args) -> dict:
+    """``check_output``'s space need of a new split (a resumed one has written part of it)."""
+    if args.resume:
+        return {}
+    need, estimate = episodes_need(args.episodes, *args.resolution)
+    return {"need_bytes": need, "estimate": estimate}
 
 
 def report_generate(args, res: dict) -> str:
@@ -151,12 +162,15 @@ def cmd_spec(args) -> int:
     run_opts += ["--ray-address", args.ray_address] if args.ray_address else []
     run_opts += [flag for flag, on in (("--resume", args.resume), ("--dry-run", args.dry_run),
                                        ("--quiet", args.quiet)) if on]
+    runs = [build_parser().parse_args(["generate", *generate_argv(sp, args.scenes_root), *run_opts])
+            for sp in spec.splits if sp["split"] in wanted]
+    if not args.dry_run:  # every split's space before the first one starts
+        needs = [_episodes_need(a) for a in runs]
+        check_output(args.out, folder=True, need_bytes=sum(n.get("need_bytes", 0) for n in needs),
+                     estimate="; ".join(n["estimate"] for n in needs if n))
     results = {}
-    for sp in spec.splits:
-        if sp["split"] not in wanted:
-            continue
-        split_args = build_parser().parse_args(["generate", *generate_argv(sp, args.scenes_root), *run_opts])
-        results[sp["split"]] = res = run_generate(split_args)
+    for split_args in runs:
+        results[split_args.split] = res = run_generate(split_args)
         if not args.json:
             print(report_generate(split_args, res))
     if args.json:
@@ -171,6 +185,10 @@ def cmd_scene_info(args) -> int:
     from .sim.scenes import load_scene, resolve_scenes
     from .sim.sceneqa import oracle_trials, scene_figures
 
+    if args.map:
+        check_output(args.map, folder=False, parents=False)
+    if args.views:
+        check_output(args.views, folder=True)
     refs = resolve_scenes([args.scene], up=args.up, allow_untextured=args.allow_untextured)
     if len(refs) != 1:
         raise ConfigError(args.scene, f"scene-info takes one scene, the spec names {len(refs)}")
@@ -384,6 +402,8 @@ def cmd_audit(args) -> int:
 
     if args.plot is not None and not args.plot.parent.is_dir():
         raise PixNavDataError(f"--plot {args.plot}: folder {args.plot.parent} does not exist")
+    if args.plot is not None:
+        check_output(args.plot, folder=False, parents=False)
     res = audit_dataset(args.dir, split=args.split, scenes_root=args.scenes_root, recheck=args.recheck,
                         progress=not args.quiet)
     if args.plot is not None:
@@ -409,6 +429,9 @@ def cmd_show(args) -> int:
         from .video import check_video_path
 
         check_video_path(args.video)
+    for path in (args.out, args.video):
+        if path is not None:
+            check_output(path, folder=False, parents=False)
     m = load_manifest(args.dir)
     entry = next((e for e in m["episodes"] if e["id"] == args.episode), None)
     if entry is None:
@@ -450,6 +473,7 @@ def record_frames(rec, cfg: SimConfig):
 
 
 def cmd_export(args) -> int:
+    check_output(args.out, folder=True)
     if args.format == "lerobot":
         from .lerobot_export import export_lerobot
 

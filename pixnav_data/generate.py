@@ -37,7 +37,6 @@ import hashlib
 import heapq
 import json
 import math
-import os
 import shutil
 import sys
 import time
@@ -48,6 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pixnav_core.executor import Executor, available_cores, set_threads
+from pixnav_core.outputs import FREE_BYTES_ENV, free_bytes, human_bytes  # noqa: F401 (pixnav_data.generate's names)
 
 from .sim.config import Difficulty, SimConfig
 from .errors import GenerationError
@@ -237,21 +237,6 @@ def run_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: 
 
 # ---------------------------------------------------------------------------
 # disk and time projection
-
-
-#: test hook: when set, the free bytes every disk check sees (a small disk without filling one)
-FREE_BYTES_ENV = "PIXNAV_FREE_BYTES"
-
-
-def free_bytes(path: Path) -> int:
-    """Free bytes on the file system that holds ``path`` (or its nearest existing parent), or the
-    value of the FREE_BYTES_ENV test hook."""
-    if os.environ.get(FREE_BYTES_ENV):
-        return int(os.environ[FREE_BYTES_ENV])
-    p = Path(path).absolute()
-    while not p.exists():
-        p = p.parent
-    return shutil.disk_usage(p).free
 
 
 @dataclass(frozen=True)
@@ -474,15 +459,6 @@ def recorded_projection(proj: dict) -> dict:
     out["calibration"] = {k: proj["calibration"][k] for k in ("scenes", "shards", "whole_shards", "episodes",
                                                              "attempts")}
     return out
-
-
-def human_bytes(n: float) -> str:
-    """1234567 -> '1.2 MB' (decimal units)."""
-    for unit in ("B", "KB", "MB", "GB", "TB"):
-        if abs(n) < 1000 or unit == "TB":
-            return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
-        n /= 1000.0
-    return f"{n:.1f} TB"
 
 
 # ---------------------------------------------------------------------------

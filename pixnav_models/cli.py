@@ -24,6 +24,7 @@ from pathlib import Path
 
 from pixnav_core.cli_args import HelpFormatter, Parser, add_version, nonneg_int, positive_int
 from pixnav_core.cli_run import print_json, run_command
+from pixnav_core.outputs import check_output
 from pixnav_models.errors import ConfigError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
@@ -152,6 +153,7 @@ def build_export_parser() -> argparse.ArgumentParser:
 def export_main(argv: list[str]) -> int:
     """``pixnav-train export``: the files written, as JSON on stdout (kept as the default: scripts read it)."""
     args = build_export_parser().parse_args(argv)
+    check_output(args.out, folder=False)
     from pixnav_models.onnx_export import export_checkpoint
 
     step, start = export_checkpoint(args.checkpoint, args.out)
@@ -167,6 +169,11 @@ def train_main(argv: list[str], stopped: dict) -> int:
         parser.error(f"argument COMMAND: invalid choice: {argv[0]!r} (choose from "
                      f"{', '.join(map(repr, SUBCOMMANDS))}, or options to train)")
     args = parser.parse_args(argv)
+    from pixnav_models.run_disk import train_need
+
+    check_output(args.out, folder=True, **train_need(args.model, args.preset, args.init, args.out, args.resume))
+    if args.tensorboard:
+        check_output(args.tensorboard, folder=True)
     try:
         if args.resume:
             settings = resume_settings(args.out, model=args.model, data=args.data, preset=args.preset,

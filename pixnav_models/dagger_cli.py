@@ -7,8 +7,10 @@ import argparse
 
 from pixnav_core.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
 from pixnav_core.cli_run import print_json
+from pixnav_core.outputs import check_output
 from pixnav_models.errors import ConfigError
-from pixnav_models.dagger import DaggerSettings, resume_dagger_settings, run_dagger
+from pixnav_models.dagger import DaggerSettings, read_rounds, resume_dagger_settings, run_dagger
+from pixnav_models.run_disk import dagger_need
 from pixnav_models.train_settings import PRESETS
 
 _DEFAULTS = DaggerSettings(checkpoint="", data="", out="")
@@ -77,6 +79,8 @@ def dagger_main(argv: list[str], stopped: dict) -> int:
                                       **{k: v for k, v in given.items() if v is not None})
     except ConfigError as exc:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
+    done = len(read_rounds(settings.out)) if args.resume else 0
+    check_output(settings.out, folder=True, **dagger_need(settings, done))
     stopped["out"] = settings.out
     doc = run_dagger(settings, resume=args.resume)
     if args.json:
