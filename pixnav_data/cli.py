@@ -400,8 +400,6 @@ def cmd_list(args) -> int:
 def cmd_audit(args) -> int:
     from .audit import audit_dataset, plot_audit, report_audit
 
-    if args.plot is not None and not args.plot.parent.is_dir():
-        raise PixNavDataError(f"--plot {args.plot}: folder {args.plot.parent} does not exist")
     if args.plot is not None:
         check_output(args.plot, folder=False, parents=False)
     res = audit_dataset(args.dir, split=args.split, scenes_root=args.scenes_root, recheck=args.recheck,
@@ -425,13 +423,13 @@ def cmd_show(args) -> int:
 
     if args.out is None and args.video is None:
         raise ConfigError("show", "give --out FILE.png, --video FILE.mp4|.gif, or both")
+    for path in (args.out, args.video):
+        if path is not None:
+            check_output(path, folder=False, parents=False)
     if args.video is not None:
         from .video import check_video_path
 
         check_video_path(args.video)
-    for path in (args.out, args.video):
-        if path is not None:
-            check_output(path, folder=False, parents=False)
     m = load_manifest(args.dir)
     entry = next((e for e in m["episodes"] if e["id"] == args.episode), None)
     if entry is None:
