@@ -95,7 +95,8 @@ def test_gen_bad_setting_toolkit_error_unwritable_output_and_typo(dataset, tmp_p
     assert res.returncode == 1 and "nowhere" in one_error_line("pixnav-gen: error:", res.stderr)
     res = run("pixnav-gen", "export", dataset, "--out", a_file / "sub")
     assert res.returncode == 1
-    assert one_error_line("pixnav-gen: error:", res.stderr) == f"pixnav-gen: error: {a_file}/sub/train: Not a directory"
+    assert one_error_line("pixnav-gen: error:", res.stderr) == (
+        f"pixnav-gen: error: {a_file}/sub: Not a directory ({a_file} is a file)")
     res = run("pixnav-gen", "verfy", dataset)
     assert res.returncode == 2 and "invalid choice: 'verfy'" in one_error_line("pixnav-gen", res.stderr, usage=True)
 
@@ -123,7 +124,8 @@ def test_bench_bad_setting_toolkit_error_unwritable_output_and_typo(tmp_path, a_
     assert not (tmp_path / "r").exists()
     res = run("pixnav-bench", "export", "procedural-val-v2-90", "--out", a_file / "sub" / "b.json.gz")
     assert res.returncode == 1
-    assert one_error_line("pixnav-bench: error:", res.stderr) == f"pixnav-bench: error: {a_file}/sub: Not a directory"
+    assert one_error_line("pixnav-bench: error:", res.stderr) == (
+        f"pixnav-bench: error: {a_file}/sub/b.json.gz: Not a directory ({a_file} is a file)")
     res = run("pixnav-bench", "evl", "--model", "oracle")
     assert res.returncode == 2 and "invalid choice: 'evl'" in one_error_line("pixnav-bench", res.stderr, usage=True)
 
@@ -138,7 +140,8 @@ def test_train_bad_setting_toolkit_error_unwritable_output_and_typo(dataset, tmp
     assert not (tmp_path / "r").exists()
     res = run("pixnav-train", *base, "--data", dataset, "--out", a_file / "sub")
     assert res.returncode == 1
-    assert one_error_line("pixnav-train: error:", res.stderr) == f"pixnav-train: error: {a_file}/sub: Not a directory"
+    assert one_error_line("pixnav-train: error:", res.stderr) == (
+        f"pixnav-train: error: {a_file}/sub: Not a directory ({a_file} is a file)")
     res = run("pixnav-train", "exprot", "--checkpoint", "m.pt", "--out", tmp_path / "p.onnx")
     assert res.returncode == 2 and "invalid choice: 'exprot'" in one_error_line("pixnav-train", res.stderr, usage=True)
 
