@@ -9,6 +9,13 @@ spawned processes and Ray tasks by pickle: frozen dataclasses (``planning.ShardP
 
 Thread counts: ``available_cores`` and ``threads_per_worker`` say how many, ``set_threads`` gives
 them to a process; ``pixnav-train`` takes its per-process count from the same two helpers.
+
+Faults on Ray: a task whose worker process or node is lost runs again, up to ``retries`` times
+(Ray's ``max_retries``); of the errors a task raises, only Ray's own actor errors are retried
+(its progress queue unreachable: ``retry_exceptions``). A unit must therefore be idempotent:
+a shard is written under a temporary name of its own attempt and renamed, so a rerun writes
+the same bytes again. The toolkit's own errors and any other exception would recur and are not
+retried; a task still lost after its retries ends the map with one WorkerError line.
 """
 
 from __future__ import annotations
@@ -21,6 +28,9 @@ from .errors import PixNavError, UsageError, WorkerError, one_line
 
 #: seconds between progress polls while waiting on workers
 POLL_SECONDS = 0.2
+
+#: times a Ray task lost with its worker or node runs again (``pixnav-gen --ray-retries``)
+DEFAULT_RAY_RETRIES = 3
 
 
 def available_cores() -> int:
@@ -100,13 +110,18 @@ class Executor:
 
     ``threads``: compute threads per worker (default cores / workers; 1 a task on a Ray
     cluster, which schedules one task per CPU). Errors of the types in ``passthrough``
-    raised inside a Ray task reach the caller as themselves."""
+    raised inside a Ray task reach the caller as themselves. ``ray_address`` (else the
+    RAY_ADDRESS environment variable) names a cluster to join; ``retries`` (None:
+    DEFAULT_RAY_RETRIES): how often a lost Ray task runs again (see the module)."""
 
     def __init__(self, kind: str, workers: int, ray_address: str | None = None, threads: int | None = None,
-                 passthrough: tuple[type[BaseException], ...] = (PixNavError,)):
+                 passthrough: tuple[type[BaseException], ...] = (PixNavError,), retries: int | None = None):
         if kind not in ("local", "ray"):
             raise UsageError("--executor", f"must be local or ray, got {kind!r}")
-        self.kind, self.workers = kind, max(1, workers)
+        retries = DEFAULT_RAY_RETRIES if retries is None else retries
+        if retries < 0:
+            raise UsageError("--ray-retries", f"must be 0 or more, got {retries}")
+        self.kind, self.workers, self.retries = kind, max(1, workers), retries
         self.threads = threads or threads_per_worker(self.workers)
         self.passthrough = passthrough
         self._pool = self._queue = None
@@ -117,6 +132,7 @@ class Executor:
                 import ray
             except ImportError:
                 raise UsageError("--executor", "ray needs Ray: pip install '.[ray]'") from None
+            ray_address = ray_address or os.environ.get("RAY_ADDRESS") or None
             if ray_address and threads is None:
                 self.threads = 1  # a cluster schedules one task per CPU it has
             if not ray.is_initialized():
@@ -173,14 +189,20 @@ class Executor:
             for f in pending:
                 f.cancel()
 
+    def _progress_queue(self):
+        """A Ray queue for workers' progress, on this process's node: it survives the loss of
+        any other node (a queue placed on a lost node would fail every task that reports)."""
+        from ray.util.queue import Queue
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        here = NodeAffinitySchedulingStrategy(self._ray.get_runtime_context().get_node_id(), soft=False)
+        return Queue(actor_options={"num_cpus": 0, "scheduling_strategy": here})
+
     def _map_ray(self, fn, arglists, on_progress):
         ray = self._ray
-        q = None
-        if on_progress:
-            from ray.util.queue import Queue
-
-            q = Queue()
-        remote = ray.remote(num_cpus=self.threads)(fn)
+        q = self._progress_queue() if on_progress else None
+        remote = ray.remote(num_cpus=self.threads, max_retries=self.retries,
+                            retry_exceptions=[ray.exceptions.RayActorError])(fn)
         refs = {remote.remote(*a, self.threads, progress=q): i for i, a in enumerate(arglists)}
         pending = list(refs)
         try:
@@ -190,18 +212,28 @@ class Executor:
                     while not q.empty():
                         on_progress(q.get_nowait())
                 for r in done:
-                    try:
-                        res = ray.get(r)
-                    except ray.exceptions.RayTaskError as e:
-                        cause = e.as_instanceof_cause()
-                        raise (cause if isinstance(cause, self.passthrough) else
-                               WorkerError(f"a Ray task failed: {str(cause).splitlines()[-1]}")) from None
-                    yield refs[r], res
+                    yield refs[r], self._result(r)
         finally:
             for r in pending:
                 ray.cancel(r)
             if q is not None:
                 q.shutdown()
+
+    def _result(self, ref):
+        """One task's result; its error as itself (``passthrough``) or as one WorkerError line."""
+        ray = self._ray
+        try:
+            return ray.get(ref)
+        except ray.exceptions.RayTaskError as e:
+            cause = e.as_instanceof_cause()
+            if isinstance(cause, self.passthrough):
+                raise cause from None
+            raise WorkerError(f"a Ray task failed: {str(cause).splitlines()[-1]}") from None
+        except ray.exceptions.RayError as e:  # its worker or node lost more often than retries allow
+            lines = str(e).strip().splitlines()
+            said = lines[0].split(". ")[0].rstrip(".") if lines else ""  # Ray's paragraph: its first sentence
+            raise WorkerError(f"a Ray task failed after {self.retries} retries: {type(e).__name__}"
+                              + (f": {said}" if said else "")) from None
 
     def close(self) -> None:
         if self._pool is not None:

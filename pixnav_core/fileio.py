@@ -2,6 +2,8 @@
 
 A file with its final name is always complete: writers go to ``.<name>.tmp`` in the
 same folder, fsync, and rename; a crash or an exception leaves the old file (or none).
+A writer that may run twice at once (a Ray task and its retry) takes a temporary of its own,
+``.<name>.<pid>-<tag>.tmp``, so neither truncates the other's bytes.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -48,10 +51,12 @@ class HashingFile:
         return self._hash.hexdigest()
 
 
-def temp_path(path: str | os.PathLike) -> Path:
-    """The temporary name a file is written under before it is renamed to ``path``."""
+def temp_path(path: str | os.PathLike, unique: bool = False) -> Path:
+    """The temporary name a file is written under before it is renamed to ``path``; with
+    ``unique``, one no other writer of ``path`` has (this process's pid and a random tag)."""
     path = Path(path)
-    return path.with_name(f".{path.name}.tmp")
+    tag = f".{os.getpid()}-{secrets.token_hex(4)}" if unique else ""
+    return path.with_name(f".{path.name}{tag}.tmp")
 
 
 def _publish(tmp: Path, path: Path) -> None:
@@ -65,12 +70,12 @@ def _publish(tmp: Path, path: Path) -> None:
 
 
 class AtomicFile:
-    """A file written under ``temp_path(path)`` and renamed to ``path`` by ``commit`` (after
-    fsync); ``abort`` removes the temporary. ``out`` hashes and counts what is written."""
+    """A file written under ``temp_path(path, unique)`` and renamed to ``path`` by ``commit``
+    (after fsync); ``abort`` removes the temporary. ``out`` hashes and counts what is written."""
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, unique: bool = False):
         self.path = Path(path)
-        self.tmp = temp_path(self.path)
+        self.tmp = temp_path(self.path, unique)
         self._f = open(self.tmp, "wb")
         self.out = HashingFile(self._f)
 

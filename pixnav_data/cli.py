@@ -45,8 +45,9 @@ def run_generate(args) -> dict:
     from .generate import GenSettings, generate
     from .sim.scenes import resolve_scenes
 
-    if args.ray_address and args.executor != "ray":
-        raise ConfigError("--ray-address", "needs --executor ray")
+    for flag, value in (("--ray-address", args.ray_address), ("--ray-retries", args.ray_retries)):
+        if value is not None and args.executor != "ray":
+            raise ConfigError(flag, "needs --executor ray")
     specs = args.scenes
     split = args.split
     if specs is None:
@@ -66,8 +67,8 @@ def run_generate(args) -> dict:
                            rgb_codec=args.rgb_codec)
     t0 = time.perf_counter()
     res = generate(args.out, refs, settings, cfg, workers=args.workers, executor=args.executor,
-                   ray_address=args.ray_address, resume=args.resume, dry_run=args.dry_run,
-                   progress=not args.quiet)
+                   ray_address=args.ray_address, ray_retries=args.ray_retries, resume=args.resume,
+                   dry_run=args.dry_run, progress=not args.quiet)
     res["seconds"] = time.perf_counter() - t0
     res["split"], res["scenes"] = split, len(refs)
     if args.dry_run and not res.get("complete"):
@@ -149,6 +150,7 @@ def cmd_spec(args) -> int:
         raise SpecError(spec.path, f"--only {', '.join(unknown)}: no such split in the spec")
     run_opts = ["--out", str(args.out), "--workers", str(args.workers), "--executor", args.executor]
     run_opts += ["--ray-address", args.ray_address] if args.ray_address else []
+    run_opts += ["--ray-retries", str(args.ray_retries)] if args.ray_retries is not None else []
     run_opts += [flag for flag, on in (("--resume", args.resume), ("--dry-run", args.dry_run),
                                        ("--quiet", args.quiet)) if on]
     results = {}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, add_version, difficulty_list, nonneg_int,
                                   positive_int, resolution, setting_default)
-from pixnav_core.executor import available_cores
+from pixnav_core.executor import DEFAULT_RAY_RETRIES, available_cores
 
 from .codecs import RGB_CODECS
 from .planning import GenSettings
@@ -32,6 +32,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", default=None,
                    help="Ray cluster address, e.g. ray://head:10001 (default: a local Ray runtime); --out must be "
                         "on a file system every node sees")
+    p.add_argument("--ray-retries", type=nonneg_int, default=None, metavar="N",
+                   help=f"times a shard's Ray task runs again when its worker or node is lost (default "
+                        f"{DEFAULT_RAY_RETRIES}); the shard is rewritten whole, so the bytes do not change")
     p.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 

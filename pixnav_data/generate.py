@@ -5,7 +5,8 @@ A run writes one split of a dataset folder::
     DIR/
       manifest.json                 written last, when every shard of the run is done
       shards/<split>-NNNNN.mcap     one scene each, renamed into place when complete
-      shards/.<split>-NNNNN.mcap.tmp  a shard being written (removed by the next run)
+      shards/.<split>-NNNNN.mcap.*.tmp  a shard being written (one per attempt; removed when the
+                                    run ends and by the next run)
       .work/<split>/plan.json       the plan, fixed when the run starts (resume reuses it)
       .work/<split>/NNNNN.json      a finished shard's index and rejection counts
       .work/<split>/probes/*.json   capacity probes per scene (cached for resume)
@@ -47,6 +48,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pixnav_core.errors import WorkerError
 from pixnav_core.executor import Executor, available_cores, set_threads
 
 from .sim.config import Difficulty, SimConfig
@@ -551,13 +553,16 @@ def _check_dataset(out: Path, settings: GenSettings, cfg: SimConfig, refs: list[
 
 def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: SimConfig, *,
              workers: int | None = None, executor: str = "local", ray_address: str | None = None,
-             resume: bool = False, dry_run: bool = False, progress: bool = True) -> dict:
+             ray_retries: int | None = None, resume: bool = False, dry_run: bool = False,
+             progress: bool = True) -> dict:
     """Plan and run one split of a dataset into ``out``; returns a summary dict.
 
     ``dry_run`` probes and calibrates (nothing is written to ``out``) and returns the plan
-    as ``plan_detail``. Raises GenerationError (plan impossible, not enough disk, a shard
-    failed) and the package's other errors for bad scenes or manifests. Finished shards
-    survive any failure; ``resume=True`` continues a stopped run from its saved plan.
+    as ``plan_detail``. ``ray_retries``: how often a Ray task lost with its worker or node runs
+    again (None: the executor's default; recorded nowhere: the bytes do not depend on it).
+    Raises GenerationError (plan impossible, not enough disk, a shard failed or its Ray task
+    was lost past its retries) and the package's other errors for bad scenes or manifests.
+    Finished shards survive any failure; ``resume=True`` continues a stopped run from its saved plan.
     """
     out = Path(out)
     workers = workers or available_cores()
@@ -575,7 +580,7 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                               f"pass --resume to continue it, or remove {wdir}")
     fresh = not plan_file.is_file()
     existed = out.exists()
-    ex = Executor(executor, workers, ray_address)
+    ex = Executor(executor, workers, ray_address, retries=ray_retries)
     try:
         plan = plan_split(ex, refs, settings, cfg, saved=plan_file if resume else None,
                           cache=None if dry_run else wdir / "probes", progress=progress)
@@ -668,14 +673,17 @@ def run_split(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], result
     (out / "shards").mkdir(parents=True, exist_ok=True)
     if not (wdir / "plan.json").is_file():
         _write_json(wdir / "plan.json", plan.to_dict())
-    for stale in (out / "shards").glob(f".{settings.split}-*.tmp"):
-        stale.unlink()
+    _remove_temporaries(out, settings.split)
     left = sum(s.total for s in todo)
     bar = tqdm(total=plan.episodes, initial=plan.episodes - left, desc=f"pixnav-gen {settings.split}",
                unit="ep", disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
     written = sum(r.info.bytes for r in results.values())
+
+    def advance(n: int) -> None:  # a retried Ray task reports its episodes again: never past the total
+        bar.update(max(0, min(n, plan.episodes - bar.n)))
+
     try:
-        for pos, res in ex.map(run_shard, [(s, settings, cfg, str(out)) for s in todo], on_progress=bar.update):
+        for pos, res in ex.map(run_shard, [(s, settings, cfg, str(out)) for s in todo], on_progress=advance):
             shard = todo[pos]
             _write_json(wdir / f"{shard.index:05d}.json", res.to_dict())
             results[shard.index] = res
@@ -690,8 +698,18 @@ def run_split(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], result
                     f"more than the {human_bytes(free)} free; {len(results)} of {len(plan.shards)} shards are "
                     f"done — free space and rerun with --resume")
         bar.update(plan.episodes - bar.n)  # progress still in flight when the last shard returned
+    except WorkerError as e:
+        raise GenerationError(f"{out}: {e}; {len(results)} of {len(plan.shards)} shards are done — "
+                              f"rerun with --resume") from None
     finally:
         bar.close()
+    _remove_temporaries(out, settings.split)  # those of attempts lost with their Ray worker or node
+
+
+def _remove_temporaries(out: Path, split: str) -> None:
+    """Remove the split's shard temporaries: of a stopped run, or of attempts lost mid-write."""
+    for stale in (out / "shards").glob(f".{split}-*.tmp"):
+        stale.unlink(missing_ok=True)
 
 
 def _tidy(out: Path, wdir: Path, keep_out: bool) -> None:

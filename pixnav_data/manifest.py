@@ -11,7 +11,7 @@ On-disk layout of a dataset::
         train-00000.mcap        one MCAP file per shard (pixnav_data.shards), whole episodes
         train-00001.mcap
         val-00000.mcap          a second run adds a split to the same folder
-        .train-00002.mcap.tmp   only while a shard is being written (renamed when complete)
+        .train-00002.mcap.<pid>-<tag>.tmp   only while a shard is being written (renamed when complete)
       .work/                    the generator's own bookkeeping (plans, finished-shard notes);
                                 not part of the dataset, ignored by the loader and by verify
 

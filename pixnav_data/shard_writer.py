@@ -255,6 +255,8 @@ def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int,
 class ShardWriter:
     """Streams one shard's episodes, in order, into ``path`` (atomically: nothing has the
     final name until ``close``). Use as a context manager; an exception aborts the shard.
+    Each writer has a temporary of its own, so two writing one shard at once (a Ray task
+    and its retry) cannot mix their bytes: the same shard written again is the same file.
 
     The same records, config and codec always give the same bytes. ``add`` raises
     ShardError (naming the episode) for a record that does not fit ``cfg`` or its place."""
@@ -267,7 +269,7 @@ class ShardWriter:
         self._intrinsics = CameraIntrinsics.from_config(cfg)
         self._t0 = EPOCH_NS
         self._split, self._shard = "", -1
-        self._file = AtomicFile(self.path)
+        self._file = AtomicFile(self.path, unique=True)
         self._w = Writer(self._file.out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
                          enable_crcs=True, enable_data_crcs=True)
         self._w.start(profile="", library=f"{GENERATOR_VERSION} {LIBRARY_IDENTIFIER}")

@@ -90,6 +90,9 @@ def test_gen_bad_setting_toolkit_error_unwritable_output_and_typo(dataset, tmp_p
     res = run("pixnav-gen", "--episodes", "3", "--out", tmp_path / "ds", "--ray-address", "ray://head:10001")
     assert res.returncode == 2
     assert "--ray-address: needs --executor ray" in one_error_line("pixnav-gen: error:", res.stderr)
+    res = run("pixnav-gen", "--episodes", "3", "--out", tmp_path / "ds", "--ray-retries", "5")
+    assert res.returncode == 2
+    assert "--ray-retries: needs --executor ray" in one_error_line("pixnav-gen: error:", res.stderr)
     assert not (tmp_path / "ds").exists()
     res = run("pixnav-gen", "info", tmp_path / "nowhere")
     assert res.returncode == 1 and "nowhere" in one_error_line("pixnav-gen: error:", res.stderr)

@@ -176,6 +176,27 @@ def test_same_records_give_byte_identical_shards(tmp_path):
     assert not list(tmp_path.rglob("*.tmp"))
 
 
+def test_two_writers_of_one_shard_at_once_give_the_one_shard(tmp_path):
+    """A Ray task and its retry may write one shard at the same time: each has a temporary of
+    its own, so interleaved they still leave exactly the bytes of one writer alone."""
+    recs = shard_records(SMALL, "train", 0, 3)
+    (tmp_path / "alone").mkdir()
+    alone = write_shard(tmp_path / "alone" / shard_file("train", 0), recs, SMALL)
+    want = (tmp_path / "alone" / shard_file("train", 0)).read_bytes()
+    path = tmp_path / shard_file("train", 0)
+    first, second = shards.ShardWriter(path, SMALL), shards.ShardWriter(path, SMALL)
+    assert first._file.tmp != second._file.tmp and first._file.tmp.exists() and second._file.tmp.exists()
+    for rec in recs:
+        first.add(rec)
+        second.add(rec)
+    first.close()
+    assert path.read_bytes() == want
+    second.close()  # the later rename replaces the file with the same bytes
+    assert path.read_bytes() == want
+    assert first.info == second.info == alone
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["alone", "train-00000.mcap"], "no temporary left"
+
+
 @pytest.mark.parametrize("spoil, match", [
     (lambda r: setattr(r, "depth", r.depth * np.nan), "depth"),
     (lambda r: r.goal_mask.__setitem__((0, 0), 2), "goal_mask"),
@@ -226,9 +247,13 @@ def test_sigkill_mid_write_never_leaves_an_incomplete_final_file(tmp_path):
                             stdout=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     try:
         assert proc.stdout.readline().split() == ["wrote", "0"]
-        tmp = tmp_path / ".train-00001.mcap.tmp"
         deadline = time.monotonic() + 120
-        while not (tmp.exists() and tmp.stat().st_size > 0) and proc.poll() is None and time.monotonic() < deadline:
+        while proc.poll() is None and time.monotonic() < deadline:
+            try:  # the writer's own temporary, once it holds bytes (it may be renamed under us)
+                if any(t.stat().st_size > 0 for t in tmp_path.glob(".train-00001.mcap.*tmp")):
+                    break
+            except FileNotFoundError:
+                pass
             time.sleep(0.002)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
@@ -240,8 +265,9 @@ def test_sigkill_mid_write_never_leaves_an_incomplete_final_file(tmp_path):
     for name in finals:  # every file with a final name is whole
         assert verify_shard(tmp_path / name) == [], name
     if "train-00001.mcap" not in finals:
-        assert tmp.exists(), "the kill landed mid-write: only the temporary name holds the partial shard"
-        assert verify_shard(tmp) != []
+        tmps = list(tmp_path.glob(".train-00001.mcap.*tmp"))
+        assert len(tmps) == 1, "the kill landed mid-write: only the temporary name holds the partial shard"
+        assert verify_shard(tmps[0]) != []
 
 
 def test_streaming_writer_and_abort(tmp_path):
