@@ -237,7 +237,7 @@ def cmd_make_benchmark(args) -> int:
     out = Path(args.out)
     bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
                            version=args.version, notes=args.notes, specs=args.scenes, progress=True,
-                           difficulties=args.difficulties, twins=args.twins)
+                           difficulties=args.difficulties, twins=args.twins, stream=args.sampler_stream)
     path = write_benchmark(out, bench)
     counts = bench.sampler["difficulties"]
     _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "

@@ -8,6 +8,8 @@ import argparse
 from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, add_version, difficulty_list,
                                   nonneg_int as _nonneg, positive_int as _positive, setting_default)
 from pixnav_data import DEFAULT_HISTORY
+from pixnav_data.planning import GenSettings
+from pixnav_data.sampler_stream import SAMPLER_STREAMS
 from pixnav_data.sim.config import DIFFICULTIES
 
 from .paths import shipped_benchmarks
@@ -156,6 +158,9 @@ def _add_make_benchmark(sub) -> None:
     p.add_argument("--twins", action="store_true",
                    help="give each episode whose view allows it a twin goal (same start and goal image, the mask "
                         "on another candidate >= 2 m away; DESIGN §6)")
+    add_setting(p, GenSettings, "sampler_stream", choices=SAMPLER_STREAMS,
+                help="the goal draw's random stream: lazy casts only the pixels it tests; full-view is "
+                     "pixnav-gen/0.2.0's, which the shipped benchmark files were sampled with (the same distribution)")
 
 def _add_validate(sub) -> None:
     p = sub.add_parser("validate", formatter_class=_Formatter, help="losses and accuracy over a dataset split (Table 1)")

@@ -41,6 +41,7 @@ from pixnav_core.errors import PixNavError
 from pixnav_core.fileio import atomic_write_bytes, read_json
 from pixnav_core.paths import shipped_or_path
 from pixnav_data import GENERATOR_VERSION
+from pixnav_data.sampler_stream import DEFAULT_STREAM, SamplerStream, generator_version, stream_entry, stream_of
 from pixnav_data.sim import camera
 from pixnav_data.sim.config import Difficulty, SimConfig, Tol
 from pixnav_data.sim.scenes import SceneRef, find_scene
@@ -160,6 +161,11 @@ class Benchmark:
         return "start" if self.generator_version in LEGACY_L_GENERATORS else "goal"
 
     @property
+    def sampler_stream(self) -> SamplerStream:
+        """The goal draw's random stream that sampled this file (full-view where it names none)."""
+        return stream_of(self.sampler)
+
+    @property
     def source(self) -> str:
         return str(self.path) if self.path is not None else "<sampled: " + " ".join(self.sampler["specs"]) + ">"
 
@@ -216,8 +222,8 @@ def _spread(totals: dict[str, int], n_scenes: int) -> list[dict[str, int]]:
 class _SceneSampler:
     """One scene's attempt stream: drafts episodes of the difficulties asked of it until it gives up."""
 
-    def __init__(self, ref: SceneRef, ctx, seed: int):
-        self.ref, self.ctx, self.seed = ref, ctx, seed
+    def __init__(self, ref: SceneRef, ctx, seed: int, stream: SamplerStream = DEFAULT_STREAM):
+        self.ref, self.ctx, self.seed, self.stream = ref, ctx, seed, stream
         self.attempt = 0
         self.gave_up: set[str] = set()
         self.found: list[tuple[int, object]] = []
@@ -232,7 +238,8 @@ class _SceneSampler:
         since = {d: 0 for d in need}
         while need:
             rng = attempt_rng(self.seed, self.ref.id, self.attempt)
-            draft, _ = draft_episode(self.ctx, rng, [Difficulty(d) for d in DIFFICULTIES if d in need])
+            draft, _ = draft_episode(self.ctx, rng, [Difficulty(d) for d in DIFFICULTIES if d in need],
+                                     stream=self.stream)
             self.attempt += 1
             got = None if draft is None else draft.difficulty.value
             if got is not None:
@@ -294,10 +301,11 @@ def draw_twin(ctx, ep: BenchEpisode, depth: np.ndarray, rng: np.random.Generator
 
 def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, threads: int = 1,
                     progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False,
-                    ) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
+                    stream: SamplerStream | str = DEFAULT_STREAM) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
     """N balanced episodes over the scenes (N / k for each of the k ``difficulties``) with the
     generator's sampler; with ``twins``, each episode whose view allows it gets a twin
-    (``draw_twin``, its own stream keyed by (seed, scene, attempt)).
+    (``draw_twin``, its own stream keyed by (seed, scene, attempt)). ``stream``: the goal draw's
+    random stream (``pixnav_data.sampler_stream``).
 
     Returns (episodes grouped by scene in sampling order, {scene id: difficulties it gave up}).
     Raises BenchConfigError when no scene can supply a difficulty's share.
@@ -311,6 +319,7 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
     difficulties = check_difficulties(difficulties)
+    stream = SamplerStream(stream)
     totals = difficulty_totals(n, difficulties)
     quotas = _spread(totals, len(refs))
     samplers: list[_SceneSampler] = []
@@ -318,7 +327,7 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     for ref, q in zip(refs, quotas):
         if progress:
             print(f"sampling {sum(q.values())} episodes in {ref.id}", file=sys.stderr, flush=True)
-        s = _SceneSampler(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed)
+        s = _SceneSampler(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed, stream)
         for d, missing in s.fill(q).items():
             short[d] += missing
         samplers.append(s)
@@ -366,17 +375,22 @@ def check_difficulties(difficulties) -> tuple[str, ...]:
 
 def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, bench_id: str,
                    version: int = 1, notes: str = "", specs: list[str] | None = None, threads: int = 1,
-                   progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False) -> Benchmark:
+                   progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False,
+                   stream: SamplerStream | str = DEFAULT_STREAM) -> Benchmark:
     """Sample a benchmark; the notes get a line per scene that could not supply a difficulty
-    (and, with ``twins``, one on how many episodes got a twin)."""
+    (and, with ``twins``, one on how many episodes got a twin). The file records the goal draw's
+    ``stream`` (in its sampler and generator_version; the full-view stream as pixnav-gen/0.2.0
+    wrote it, so the shipped files regenerate byte for byte)."""
+    stream = SamplerStream(stream)
     episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress,
-                                        difficulties=difficulties, twins=twins)
+                                        difficulties=difficulties, twins=twins, stream=stream)
     lines = [notes] if notes else []
     for sid, diffs in gave_up.items():
         lines.append(f"scene {sid} supplies no {', '.join(diffs)} episodes ({GIVE_UP} attempts in a row without one); "
                      f"the other scenes make up the share.")
     counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
-    sampler = {"specs": list(specs or [r.id for r in refs]), "seed": seed, "episodes": n, "difficulties": counts}
+    sampler = {"specs": list(specs or [r.id for r in refs]), "seed": seed, "episodes": n, "difficulties": counts,
+               **stream_entry(stream)}
     if twins:
         made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
         sampler["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
@@ -384,7 +398,7 @@ def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, b
                      f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
     bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
                       scenes=[scene_entry(r) for r in refs], sampler=sampler, notes=" ".join(lines),
-                      refs={r.id: r for r in refs})
+                      refs={r.id: r for r in refs}, generator_version=generator_version(stream))
     bench.sha256 = self_hash(bench.to_doc())
     return bench
 

@@ -11,6 +11,7 @@ from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, add_versio
 from pixnav_core.executor import available_cores
 
 from .codecs import RGB_CODECS
+from .sampler_stream import SAMPLER_STREAMS
 from .planning import GenSettings
 from .sim.config import DIFFICULTIES, SimConfig
 
@@ -69,6 +70,9 @@ def _add_generate(sub) -> None:
     add_setting(g, SimConfig, "camera_height", type=float, help="camera height above the floor, metres")
     add_setting(g, SimConfig, "max_steps", type=positive_int, help="oracle steps per episode")
     add_setting(g, GenSettings, "rgb_codec", choices=RGB_CODECS, help="RGB compression (png is lossless)")
+    add_setting(g, GenSettings, "sampler_stream", choices=SAMPLER_STREAMS,
+                help="the goal draw's random stream: lazy casts only the pixels it tests; full-view is "
+                     "pixnav-gen/0.2.0's, which the shipped specs pin (the same distribution, other bytes)")
     _add_scene_options(g)
     _add_run_options(g)
 

@@ -28,6 +28,7 @@ from pixnav_core.fileio import read_json
 from pixnav_core.paths import shipped, shipped_or_path
 
 from .errors import SpecError
+from .sampler_stream import SAMPLER_STREAMS
 from .sim.procgen.procedural import is_procedural
 from .sim.scenes import DEFAULT_SCENES_ROOT
 
@@ -35,7 +36,7 @@ SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)
 SPLIT_KEYS = {"split": str, "episodes": int, "seed": int, "scenes": list, "episodes_per_shard": int,
               "difficulties": list, "resolution": list, "hfov": float, "camera_height": float, "max_steps": int,
-              "rgb_codec": str, "up": str, "allow_untextured": bool}
+              "rgb_codec": str, "up": str, "allow_untextured": bool, "sampler_stream": str}
 REQUIRED = ("split", "episodes", "scenes")
 _AT_LEAST = {"episodes": 1, "seed": 0, "episodes_per_shard": 1, "max_steps": 1}
 _PREFIXED = ("hm3d:", "mp3d:")
@@ -68,6 +69,8 @@ def _check_value(path: Path, where: str, key: str, value: object) -> None:
         raise SpecError(path, f"{where}.{key}: must be >= {_AT_LEAST[key]}, got {value}")
     if kind is list and (not value or not all(isinstance(v, (str, int)) and not isinstance(v, bool) for v in value)):
         raise SpecError(path, f"{where}.{key}: expected a non-empty list of strings or integers")
+    if key == "sampler_stream" and value not in SAMPLER_STREAMS:
+        raise SpecError(path, f"{where}.{key}: expected {' or '.join(SAMPLER_STREAMS)}, got {json.dumps(value)}")
     if key == "resolution" and (len(value) != 2 or not all(isinstance(v, int) and v > 0 for v in value)):
         raise SpecError(path, f"{where}.{key}: expected [height, width] in pixels, got {json.dumps(value)}")
 

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .records import CameraIntrinsics, EpisodeRecord, episode_id
+from .sampler_stream import SamplerStream, parse_stream
 from .sim import camera
 from .sim.agent import AgentState
 from .sim.config import Action, Difficulty, SimConfig
@@ -312,10 +313,16 @@ def _random_view(ctx: SceneContext, rng: np.random.Generator):
     """A random start (area-uniform over the start islands), a uniform yaw and the view there
     (a ``render.CastView``: most start views are rejected on their depth, so RGB is shaded
     only when asked)."""
+    start, yaw, island = _random_pose(ctx, rng)
+    return start, yaw, island, ctx.renderer.cast_view(eye_of(start, ctx.cfg), yaw, 0.0)
+
+
+def _random_pose(ctx: SceneContext, rng: np.random.Generator):
+    """``_random_view``'s start, yaw and island, drawn the same way, with nothing cast."""
     start = ctx.sample_start(rng)
     island = ctx.navmesh.island_of(start)
     yaw = float(rng.uniform(-math.pi, math.pi))
-    return start, yaw, island, ctx.renderer.cast_view(eye_of(start, ctx.cfg), yaw, 0.0)
+    return start, yaw, island
 
 
 def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int,
@@ -374,7 +381,8 @@ class BandView:
 
 
 def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Difficulty], *,
-                  lazy_field: bool = False) -> tuple[Draft | None, Rejection | None]:
+                  lazy_field: bool = False,
+                  stream: SamplerStream | str = SamplerStream.FULL_VIEW) -> tuple[Draft | None, Rejection | None]:
     """PixNav's plain rule: a random start view, one of its candidate pixels drawn uniformly,
     kept when its l falls in one of the ``wanted`` difficulties.
 
@@ -385,13 +393,23 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Diff
     being marched and marches on as it is read (the generator records a draft at once, and its
     oracle reads a band around the path); without, it is complete (what a caller that keeps
     many drafts wants: it holds no march arrays). The values are the same either way.
+
+    ``stream`` picks the goal pixel's random stream (``sampler_stream``): ``full-view`` casts the
+    whole start view first (``draw_candidate``); ``lazy`` casts pixels only until one is a
+    candidate (``lazy_draw``) and the whole view only for a kept draft, its goal image.
     """
     order = list(Difficulty)
     wanted = sorted(set(wanted), key=order.index)  # the draw must not depend on the caller's order
     max_l = max(d.bounds[1] for d in wanted)
-    start, yaw, island, view = _random_view(ctx, rng)
-    depth = view.depth
-    cand = draw_candidate(ctx, start, yaw, depth, island, rng)
+    if parse_stream(stream) is SamplerStream.LAZY:
+        from .lazy_draw import draw_candidate_lazy
+
+        start, yaw, island = _random_pose(ctx, rng)
+        view = None
+        cand = draw_candidate_lazy(ctx, start, yaw, island, rng)
+    else:
+        start, yaw, island, view = _random_view(ctx, rng)
+        cand = draw_candidate(ctx, start, yaw, view.depth, island, rng)
     if cand is None:
         return None, Rejection.NO_CANDIDATE
     (r, c), point, nav_goal = cand
@@ -417,8 +435,10 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Diff
         return None, Rejection.OUTSIDE_BINS
     if not lazy_field:
         field.finish()
+    if view is None:  # the lazy stream: the goal image of the one kept view
+        view = ctx.renderer.cast_view(eye_of(start, ctx.cfg), yaw, 0.0)
     return Draft(start=start, yaw=yaw, island=island, goal_pixel=(r, c), goal_point=point, nav_goal=nav_goal,
-                 geodesic=float(l), difficulty=diff, goal_rgb=view.rgb(), goal_depth=depth, field=field), None
+                 geodesic=float(l), difficulty=diff, goal_rgb=view.rgb(), goal_depth=view.depth, field=field), None
 
 
 def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, index: int,

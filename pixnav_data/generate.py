@@ -53,6 +53,7 @@ from .sim.config import Difficulty, SimConfig
 from .errors import GenerationError
 from .planning import (ATTEMPT_CAP, ATTEMPT_MARGIN, MIN_CAPACITY, PROBE_ATTEMPTS, PROBE_STEP,  # noqa: F401
                        GenSettings, Plan, ShardPlan, capacities, difficulty_totals, make_plan, probe_needed)
+from .sampler_stream import generator_version, stream_entry
 from .sim.scenes import SceneRef, load_scene
 
 if TYPE_CHECKING:
@@ -186,7 +187,8 @@ def shard_draws(ctx, shard: ShardPlan, settings: GenSettings, rejections: dict[s
     attempt = 0
     while need and attempt < cap:
         rng = attempt_rng(settings.seed, settings.split, shard.index, attempt)
-        draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need], lazy_field=True)
+        draft, why = draft_episode(ctx, rng, [Difficulty(d) for d in need], lazy_field=True,
+                                   stream=settings.sampler_stream)
         if draft is None:
             if rejections is not None:
                 rejections[why.value] += 1
@@ -217,7 +219,7 @@ def run_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: 
     rejections = {r.value: 0 for r in Rejection}
     kept = {d: 0 for d in shard.quotas}
     path = Path(out_dir) / "shards" / shard_file(settings.split, shard.index)
-    with ShardWriter(path, cfg, settings.rgb_codec) as writer:
+    with ShardWriter(path, cfg, settings.rgb_codec, generator_version(settings.sampler_stream)) as writer:
         for attempt, draft in shard_draws(ctx, shard, settings, rejections):
             writer.add(record_episode(ctx, draft, split=settings.split, shard=shard.index,
                                       index=sum(kept.values()), attempt=attempt))
@@ -309,7 +311,8 @@ def calibrate(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, threads: 
     rejections = {r.value: 0 for r in Rejection}
     episodes, rows, draw_seconds, kept = [], 0, 0.0, 0
     with tempfile.TemporaryDirectory(prefix="pixnav-calibration-") as tmp:
-        with ShardWriter(Path(tmp) / shard_file(settings.split, shard.index), cfg, settings.rgb_codec) as w:
+        with ShardWriter(Path(tmp) / shard_file(settings.split, shard.index), cfg, settings.rgb_codec,
+                         generator_version(settings.sampler_stream)) as w:
             written = w.bytes_written
             draws = shard_draws(ctx, cut, settings, rejections)
             while True:
@@ -720,7 +723,8 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
                   "rgb_encoding": rgb_encoding(settings.rgb_codec),
                   "attempts": sum(r.attempts for r in results.values()),
                   "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS,
-                  "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards}}
+                  "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards},
+                  **stream_entry(settings.sampler_stream)}
     if projected is not None:
         # what the run projected at its start and what it measured (issue 14; datasets before it lack
         # both): bytes, frames and draws only, which the seed fixes; times would make the manifest
@@ -731,11 +735,12 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
             "bytes": sum(r.info.bytes for r in results.values()),
             "frames": sum(e.length for r in results.values() for e in r.info.entries),
             "attempts": sum(r.attempts for r in results.values())}
-    base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec.value)
+    generator = generator_version(settings.sampler_stream)
+    base = manifest if manifest is not None else new_manifest(cfg, settings.rgb_codec.value, generator)
     m = add_split(base, settings.split, cfg=cfg, seed=settings.seed,
                   scenes=[{"id": r.id, "content_hash": r.content_hash, "up": r.up} for r in refs],
                   shards=infos, difficulties=settings.difficulties, generation=generation,
-                  rejections=rejections, where=manifest_path(out))
+                  rejections=rejections, where=manifest_path(out), generator=generator)
     write_manifest(out, m)
     return m
 

@@ -81,9 +81,10 @@ def manifest_sha256(manifest: dict) -> str:
     return hashlib.sha256(canonical_json({k: v for k, v in manifest.items() if k != "sha256"})).hexdigest()
 
 
-def new_manifest(cfg: SimConfig, rgb_codec: str = RgbCodec.PNG) -> dict:
-    """An empty manifest (no splits) for datasets made with ``cfg``."""
-    return {"format": FORMAT, "format_version": FORMAT_VERSION, "generator_version": GENERATOR_VERSION,
+def new_manifest(cfg: SimConfig, rgb_codec: str = RgbCodec.PNG, generator: str = GENERATOR_VERSION) -> dict:
+    """An empty manifest (no splits) for datasets made with ``cfg`` by ``generator`` (the version the
+    sampler stream's bytes are: ``sampler_stream.generator_version``)."""
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "generator_version": generator,
             "config": {"sim": cfg.to_dict(), "rgb_codec": RgbCodec.parse(rgb_codec).value, "depth": DEPTH_STORAGE,
                        "labels": dict(LABELS)},
             "splits": {}, "shards": [], "episodes": []}
@@ -128,7 +129,7 @@ def _check_scenes(scenes: list[dict], split: str) -> list[dict]:
 
 def add_split(manifest: dict, split: str, *, cfg: SimConfig, seed: int, scenes: list[dict],
               shards: list[ShardInfo], difficulties, generation: dict, rejections: dict[str, int],
-              where: str | Path = MANIFEST_NAME) -> dict:
+              where: str | Path = MANIFEST_NAME, generator: str = GENERATOR_VERSION) -> dict:
     """A copy of ``manifest`` with one more split, made of ``shards`` (from ``write_shard``).
 
     ``generation``: the generation settings (JSON-serialisable); ``rejections``: rejected
@@ -139,8 +140,8 @@ def add_split(manifest: dict, split: str, *, cfg: SimConfig, seed: int, scenes: 
     where = str(where)
     if m["config"]["sim"] != cfg.to_dict():
         raise ManifestError(where, f"split {split}: simulator configuration differs from the dataset's")
-    if m["generator_version"] != GENERATOR_VERSION:
-        raise ManifestError(where, f"split {split}: generator {GENERATOR_VERSION} cannot add to a "
+    if m["generator_version"] != generator:
+        raise ManifestError(where, f"split {split}: generator {generator} cannot add to a "
                                    f"{m['generator_version']} dataset")
     if split in m["splits"]:
         raise ManifestError(where, f"split {split!r} is already in the dataset")

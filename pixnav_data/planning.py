@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from .codecs import RGB_CODECS, RgbCodec
 from .errors import GenerationError
+from .sampler_stream import DEFAULT_STREAM, UNRECORDED, SamplerStream, parse_stream, stream_entry
 from .sim.config import DIFFICULTIES, Difficulty, SimConfig
 from .sim.errors import ConfigError
 
@@ -56,6 +57,9 @@ class GenSettings:
     """difficulties to generate (names are taken too), stored in easy/medium/hard order"""
     rgb_codec: RgbCodec = RgbCodec.PNG
     """png (lossless) or jpeg (a name is taken too)"""
+    sampler_stream: SamplerStream = DEFAULT_STREAM
+    """the goal draw's random stream (``sampler_stream``): lazy (casts only the pixels it tests) or
+    full-view (pixnav-gen/0.2.0's bytes, pinned by the shipped specs); the same distribution"""
 
     def __post_init__(self):
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
@@ -74,15 +78,19 @@ class GenSettings:
         if self.rgb_codec not in RGB_CODECS:
             raise ConfigError("--rgb-codec", f"must be {' or '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
         object.__setattr__(self, "rgb_codec", RgbCodec(self.rgb_codec))
+        object.__setattr__(self, "sampler_stream", parse_stream(self.sampler_stream))
 
     def to_dict(self) -> dict:
         """The settings as the plan and the manifest record them (enums by their names)."""
-        return {**asdict(self), "difficulties": tuple(d.value for d in self.difficulties),
-                "rgb_codec": self.rgb_codec.value}
+        d = {**asdict(self), "difficulties": tuple(d.value for d in self.difficulties),
+             "rgb_codec": self.rgb_codec.value}
+        del d["sampler_stream"]  # named only when lazy: a full-view plan keeps pixnav-gen/0.2.0's bytes
+        return {**d, **stream_entry(self.sampler_stream)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "GenSettings":
-        return cls(**{**d, "difficulties": tuple(d["difficulties"])})
+        """The settings of ``to_dict``; a plan that names no stream predates the choice: full-view."""
+        return cls(**{"sampler_stream": UNRECORDED, **d, "difficulties": tuple(d["difficulties"])})
 
 
 @dataclass(frozen=True)

@@ -216,12 +216,13 @@ class _PathMessages:
         return self._m.SerializeToString(deterministic=True)
 
 
-def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int,
-                   camera_height: float) -> list[tuple[str, int, bytes]]:
-    """The episode's MCAP messages, in file order: (topic, log_time, payload)."""
+def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int, camera_height: float,
+                   generator: str = GENERATOR_VERSION) -> list[tuple[str, int, bytes]]:
+    """The episode's MCAP messages, in file order: (topic, log_time, payload); ``generator`` the
+    version its metadata names."""
     meta = {name: json_value(schema, getattr(rec, name))
             for name, schema in EPISODE_FIELDS.items() if name not in EPISODE_EXTRA}
-    meta.update(num_steps=rec.num_steps, rgb_codec=codec.value, generator_version=GENERATOR_VERSION)
+    meta.update(num_steps=rec.num_steps, rgb_codec=codec.value, generator_version=generator)
     msgs = [("/episode", t0, canonical_json(meta)),
             ("/camera/calibration", t0, _calibration_msg(t0, rec.intrinsics))]
     msgs += _pose_msgs(t0, rec.start_position, rec.start_yaw, float(rec.pitch[0]), camera_height)
@@ -259,8 +260,9 @@ class ShardWriter:
     The same records, config and codec always give the same bytes. ``add`` raises
     ShardError (naming the episode) for a record that does not fit ``cfg`` or its place."""
 
-    def __init__(self, path: str | Path, cfg: SimConfig, rgb_codec: str | RgbCodec = RgbCodec.PNG):
-        self.path, self.cfg = Path(path), cfg
+    def __init__(self, path: str | Path, cfg: SimConfig, rgb_codec: str | RgbCodec = RgbCodec.PNG,
+                 generator: str = GENERATOR_VERSION):
+        self.path, self.cfg, self.generator = Path(path), cfg, generator
         self.codec = RgbCodec.parse(rgb_codec)
         self.entries: list[EpisodeEntry] = []
         self.info: ShardInfo | None = None
@@ -270,7 +272,7 @@ class ShardWriter:
         self._file = AtomicFile(self.path)
         self._w = Writer(self._file.out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
                          enable_crcs=True, enable_data_crcs=True)
-        self._w.start(profile="", library=f"{GENERATOR_VERSION} {LIBRARY_IDENTIFIER}")
+        self._w.start(profile="", library=f"{generator} {LIBRARY_IDENTIFIER}")
         schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         for topic, schema_name in CHANNELS.items():
@@ -301,7 +303,7 @@ class ShardWriter:
         if self.info is not None:
             raise ShardError(self.path.name, "already closed")
         self._check(rec)
-        msgs = encode_episode(rec, self.codec, self._t0, self.cfg.camera_height)
+        msgs = encode_episode(rec, self.codec, self._t0, self.cfg.camera_height, self.generator)
         for seq, (topic, t, data) in enumerate(msgs):
             self._w.add_message(self._channels[topic], log_time=t, data=data, publish_time=t, sequence=seq)
         self._w.flush()  # closes the chunk: a chunk never holds two episodes

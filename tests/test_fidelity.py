@@ -245,7 +245,8 @@ def test_a_new_dataset_is_version_2(tmp_path, capfd):
                                                                           difficulties=("easy",)),
                  CFG.replace(height=60, width=80, max_steps=8), workers=1, progress=False)
     m = load_manifest(out)
-    assert (m["format"], m["format_version"], m["generator_version"]) == ("pixnav-dataset", 2, "pixnav-gen/0.2.0")
+    assert (m["format"], m["format_version"], m["generator_version"]) == ("pixnav-dataset", 2, "pixnav-gen/0.3.0")
+    assert m["splits"]["train"]["generation"]["sampler_stream"] == "lazy"  # the default stream, recorded
     assert m["config"]["labels"] == LABELS
     assert "predate" not in capfd.readouterr().err
     assert math.isfinite(m["episodes"][0]["geodesic"])

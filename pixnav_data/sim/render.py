@@ -295,6 +295,16 @@ class Renderer:
         depth = np.where(face_id >= 0, t_hit, np.float32(0.0)).astype(np.float32, copy=False)
         return CastView(self, depth.reshape(self.height, self.width), (t_hit, face_id, bary))
 
+    def cast_pixels(self, eye, yaw: float, pitch: float, pixels: np.ndarray) -> np.ndarray:
+        """The depth of some pixels of one pose: pixels (K,) row-major indices, depth (K,) float32
+        (0 where nothing was hit), the bits ``cast_view`` gives them (the same float32 rays, and
+        Open3D casts each ray alone). What a lazy goal draw casts instead of the whole view."""
+        eyes, rots = self._poses(np.asarray(eye, dtype=np.float64)[None], [yaw], [pitch])
+        rays = np.empty((1, len(pixels), 6), dtype=np.float32)
+        _make_rays(self._dirs[pixels], eyes, rots, rays)
+        t_hit, face_id, _ = self.cast_rays(rays.reshape(-1, 6))
+        return np.where(face_id >= 0, t_hit, np.float32(0.0)).astype(np.float32, copy=False)
+
     def render_one(self, eye, yaw: float, pitch: float):
         """One frame: eye (3,) camera position, yaw, pitch radians -> rgb (H, W, 3) uint8, depth (H, W) float32."""
         rgb, depth = self.render(np.asarray(eye, dtype=np.float64)[None], [yaw], [pitch])
