@@ -18,6 +18,10 @@ Printed per scene and for all scenes:
 - the share of each stage,
 - the projection for 300,000 episodes on 2, 32 and 256 cores (linear in cores: shards are
   independent; capacity probes and scene loads excluded) and its disk,
+- with ``--streams full-view,lazy`` (the default; issue 29) each scene's shards are timed once per
+  goal-draw stream, interleaved shard by shard so both see the same load, every table has a row
+  per stream, and a last table gives lazy over full-view in the same process (frames/s/core,
+  attempts per episode, the ray-casting share); ``--streams lazy`` times one stream,
 - the loader (PixNavDataset over a small generated dataset), unless --no-loader
   (``benchmarks/loader.py`` is the loader's own benchmark).
 
@@ -197,28 +201,33 @@ class StageTimer:
 
 
 def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficulties: tuple[str, ...],
-                out: Path) -> list[dict]:
-    """Time ``repeats`` shards of one scene (loaded beforehand, one shard run first to warm the
-    compiled kernels and caches); one row per timed shard."""
-    settings = gen.GenSettings(episodes=len(difficulties) * per_difficulty * (repeats + 1),
-                               episodes_per_shard=len(difficulties) * per_difficulty, difficulties=difficulties)
+                out: Path, streams: tuple[str, ...] = (None,)) -> dict[str | None, list[dict]]:
+    """Time ``repeats`` shards of one scene per goal-draw stream (loaded beforehand, one shard of
+    each run first to warm the compiled kernels and caches), the streams interleaved shard by
+    shard; {stream: one row per timed shard}. Stream None: the settings' default (an older
+    ``pixnav_data`` has no streams)."""
+    base = dict(episodes=len(difficulties) * per_difficulty * (repeats + 1),
+                episodes_per_shard=len(difficulties) * per_difficulty, difficulties=difficulties)
+    settings = {s: gen.GenSettings(**base, **({} if s is None else {"sampler_stream": s})) for s in streams}
     gen.scene_context(ref, cfg, 1)
-    (out / "shards").mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows: dict = {s: [] for s in streams}
     for k in range(repeats + 1):
-        shard = gen.ShardPlan(index=k, ref=ref, quotas={d: per_difficulty for d in difficulties})
-        with StageTimer() as st:
-            t0 = _clock()
-            res = gen.run_shard(shard, settings, cfg, str(out), threads=1)
-            total = _clock() - t0  # the scene is loaded already (res.load_seconds ~ 0)
-        st.close_out(total)
-        info = res.info
-        if k == 0:
-            continue  # the warm-up shard
-        rows.append({"seconds": total, "render": st.render_seconds, "cast": st.seconds["ray casting"],
-                     "stages": dict(st.seconds), "episodes": info.episodes,
-                     "frames": sum(e.length for e in info.entries), "rendered": st.frames,
-                     "bytes": info.bytes, "attempts": res.attempts})
+        for stream in streams:
+            sub = out / str(stream)
+            (sub / "shards").mkdir(parents=True, exist_ok=True)
+            shard = gen.ShardPlan(index=k, ref=ref, quotas={d: per_difficulty for d in difficulties})
+            with StageTimer() as st:
+                t0 = _clock()
+                res = gen.run_shard(shard, settings[stream], cfg, str(sub), threads=1)
+                total = _clock() - t0  # the scene is loaded already (res.load_seconds ~ 0)
+            st.close_out(total)
+            info = res.info
+            if k == 0:
+                continue  # the warm-up shard
+            rows[stream].append({"seconds": total, "render": st.render_seconds, "cast": st.seconds["ray casting"],
+                                 "stages": dict(st.seconds), "episodes": info.episodes,
+                                 "frames": sum(e.length for e in info.entries), "rendered": st.frames,
+                                 "bytes": info.bytes, "attempts": res.attempts})
     return rows
 
 
@@ -263,8 +272,11 @@ def main() -> None:
                     help="time shards by wall clock (a quiet machine) or by the process's CPU time (a loaded one)")
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 shard of 1 episode per difficulty, "
                                                           "procedural scene, no loader")
+    ap.add_argument("--streams", default="full-view,lazy",
+                    help="goal-draw streams to time, comma-separated (issue 29; an older pixnav_data: 'default')")
     ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     args = ap.parse_args()
+    streams = tuple(None if s == "default" else s for s in args.streams.split(",") if s)
     rec = Recorder(args.out)
     if args.quick:
         args.repeats, args.per_difficulty, args.no_shared, args.no_loader = 1, 1, True, True
@@ -280,19 +292,25 @@ def main() -> None:
             specs += [str(p) for p in sorted(SCENES_DIR.glob("*.glb"))]
         else:
             print(f"({SCENES_DIR} not found: procedural scene only)")
-    by_scene: dict[str, list[dict]] = {}
+    by_stream: dict = {s: {} for s in streams}
     with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
         tmp = Path(tmp)
         print(f"{'scene':32s} {'ep/s/core':>9s} {'frames/s':>9s} {'KB/frame':>9s} {'MB/ep':>7s} "
               f"{'render %':>9s} {'gen/render':>10s} {'gen/cast':>9s} {'attempts/ep':>11s}", flush=True)
         for spec in specs:
             ref = resolve_scenes([spec])[0]
-            rows = bench_scene(ref, cfg, args.repeats, args.per_difficulty, _able(ref, cfg),
-                               tmp / ref.id.replace(":", "_"))
-            by_scene[ref.id] = rows
-            _print_row(ref.id, rows)
+            got = bench_scene(ref, cfg, args.repeats, args.per_difficulty, _able(ref, cfg),
+                              tmp / ref.id.replace(":", "_"), streams)
+            for stream, rows in got.items():
+                by_stream[stream][ref.id] = rows
+                _print_row(_label(ref.id, stream, streams), rows)
+        for stream in streams:
+            _print_row(_label("all scenes", stream, streams), [r for rows in by_stream[stream].values() for r in rows])
+        if len(streams) > 1:
+            _print_ratios(by_stream, streams)
+        # the tables below and the projection: the last stream (the lazy one by default)
+        by_scene = by_stream[streams[-1]]
         all_rows = [r for rows in by_scene.values() for r in rows]
-        _print_row("all scenes", all_rows)
         summary = {name: _summary(rows) for name, rows in [*by_scene.items(), ("all scenes", all_rows)]}
         print(f"\nshare of a shard's time per stage (sums over the timed shards; {GOAL_TEXT}):")
         print(f"{'scene':32s} " + " ".join(f"{h:>6s}" for h in STAGE_HEADS))
@@ -315,8 +333,11 @@ def main() -> None:
                   + f"; ratio 2/0 workers {rates[2] / rates[0]:.2f}")
         stages = {name: {st: sum(r["stages"][st] for r in rows) / sum(r["seconds"] for r in rows) for st in STAGES}
                   for name, rows in [*by_scene.items(), ("all scenes", all_rows)]}
+        per_stream = {str(s): {name: _summary(rows) for name, rows in
+                               [*by_stream[s].items(), ("all scenes", [r for v in by_stream[s].values() for r in v])]}
+                      for s in streams}
         rec.write({"clock": args.clock, "repeats": args.repeats, "per_difficulty": args.per_difficulty,
-                   "scenes": summary, "stage_shares": stages})
+                   "scenes": summary, "stage_shares": stages, "stream": str(streams[-1]), "streams": per_stream})
 
 
 #: the issue-14 goal, printed beside the figures
@@ -340,6 +361,27 @@ def _summary(rows: list[dict]) -> dict:
             "mb_per_episode": med(lambda r: r["bytes"] / r["episodes"] / 1e6),
             "render_share": share, "gen_over_render": 1 / share, "gen_over_cast": total("seconds") / total("cast"),
             "attempts_per_episode": med(lambda r: r["attempts"] / r["episodes"])}
+
+
+def _label(name: str, stream, streams) -> str:
+    """A table row's name: the scene, with its stream when several are timed."""
+    return name if len(streams) == 1 else f"{name[:21]} [{stream}]"
+
+
+def _print_ratios(by_stream: dict, streams) -> None:
+    """Per scene and for all, the last stream over the first, timed in this process: frames/s/core,
+    and each stream's attempts per episode and ray-casting share."""
+    a, b = streams[0], streams[-1]
+    print(f"\n{b} over {a} (same process, shards interleaved):")
+    print(f"{'scene':32s} {'frames/s x':>10s} {'attempts/ep':>17s} {'cast share':>15s}")
+    for name in [*by_stream[a], "all scenes"]:
+        ra, rb = ([r for v in by_stream[s].values() for r in v] if name == "all scenes" else by_stream[s][name]
+                  for s in (a, b))
+        ma, mb = _summary(ra), _summary(rb)
+        share = lambda rows: sum(r["cast"] for r in rows) / sum(r["seconds"] for r in rows)  # noqa: E731
+        print(f"{name[:32]:32s} {mb['frames_per_s'] / ma['frames_per_s']:10.2f} "
+              f"{ma['attempts_per_episode']:8.2f} {mb['attempts_per_episode']:8.2f} "
+              f"{100 * share(ra):6.1f}% {100 * share(rb):6.1f}%", flush=True)
 
 
 def _print_row(name: str, rows: list[dict]) -> None:
