@@ -626,8 +626,11 @@ def plan_split(ex: Executor, refs: list[SceneRef], settings: GenSettings, cfg: S
         plan = Plan.from_json(saved.read_text())
         asked = json.loads(json.dumps([settings.to_dict(), cfg.to_dict(), [r.to_dict() for r in refs]]))
         if [plan.settings, plan.config, plan.scenes] != asked:
+            was = GenSettings.from_dict(plan.settings).sampler_stream
+            hint = (f" (it draws with the {was.value} stream: add --sampler-stream {was.value})"
+                    if was != settings.sampler_stream else "")
             raise GenerationError(f"{saved}: --resume with other settings or scenes than the run it "
-                                  f"continues; repeat the original command with --resume")
+                                  f"continues; repeat the original command with --resume{hint}")
         return plan
     probes: dict[str, dict] = {}
     while (k := probe_needed(settings, refs, probes)):

@@ -240,3 +240,22 @@ def test_a_spec_with_an_unknown_stream_names_the_field(tmp_path):
                              "splits": [{"split": "train", "episodes": 1, "scenes": ["procedural:1:0"]}]}))
     with pytest.raises(SpecError, match=r"defaults\.sampler_stream: expected full-view or lazy, got \"fast\""):
         load_dataset_spec(p)
+
+
+def test_resuming_a_full_view_run_without_its_stream_says_which_to_add(tmp_path):
+    """A plan that names no stream (a run from before the choice, or --sampler-stream full-view)
+    resumed with the new default stops and names the option that continues it."""
+    from pixnav_data import generate as gen
+    from pixnav_data.errors import GenerationError
+    from pixnav_data.planning import GenSettings
+    from pixnav_data.sim.scenes import SceneRef
+
+    refs = [SceneRef(id="procedural:1:3", kind="procedural", path=None, seed=3, up="y", content_hash="ab" * 32)]
+    probes = {"procedural:1:3": {"capacity": {"easy": 0.5, "medium": 0.2, "hard": 0.05}}}
+    old = gen.GenSettings(episodes=6, episodes_per_shard=3, sampler_stream="full-view")
+    saved = tmp_path / "plan.json"
+    saved.write_text(gen.make_plan(old, CFG, refs, probes).to_json())
+    assert "sampler_stream" not in json.loads(saved.read_text())["settings"]
+    assert GenSettings.from_dict(gen.plan_split(None, refs, old, CFG, saved=saved).settings) == old
+    with pytest.raises(GenerationError, match=r"--resume with other settings .* add --sampler-stream full-view\)$"):
+        gen.plan_split(None, refs, gen.GenSettings(episodes=6, episodes_per_shard=3), CFG, saved=saved)
