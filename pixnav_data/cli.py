@@ -269,6 +269,7 @@ def cmd_verify(args) -> int:
 
 def dataset_info(root: Path) -> dict:
     from .manifest import load_manifest
+    from .sampler_stream import stream_of
 
     m = load_manifest(root)
     frames = {}
@@ -290,7 +291,7 @@ def dataset_info(root: Path) -> dict:
                         "bytes_per_frame": nbytes / nframes if nframes else None,
                         "scenes": sorted(used.get(name, ()), key=natural_key),
                         "scenes_planned": sorted((s["id"] for s in sp["scenes"]), key=natural_key),
-                        "seed": sp["seed"],
+                        "seed": sp["seed"], "sampler_stream": stream_of(sp["generation"]).value,
                         # the run's projection at its start beside what it measured (None before issue 14)
                         "projection": sp["generation"].get("projection"),
                         "measured": sp["generation"].get("measured")}
@@ -309,7 +310,7 @@ def cmd_info(args) -> int:
     for name, sp in info["splits"].items():
         dc = {d.value: sp["difficulty_counts"][d.value] for d in Difficulty}
         print(f"split {name}: {sp['episodes']} episodes in {sp['shards']} shards, {len(sp['scenes'])} scenes used "
-              f"(of {len(sp['scenes_planned'])} planned), seed {sp['seed']}")
+              f"(of {len(sp['scenes_planned'])} planned), seed {sp['seed']}, {sp['sampler_stream']} goal draws")
         print("  difficulty     " + "  ".join(f"{d:>8}" for d in dc))
         print("  episodes       " + "  ".join(f"{dc[d]:>8}" for d in dc))
         print("  oracle success " + "  ".join(

@@ -162,6 +162,7 @@ def test_info_json(tiny):
     assert sp["frames"] >= 3 and 1000 < sp["bytes_per_frame"] < 200_000
     assert sum(sp["path_length_histogram"]["counts"]) == 3
     assert info["config"]["sim"]["height"] == 120 and info["generator_version"].startswith("pixnav-gen/")
+    assert sp["sampler_stream"] == "lazy"  # the default stream, read back from the manifest (issue 29)
 
 
 def test_verify_and_show(tiny, tmp_path):

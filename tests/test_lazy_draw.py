@@ -69,7 +69,9 @@ def scenes(scenes_dir):
             views.append((start, yaw, island, cast.depth, l))
         draws = {}
         for name, seed in (("full", 1), ("lazy", 2)):
-            pick, draw_rng = np.random.default_rng(seed), np.random.default_rng(seed + 10)
+            # streams of their own per scene: the lazy draw maps one permutation to the same pixel in
+            # every view where that pixel is a candidate, so scenes sharing a stream draw alike
+            pick, draw_rng = np.random.default_rng([i, seed]), np.random.default_rng([i, seed + 10])
             rows = []
             for _ in range(DRAWS):
                 start, yaw, island, depth, l = views[int(pick.integers(len(views)))]
