@@ -140,6 +140,7 @@ class StageTimer:
         self.seconds = dict.fromkeys(STAGES, 0.0)
         self.render_seconds = 0.0
         self.frames = 0
+        self.rays = 0  # rays of the renderer's casts (Renderer.cast_rays), the visibility test's excepted
         self._stack: list[list] = []  # [stage, seconds of wrapped calls inside]
         self._saved: list[tuple] = []
 
@@ -161,6 +162,8 @@ class StageTimer:
                 timer.seconds[stage] += dt - frame[1]
                 if timer._stack:
                     timer._stack[-1][1] += dt
+            if fn is timer._cast_rays:
+                timer.rays += len(args[1])
             if fn in timer._rendering:
                 timer.render_seconds += dt
                 timer.frames += timer._rendering[fn](out)
@@ -175,6 +178,7 @@ class StageTimer:
         from pixnav_data.sim import render
 
         self._rendering = {Renderer.render: lambda out: len(out[1])}
+        self._cast_rays = Renderer.cast_rays
         if hasattr(render, "CastView"):
             self._rendering.update({Renderer.cast_view: lambda out: 1, render.CastView.rgb: lambda out: 0})
         for owner, name, stage in stage_wraps():
@@ -227,7 +231,8 @@ def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficul
             rows[stream].append({"seconds": total, "render": st.render_seconds, "cast": st.seconds["ray casting"],
                                  "stages": dict(st.seconds), "episodes": info.episodes,
                                  "frames": sum(e.length for e in info.entries), "rendered": st.frames,
-                                 "bytes": info.bytes, "attempts": res.attempts})
+                                 "bytes": info.bytes, "attempts": res.attempts,
+                                 "draw_rays": st.rays - sum(e.length for e in info.entries) * cfg.height * cfg.width})
     return rows
 
 
@@ -360,7 +365,8 @@ def _summary(rows: list[dict]) -> dict:
             "kb_per_frame": med(lambda r: r["bytes"] / r["frames"] / 1000),
             "mb_per_episode": med(lambda r: r["bytes"] / r["episodes"] / 1e6),
             "render_share": share, "gen_over_render": 1 / share, "gen_over_cast": total("seconds") / total("cast"),
-            "attempts_per_episode": med(lambda r: r["attempts"] / r["episodes"])}
+            "attempts_per_episode": med(lambda r: r["attempts"] / r["episodes"]),
+            "draw_rays_per_attempt": total("draw_rays") / total("attempts")}
 
 
 def _label(name: str, stream, streams) -> str:
@@ -373,7 +379,7 @@ def _print_ratios(by_stream: dict, streams) -> None:
     and each stream's attempts per episode and ray-casting share."""
     a, b = streams[0], streams[-1]
     print(f"\n{b} over {a} (same process, shards interleaved):")
-    print(f"{'scene':32s} {'frames/s x':>10s} {'attempts/ep':>17s} {'cast share':>15s}")
+    print(f"{'scene':32s} {'frames/s x':>10s} {'attempts/ep':>17s} {'cast share':>15s} {'draw rays/attempt':>19s}")
     for name in [*by_stream[a], "all scenes"]:
         ra, rb = ([r for v in by_stream[s].values() for r in v] if name == "all scenes" else by_stream[s][name]
                   for s in (a, b))
@@ -381,7 +387,9 @@ def _print_ratios(by_stream: dict, streams) -> None:
         share = lambda rows: sum(r["cast"] for r in rows) / sum(r["seconds"] for r in rows)  # noqa: E731
         print(f"{name[:32]:32s} {mb['frames_per_s'] / ma['frames_per_s']:10.2f} "
               f"{ma['attempts_per_episode']:8.2f} {mb['attempts_per_episode']:8.2f} "
-              f"{100 * share(ra):6.1f}% {100 * share(rb):6.1f}%", flush=True)
+              f"{100 * share(ra):6.1f}% {100 * share(rb):6.1f}% {ma['draw_rays_per_attempt']:9.0f} "
+              f"{mb['draw_rays_per_attempt']:9.0f}", flush=True)
+    print("  draw rays: every ray cast but the recorded frames' (start views, the lazy draw's pixels, goal images)")
 
 
 def _print_row(name: str, rows: list[dict]) -> None:

@@ -6,9 +6,11 @@ One file (``BENCHMARK_FORMAT``; ``manifests/benchmarks/<id>.json``)::
 
     format             "pixnav-benchmark/1", or "pixnav-benchmark/2" when an episode has a twin
     id, version        the benchmark's name and version (results record both and the hash)
-    generator_version  pixnav_data.GENERATOR_VERSION of the sampler
+    generator_version  the sampler's generator (``pixnav_data.sampler_stream.generator_version``:
+                       pixnav-gen/0.2.0 for the full-view goal draw, pixnav_data.GENERATOR_VERSION else)
     sim_config         SimConfig.to_dict(): camera, agent, action and navmesh settings
-    sampler            {"specs", "seed", "episodes", "difficulties": {name: count}}
+    sampler            {"specs", "seed", "episodes", "difficulties": {name: count}}, and "sampler_stream":
+                       "lazy" for the lazy goal draw (issue 29; absent: full-view), "twins" with twins
     scenes             [{"id", "content_hash", "kind", "up", "allow_untextured"}]
     notes              free text (e.g. which scene supplies no hard episode)
     episodes           [{"id", "scene", "scene_hash", "start_position" [x, y, z], "start_yaw",

@@ -27,8 +27,12 @@ CFG = SimConfig()
 APARTMENT = "procedural:1:3"
 #: views per scene (shared scenes, then the apartment): 50 in all
 VIEWS = (13, 13, 12, 12)
-#: draws per scene and sampler, each from a uniformly chosen view of that scene (>= 1,000 per bin pooled)
-DRAWS = 2400
+#: per scene, bin and sampler: draws in the bin kept (>= N_PER_BIN pooled over the scenes that have the
+#: bin), each from a view chosen uniformly among those where the bin holds >= ELIGIBLE of the candidates,
+#: and at most MAX_DRAWS draws
+PER_SCENE = 500
+ELIGIBLE = 0.15
+MAX_DRAWS = 4000
 N_PER_BIN = 1000
 
 
@@ -45,8 +49,8 @@ def _full_candidates(ctx, start, yaw, depth, island) -> dict[int, np.ndarray]:
 @pytest.fixture(scope="module")
 def scenes(scenes_dir):
     """Per scene (one loaded at a time): for each view whether the lazy draw's candidates (read to
-    the end in a random order) are the full view's, points bit for bit; and DRAWS draws of each
-    sampler as (row, col, l), l from the start's field (the same for both)."""
+    the end in a random order) are the full view's, points bit for bit; and PER_SCENE draws of each
+    sampler per bin as (row, col, l), l from the start's field (the same for both)."""
     out = {}
     specs = [str(scenes_dir / n) for n in SHARED_SCENES] + [APARTMENT]
     for i, (spec, n_views) in enumerate(zip(specs, VIEWS)):
@@ -68,20 +72,31 @@ def scenes(scenes_dir):
             l[keys] = field.distances(nav)
             views.append((start, yaw, island, cast.depth, l))
         draws = {}
-        for name, seed in (("full", 1), ("lazy", 2)):
-            # streams of their own per scene: the lazy draw maps one permutation to the same pixel in
-            # every view where that pixel is a candidate, so scenes sharing a stream draw alike
-            pick, draw_rng = np.random.default_rng([i, seed]), np.random.default_rng([i, seed + 10])
-            rows = []
-            for _ in range(DRAWS):
-                start, yaw, island, depth, l = views[int(pick.integers(len(views)))]
-                if name == "full":
-                    got = draw_candidate(ctx, start, yaw, depth, island, draw_rng)
-                else:
-                    got = draw_candidate_lazy(ctx, start, yaw, island, draw_rng)
-                (r, c), _, _ = got
-                rows.append((r, c, l[r * CFG.width + c]))  # nan: not a candidate of the full view
-            draws[name] = np.array(rows)
+        for k, d in enumerate(Difficulty):
+            # the views where the bin holds at least ELIGIBLE of the candidates (hard is rare: this keeps
+            # the draws affordable), the same for both samplers
+            share = [float(bin_mask(d, v[4]).sum()) / float((~np.isnan(v[4])).sum()) for v in views]
+            able = [v for v, x in zip(views, share) if x >= ELIGIBLE]
+            if not able:
+                continue
+            for name, seed in (("full", 1), ("lazy", 2)):
+                # streams of their own per scene and bin: the lazy draw maps one permutation to the same
+                # pixel in every view where that pixel is a candidate, so a shared stream draws alike
+                pick, draw_rng = np.random.default_rng([i, k, seed]), np.random.default_rng([i, k, seed + 10])
+                rows = []
+                for _ in range(MAX_DRAWS):
+                    start, yaw, island, depth, l = able[int(pick.integers(len(able)))]
+                    if name == "full":
+                        got = draw_candidate(ctx, start, yaw, depth, island, draw_rng)
+                    else:
+                        got = draw_candidate_lazy(ctx, start, yaw, island, draw_rng)
+                    (r, c), _, _ = got
+                    x = l[r * CFG.width + c]  # nan: not a candidate of the full view
+                    if np.isnan(x) or bin_mask(d, np.array([x]))[0]:
+                        rows.append((r, c, x))
+                    if len(rows) >= PER_SCENE:
+                        break
+                draws[d, name] = np.array(rows)
         out[Path(spec).name] = {"same": same, "draws": draws}
         del ctx, views
     return out
@@ -94,15 +109,15 @@ def test_the_lazy_draw_can_return_exactly_the_full_views_candidates(scenes):
     assert sum(len(s["same"]) for s in scenes.values()) == 50
     for name, s in scenes.items():
         assert all(s["same"]), f"{name}: views whose candidate sets differ: {[i for i, x in enumerate(s['same']) if not x]}"
-        for sampler, d in s["draws"].items():
+        for (_, sampler), d in s["draws"].items():
             assert not np.isnan(d[:, 2]).any(), f"{name}: the {sampler} draw returned a non-candidate"
 
 
 @pytest.mark.parametrize("d", list(Difficulty), ids=lambda d: d.value)
 def test_the_lazy_draw_picks_the_pixel_as_the_full_view_draw_does(scenes, d):
-    """Pooled over the four scenes, per bin: KS of row, column and l between the two samplers."""
-    pooled = {k: np.concatenate([s["draws"][k] for s in scenes.values()]) for k in ("full", "lazy")}
-    sel = {k: v[bin_mask(d, v[:, 2])] for k, v in pooled.items()}
+    """Pooled over the scenes with the bin, per bin: KS of row, column and l between the two samplers."""
+    sel = {k: np.concatenate([s["draws"][d, k] for s in scenes.values() if (d, k) in s["draws"]])
+           for k in ("full", "lazy")}
     assert min(len(v) for v in sel.values()) >= N_PER_BIN, {k: len(v) for k, v in sel.items()}
     for j, what in enumerate(("row", "column", "l")):
         p = ks_2samp(sel["full"][:, j], sel["lazy"][:, j]).pvalue
@@ -216,7 +231,7 @@ def test_the_full_view_stream_draws_the_shipped_specs_and_benchmarks_drafts_as_b
 
 
 def test_the_full_view_stream_writes_a_dataset_and_a_benchmark_as_before(tmp_path):
-    from pixnav_bench.episode_sets import load_benchmark, make_benchmark
+    from pixnav_bench.episode_sets import load_benchmark, make_benchmark, write_benchmark
     from pixnav_data import generate as gen
 
     out = tmp_path / "d"
@@ -230,6 +245,8 @@ def test_the_full_view_stream_writes_a_dataset_and_a_benchmark_as_before(tmp_pat
     lazy = make_benchmark(resolve_scenes(["procedural:1:100003"]), CFG, 3, 5, bench_id="tiny")
     assert (lazy.sampler["sampler_stream"], lazy.generator_version, lazy.sampler_stream) == \
         ("lazy", "pixnav-gen/0.3.0", SamplerStream.LAZY)
+    back = load_benchmark(write_benchmark(tmp_path / "lazy.json", lazy))
+    assert (back.sampler_stream, back.generator_version, back.sha256) == (SamplerStream.LAZY, "pixnav-gen/0.3.0", lazy.sha256)
     assert {load_benchmark(doc["id"]).sampler_stream for doc in _shipped("benchmarks")} == {SamplerStream.FULL_VIEW}
 
 
