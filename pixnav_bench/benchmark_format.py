@@ -8,7 +8,9 @@ One file (``BENCHMARK_FORMAT``; ``manifests/benchmarks/<id>.json``)::
     id, version        the benchmark's name and version (results record both and the hash)
     generator_version  pixnav_data.GENERATOR_VERSION of the sampler
     sim_config         SimConfig.to_dict(): camera, agent, action and navmesh settings
-    sampler            {"specs", "seed", "episodes", "difficulties": {name: count}}
+    sampler            {"specs", "seed", "episodes", "difficulties": {name: count}}; PixNav's rule
+                       (``pixnav_sampler``) adds "name" and "binning": "pixnav", its skip counts and
+                       bands (a file without "name" is ours, "toolkit", binned by Difficulty)
     scenes             [{"id", "content_hash", "kind", "up", "allow_untextured"}]
     notes              free text (e.g. which scene supplies no hard episode)
     episodes           [{"id", "scene", "scene_hash", "start_position" [x, y, z], "start_yaw",
@@ -32,6 +34,7 @@ from pixnav_core.errors import PixNavError
 from pixnav_data.sim.config import Difficulty, SimConfig
 
 from .errors import BenchmarkFileError
+from .pixnav_sampler import pixnav_difficulty
 from .results import check_fields
 
 #: the format of a file without twins
@@ -98,6 +101,11 @@ def check_doc(path, doc: object) -> None:
                 and isinstance(s.get("allow_untextured"), bool)):
             raise BenchmarkFileError(path, f"scenes: bad entry {s!r:.80}")
         hashes[s["id"]] = s["content_hash"]
+    sampler = doc["sampler"]
+    if not isinstance(sampler, dict) or sampler.get("binning", "toolkit") not in ("toolkit", "pixnav"):
+        raise BenchmarkFileError(path, "sampler: must be an object whose binning, if given, is toolkit or pixnav")
+    pixnav = sampler.get("binning") == "pixnav"
+    bin_of = pixnav_difficulty if pixnav else (lambda v: getattr(Difficulty.of(v), "value", None))
     eps = doc["episodes"]
     if not isinstance(eps, list) or not eps:
         raise BenchmarkFileError(path, "episodes: must be a non-empty list")
@@ -122,9 +130,10 @@ def check_doc(path, doc: object) -> None:
         _num(path, "start_yaw", e["start_yaw"], eid)
         _pixel(path, "goal_pixel", e["goal_pixel"], doc["sim_config"], eid)
         l = _num(path, "l", e["l"], eid)
-        d = Difficulty.of(l)
-        if d is None or d.value != e["difficulty"]:
-            raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m", eid)
+        d = bin_of(l)
+        if d is None or d != e["difficulty"]:
+            raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m"
+                                           + (" (PixNav's geodesic bins)" if pixnav else ""), eid)
         if e.get("twin") is not None:
             _check_twin(path, e, doc["sim_config"], eid)
 

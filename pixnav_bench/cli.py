@@ -106,7 +106,8 @@ def format_run(model: str, bench, metrics: dict, settings: dict, path: Path, twi
     lines = [f"{model}{k} on {bench.id} (sha256 {bench.sha256[:12]}), seed {settings['seed']}, "
              f"max steps {settings['max_steps']}, noise std {settings['noise_std']:g}"
              + (f", goal control {control}" if control != "none" else "")
-             + (", stop required" if settings["require_stop"] else ""), head]
+             + (", stop required" if settings["require_stop"] else "")
+             + (", PixNav's success rule" if settings.get("success_rule") == "pixnav" else ""), head]
     for grp in TABLE_GROUPS:
         g = metrics[grp]
         if g["episodes"] == 0:
@@ -179,7 +180,7 @@ def cmd_eval(args) -> int:
                      weights_seed=args.seed, device=args.device, agent_args=parse_agent_args(args.agent_arg),
                      protocol=args.protocol)
     base = RolloutSettings(max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed,
-                           goal_control=control, require_stop=args.require_stop,
+                           goal_control=control, require_stop=args.require_stop, success_rule=args.success_rule,
                            save_trajectories=args.save_trajectories, run_twins=not args.no_twins)
     items, sweep = _items(args, spec, base)
     # a wrong name or model file fails here, before any progress is printed (not in a worker, later)
@@ -237,7 +238,7 @@ def cmd_make_benchmark(args) -> int:
     out = Path(args.out)
     bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
                            version=args.version, notes=args.notes, specs=args.scenes, progress=True,
-                           difficulties=args.difficulties, twins=args.twins)
+                           difficulties=args.difficulties, twins=args.twins, sampler=args.sampler)
     path = write_benchmark(out, bench)
     counts = bench.sampler["difficulties"]
     _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "

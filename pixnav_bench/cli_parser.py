@@ -126,6 +126,10 @@ def _add_eval(sub) -> None:
     p.add_argument("--no-twins", action="store_true",
                    help="on a benchmark with twin goals, do not roll the twins out (no mask-following metrics)")
     p.add_argument("--require-stop", action="store_true", help="success needs stop to be called (Habitat's rule)")
+    add_setting(p, RolloutSettings, "success_rule", choices=("toolkit", "pixnav"), default="toolkit",  # SuccessRule
+                help="toolkit: geodesic to the navigable goal <= 1 m, SPL l / max(l, p); pixnav: PixNav's "
+                     "evaluate_policy.py, Euclidean to the goal point at the robot's height < 1 m, SPL "
+                     "clip(l / (p + 1e-6), 0, 1) (docs/results.md)")
     add_setting(p, RolloutSettings, "max_steps", type=_positive, help="steps per episode")
     add_setting(p, RolloutSettings, "batch_size", type=_positive, help="episodes per policy batch (fixed groups)")
     p.add_argument("--workers", type=_positive, default=1, help="worker processes (whole batches each)")
@@ -153,6 +157,10 @@ def _add_make_benchmark(sub) -> None:
     p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
     p.add_argument("--version", type=_positive, default=1, help="benchmark version")
     p.add_argument("--notes", default="", help="notes stored in the file")
+    p.add_argument("--sampler", choices=("toolkit", "pixnav"), default="toolkit",  # episode_sets.SAMPLERS
+                   help="toolkit: DESIGN §4's rule, binned by l; pixnav: PixNav's evaluate_policy.py (the camera-depth "
+                        "band first, Habitat's goal snap, stop-first skipped, PixNav's geodesic bins; "
+                        "pixnav_bench/pixnav_sampler.py)")
     p.add_argument("--twins", action="store_true",
                    help="give each episode whose view allows it a twin goal (same start and goal image, the mask "
                         "on another candidate >= 2 m away; DESIGN §6)")

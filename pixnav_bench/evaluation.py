@@ -63,7 +63,7 @@ def evaluate(agent, benchmark=None, *, scenes_root=None, episodes: int | None = 
              goal_control: str = "none", run_twins: bool = RolloutSettings.run_twins,
              noise_std: float = RolloutSettings.noise_std, history: int | None = None, checkpoint=None,
              preset: str | None = None, k: int | None = None, device: str = "cpu", agent_args: dict | None = None,
-             protocol: str = "toolkit", workers: int = 1, executor: str = "local", threads: int | None = None,
+             protocol: str = "toolkit", success_rule: str = "toolkit", workers: int = 1, executor: str = "local", threads: int | None = None,
              allow_untextured: bool = False, out=None, progress: bool = False) -> dict:
     """Roll ``agent`` out on ``benchmark`` (an id of a shipped benchmark, a benchmark file or a loaded
     ``Benchmark``; default the shipped default) and return the result dictionary ``pixnav-bench eval``
@@ -82,7 +82,8 @@ def evaluate(agent, benchmark=None, *, scenes_root=None, episodes: int | None = 
     bench = benchmark if isinstance(benchmark, Benchmark) else load_benchmark(benchmark or DEFAULT_BENCHMARK)
     bench = bench.subset(episodes)
     st = RolloutSettings(max_steps=max_steps, batch_size=batch_size, seed=seed, noise_std=noise_std,
-                         goal_control=goal_control, require_stop=require_stop, run_twins=run_twins)
+                         goal_control=goal_control, require_stop=require_stop, run_twins=run_twins,
+                         success_rule=success_rule)
     runs = run_many(bench, [(spec, st)], scenes_root=scenes_root, allow_untextured=allow_untextured,
                     workers=workers, executor=executor, threads=threads, progress=progress)
     result = run_results(runs, bench, workers=workers, executor=executor,

@@ -12,7 +12,8 @@ solved both ways, ``metrics.twin_metrics``) as a column; "-" for runs without tw
 
 Success rules: "SR" is the run's own rule (by default the paper's, no stop call needed);
 "SR stop" is recomputed from the stored records with stop required (Habitat's rule,
-``--require-stop``); "-" where the records do not tell.
+``--require-stop``); "-" where the records do not tell. A run under PixNav's success rule
+(``--success-rule pixnav``) says so in its settings and is a control of its plain run.
 
 Controls (goal shuffles, another success rule, non-streaming) and sweep points (noise,
 another history) are ranked among themselves, in their own section after the plain runs,
@@ -43,13 +44,14 @@ FORMATS = ("table", "md", "csv", "json")
 _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
                    ("history", lambda v: f"K {v}" if v not in (None, DEFAULT_HISTORY) else None),
                    ("require_stop", lambda v: "require-stop" if v else None),
+                   ("success_rule", lambda v: "PixNav success rule" if v == "pixnav" else None),
                    ("k", lambda v: f"k {v}" if v is not None else None),
                    ("streaming", lambda v: "non-streaming" if v is False else None))
 
 
 #: settings that make a run a control of its plain one (perturbed inputs or rules), not another agent
 #: (the goal control, "goal_control" or format 1's "shuffle_goals", is one too)
-_CONTROL_SETTINGS = ("noise_std", "history", "require_stop", "streaming")
+_CONTROL_SETTINGS = ("noise_std", "history", "require_stop", "success_rule", "streaming")
 
 
 def _is_control(settings: Mapping) -> bool:

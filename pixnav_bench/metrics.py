@@ -49,6 +49,9 @@ CI_LEVEL = 0.95
 #: keys of one per-episode record, in the order they are written
 RECORD_KEYS = ("episode_id", "difficulty", "success", "spl", "soft_spl", "dtg", "l",
                "path_length", "steps", "stop_called", "step_times_s")
+#: keys a record may hold beyond RECORD_KEYS (records written before them lack them):
+#: dtg_euclid, the Euclidean distance from the end to the goal point at the robot's height (success_rules)
+OPTIONAL_RECORD_KEYS = ("dtg_euclid",)
 #: most resampled index entries held at once (bounds the bootstrap's memory)
 _CHUNK_ENTRIES = 2_000_000
 
@@ -70,13 +73,22 @@ def _number(field: str, v: object) -> float:
 
 
 def episode_metrics(l: float, path_length: float, d_T: float, stop_called: bool,
-                    success_distance: float = 1.0, require_stop: bool = False) -> dict:
-    """Success, SPL, Soft SPL and DTG of one episode (DESIGN §7).
+                    success_distance: float = 1.0, require_stop: bool = False, *,
+                    rule: str = "toolkit", dtg_euclid: float | None = None) -> dict:
+    """Success, SPL, Soft SPL and DTG of one episode (DESIGN §7), success and SPL by ``rule``
+    (``success_rules``: "toolkit", ours, or "pixnav", which reads ``dtg_euclid`` and takes no
+    ``require_stop``).
 
     l: geodesic start -> goal (finite, > 0); path_length: p >= 0; d_T: final
     geodesic distance (>= 0, inf for another island). Returns
     {"success": bool, "spl": float, "soft_spl": float, "dtg": float (inf possible)}.
     """
+    from .success_rules import SuccessRule, pixnav_success_spl
+
+    try:
+        rule = SuccessRule(rule)
+    except ValueError:
+        raise MetricError("success_rule", rule, f"must be one of {', '.join(r.value for r in SuccessRule)}") from None
     l = _number("l", l)
     p = _number("path_length", path_length)
     d = _number("d_T", d_T)
@@ -96,18 +108,30 @@ def episode_metrics(l: float, path_length: float, d_T: float, stop_called: bool,
     success = d <= sd and (bool(stop_called) or not require_stop)
     efficiency = l / max(l, p)
     soft = max(0.0, 1.0 - d / l) if math.isfinite(d) else 0.0
-    return {"success": bool(success), "spl": float(success) * efficiency,
-            "soft_spl": soft * efficiency, "dtg": d}
+    spl = float(success) * efficiency
+    if rule is SuccessRule.PIXNAV:
+        if require_stop:
+            raise MetricError("require_stop", require_stop, "PixNav's success rule needs no stop call")
+        e = _number("dtg_euclid", dtg_euclid) if dtg_euclid is not None else math.nan
+        if not (math.isfinite(e) and e >= 0):
+            raise MetricError("dtg_euclid", dtg_euclid, "PixNav's success rule needs the Euclidean distance (>= 0)")
+        success, spl = pixnav_success_spl(l, p, e, sd)
+    return {"success": bool(success), "spl": spl, "soft_spl": soft * efficiency, "dtg": d}
 
 
 def success_rates_by_rule(records: Iterable[Mapping], success_distance: object) -> dict[str, float | None]:
-    """SR of stored records under both success rules: {"sr_any": no stop call needed (the paper's,
-    the default), "sr_stop": stop required (Habitat's, ``--require-stop``)}. A value is None (unknown)
-    when a record lacks a usable ``dtg`` or ``stop_called``, or success_distance is not a number."""
-    unknown = {"sr_any": None, "sr_stop": None}
+    """SR of stored records under each success rule: {"sr_any": geodesic, no stop call needed (the
+    paper's, the default), "sr_stop": stop required (Habitat's, ``--require-stop``), "sr_pixnav":
+    PixNav's Euclidean rule (``success_rules``)}. A value is None (unknown) when a record lacks a usable
+    ``dtg`` or ``stop_called`` (``dtg_euclid`` for sr_pixnav), or success_distance is not a number."""
+    unknown = {"sr_any": None, "sr_stop": None, "sr_pixnav": None}
     if isinstance(success_distance, bool) or not isinstance(success_distance, (int, float)):
         return unknown
     reached = stopped = n = 0
+    records = list(records)
+    euclid = [r.get("dtg_euclid") for r in records]
+    known = bool(records) and all(not isinstance(e, bool) and isinstance(e, (int, float)) for e in euclid)
+    pixnav = sum(e < success_distance for e in euclid) / len(records) if known else None
     for r in records:
         d, stop = r.get("dtg", "missing"), r.get("stop_called")
         if not isinstance(stop, bool) or isinstance(d, bool) or not (d is None or isinstance(d, (int, float))):
@@ -116,19 +140,28 @@ def success_rates_by_rule(records: Iterable[Mapping], success_distance: object) 
         reached += ok
         stopped += ok and stop
         n += 1
-    return {"sr_any": reached / n, "sr_stop": stopped / n} if n else unknown
+    return {"sr_any": reached / n, "sr_stop": stopped / n, "sr_pixnav": pixnav} if n else unknown
 
 
 def episode_record(episode_id: str, l: float, path_length: float, d_T: float, stop_called: bool,
                    steps: int, step_times_s: Sequence[float], *, success_distance: float = 1.0,
-                   require_stop: bool = False) -> dict:
+                   require_stop: bool = False, difficulty: str | None = None, rule: str = "toolkit",
+                   dtg_euclid: float | None = None) -> dict:
     """One JSON-ready per-episode record (keys ``RECORD_KEYS``) for the results store.
 
-    l should be the benchmark file's stored l (it defines the difficulty);
-    step_times_s: the policy's wall time for each of the episode's steps, seconds.
+    l should be the benchmark file's stored l; the difficulty is the episode's (``difficulty``: a
+    file binned by PixNav's geodesic bins says easy for l < 1 m), else ours of l;
+    step_times_s: the policy's wall time for each of the episode's steps, seconds; dtg_euclid: the
+    Euclidean distance from the end to the goal point at the robot's height (``success_rules``),
+    stored when given (PixNav's ``rule`` needs it).
     """
-    m = episode_metrics(l, path_length, d_T, stop_called, success_distance, require_stop)
+    m = episode_metrics(l, path_length, d_T, stop_called, success_distance, require_stop, rule=rule,
+                        dtg_euclid=dtg_euclid)
     diff = Difficulty.of(float(l))
+    if difficulty is not None:
+        if difficulty not in _bins_of(float(l)):
+            raise MetricError("difficulty", difficulty, f"no binning puts l = {l} m there")
+        diff = Difficulty(difficulty)
     times = [_number("step_times_s", t) for t in step_times_s]
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise MetricError("steps", steps, "must be an integer >= 0")
@@ -136,7 +169,7 @@ def episode_record(episode_id: str, l: float, path_length: float, d_T: float, st
             "success": m["success"], "spl": m["spl"], "soft_spl": m["soft_spl"],
             "dtg": m["dtg"] if math.isfinite(m["dtg"]) else None, "l": float(l),
             "path_length": float(path_length), "steps": int(steps), "stop_called": bool(stop_called),
-            "step_times_s": times}
+            "step_times_s": times, **({} if dtg_euclid is None else {"dtg_euclid": float(dtg_euclid)})}
 
 
 def _checked(i: int, r: object) -> tuple[str | None, float, float, float, float, bool, int, np.ndarray]:
@@ -158,6 +191,10 @@ def _checked(i: int, r: object) -> tuple[str | None, float, float, float, float,
         vals[k] = _number(f"{where}.{k}", r[k])
         if not 0.0 <= vals[k] <= 1.0:
             raise MetricError(f"{where}.{k}", vals[k], "must be in [0, 1]")
+    if "dtg_euclid" in r:
+        e = _number(f"{where}.dtg_euclid", r["dtg_euclid"])
+        if not (math.isfinite(e) and e >= 0):
+            raise MetricError(f"{where}.dtg_euclid", e, "must be finite and >= 0")
     dtg = math.inf if r["dtg"] is None else _number(f"{where}.dtg", r["dtg"])
     if math.isnan(dtg) or dtg < 0:
         raise MetricError(f"{where}.dtg", r["dtg"], "must be >= 0 or null (infinite)")
@@ -172,12 +209,22 @@ def _checked(i: int, r: object) -> tuple[str | None, float, float, float, float,
     arr = np.asarray(times, dtype=np.float64)
     if not (np.isfinite(arr).all() and (arr >= 0).all()):
         raise MetricError(f"{where}.step_times_s", times, "must be finite and >= 0")
-    diff = Difficulty.of(l)
-    expected = diff.value if diff else None
-    if r["difficulty"] != expected:
-        raise MetricError(f"{where}.difficulty", r["difficulty"], f"l = {l} m is difficulty {expected!r}")
+    allowed = _bins_of(l)
+    if r["difficulty"] not in allowed:
+        raise MetricError(f"{where}.difficulty", r["difficulty"],
+                          f"l = {l} m is difficulty {' or '.join(repr(a) for a in sorted(allowed, key=str))}")
+    expected = r["difficulty"]
     return (expected, float(r["success"]), vals["spl"], vals["soft_spl"], dtg,
             r["stop_called"], steps, arr)
+
+
+def _bins_of(l: float) -> set:
+    """The difficulties a record of l may carry: ours (``Difficulty.of``) or PixNav's geodesic bin
+    (``pixnav_sampler.pixnav_difficulty``, the binning of a file made with ``--sampler pixnav``)."""
+    from .pixnav_sampler import pixnav_difficulty
+
+    ours = Difficulty.of(l)
+    return {ours.value if ours else None, pixnav_difficulty(l)}
 
 
 def _bootstrap_means(x: np.ndarray, rng: np.random.Generator, resamples: int) -> np.ndarray:

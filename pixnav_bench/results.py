@@ -17,7 +17,8 @@ One result file (``RESULT_FORMAT``; every key required, ``null`` where noted)::
     parameters         parameter count, or null
     benchmark_id       the benchmark file's id
     benchmark_sha256   the benchmark file's own SHA-256 (its self-hash field)
-    settings           every setting of the run; must hold success_distance and require_stop
+    settings           every setting of the run; must hold success_distance and require_stop, and
+                       success_rule ("toolkit" or "pixnav", success_rules) when made since the option
     metrics            metrics.aggregate(episodes): overall, easy, medium, hard, unbinned, bootstrap
     episodes           per-episode records, metrics.RECORD_KEYS (dtg null = infinite)
     software           {"python", "numpy", "torch", "open3d", "trimesh", "pixnav"}: version or null
@@ -32,7 +33,7 @@ One result file (``RESULT_FORMAT``; every key required, ``null`` where noted)::
     sha256             SHA-256 of the canonical JSON (sorted keys, no whitespace) without this field
 
 The loader holds a file to its own numbers: the per-episode metrics are
-recomputed from (l, path_length, dtg, stop_called) and the settings, and the
+recomputed from (l, path_length, dtg, stop_called; dtg_euclid under PixNav's rule) and the settings, and the
 aggregates from the records (the twin metrics from both runs' records and the cross
 distances), so a file whose numbers disagree is reported, not ranked.
 
@@ -60,6 +61,7 @@ from pixnav_core.paths import MANIFESTS_DIR
 
 from .errors import MetricError, ReportedError, ResultError
 from .metrics import DIFFICULTIES, aggregate, episode_metrics, twin_metrics
+from .success_rules import SuccessRule
 
 RESULT_FORMAT = "pixnav-bench-result/2"
 RESULT_FORMAT_V1 = "pixnav-bench-result/1"
@@ -68,6 +70,8 @@ DEFAULT_OUT = Path("results")
 #: the paper's reported numbers, shipped with the repository
 REPORTED_DIR = MANIFESTS_DIR / "reported"
 DEFAULT_REPORTED = REPORTED_DIR / "ssm-pixnav-paper.json"
+#: the values of settings.success_rule (absent: "toolkit", files made before the option)
+SUCCESS_RULES = tuple(r.value for r in SuccessRule)
 #: stored and recomputed metrics must agree this closely (float summation order may differ)
 METRIC_MATCH = 1e-9
 RESULT_KEYS = ("format", "run_id", "model", "checkpoint", "checkpoint_sha256", "parameters",
@@ -254,6 +258,9 @@ def validate_result(result: object, where: str = "<result>") -> None:
         raise ResultError(where, f"settings.success_distance: must be a number, got {sd!r}")
     if not isinstance(rs, bool):
         raise ResultError(where, f"settings.require_stop: must be a bool, got {rs!r}")
+    rule = settings.get("success_rule", "toolkit")
+    if rule not in SUCCESS_RULES:
+        raise ResultError(where, f"settings.success_rule: must be one of {', '.join(SUCCESS_RULES)}, got {rule!r}")
     episodes = _need(where, result, "episodes", (list,))
     if not episodes:
         raise ResultError(where, "episodes: a result needs at least one episode")
@@ -264,7 +271,7 @@ def validate_result(result: object, where: str = "<result>") -> None:
         raise ResultError(where, "metrics.bootstrap: missing resamples/seed")
     try:
         fresh = aggregate(episodes, resamples=boot["resamples"], seed=boot["seed"])
-        _check_records(where, "episodes", episodes, sd, rs)
+        _check_records(where, "episodes", episodes, sd, rs, rule)
     except MetricError as exc:
         raise ResultError(where, str(exc)) from None
     _compare(where, "metrics", metrics, fresh)
@@ -277,7 +284,7 @@ def validate_result(result: object, where: str = "<result>") -> None:
         tb = twins["metrics"]["bootstrap"]
         try:
             aggregate(twins["episodes"], resamples=1)  # schema, difficulties, unique ids
-            _check_records(where, "twins.episodes", twins["episodes"], sd, rs)
+            _check_records(where, "twins.episodes", twins["episodes"], sd, rs, rule)
             fresh_twins = twin_metrics(episodes, twins["episodes"], twins["cross_dtg"], success_distance=sd,
                                        require_stop=rs, resamples=tb.get("resamples"), seed=tb.get("seed"))
         except MetricError as exc:
@@ -285,11 +292,13 @@ def validate_result(result: object, where: str = "<result>") -> None:
         _compare(where, "twins.metrics", twins["metrics"], fresh_twins)
 
 
-def _check_records(where: str, key: str, episodes: Sequence[Mapping], sd: float, rs: bool) -> None:
-    """Each record's SPL, Soft SPL and success as recomputed from its l, path, dtg and stop."""
+def _check_records(where: str, key: str, episodes: Sequence[Mapping], sd: float, rs: bool,
+                   rule: str = "toolkit") -> None:
+    """Each record's SPL, Soft SPL and success as recomputed from its l, path, dtg (dtg_euclid
+    under PixNav's rule) and stop, by the run's success rule."""
     for i, e in enumerate(episodes):
         m = episode_metrics(e["l"], e["path_length"], math.inf if e["dtg"] is None else e["dtg"],
-                            e["stop_called"], sd, rs)
+                            e["stop_called"], sd, rs, rule=rule, dtg_euclid=e.get("dtg_euclid"))
         for k in ("spl", "soft_spl"):
             if abs(m[k] - e[k]) > METRIC_MATCH:
                 raise ResultError(where, f"{key}[{i}] ({e['episode_id']}): stored {k} {e[k]!r}, recomputed {m[k]!r}")

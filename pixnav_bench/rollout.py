@@ -155,7 +155,8 @@ def _best_k(run_items: list[BatchResult], eps: list[BenchEpisode], cfg: SimConfi
         for ep, t in zip(eps, tables):
             if k >= len(t.dtg):
                 continue
-            m = episode_metrics(ep.l, t.path[k], t.dtg[k], True, cfg.success_distance, st.require_stop)
+            m = episode_metrics(ep.l, t.path[k], t.dtg[k], True, cfg.success_distance, st.require_stop,
+                                rule=st.success_rule, dtg_euclid=None if t.euclid is None else t.euclid[k])
             sr += m["success"]
             spl += m["spl"]
         key = (sr, spl)
@@ -167,7 +168,8 @@ def _best_k(run_items: list[BatchResult], eps: list[BenchEpisode], cfg: SimConfi
 def _stopped_at(ep: BenchEpisode, t: StopTable, k: int, cfg: SimConfig, st: RolloutSettings) -> dict:
     """The record of an episode that stops after its first k forward steps (forward-stop's best k)."""
     return episode_record(ep.id, ep.l, t.path[k], t.dtg[k], True, k + 1, t.times[:k + 1],
-                          success_distance=cfg.success_distance, require_stop=st.require_stop)
+                          success_distance=cfg.success_distance, require_stop=st.require_stop,
+                          difficulty=ep.difficulty, rule=st.success_rule, dtg_euclid=None if t.euclid is None else t.euclid[k])
 
 
 def _cut_trajectory(traj: dict, k: int) -> dict:
@@ -319,6 +321,7 @@ def result_settings(run: RolloutRun, bench: Benchmark, *, workers: int, executor
     """Every setting of a run, as the result file records it."""
     st = run.settings
     d = {**run.spec.describe(), **asdict(st), "goal_control": st.goal_control.value,
+         "success_rule": st.success_rule.value,
          "success_distance": bench.sim_config.success_distance,
          "device": run.spec.device, "workers": workers, "threads": run.timing["threads"], "executor": executor,
          "benchmark_source": bench.source, "benchmark_version": bench.version,

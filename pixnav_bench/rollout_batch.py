@@ -31,6 +31,7 @@ from .agents import AgentSpec, AuthorsPixNavAgent, BuiltinAgent, ModelAgent, bui
 from .episode_sets import BenchEpisode, check_episode
 from .errors import PixNavBenchError
 from .metrics import episode_record, walked_length
+from .success_rules import euclid_to_goal, goal_at_robot_height
 
 if TYPE_CHECKING:
     from .rollout_settings import RolloutSettings
@@ -120,6 +121,8 @@ class StopTable:
     """policy seconds per step"""
     cross: list[float] | None = None
     """geodesic to the other twin's goal after k steps (twin benchmarks)"""
+    euclid: list[float] | None = None
+    """Euclidean distance to the goal point at the robot's height after k steps (success_rules)"""
 
 
 @dataclass(frozen=True)
@@ -341,13 +344,17 @@ def _score_batch(job: BatchJob, sims: list[EpisodeSim], best_k: bool):
             cross_k = None
             if other is not None:  # the other twin's goal, from the same kind of field as dtg
                 cross_k = s.sim.navmesh.distance_field(np.asarray(other)).distances(pos[:-1]).tolist()
-            k_tables.append(StopTable(dtg=dtg, path=path, times=s.step_times, cross=cross_k))
+            goal = goal_at_robot_height(s.ep.goal_point, s.ep.start_position)
+            euclid = np.linalg.norm(pos[:-1] - goal, axis=1).tolist()
+            k_tables.append(StopTable(dtg=dtg, path=path, times=s.step_times, cross=cross_k, euclid=euclid))
         else:
             end = np.asarray(s.positions[-1])
             d_T = s.sim.geodesic_distance(end, nav_goal)
             records.append(episode_record(s.ep.id, s.ep.l, walked_length(np.asarray(s.positions)), d_T,
                                           s.stop_called, len(s.actions), s.step_times,
-                                          success_distance=cfg.success_distance, require_stop=st.require_stop))
+                                          success_distance=cfg.success_distance, require_stop=st.require_stop,
+                                          difficulty=s.ep.difficulty, rule=st.success_rule,
+                                          dtg_euclid=euclid_to_goal(end, s.ep.goal_point, s.ep.start_position)))
             cross.append(None if other is None else s.sim.geodesic_distance(end, np.asarray(other)))
         trajs.append(_trajectory(s) if st.save_trajectories else None)
     return records, trajs, k_tables, cross

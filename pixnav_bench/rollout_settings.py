@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 
 from .errors import BenchConfigError
+from .success_rules import SuccessRule
 
 
 class GoalControl(str, enum.Enum):
@@ -40,6 +41,9 @@ class RolloutSettings:
     """keep per-episode positions, actions and model outputs"""
     run_twins: bool = True
     """on a benchmark with twins and goal control none, roll the twins out too"""
+    success_rule: SuccessRule = SuccessRule.TOOLKIT
+    """toolkit (geodesic d_T, Habitat-lab's SPL) or pixnav (Euclidean to the goal point at the robot's
+    height, PixNav's SPL; success_rules)"""
 
     def __post_init__(self):
         try:
@@ -47,6 +51,13 @@ class RolloutSettings:
         except ValueError:
             raise BenchConfigError("--goal-control", f"{self.goal_control!r} is not one of "
                                                      f"{', '.join(g.value for g in GoalControl)}") from None
+        try:
+            object.__setattr__(self, "success_rule", SuccessRule(self.success_rule))
+        except ValueError:
+            raise BenchConfigError("--success-rule", f"{self.success_rule!r} is not one of "
+                                                     f"{', '.join(r.value for r in SuccessRule)}") from None
+        if self.success_rule is SuccessRule.PIXNAV and self.require_stop:
+            raise BenchConfigError("--require-stop", "PixNav's success rule needs no stop call; drop one of the two")
         for name in ("max_steps", "batch_size"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:

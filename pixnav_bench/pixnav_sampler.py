@@ -1,0 +1,229 @@
+"""PixNav's own episode rule (``make-benchmark --sampler pixnav``), beside ours (``episode_sets``).
+
+wzcai99/Pixel-Navigator ``evaluate_policy.py`` (``random_pixel_goal``, lines 26-61, and the loop,
+lines 110-146), rebuilt on our simulator:
+
+1. the difficulty comes first: its **camera depth** band, easy 1-3 m, medium 3-5 m (upstream) and
+   hard 5-8 m (ours: upstream has none; the paper's Table 2 bounds);
+2. a random start (area-uniform over the start islands) and yaw; of its view (pitch 0), one pixel
+   drawn uniformly among those whose world point lies strictly between the robot's base - 0.2 m
+   and base + 1.0 m and whose depth lies strictly inside the band (lines 38-40, 49);
+3. the goal point's height is set to the robot's (line 59), and Habitat snaps it for the geodesic
+   (``sim.habitat_snap``: +-2 m horizontally, +-4 m vertically, any island);
+4. skipped, and counted: no pixel in the bands (``goal_flag`` False), goals with no navigable point
+   in the search box or on another island than the start (Habitat's geodesic is infinite, its
+   follower errors and answers stop), episodes whose oracle's first action is stop (line 115), and
+   episodes outside every geodesic bin (upstream drops them from its metrics, lines 136-146);
+5. binned by the geodesic l from the start: easy l < 3 m, medium 3 < l < 5 m (upstream's), hard
+   5 < l < 8 m (ours, open like upstream's medium); l exactly 3, 5 or >= 8 m is in no bin.
+
+What a file of this sampler stores is a benchmark file as any other (DESIGN §6): ``goal_point`` is
+the surface point behind the pixel (the re-rendered goal view is checked against it), ``nav_goal``
+the snapped point, ``l`` the geodesic to it; ``sampler`` says ``"name": "pixnav"`` and
+``"binning": "pixnav"`` and holds the skip counts. The success rule that goes with it is
+``success_rules.SuccessRule.PIXNAV``.
+
+Balance: ``episodes`` / k per depth band (the difficulty drawn first), spread over the scenes as
+ours; a scene that fails ``GIVE_UP`` attempts in a row for a band gives it up and the other scenes
+make up the share. The resulting geodesic bins are whatever the bands give (``sampler.drawn``
+counts band by bin).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pixnav_data.sim.agent import AgentState
+from pixnav_data.sim.config import DIFFICULTIES
+from pixnav_data.sim.habitat_snap import HABITAT_HALF_EXTENTS, habitat_snap
+
+from .errors import BenchConfigError
+
+#: the sampler's name in a benchmark file (``sampler.name``; files without it are ours, "toolkit")
+PIXNAV_SAMPLER = "pixnav"
+#: camera-depth band of each difficulty, metres, both ends open (evaluate_policy.py lines 38-40; hard ours)
+DEPTH_BANDS = {"easy": (1.0, 3.0), "medium": (3.0, 5.0), "hard": (5.0, 8.0)}
+#: geodesic bins of PixNav's metrics, metres (lines 136, 141: l < 3 easy, 3 < l < 5 medium; hard ours)
+GEODESIC_BINS = {"easy": (-math.inf, 3.0), "medium": (3.0, 5.0), "hard": (5.0, 8.0)}
+#: PixNav's height band around the robot's base, metres, both ends open (lines 38-40)
+BELOW_BASE, ABOVE_BASE = 0.2, 1.0
+#: attempts in a row without an episode of a band after which a scene gives that band up
+GIVE_UP = 400
+#: the oracle's distance field reaches this far beyond l (as the generator's)
+FIELD_MARGIN = 3.0
+#: skip reasons, in the order an attempt meets them
+SKIPS = ("no_pixel", "unreachable", "stop_first", "outside_bins")
+_TAG = 0x70786E76
+
+
+def pixnav_difficulty(l: float) -> str | None:
+    """PixNav's geodesic bin of l (metres): easy l < 3, medium 3 < l < 5, hard 5 < l < 8, else None."""
+    for d, (lo, hi) in GEODESIC_BINS.items():
+        if lo < l < hi:
+            return d
+    return None
+
+
+@dataclass(frozen=True)
+class PixNavDraft:
+    """One kept episode of PixNav's rule: positions (3,) metres, yaw radians, pixel (row, col)."""
+
+    start: np.ndarray
+    yaw: float
+    goal_pixel: tuple[int, int]
+    goal_point: np.ndarray
+    """the surface point behind the pixel"""
+    nav_goal: np.ndarray
+    """Habitat's snap of the goal point at the robot's height"""
+    l: float
+    band: str
+    """the depth band it was drawn for"""
+    difficulty: str
+    """its geodesic bin"""
+
+
+def band_pixels(ctx, start: np.ndarray, yaw: float, depth: np.ndarray, band: str):
+    """The pixels of a view that PixNav's rule may draw for ``band``: rows (M,), cols (M,) and their
+    world points (M, 3), row-major. depth (H, W) z-depth metres, 0 where nothing was hit."""
+    from pixnav_data.episodes import BandView
+
+    view = BandView(ctx, start, yaw, depth)
+    pts = view.points(np.arange(len(view.rows)))
+    d = depth[view.rows, view.cols]
+    lo, hi = DEPTH_BANDS[band]
+    y = pts[:, 1]
+    ok = (y < start[1] + ABOVE_BASE) & (y > start[1] - BELOW_BASE) & (d > lo) & (d < hi)
+    return view.rows[ok], view.cols[ok], pts[ok]
+
+
+def draw_pixnav(ctx, rng: np.random.Generator, band: str) -> tuple[PixNavDraft | None, str | None]:
+    """One attempt of PixNav's rule for ``band``: (draft, None) or (None, the skip reason)."""
+    from pixnav_data.episodes import eye_of
+    from pixnav_data.sim.oracle import ShortestPathFollower
+    from pixnav_data.sim.config import Action
+
+    cfg, nav = ctx.cfg, ctx.navmesh
+    start = ctx.sample_start(rng)
+    island = nav.island_of(start)
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    depth = ctx.renderer.cast_view(eye_of(start, cfg), yaw, 0.0).depth
+    rows, cols, pts = band_pixels(ctx, start, yaw, depth, band)
+    if len(rows) == 0:
+        return None, "no_pixel"
+    k = int(rng.integers(len(rows)))
+    point = pts[k]
+    at_robot = np.array([point[0], start[1], point[2]])
+    snap = habitat_snap(nav, at_robot, cfg.max_climb)
+    if snap is None or int(nav.island[snap[1]]) != island:
+        return None, "unreachable"
+    nav_goal = snap[0]
+    l = float(nav.geodesic(start, nav_goal))
+    if not math.isfinite(l):
+        return None, "unreachable"
+    diff = pixnav_difficulty(l)
+    if diff is None:  # dropped from the metrics upstream whatever the oracle does
+        return None, "outside_bins"
+    follower = ShortestPathFollower(nav, cfg, nav_goal, max_distance=l + FIELD_MARGIN)
+    if follower.next_action(AgentState(start, yaw, 0.0)) == Action.STOP:
+        return None, "stop_first"
+    return PixNavDraft(start=start, yaw=yaw, goal_pixel=(int(rows[k]), int(cols[k])), goal_point=point,
+                       nav_goal=nav_goal, l=l, band=band, difficulty=diff), None
+
+
+def _scene_key(scene_id: str) -> int:
+    return int.from_bytes(hashlib.sha256(scene_id.encode()).digest()[:4], "little")
+
+
+def attempt_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
+    """The random stream of one attempt, keyed by (seed, scene, attempt)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_TAG, _scene_key(scene_id), attempt)))
+
+
+@dataclass
+class _Scene:
+    """One scene's attempt stream: bands filled one after the other (the difficulty first)."""
+
+    ref: object
+    ctx: object
+    seed: int
+    attempt: int = 0
+    gave_up: set = field(default_factory=set)
+    found: list = field(default_factory=list)
+    skipped: dict = field(default_factory=lambda: {s: 0 for s in SKIPS})
+
+    def fill(self, need: dict[str, int]) -> dict[str, int]:
+        """Attempt until each band's need is met or given up; returns what is still missing."""
+        missing = {}
+        for band in DIFFICULTIES:
+            n = need.get(band, 0)
+            if n <= 0:
+                continue
+            if band in self.gave_up:
+                missing[band] = n
+                continue
+            since = 0
+            while n > 0:
+                draft, why = draw_pixnav(self.ctx, attempt_rng(self.seed, self.ref.id, self.attempt), band)
+                self.attempt += 1
+                if draft is None:
+                    self.skipped[why] += 1
+                    since += 1
+                    if since >= GIVE_UP:
+                        self.gave_up.add(band)
+                        missing[band] = n
+                        break
+                    continue
+                self.found.append(draft)
+                n, since = n - 1, 0
+        return missing
+
+
+def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: bool = False,
+                  bands=DIFFICULTIES) -> tuple[list[tuple[object, PixNavDraft]], dict]:
+    """N episodes of PixNav's rule, N / k per depth band of ``bands``, spread over the scenes.
+
+    Returns ([(scene ref, draft)] grouped by scene in sampling order, the sampler's record:
+    {"attempts", "skipped" {reason: count}, "drawn" {band: {bin: count}}, "gave_up" {scene: [bands]}}).
+    BenchConfigError when the scenes cannot supply a band's share."""
+    from pixnav_data.episodes import SceneContext
+    from pixnav_data.planning import difficulty_totals
+    from pixnav_data.sim.scenes import load_scene
+
+    from .episode_sets import _spread
+
+    totals = difficulty_totals(n, tuple(bands))
+    scenes, short = [], {b: 0 for b in bands}
+    for ref, q in zip(refs, _spread(totals, len(refs))):
+        if progress:
+            print(f"sampling {sum(q.values())} episodes in {ref.id} (PixNav's rule)", file=sys.stderr, flush=True)
+        s = _Scene(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed)
+        for b, m in s.fill(q).items():
+            short[b] += m
+        scenes.append(s)
+    for b in bands:
+        while short[b] > 0:
+            able = [s for s in scenes if b not in s.gave_up]
+            if not able:
+                raise BenchConfigError("--scenes", f"the scenes cannot supply {b} episodes (camera depth "
+                                                   f"{DEPTH_BANDS[b][0]:g}-{DEPTH_BANDS[b][1]:g} m) by PixNav's rule: "
+                                                   f"each gave up after {GIVE_UP} attempts in a row without one")
+            for s in able:
+                if short[b] == 0:
+                    break
+                short[b] -= 1 - s.fill({b: 1}).get(b, 0)
+    drawn = {b: {d: 0 for d in DIFFICULTIES} for b in bands}
+    for s in scenes:
+        for x in s.found:
+            drawn[x.band][x.difficulty] += 1
+    record = {"attempts": sum(s.attempt for s in scenes),
+              "skipped": {k: sum(s.skipped[k] for s in scenes) for k in SKIPS},
+              "drawn": drawn, "gave_up": {s.ref.id: sorted(s.gave_up) for s in scenes if s.gave_up},
+              "depth_bands": {b: list(DEPTH_BANDS[b]) for b in bands},
+              "geodesic_bins": {d: [None if math.isinf(lo) else lo, hi] for d, (lo, hi) in GEODESIC_BINS.items()},
+              "height_band": [-BELOW_BASE, ABOVE_BASE], "search_half_extents": list(HABITAT_HALF_EXTENTS)}
+    return [(s.ref, x) for s in scenes for x in s.found], record
