@@ -361,6 +361,8 @@ class AuthorsPixNavAgent:
     * they are resized with ``cv2.resize`` to 224 x 224 with OpenCV's default bilinear
       filter, the goal mask too (its ``cv2.INTER_NEAREST`` is passed where ``dst`` goes), as
       0/255 uint8, then every input is divided by 255;
+    * the goal mask is the authors' 10 x 10 window at their 480 x 640 sensor, rebuilt from ours
+      (``authors_mask``: a tenth of our 8 x 8 window's share of the frame), then resized as above;
     * after a step that collided, the forward logit is set to -1 (not -inf) before the arg-max;
     * from the 33rd action on (``predict_length > 32``) the action is forced to STOP.
 
@@ -390,12 +392,12 @@ class AuthorsPixNavAgent:
         return torch.from_numpy(out.astype(np.float32) / 255.0).permute(0, 3, 1, 2).contiguous().to(self.device)
 
     def _masks(self, masks: np.ndarray) -> torch.Tensor:
-        """(B, H0, W0) 0/1 -> (B, 1, H, W) float32: 0/255 uint8 resized bilinearly, / 255 (the authors')."""
-        import cv2
+        """(B, H0, W0) our 8 x 8 masks -> (B, 1, H, W) float32: the authors' 10 x 10 window at 480 x 640,
+        0/255, resized bilinearly, / 255 (``authors_mask``)."""
+        from .authors_mask import authors_mask
 
-        h, w = self.image_size
-        out = np.stack([cv2.resize((np.asarray(m) * 255).astype(np.uint8), (w, h)) for m in masks])
-        return torch.from_numpy(out.astype(np.float32) / 255.0)[:, None].to(self.device)
+        out = np.stack([authors_mask(m, self.image_size) for m in masks])  # (B, H, W)
+        return torch.from_numpy(out)[:, None].to(self.device)
 
     def start(self, sims, batch_index: int = 0):
         goal = {"goal_rgb": self._images(np.stack([s.goal_rgb for s in sims])),
