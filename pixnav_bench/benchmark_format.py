@@ -135,10 +135,10 @@ def check_doc(path, doc: object) -> None:
             raise BenchmarkFileError(path, f"difficulty {e['difficulty']!r} does not hold l = {l} m"
                                            + (" (PixNav's geodesic bins)" if pixnav else ""), eid)
         if e.get("twin") is not None:
-            _check_twin(path, e, doc["sim_config"], eid)
+            _check_twin(path, e, doc["sim_config"], eid, bin_of)
 
 
-def _check_twin(path, e: dict, cfg: dict, eid: str) -> None:
+def _check_twin(path, e: dict, cfg: dict, eid: str, bin_of) -> None:
     t = e["twin"]
     if not isinstance(t, dict) or set(t) != set(TWIN_KEYS):
         raise BenchmarkFileError(path, f"twin: must hold exactly {', '.join(TWIN_KEYS)}", eid)
@@ -150,8 +150,8 @@ def _check_twin(path, e: dict, cfg: dict, eid: str) -> None:
         raise BenchmarkFileError(path, f"twin.goal_pixel {gp} : its mask overlaps the episode's "
                                        f"(goal pixel {e['goal_pixel']})", eid)
     l = _num(path, "twin.l", t["l"], eid)
-    d = Difficulty.of(l)
-    if d is None or d.value != t["difficulty"] or t["difficulty"] != e["difficulty"]:
+    d = bin_of(l)
+    if d is None or d != t["difficulty"] or t["difficulty"] != e["difficulty"]:
         raise BenchmarkFileError(path, f"twin.difficulty {t['difficulty']!r}: must hold twin l = {l} m and be the "
                                        f"episode's ({e['difficulty']!r})", eid)
     sep = _num(path, "twin.separation", t["separation"], eid)

@@ -408,14 +408,13 @@ def _make_pixnav(refs, cfg, n, seed, *, bench_id, version, notes, specs, threads
         raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
-    if twins:
-        raise BenchConfigError("--twins", "the pixnav sampler draws no twins")
     drafts, record = sample_pixnav(refs, cfg, n, seed, threads=threads, progress=progress,
-                                   bands=check_difficulties(difficulties))
+                                   bands=check_difficulties(difficulties), twins=twins)
     episodes = [BenchEpisode(id=f"ep-{i:04d}", scene=ref.id, scene_hash=ref.content_hash,
                              start_position=tuple(float(v) for v in x.start), start_yaw=float(x.yaw),
                              goal_pixel=x.goal_pixel, goal_point=tuple(float(v) for v in x.goal_point),
-                             nav_goal=tuple(float(v) for v in x.nav_goal), difficulty=x.difficulty, l=float(x.l))
+                             nav_goal=tuple(float(v) for v in x.nav_goal), difficulty=x.difficulty, l=float(x.l),
+                             twin=x.twin)
                 for i, (ref, x) in enumerate(drafts)]
     counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
     sk = record["skipped"]
@@ -428,6 +427,11 @@ def _make_pixnav(refs, cfg, n, seed, *, bench_id, version, notes, specs, threads
                      "make up the share.")
     meta = {"name": PIXNAV_SAMPLER, "binning": PIXNAV_SAMPLER, "specs": list(specs or [r.id for r in refs]),
             "seed": seed, "episodes": n, "difficulties": counts, **record}
+    if twins:
+        made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
+        meta["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
+        lines.append(f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
+                     f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
     bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
                       scenes=[scene_entry(r) for r in refs], sampler=meta, notes=" ".join(lines),
                       refs={r.id: r for r in refs})

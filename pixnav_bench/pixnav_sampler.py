@@ -27,6 +27,9 @@ Balance: ``episodes`` / k per depth band (the difficulty drawn first), spread ov
 ours; a scene that fails ``GIVE_UP`` attempts in a row for a band gives it up and the other scenes
 make up the share. The resulting geodesic bins are whatever the bands give (``sampler.drawn``
 counts band by bin).
+
+Twins (``--twins``, ``draw_pixnav_twin``): another pixel of the same view and depth band by the same
+rule, in the same geodesic bin, its mask disjoint and its navigable goal >= 2 m from the episode's.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from __future__ import annotations
 import hashlib
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -58,7 +61,7 @@ GIVE_UP = 400
 FIELD_MARGIN = 3.0
 #: skip reasons, in the order an attempt meets them
 SKIPS = ("no_pixel", "unreachable", "stop_first", "outside_bins")
-_TAG = 0x70786E76
+_TAG, _TWIN_TAG = 0x70786E76, 0x70787477
 
 
 def pixnav_difficulty(l: float) -> str | None:
@@ -85,6 +88,10 @@ class PixNavDraft:
     """the depth band it was drawn for"""
     difficulty: str
     """its geodesic bin"""
+    depth: np.ndarray | None = None
+    """(H, W) the start view's depth, kept until the twin is drawn"""
+    twin: object = None
+    """its ``episode_sets.Twin``, or None"""
 
 
 def band_pixels(ctx, start: np.ndarray, yaw: float, depth: np.ndarray, band: str):
@@ -104,8 +111,6 @@ def band_pixels(ctx, start: np.ndarray, yaw: float, depth: np.ndarray, band: str
 def draw_pixnav(ctx, rng: np.random.Generator, band: str) -> tuple[PixNavDraft | None, str | None]:
     """One attempt of PixNav's rule for ``band``: (draft, None) or (None, the skip reason)."""
     from pixnav_data.episodes import eye_of
-    from pixnav_data.sim.oracle import ShortestPathFollower
-    from pixnav_data.sim.config import Action
 
     cfg, nav = ctx.cfg, ctx.navmesh
     start = ctx.sample_start(rng)
@@ -128,20 +133,71 @@ def draw_pixnav(ctx, rng: np.random.Generator, band: str) -> tuple[PixNavDraft |
     diff = pixnav_difficulty(l)
     if diff is None:  # dropped from the metrics upstream whatever the oracle does
         return None, "outside_bins"
-    follower = ShortestPathFollower(nav, cfg, nav_goal, max_distance=l + FIELD_MARGIN)
-    if follower.next_action(AgentState(start, yaw, 0.0)) == Action.STOP:
+    if _stops_first(ctx, start, yaw, nav_goal, l):
         return None, "stop_first"
     return PixNavDraft(start=start, yaw=yaw, goal_pixel=(int(rows[k]), int(cols[k])), goal_point=point,
-                       nav_goal=nav_goal, l=l, band=band, difficulty=diff), None
+                       nav_goal=nav_goal, l=l, band=band, difficulty=diff, depth=depth), None
+
+
+def _stops_first(ctx, start: np.ndarray, yaw: float, nav_goal: np.ndarray, l: float) -> bool:
+    """Whether the SPF oracle's first action from the start pose is stop (evaluate_policy.py line 115)."""
+    from pixnav_data.sim.config import Action
+    from pixnav_data.sim.oracle import ShortestPathFollower
+
+    follower = ShortestPathFollower(ctx.navmesh, ctx.cfg, nav_goal, max_distance=l + FIELD_MARGIN)
+    return follower.next_action(AgentState(start, yaw, 0.0)) == Action.STOP
+
+
+def draw_pixnav_twin(ctx, x: PixNavDraft, rng: np.random.Generator):
+    """A twin for draft ``x`` by PixNav's rule, or None when its view allows none (DESIGN §6's twin: the
+    same start and goal image, the mask on another pixel).
+
+    The view's pixels of the draft's depth band are visited in a random order (the first that passes
+    is uniform over those that pass); one passes when its mask is disjoint from the draft's, its goal at
+    the robot's height snaps (Habitat's extents) onto the start's island, its l falls in the draft's
+    geodesic bin, the oracle does not stop first, and its navigable goal lies at least
+    TWIN_MIN_SEPARATION from the draft's (the smaller of the two directions). At most TWIN_TRIES
+    pixels reach the geodesic tests."""
+    from .benchmark_format import TWIN_MIN_SEPARATION, masks_overlap
+    from .episode_sets import TWIN_TRIES, Twin
+
+    nav, cfg = ctx.navmesh, ctx.cfg
+    rows, cols, pts = band_pixels(ctx, x.start, x.yaw, x.depth, x.band)
+    island = nav.island_of(x.start)
+    reach = 2 * GEODESIC_BINS["hard"][1] + 1.0
+    own = nav.distance_field(x.nav_goal, max_distance=reach)
+    tries = 0
+    for j in rng.permutation(len(rows)):
+        pixel = (int(rows[j]), int(cols[j]))
+        if masks_overlap(pixel, x.goal_pixel):
+            continue
+        snap = habitat_snap(nav, np.array([pts[j, 0], x.start[1], pts[j, 2]]), cfg.max_climb)
+        if snap is None or int(nav.island[snap[1]]) != island:
+            continue
+        if tries >= TWIN_TRIES:
+            return None
+        tries += 1
+        goal = snap[0]
+        if own.distance(goal) < TWIN_MIN_SEPARATION:  # the cheap direction first
+            continue
+        l = float(nav.geodesic(x.start, goal))
+        if pixnav_difficulty(l) != x.difficulty:
+            continue
+        sep = min(float(own.distance(goal)), float(nav.geodesic(x.nav_goal, goal, max_distance=reach)))
+        if not (math.isfinite(sep) and sep >= TWIN_MIN_SEPARATION) or _stops_first(ctx, x.start, x.yaw, goal, l):
+            continue
+        return Twin(goal_pixel=pixel, goal_point=tuple(float(v) for v in pts[j]),
+                    nav_goal=tuple(float(v) for v in goal), difficulty=x.difficulty, l=l, separation=sep)
+    return None
 
 
 def _scene_key(scene_id: str) -> int:
     return int.from_bytes(hashlib.sha256(scene_id.encode()).digest()[:4], "little")
 
 
-def attempt_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
-    """The random stream of one attempt, keyed by (seed, scene, attempt)."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_TAG, _scene_key(scene_id), attempt)))
+def attempt_rng(seed: int, scene_id: str, attempt: int, tag: int = _TAG) -> np.random.Generator:
+    """The random stream of one attempt (``tag`` _TWIN_TAG: of its twin), keyed by (seed, scene, attempt)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(tag, _scene_key(scene_id), attempt)))
 
 
 @dataclass
@@ -151,6 +207,7 @@ class _Scene:
     ref: object
     ctx: object
     seed: int
+    twins: bool = False
     attempt: int = 0
     gave_up: set = field(default_factory=set)
     found: list = field(default_factory=list)
@@ -178,14 +235,19 @@ class _Scene:
                         missing[band] = n
                         break
                     continue
-                self.found.append(draft)
+                twin = None
+                if self.twins:
+                    twin = draw_pixnav_twin(self.ctx, draft, attempt_rng(self.seed, self.ref.id, self.attempt - 1,
+                                                                         _TWIN_TAG))
+                self.found.append(replace(draft, depth=None, twin=twin))
                 n, since = n - 1, 0
         return missing
 
 
 def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: bool = False,
-                  bands=DIFFICULTIES) -> tuple[list[tuple[object, PixNavDraft]], dict]:
-    """N episodes of PixNav's rule, N / k per depth band of ``bands``, spread over the scenes.
+                  bands=DIFFICULTIES, twins: bool = False) -> tuple[list[tuple[object, PixNavDraft]], dict]:
+    """N episodes of PixNav's rule, N / k per depth band of ``bands``, spread over the scenes; with
+    ``twins``, each gets a twin where its view allows (``draw_pixnav_twin``, its own stream).
 
     Returns ([(scene ref, draft)] grouped by scene in sampling order, the sampler's record:
     {"attempts", "skipped" {reason: count}, "drawn" {band: {bin: count}}, "gave_up" {scene: [bands]}}).
@@ -201,7 +263,7 @@ def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: b
     for ref, q in zip(refs, _spread(totals, len(refs))):
         if progress:
             print(f"sampling {sum(q.values())} episodes in {ref.id} (PixNav's rule)", file=sys.stderr, flush=True)
-        s = _Scene(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed)
+        s = _Scene(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed, twins)
         for b, m in s.fill(q).items():
             short[b] += m
         scenes.append(s)

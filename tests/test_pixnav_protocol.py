@@ -180,7 +180,7 @@ def sampled(scenes_dir):
     from pixnav_data.sim.scenes import resolve_scenes
 
     refs = resolve_scenes([str(scenes_dir / SCENE)], up="y", allow_untextured=False, root=None)
-    return make_benchmark(refs, CFG, 3 * PER_BAND, 3, bench_id="pixnav-test", sampler="pixnav")
+    return make_benchmark(refs, CFG, 3 * PER_BAND, 3, bench_id="pixnav-test", sampler="pixnav", twins=True)
 
 
 def test_pixnav_sampler_matches_pixnav_rule_written_out(scene_sim, sampled):
@@ -229,6 +229,26 @@ def test_pixnav_benchmark_file_records_its_sampler_and_skips(sampled, tmp_path):
     # the nav goal is Habitat's snap of the goal point at the robot's height, on the start's floor
     for e in back.episodes:
         assert e.nav_goal[1] == pytest.approx(e.start_position[1], abs=0.3)
+
+
+def test_pixnav_twins_are_pixnav_candidates_of_the_same_view(scene_sim, sampled):
+    from pixnav_bench.benchmark_format import TWIN_MIN_SEPARATION, masks_overlap
+    from pixnav_data.sim import camera
+
+    nm = scene_sim.navmesh
+    twinned = [e for e in sampled.episodes if e.twin is not None]
+    assert len(twinned) >= len(sampled.episodes) // 4
+    for e in twinned:
+        t, start = e.twin, np.asarray(e.start_position)
+        assert t.difficulty == e.difficulty and not masks_overlap(t.goal_pixel, e.goal_pixel)
+        eye = start + [0, CFG.camera_height, 0]
+        z = [camera.project(np.asarray(g)[None], eye, e.start_yaw, 0.0, CFG.height, CFG.width, CFG.hfov)[1][0]
+             for g in (e.goal_point, t.goal_point)]
+        bands = [next(b for b, (lo, hi) in ((0, (1, 3)), (1, (3, 5)), (2, (5, 8))) if lo < v < hi) for v in z]
+        assert bands[0] == bands[1]  # the same depth band as its episode
+        assert -0.2 < t.goal_point[1] - start[1] < 1.0
+        assert t.l == pytest.approx(nm.geodesic(start, np.asarray(t.nav_goal)), abs=1e-9)
+        assert t.separation >= TWIN_MIN_SEPARATION
 
 
 # ------------------------------------------------------------ the pixnav success rule
