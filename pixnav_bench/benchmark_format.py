@@ -34,7 +34,7 @@ from pixnav_core.errors import PixNavError
 from pixnav_data.sim.config import Difficulty, SimConfig
 
 from .errors import BenchmarkFileError
-from .pixnav_sampler import pixnav_difficulty
+from .pixnav_bins import pixnav_difficulty
 from .results import check_fields
 
 #: the format of a file without twins

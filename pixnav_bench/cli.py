@@ -232,13 +232,14 @@ def cmd_make_benchmark(args) -> int:
     from pixnav_data.sim.scenes import resolve_scenes
 
     from .episode_sets import make_benchmark, write_benchmark
+    from .pixnav_sampler import make_pixnav_benchmark
 
     refs = resolve_scenes(args.scenes, up=args.up or "y", allow_untextured=args.allow_untextured,
                           root=args.scenes_root)
     out = Path(args.out)
-    bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
-                           version=args.version, notes=args.notes, specs=args.scenes, progress=True,
-                           difficulties=args.difficulties, twins=args.twins, sampler=args.sampler)
+    make = make_pixnav_benchmark if args.sampler == "pixnav" else make_benchmark
+    bench = make(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem, version=args.version,
+                 notes=args.notes, specs=args.scenes, progress=True, difficulties=args.difficulties, twins=args.twins)
     path = write_benchmark(out, bench)
     counts = bench.sampler["difficulties"]
     _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "

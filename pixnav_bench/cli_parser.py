@@ -157,7 +157,7 @@ def _add_make_benchmark(sub) -> None:
     p.add_argument("--id", default=None, help="benchmark id (default: the file name's stem)")
     p.add_argument("--version", type=_positive, default=1, help="benchmark version")
     p.add_argument("--notes", default="", help="notes stored in the file")
-    p.add_argument("--sampler", choices=("toolkit", "pixnav"), default="toolkit",  # episode_sets.SAMPLERS
+    p.add_argument("--sampler", choices=("toolkit", "pixnav"), default="toolkit",  # episode_sets / pixnav_sampler
                    help="toolkit: DESIGN §4's rule, binned by l; pixnav: PixNav's evaluate_policy.py (the camera-depth "
                         "band first, Habitat's goal snap, stop-first skipped, PixNav's geodesic bins; "
                         "pixnav_bench/pixnav_sampler.py)")

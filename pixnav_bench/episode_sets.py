@@ -199,7 +199,7 @@ def attempt_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
                                                                           attempt)))
 
 
-def _spread(totals: dict[str, int], n_scenes: int) -> list[dict[str, int]]:
+def spread_quotas(totals: dict[str, int], n_scenes: int) -> list[dict[str, int]]:
     """Each difficulty's total over the scenes, remainders rotating so scene totals stay even."""
     quotas = [{d: 0 for d in totals} for _ in range(n_scenes)]
     offset = 0
@@ -312,7 +312,7 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
         raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
     difficulties = check_difficulties(difficulties)
     totals = difficulty_totals(n, difficulties)
-    quotas = _spread(totals, len(refs))
+    quotas = spread_quotas(totals, len(refs))
     samplers: list[_SceneSampler] = []
     short = {d: 0 for d in difficulties}
     for ref, q in zip(refs, quotas):
@@ -364,21 +364,12 @@ def check_difficulties(difficulties) -> tuple[str, ...]:
     return tuple(d for d in DIFFICULTIES if d in asked)
 
 
-#: ``make-benchmark --sampler``: ours (DESIGN §4, the default) or PixNav's evaluation rule (``pixnav_sampler``)
-SAMPLERS = ("toolkit", "pixnav")
-
-
 def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, bench_id: str,
                    version: int = 1, notes: str = "", specs: list[str] | None = None, threads: int = 1,
-                   progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False,
-                   sampler: str = "toolkit") -> Benchmark:
-    """Sample a benchmark with ``sampler`` (SAMPLERS); the notes get a line per scene that could not
-    supply a difficulty (and, with ``twins``, one on how many episodes got a twin)."""
-    if sampler not in SAMPLERS:
-        raise BenchConfigError("--sampler", f"{sampler!r} is not one of {', '.join(SAMPLERS)}")
-    if sampler == "pixnav":
-        return _make_pixnav(refs, cfg, n, seed, bench_id=bench_id, version=version, notes=notes, specs=specs,
-                            threads=threads, progress=progress, difficulties=difficulties, twins=twins)
+                   progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False) -> Benchmark:
+    """Sample a benchmark with our sampler (DESIGN §4; PixNav's is ``pixnav_sampler.make_pixnav_benchmark``);
+    the notes get a line per scene that could not supply a difficulty (and, with ``twins``, one on how
+    many episodes got a twin)."""
     episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress,
                                         difficulties=difficulties, twins=twins)
     lines = [notes] if notes else []
@@ -394,46 +385,6 @@ def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, b
                      f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
     bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
                       scenes=[scene_entry(r) for r in refs], sampler=sampler, notes=" ".join(lines),
-                      refs={r.id: r for r in refs})
-    bench.sha256 = self_hash(bench.to_doc())
-    return bench
-
-
-def _make_pixnav(refs, cfg, n, seed, *, bench_id, version, notes, specs, threads, progress, difficulties,
-                 twins) -> Benchmark:
-    """A benchmark of PixNav's rule (``pixnav_sampler``): the file's sampler says so, with its skip counts."""
-    from .pixnav_sampler import PIXNAV_SAMPLER, sample_pixnav
-
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
-    drafts, record = sample_pixnav(refs, cfg, n, seed, threads=threads, progress=progress,
-                                   bands=check_difficulties(difficulties), twins=twins)
-    episodes = [BenchEpisode(id=f"ep-{i:04d}", scene=ref.id, scene_hash=ref.content_hash,
-                             start_position=tuple(float(v) for v in x.start), start_yaw=float(x.yaw),
-                             goal_pixel=x.goal_pixel, goal_point=tuple(float(v) for v in x.goal_point),
-                             nav_goal=tuple(float(v) for v in x.nav_goal), difficulty=x.difficulty, l=float(x.l),
-                             twin=x.twin)
-                for i, (ref, x) in enumerate(drafts)]
-    counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
-    sk = record["skipped"]
-    lines = [notes] if notes else []
-    lines.append(f"PixNav's rule (evaluate_policy.py): {len(episodes)} episodes in {record['attempts']} attempts; "
-                 f"skipped {sk['no_pixel']} without a pixel in the bands, {sk['unreachable']} unreachable, "
-                 f"{sk['stop_first']} stop-first, {sk['outside_bins']} outside the geodesic bins.")
-    for sid, bands in record["gave_up"].items():
-        lines.append(f"scene {sid} supplies no {', '.join(bands)} episodes by PixNav's rule; the other scenes "
-                     "make up the share.")
-    meta = {"name": PIXNAV_SAMPLER, "binning": PIXNAV_SAMPLER, "specs": list(specs or [r.id for r in refs]),
-            "seed": seed, "episodes": n, "difficulties": counts, **record}
-    if twins:
-        made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
-        meta["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
-        lines.append(f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
-                     f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
-    bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
-                      scenes=[scene_entry(r) for r in refs], sampler=meta, notes=" ".join(lines),
                       refs={r.id: r for r in refs})
     bench.sha256 = self_hash(bench.to_doc())
     return bench

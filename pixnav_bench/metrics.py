@@ -220,8 +220,8 @@ def _checked(i: int, r: object) -> tuple[str | None, float, float, float, float,
 
 def _bins_of(l: float) -> set:
     """The difficulties a record of l may carry: ours (``Difficulty.of``) or PixNav's geodesic bin
-    (``pixnav_sampler.pixnav_difficulty``, the binning of a file made with ``--sampler pixnav``)."""
-    from .pixnav_sampler import pixnav_difficulty
+    (``pixnav_bins.pixnav_difficulty``, the binning of a file made with ``--sampler pixnav``)."""
+    from .pixnav_bins import pixnav_difficulty
 
     ours = Difficulty.of(l)
     return {ours.value if ours else None, pixnav_difficulty(l)}

@@ -46,15 +46,10 @@ from pixnav_data.sim.config import DIFFICULTIES
 from pixnav_data.sim.habitat_snap import HABITAT_HALF_EXTENTS, habitat_snap
 
 from .errors import BenchConfigError
+from .pixnav_bins import ABOVE_BASE, BELOW_BASE, DEPTH_BANDS, GEODESIC_BINS, pixnav_difficulty
 
 #: the sampler's name in a benchmark file (``sampler.name``; files without it are ours, "toolkit")
 PIXNAV_SAMPLER = "pixnav"
-#: camera-depth band of each difficulty, metres, both ends open (evaluate_policy.py lines 38-40; hard ours)
-DEPTH_BANDS = {"easy": (1.0, 3.0), "medium": (3.0, 5.0), "hard": (5.0, 8.0)}
-#: geodesic bins of PixNav's metrics, metres (lines 136, 141: l < 3 easy, 3 < l < 5 medium; hard ours)
-GEODESIC_BINS = {"easy": (-math.inf, 3.0), "medium": (3.0, 5.0), "hard": (5.0, 8.0)}
-#: PixNav's height band around the robot's base, metres, both ends open (lines 38-40)
-BELOW_BASE, ABOVE_BASE = 0.2, 1.0
 #: attempts in a row without an episode of a band after which a scene gives that band up
 GIVE_UP = 400
 #: the oracle's distance field reaches this far beyond l (as the generator's)
@@ -62,14 +57,6 @@ FIELD_MARGIN = 3.0
 #: skip reasons, in the order an attempt meets them
 SKIPS = ("no_pixel", "unreachable", "stop_first", "outside_bins")
 _TAG, _TWIN_TAG = 0x70786E76, 0x70787477
-
-
-def pixnav_difficulty(l: float) -> str | None:
-    """PixNav's geodesic bin of l (metres): easy l < 3, medium 3 < l < 5, hard 5 < l < 8, else None."""
-    for d, (lo, hi) in GEODESIC_BINS.items():
-        if lo < l < hi:
-            return d
-    return None
 
 
 @dataclass(frozen=True)
@@ -256,11 +243,11 @@ def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: b
     from pixnav_data.planning import difficulty_totals
     from pixnav_data.sim.scenes import load_scene
 
-    from .episode_sets import _spread
+    from .episode_sets import spread_quotas
 
     totals = difficulty_totals(n, tuple(bands))
     scenes, short = [], {b: 0 for b in bands}
-    for ref, q in zip(refs, _spread(totals, len(refs))):
+    for ref, q in zip(refs, spread_quotas(totals, len(refs))):
         if progress:
             print(f"sampling {sum(q.values())} episodes in {ref.id} (PixNav's rule)", file=sys.stderr, flush=True)
         s = _Scene(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed, twins)
@@ -289,3 +276,47 @@ def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: b
               "geodesic_bins": {d: [None if math.isinf(lo) else lo, hi] for d, (lo, hi) in GEODESIC_BINS.items()},
               "height_band": [-BELOW_BASE, ABOVE_BASE], "search_half_extents": list(HABITAT_HALF_EXTENTS)}
     return [(s.ref, x) for s in scenes for x in s.found], record
+
+
+def make_pixnav_benchmark(refs, cfg, n: int, seed: int, *, bench_id: str, version: int = 1, notes: str = "",
+                          specs: list[str] | None = None, threads: int = 1, progress: bool = False,
+                          difficulties=DIFFICULTIES, twins: bool = False):
+    """A benchmark (``episode_sets.Benchmark``) of PixNav's rule: the file's sampler says so, with its skip
+    counts; the notes say what was skipped (and, with ``twins``, how many episodes got a twin)."""
+    from .benchmark_format import TWIN_MIN_SEPARATION
+    from .episode_sets import TWIN_TRIES, BenchEpisode, Benchmark, check_difficulties, scene_entry
+    from .results import self_hash
+
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise BenchConfigError("--seed", f"must be an integer >= 0, got {seed!r}")
+    drafts, record = sample_pixnav(refs, cfg, n, seed, threads=threads, progress=progress,
+                                   bands=check_difficulties(difficulties), twins=twins)
+    episodes = [BenchEpisode(id=f"ep-{i:04d}", scene=ref.id, scene_hash=ref.content_hash,
+                             start_position=tuple(float(v) for v in x.start), start_yaw=float(x.yaw),
+                             goal_pixel=x.goal_pixel, goal_point=tuple(float(v) for v in x.goal_point),
+                             nav_goal=tuple(float(v) for v in x.nav_goal), difficulty=x.difficulty, l=float(x.l),
+                             twin=x.twin)
+                for i, (ref, x) in enumerate(drafts)]
+    counts = {d: sum(e.difficulty == d for e in episodes) for d in DIFFICULTIES}
+    sk = record["skipped"]
+    lines = [notes] if notes else []
+    lines.append(f"PixNav's rule (evaluate_policy.py): {len(episodes)} episodes in {record['attempts']} attempts; "
+                 f"skipped {sk['no_pixel']} without a pixel in the bands, {sk['unreachable']} unreachable, "
+                 f"{sk['stop_first']} stop-first, {sk['outside_bins']} outside the geodesic bins.")
+    for sid, bands in record["gave_up"].items():
+        lines.append(f"scene {sid} supplies no {', '.join(bands)} episodes by PixNav's rule; the other scenes "
+                     "make up the share.")
+    meta = {"name": PIXNAV_SAMPLER, "binning": PIXNAV_SAMPLER, "specs": list(specs or [r.id for r in refs]),
+            "seed": seed, "episodes": n, "difficulties": counts, **record}
+    if twins:
+        made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
+        meta["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
+        lines.append(f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
+                     f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
+    bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
+                      scenes=[scene_entry(r) for r in refs], sampler=meta, notes=" ".join(lines),
+                      refs={r.id: r for r in refs})
+    bench.sha256 = self_hash(bench.to_doc())
+    return bench

@@ -176,11 +176,11 @@ def test_band_pixels_and_snap_are_pixnav_rule_view_by_view(scene_sim):
 
 @pytest.fixture(scope="module")
 def sampled(scenes_dir):
-    from pixnav_bench.episode_sets import make_benchmark
+    from pixnav_bench.pixnav_sampler import make_pixnav_benchmark
     from pixnav_data.sim.scenes import resolve_scenes
 
     refs = resolve_scenes([str(scenes_dir / SCENE)], up="y", allow_untextured=False, root=None)
-    return make_benchmark(refs, CFG, 3 * PER_BAND, 3, bench_id="pixnav-test", sampler="pixnav", twins=True)
+    return make_pixnav_benchmark(refs, CFG, 3 * PER_BAND, 3, bench_id="pixnav-test", twins=True)
 
 
 def test_pixnav_sampler_matches_pixnav_rule_written_out(scene_sim, sampled):
@@ -319,3 +319,29 @@ def test_authors_mask_refuses_a_mask_that_is_not_a_goal_window():
     with pytest.raises(BenchConfigError, match="8 x 8"):
         goal_pixel_of_mask(m)
     assert authors_mask(np.zeros((120, 160), np.uint8), (224, 224)).sum() == 0
+
+
+# ------------------------------------------------------------ the shipped test-v2-pixnav
+
+
+def test_test_v2_pixnav_is_test_v2s_scenes_by_pixnav_rule_and_replays():
+    """manifests/benchmarks/test-v2-pixnav.json: test-v2's eight scenes (same ids and hashes), 600
+    episodes by PixNav's rule with its skips recorded, and its episodes still hold against the simulator."""
+    from pixnav_bench.episode_sets import check_episode, load_benchmark, resolve_refs
+    from pixnav_bench.pixnav_bins import pixnav_difficulty
+    from pixnav_data.episodes import SceneContext
+    from pixnav_data.sim.scenes import load_scene
+
+    ours, theirs = load_benchmark("test-v2-pixnav"), load_benchmark("test-v2")
+    assert ours.scenes == theirs.scenes and ours.sampler["specs"] == theirs.sampler["specs"]
+    assert len(ours.episodes) == 600 and ours.sampler["name"] == "pixnav"
+    assert all(sum(b.values()) == 200 for b in ours.sampler["drawn"].values())  # 200 a depth band
+    assert ours.sampler["attempts"] == 600 + sum(ours.sampler["skipped"].values())
+    assert all(pixnav_difficulty(e.l) == e.difficulty for e in ours.episodes)
+    assert sum(e.twin is not None for e in ours.episodes) == sum(ours.sampler["twins"]["made"].values()) > 0
+    first = ours.episodes[0].scene
+    ctx = SceneContext.build(load_scene(resolve_refs(ours, None)[first]), ours.sim_config)
+    for e in [e for e in ours.episodes if e.scene == first][:8]:
+        check_episode(ctx, e, ours.source)
+        if e.twin is not None:
+            check_episode(ctx, e.twin_episode(), ours.source)
