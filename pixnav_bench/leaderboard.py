@@ -12,7 +12,8 @@ solved both ways, ``metrics.twin_metrics``) as a column; "-" for runs without tw
 
 Success rules: "SR" is the run's own rule (by default the paper's, no stop call needed);
 "SR stop" is recomputed from the stored records with stop required (Habitat's rule,
-``--require-stop``); "-" where the records do not tell. A run under PixNav's success rule
+``--require-stop``); "SR PixNav" (``--columns sr-pixnav``) PixNav's Euclidean rule, from the records'
+``dtg_euclid``; "-" where the records do not tell. A run under PixNav's success rule
 (``--success-rule pixnav``) says so in its settings and is a control of its plain run.
 
 Controls (goal shuffles, another success rule, non-streaming) and sweep points (noise,
@@ -131,7 +132,7 @@ def _reported_row(e: Mapping) -> dict:
            "soft_spl": None, "dtg": None, "dtg_infinite": None,
            "parameters": None if p is None else int(round(p * 1e6)),
            "step_latency_ms": None, "latency_device": None, "settings": "", "mask_following": None,
-           "mask_following_ci95": None, "sr_any": None, "sr_stop": None}
+           "mask_following_ci95": None, "sr_any": None, "sr_stop": None, "sr_pixnav": None}
     for d in DIFFICULTIES:
         row[d] = {"episodes": None, "sr": e["metrics"][d]["sr"], "spl": e["metrics"][d]["spl"], "sr_ci95": None}
     return row
@@ -227,6 +228,7 @@ COLUMNS: dict[str, tuple[str, object]] = {
     "sr": ("SR [95% CI]", _sr_ci),
     "sr-stop": ("SR stop", lambda r: _f(r["sr_stop"])),
     "sr-any": ("SR no stop", lambda r: _f(r["sr_any"])),
+    "sr-pixnav": ("SR PixNav", lambda r: _f(r["sr_pixnav"])),
     "spl": ("SPL", lambda r: _f(r["spl"])),
     "spl-ci": ("SPL 95% CI", lambda r: _ci(r["spl_ci95"])),
     "soft-spl": ("Soft SPL", lambda r: _f(r["soft_spl"])),

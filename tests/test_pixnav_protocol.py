@@ -286,6 +286,12 @@ def test_pixnav_rule_is_recomputed_from_stored_records():
     settings = {"success_distance": 1.0, "require_stop": False, "success_rule": "pixnav"}
     result = new_result("forward", "b", "0" * 64, settings, rec)
     validate_result(result)
+    from pixnav_bench.metrics import success_rates_by_rule
+
+    rates = success_rates_by_rule(rec, 1.0)
+    assert rates["sr_pixnav"] == 0.5 and rates["sr_any"] == 0.5  # "b" is within 1 m geodesically, not Euclidean
+    old = [{k: v for k, v in r.items() if k != "dtg_euclid"} for r in rec]  # a record made before the field
+    assert success_rates_by_rule(old, 1.0)["sr_pixnav"] is None
     bad = {**result, "settings": {**settings, "success_rule": "toolkit"}}
     with pytest.raises(Exception, match="recomputed"):
         validate_result(bad)
