@@ -107,7 +107,8 @@ def format_run(model: str, bench, metrics: dict, settings: dict, path: Path, twi
     lines = [f"{model}{k} on {bench.id} (sha256 {bench.sha256[:12]}), seed {settings['seed']}, "
              f"max steps {settings['max_steps']}, noise std {settings['noise_std']:g}"
              + (f", goal control {control}" if control != "none" else "")
-             + (", stop required" if settings["require_stop"] else ""), head]
+             + (", stop required" if settings["require_stop"] else "")
+             + (", PixNav's success rule" if settings.get("success_rule") == "pixnav" else ""), head]
     for grp in TABLE_GROUPS:
         g = metrics[grp]
         if g["episodes"] == 0:
@@ -181,7 +182,7 @@ def cmd_eval(args) -> int:
                      weights_seed=args.seed, device=args.device, agent_args=parse_agent_args(args.agent_arg),
                      protocol=args.protocol)
     base = RolloutSettings(max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed,
-                           goal_control=control, require_stop=args.require_stop,
+                           goal_control=control, require_stop=args.require_stop, success_rule=args.success_rule,
                            save_trajectories=args.save_trajectories, run_twins=not args.no_twins)
     items, sweep = _items(args, spec, base)
     # a wrong name or model file fails here, before any progress is printed (not in a worker, later)
@@ -237,13 +238,17 @@ def cmd_make_benchmark(args) -> int:
     from pixnav_data.sim.scenes import resolve_scenes
 
     from .episode_sets import make_benchmark, write_benchmark
+    from .pixnav_sampler import make_pixnav_benchmark
 
     out = check_output(args.out, folder=False)
     refs = resolve_scenes(args.scenes, up=args.up or "y", allow_untextured=args.allow_untextured,
                           root=args.scenes_root)
-    bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, bench_id=args.id or out.stem,
-                           version=args.version, notes=args.notes, specs=args.scenes, progress=True,
-                           difficulties=args.difficulties, twins=args.twins, stream=args.sampler_stream)
+    common = dict(bench_id=args.id or out.stem, version=args.version, notes=args.notes, specs=args.scenes,
+                  progress=True, difficulties=args.difficulties, twins=args.twins)
+    if args.sampler == "pixnav":  # PixNav's own rule draws from the full view by definition
+        bench = make_pixnav_benchmark(refs, SimConfig(), args.episodes, args.seed, **common)
+    else:
+        bench = make_benchmark(refs, SimConfig(), args.episodes, args.seed, **common, stream=args.sampler_stream)
     path = write_benchmark(out, bench)
     counts = bench.sampler["difficulties"]
     _say(f"wrote {path}: {len(bench.episodes)} episodes ({', '.join(f'{d} {n}' for d, n in counts.items())}) "

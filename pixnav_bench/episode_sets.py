@@ -205,7 +205,7 @@ def attempt_rng(seed: int, scene_id: str, attempt: int) -> np.random.Generator:
                                                                           attempt)))
 
 
-def _spread(totals: dict[str, int], n_scenes: int) -> list[dict[str, int]]:
+def spread_quotas(totals: dict[str, int], n_scenes: int) -> list[dict[str, int]]:
     """Each difficulty's total over the scenes, remainders rotating so scene totals stay even."""
     quotas = [{d: 0 for d in totals} for _ in range(n_scenes)]
     offset = 0
@@ -321,7 +321,7 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     difficulties = check_difficulties(difficulties)
     stream = SamplerStream(stream)
     totals = difficulty_totals(n, difficulties)
-    quotas = _spread(totals, len(refs))
+    quotas = spread_quotas(totals, len(refs))
     samplers: list[_SceneSampler] = []
     short = {d: 0 for d in difficulties}
     for ref, q in zip(refs, quotas):
@@ -377,10 +377,11 @@ def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, b
                    version: int = 1, notes: str = "", specs: list[str] | None = None, threads: int = 1,
                    progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False,
                    stream: SamplerStream | str = DEFAULT_STREAM) -> Benchmark:
-    """Sample a benchmark; the notes get a line per scene that could not supply a difficulty
-    (and, with ``twins``, one on how many episodes got a twin). The file records the goal draw's
-    ``stream`` (in its sampler and generator_version; the full-view stream as pixnav-gen/0.2.0
-    wrote it, so the shipped files regenerate byte for byte)."""
+    """Sample a benchmark with our sampler (DESIGN §4; PixNav's is ``pixnav_sampler.make_pixnav_benchmark``);
+    the notes get a line per scene that could not supply a difficulty (and, with ``twins``, one on how
+    many episodes got a twin). The file records the goal draw's ``stream`` (in its sampler and
+    generator_version; the full-view stream as pixnav-gen/0.2.0 wrote it, so the shipped files
+    regenerate byte for byte)."""
     stream = SamplerStream(stream)
     episodes, gave_up = sample_episodes(refs, cfg, n, seed, threads=threads, progress=progress,
                                         difficulties=difficulties, twins=twins, stream=stream)
