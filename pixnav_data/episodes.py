@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .goal_band import GOAL_ABOVE_FLOOR, GOAL_BELOW_FLOOR, GOAL_SNAP_RADIUS, eye_of, snap_goals  # noqa: F401 (episodes' names)
 from .records import CameraIntrinsics, EpisodeRecord, episode_id
 from .sampler_stream import SamplerStream, parse_stream
 from .sim import camera
@@ -28,11 +29,6 @@ from .sim.mesh import SceneMesh
 from .sim.navmesh import DistanceField, NavMesh
 from .sim.simulator import Simulator
 
-#: PixNav's candidate rule: goal surface between floor - 0.2 m and floor + 1.0 m ...
-GOAL_BELOW_FLOOR = 0.2
-GOAL_ABOVE_FLOOR = 1.0
-#: ... with a navigable point within this horizontal distance
-GOAL_SNAP_RADIUS = 1.0
 #: half-width of the goal mask: rows r-4 .. r+3, columns c-4 .. c+3 (8 x 8)
 MASK_HALF = 4
 #: a tracked goal is visible when the ray towards it stops no more than
@@ -117,11 +113,6 @@ def goal_mask(r: int, c: int, height: int, width: int) -> np.ndarray:
     return m
 
 
-def eye_of(position: np.ndarray, cfg: SimConfig) -> np.ndarray:
-    """Camera position of an agent standing at ``position`` (feet)."""
-    return np.asarray(position, dtype=np.float64) + np.array([0.0, cfg.camera_height, 0.0])
-
-
 def goal_candidates(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.ndarray, island: int,
                     rng: np.random.Generator | None = None, max_l: float = math.inf):
     """Candidate goal pixels of a start view (DESIGN §4 step 3).
@@ -175,16 +166,6 @@ def band_points_reference(ctx: SceneContext, start: np.ndarray, yaw: float, dept
                            cfg.height, cfg.width, cfg.hfov)
     floor = start[1]
     return rows, cols, pts, (pts[:, 1] >= floor - GOAL_BELOW_FLOOR) & (pts[:, 1] <= floor + GOAL_ABOVE_FLOOR)
-
-
-def snap_goals(ctx: SceneContext, island: int, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Navigable goals (K, 3) of surface points (K, 3) on ``island`` and which are candidates (K,):
-    the nearest walkable cell in 3-D (never a floor above or below), within GOAL_SNAP_RADIUS
-    horizontally."""
-    tree, cells = ctx.island_tree(island)
-    _, near = tree.query(pts)
-    nav = cells[near]
-    return nav, np.hypot(nav[:, 0] - pts[:, 0], nav[:, 2] - pts[:, 2]) <= GOAL_SNAP_RADIUS
 
 
 def visibility_tolerance(distance) -> np.ndarray:

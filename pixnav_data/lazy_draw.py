@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .goal_band import GOAL_ABOVE_FLOOR, GOAL_BELOW_FLOOR, eye_of, snap_goals
 from .sim import camera
 
 #: pixels cast in a lazy draw's first batch; each later batch is twice the one before ...
@@ -47,8 +48,6 @@ def candidates_in_order(ctx, start: np.ndarray, yaw: float, island: int, order: 
     cast in ``lazy_batches`` as they are asked for: yields ((r, c), point (3,), nav_goal (3,)). The
     lazy draw takes the first; read to the end, every candidate of the view (a test holds the set to
     the full view's)."""
-    from .episodes import GOAL_ABOVE_FLOOR, GOAL_BELOW_FLOOR, eye_of, snap_goals
-
     cfg = ctx.cfg
     eye = eye_of(start, cfg)
     factors = ctx.pixel_factors  # (H*W, 3)
