@@ -242,13 +242,15 @@ def cmd_verify(args) -> int:
     from .verify import verify_dataset, verify_shard
 
     checked: dict = {}
+    if args.dir.is_file() and args.metadata_only:
+        raise ConfigError("--metadata-only", f"{args.dir} is a shard file: give the dataset folder")
     if args.dir.is_file():
         # a shard given where a dataset folder is expected: check it alone and say what was not checked
         problems = verify_shard(args.dir, stats=checked)
         note = (f"{args.dir} is a shard file, not a dataset folder: checked it alone, against its own index "
                 f"(give the dataset folder, {args.dir.parent.parent}, to check it against the manifest)")
     else:
-        problems = verify_dataset(args.dir, stats=checked)
+        problems = verify_dataset(args.dir, stats=checked, shards=not args.metadata_only)
         note = None
     if args.json:
         print_json({"ok": not problems, "problems": problems, "checked": checked, "shard_only": note is not None})
@@ -256,7 +258,11 @@ def cmd_verify(args) -> int:
         print(f"{PROG} verify: {note}", file=sys.stderr)
     for p in problems:
         print(f"{PROG} verify: {p}", file=sys.stderr)
-    if not args.json:
+    if not args.json and args.metadata_only:
+        what = (f"manifest and episode index only: {checked.get('episodes', 0)} episodes in "
+                f"{checked.get('shards_listed', 0)} shard(s) listed, no shard opened")
+        print(f"{args.dir}: {len(problems)} problem(s) ({what})" if problems else f"{args.dir}: ok: {what}")
+    elif not args.json:
         what = (f"{checked.get('shards', 0)} shard(s), {checked.get('episodes', 0)} episodes, "
                 f"{checked.get('messages', 0)} messages decoded, {human_bytes(checked.get('bytes', 0))} "
                 f"{'read' if note else 'hashed'}")
@@ -268,15 +274,15 @@ def cmd_verify(args) -> int:
 
 
 def dataset_info(root: Path) -> dict:
-    from .manifest import load_manifest
+    from .manifest import episode_table, load_manifest
 
-    m = load_manifest(root)
-    frames = {}
-    for e in m["episodes"]:
-        frames[e["shard"]] = frames.get(e["shard"], 0) + e["length"]
+    m = load_manifest(root, episodes=False)
+    # three columns of the episode index: frames per shard, scenes used per split
+    t = episode_table(root, m).read(("shard", "split", "scene", "length"))
+    frames = {r["shard"]: r["length_sum"] for r in t.group_by("shard").aggregate([("length", "sum")]).to_pylist()}
     used: dict[str, set] = {}
-    for e in m["episodes"]:
-        used.setdefault(e["split"], set()).add(e["scene"])
+    for r in t.group_by(["split", "scene"]).aggregate([]).to_pylist():
+        used.setdefault(r["split"], set()).add(r["scene"])
     splits = {}
     for name, sp in m["splits"].items():
         shards = [s for s in m["shards"] if s["split"] == name]
@@ -354,16 +360,18 @@ def projection_lines(proj: dict | None, meas: dict | None) -> list[str]:
 
 
 def cmd_list(args) -> int:
-    from .manifest import load_manifest
+    from .manifest import episode_table, load_manifest
 
-    m = load_manifest(args.dir)
+    m = load_manifest(args.dir, episodes=False)
     if args.split is not None and args.split not in m["splits"]:
         raise PixNavDataError(f"{args.dir}: no split {args.split!r} (splits: {', '.join(m['splits'])})")
-    rows = [e for e in m["episodes"] if (args.split is None or e["split"] == args.split)
-            and (args.difficulty is None or e["difficulty"] == args.difficulty)
-            and (args.scene is None or e["scene"] == args.scene)]
-    if args.scene is not None and not rows and not any(e["scene"] == args.scene for e in m["episodes"]):
-        scenes = sorted({e["scene"] for e in m["episodes"]}, key=natural_key)
+    table = episode_table(args.dir, m)
+    where = {k: v for k, v in (("split", args.split), ("difficulty", args.difficulty), ("scene", args.scene))
+             if v is not None}
+    rows = table.read(("id", "split", "scene", "difficulty", "geodesic", "length"), **where).to_pylist()
+    if args.scene is not None and not rows and args.scene not in (
+            scenes := set(table.read(("scene",)).column("scene").unique().to_pylist())):
+        scenes = sorted(scenes, key=natural_key)
         raise PixNavDataError(f"{args.dir}: no episode of scene {args.scene!r} (scenes: {', '.join(scenes[:8])}"
                               f"{' ...' if len(scenes) > 8 else ''})")
     rows.sort(key=lambda e: natural_key(e["id"]))
@@ -397,7 +405,7 @@ def cmd_audit(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from .manifest import load_manifest, shard_path
+    from .manifest import episode_table, load_manifest, shard_path
     from .sim.navmesh import NavMesh
     from .sim.scenes import find_scene, load_scene
     from .shards import read_episode
@@ -409,8 +417,8 @@ def cmd_show(args) -> int:
         from .video import check_video_path
 
         check_video_path(args.video)
-    m = load_manifest(args.dir)
-    entry = next((e for e in m["episodes"] if e["id"] == args.episode), None)
+    m = load_manifest(args.dir, episodes=False)
+    entry = next(iter(episode_table(args.dir, m).rows(id=args.episode)), None)
     if entry is None:
         raise PixNavDataError(f"{args.dir}: no episode {args.episode!r} in the manifest ({PROG} list "
                               f"{args.dir} prints the ids)")

@@ -111,6 +111,9 @@ def _add_verify(sub) -> None:
     v.add_argument("dir", type=Path, metavar="DIR|SHARD",
                    help="dataset folder (a single shard file is checked alone, against its own index)")
     v.add_argument("--json", action="store_true", help="print the problems and what was checked as JSON on stdout")
+    v.add_argument("--metadata-only", action="store_true",
+                   help="check the manifest and its episode index alone (counts, ids, time ranges, statistics, "
+                        "the index file's SHA-256); no shard is opened")
 
 
 def _add_info(sub) -> None:

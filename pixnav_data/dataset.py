@@ -48,7 +48,8 @@ from . import DEFAULT_HISTORY
 from .batch import BATCH_KEYS, DEPTH_SCALE, episode_item, resize_frame, resize_frames, step_labels
 from .errors import ManifestError
 from .sim.errors import ConfigError
-from .manifest import load_manifest, manifest_path, shard_path
+from .episode_index import entry_at, table_rows
+from .manifest import episode_table, load_manifest, manifest_path, shard_path
 from .shards import EpisodeEntry, ShardReader
 
 MODALITIES = ("rgb", "depth")
@@ -88,17 +89,28 @@ class PixNavDataset(Dataset):
         if not isinstance(compact, bool):
             raise ConfigError("compact", f"must be True or False, got {compact!r}")
         self.history, self.image_size, self.compact = history, image_size, compact
-        self.manifest = load_manifest(self.root)
-        if split not in self.manifest["splits"]:
+        manifest = load_manifest(self.root, episodes=False)
+        if split not in manifest["splits"]:
             raise ManifestError(str(manifest_path(self.root)),
-                                f"no split {split!r} (has {sorted(self.manifest['splits'])})")
-        self.entries: list[dict] = [row for row in self.manifest["episodes"] if row["split"] == split]
-        """the manifest's index rows of this split, in item order"""
-        self._index = [EpisodeEntry.from_dict(row) for row in self.entries]
+                                f"no split {split!r} (has {sorted(manifest['splits'])})")
+        # the split's index rows as Arrow columns (a few dozen bytes a row, in buffers a forked worker
+        # shares), not a dict per row: at 300,000 episodes the dicts alone were hundreds of MB a worker
+        self._index = episode_table(self.root, manifest).read(split=split)
+        self.manifest = {k: v for k, v in manifest.items() if k != "episodes"}
+        """the manifest without its episode rows"""
         self._readers: dict[str, ShardReader] = {}
 
     def __len__(self) -> int:
-        return len(self._index)
+        return self._index.num_rows
+
+    @property
+    def entries(self) -> list[dict]:
+        """The index rows of this split, in item order (made on each call: the Dataset holds columns)."""
+        return table_rows(self._index)
+
+    def entry(self, i: int) -> EpisodeEntry:
+        """The index entry of item ``i``."""
+        return entry_at(self._index, i)
 
     def __getstate__(self):
         state = self.__dict__.copy()
@@ -115,7 +127,7 @@ class PixNavDataset(Dataset):
         """The i-th episode as an EpisodeRecord (checksum checked)."""
         if not -len(self) <= i < len(self):
             raise IndexError(f"episode {i} of {len(self)} in split {self.split}")
-        entry = self._index[i]
+        entry = self.entry(i % len(self))
         return self._reader(entry.shard).read_episode(entry, verify_checksum=True)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:

@@ -26,6 +26,14 @@ prints the projected and measured hours.
 ``manifest.json`` is pretty-printed for people; its ``sha256`` field is the SHA-256
 of its canonical JSON (sorted keys, no whitespace, without that field), so any edit
 is caught. A scene may appear in one split of a dataset only.
+
+Format 3 (issue 29) moves the per-episode index out of ``manifest.json`` into
+``episodes.parquet`` (``pixnav_data.episode_index``: columnar, read lazily), whose size, row count
+and SHA-256 the manifest's ``episode_index`` record holds, so the self-hash still covers every
+row. Formats 1-2 keep the rows inline under ``episodes`` and stay readable everywhere; a split
+added to an older dataset keeps its layout; new datasets are format 3. ``load_manifest`` hands
+back the rows inline whatever the layout (the form ``add_split`` and ``write_manifest`` take);
+``load_manifest(root, episodes=False)`` with ``episode_table`` reads only the columns asked for.
 """
 
 from __future__ import annotations
@@ -36,10 +44,15 @@ import sys
 import math
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
 from pixnav_core.fileio import atomic_write_bytes
 
 from . import GENERATOR_VERSION
-from .sim.config import Difficulty, SimConfig
+from .sim.config import DIFFICULTIES, Difficulty, SimConfig
+from .episode_index import EpisodeTable, check_record, write_index
 from .errors import ManifestError
 from .sim.errors import ConfigError
 from .records import episode_id
@@ -47,10 +60,15 @@ from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_co
 
 MANIFEST_NAME = "manifest.json"
 FORMAT = "pixnav-dataset"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: versions this reader reads; 1 predates exact visibility, Habitat's full turn search,
-#: plain-rule goal draws and the one distance field (generator pixnav-gen/0.1.0)
-READABLE_VERSIONS = (1, 2)
+#: plain-rule goal draws and the one distance field (generator pixnav-gen/0.1.0); 3 moved the
+#: episode index to episodes.parquet (same rows, same shards)
+READABLE_VERSIONS = (1, 2, 3)
+#: versions whose episode index is inline in manifest.json
+INLINE_VERSIONS = (1, 2)
+#: the last version whose labels are those of today (older ones get a warning)
+LABELS_VERSION = 2
 #: what the labels of a version-2 dataset are (recorded in its config)
 LABELS = {"visibility": "ray cast from the camera centre to the goal point (DESIGN §4 step 6)",
           "oracle_turns": "Habitat's float32 loop: 7 primitives per side at 30 deg (DESIGN §3)",
@@ -60,6 +78,13 @@ LABELS = {"visibility": "ray cast from the camera centre to the goal point (DESI
 PATH_BIN = 0.5
 DEPTH_STORAGE = "foxglove.RawImage 16UC1, millimetres, clipped at 65.535 m"
 TOP_KEYS = ("format", "format_version", "generator_version", "config", "splits", "shards", "episodes", "sha256")
+#: format 3's top-level fields: the index's record instead of the rows
+TOP_KEYS_V3 = tuple("episode_index" if k == "episodes" else k for k in TOP_KEYS)
+
+
+def top_keys(version) -> tuple[str, ...]:
+    """The top-level fields of a manifest of format ``version``."""
+    return TOP_KEYS if version in INLINE_VERSIONS else TOP_KEYS_V3
 
 
 def manifest_path(root: str | Path) -> Path:
@@ -91,24 +116,32 @@ def new_manifest(cfg: SimConfig, rgb_codec: str = RgbCodec.PNG) -> dict:
 
 def path_length_histogram(lengths, cfg: SimConfig) -> dict:
     """Counts in PATH_BIN bins from 0 to the longest possible path (max_steps x forward_step);
-    a longer path (sliding can't make one, but a generator bug could) lands in the last bin."""
+    a longer path (sliding can't make one, but a generator bug could) lands in the last bin.
+    (PATH_BIN is a power of two, so p // PATH_BIN is exact in numpy as in Python.)"""
     top = max(PATH_BIN, math.ceil(cfg.max_steps * cfg.forward_step / PATH_BIN) * PATH_BIN)
     n = int(round(top / PATH_BIN))
-    counts = [0] * n
-    for p in lengths:
-        counts[min(n - 1, max(0, int(p // PATH_BIN)))] += 1
+    bins = np.clip(np.floor_divide(np.asarray(lengths, dtype=np.float64), PATH_BIN), 0, n - 1).astype(np.int64)
+    counts = [int(c) for c in np.bincount(bins, minlength=n)]
     return {"bin_width": PATH_BIN, "edges": [round(i * PATH_BIN, 6) for i in range(n + 1)], "counts": counts}
 
 
 def split_statistics(entries: list[dict], cfg: SimConfig, rejections: dict) -> dict:
     """Oracle success per difficulty, path-length histogram, rejections by reason."""
-    success = {}
+    return statistics_of(np.array([e["difficulty"] for e in entries], dtype=object),
+                         np.array([bool(e["oracle_success"]) for e in entries], dtype=bool),
+                         [e["path_length"] for e in entries], cfg, rejections)
+
+
+def statistics_of(difficulty: np.ndarray, success: np.ndarray, path_length, cfg: SimConfig,
+                  rejections: dict) -> dict:
+    """``split_statistics`` of a split's columns: difficulty (E,) str, oracle success (E,) bool,
+    path length (E,) metres."""
+    out = {}
     for d in Difficulty:
-        rows = [e for e in entries if e["difficulty"] == d.value]
-        k = sum(bool(e["oracle_success"]) for e in rows)
-        success[d.value] = {"episodes": len(rows), "successes": k, "rate": k / len(rows) if rows else None}
-    return {"oracle_success": success,
-            "path_length_histogram": path_length_histogram([e["path_length"] for e in entries], cfg),
+        mine = difficulty == d.value
+        n, k = int(mine.sum()), int(success[mine].sum())
+        out[d.value] = {"episodes": n, "successes": k, "rate": k / n if n else None}
+    return {"oracle_success": out, "path_length_histogram": path_length_histogram(path_length, cfg),
             "rejections": dict(sorted(rejections.items()))}
 
 
@@ -187,18 +220,27 @@ def add_split(manifest: dict, split: str, *, cfg: SimConfig, seed: int, scenes: 
 
 
 def write_manifest(root: str | Path, manifest: dict) -> Path:
-    """Set the self-hash and write ``root/manifest.json`` atomically; returns its path."""
-    m = {k: v for k, v in manifest.items() if k != "sha256"}
-    m["sha256"] = manifest_sha256(m)
+    """Set the self-hash and write ``root/manifest.json`` atomically; returns its path.
+    ``manifest`` has its rows inline (``episodes``); format 3 writes them to episodes.parquet
+    first and records that file in ``episode_index``."""
+    m = {k: v for k, v in manifest.items() if k not in ("sha256", "episode_index")}
     path = manifest_path(root)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if m["format_version"] not in INLINE_VERSIONS:
+        m["episode_index"] = write_index(root, m.pop("episodes"))
+    m["sha256"] = manifest_sha256(m)
     atomic_write_bytes(path, (json.dumps(m, sort_keys=True, indent=1, allow_nan=False) + "\n").encode())
     return path
 
 
-def load_manifest(root: str | Path) -> dict:
+def load_manifest(root: str | Path, episodes: bool = True) -> dict:
     """Read ``root/manifest.json``; raises ManifestError if it is missing, not JSON, of
-    another format, malformed, or edited (self-hash mismatch)."""
+    another format, malformed, or edited (self-hash mismatch), or its episode index is.
+
+    ``episodes``: hand back the episode rows inline under ``episodes`` whatever the layout
+    (format 3 reads them from episodes.parquet). False leaves a format-3 manifest as it is on
+    disk (the rows stay in the file: ``episode_table`` reads them) and skips the per-row check
+    of an inline index."""
     path = manifest_path(root)
     try:
         m = json.loads(path.read_bytes())
@@ -206,22 +248,40 @@ def load_manifest(root: str | Path) -> dict:
         raise ManifestError(str(path), "missing") from None
     except (OSError, ValueError) as e:
         raise ManifestError(str(path), f"unreadable ({e})") from None
-    if not isinstance(m, dict) or set(m) != set(TOP_KEYS):
+    if isinstance(m, dict) and m.get("format") == FORMAT and m.get("format_version") not in READABLE_VERSIONS:
+        raise ManifestError(str(path), f"format {m['format']!r} version {m['format_version']!r}, "
+                                       f"this reader reads {FORMAT} versions {', '.join(map(str, READABLE_VERSIONS))}")
+    keys = top_keys(m.get("format_version")) if isinstance(m, dict) else TOP_KEYS
+    if not isinstance(m, dict) or set(m) != set(keys):
         got = sorted(m) if isinstance(m, dict) else type(m).__name__
-        raise ManifestError(str(path), f"fields {got}, expected {sorted(TOP_KEYS)}")
-    if m["format"] != FORMAT or m["format_version"] not in READABLE_VERSIONS:
+        raise ManifestError(str(path), f"fields {got}, expected {sorted(keys)}")
+    if m["format"] != FORMAT:
         raise ManifestError(str(path), f"format {m['format']!r} version {m['format_version']!r}, "
                                        f"this reader reads {FORMAT} versions {', '.join(map(str, READABLE_VERSIONS))}")
     if m["sha256"] != manifest_sha256(m):
         raise ManifestError(str(path), "sha256 does not match its content (edited?)")
-    for i, row in enumerate(m["episodes"]):
-        try:
-            EpisodeEntry.from_dict(row)
-        except (KeyError, TypeError, AttributeError) as e:
-            raise ManifestError(str(path), f"episodes[{i}]: {e}") from None
-    if m["format_version"] < FORMAT_VERSION:
+    if m["format_version"] in INLINE_VERSIONS:
+        if episodes:
+            for i, row in enumerate(m["episodes"]):
+                try:
+                    EpisodeEntry.from_dict(row)
+                except (KeyError, TypeError, AttributeError) as e:
+                    raise ManifestError(str(path), f"episodes[{i}]: {e}") from None
+    else:
+        table = EpisodeTable.parquet(root, check_record(m["episode_index"], str(path)))
+        if episodes:
+            m["episodes"] = table.rows()
+    if m["format_version"] < LABELS_VERSION:
         _warn_old(path, m)
     return m
+
+
+def episode_table(root: str | Path, m: dict) -> EpisodeTable:
+    """The episode index of the dataset at ``root`` whose manifest is ``m`` (either form of
+    ``load_manifest``): the inline rows, or episodes.parquet opened lazily."""
+    if "episodes" in m:
+        return EpisodeTable.inline(m["episodes"])
+    return EpisodeTable.parquet(root, check_record(m["episode_index"], str(manifest_path(root))))
 
 
 _WARNED: set[str] = set()
@@ -235,7 +295,7 @@ def _warn_old(path: Path, m: dict) -> None:
     _WARNED.add(key)
     print(f"pixnav: warning: {path.parent}: {FORMAT}/{m['format_version']} ({m['generator_version']}): its "
           f"tracking labels predate exact visibility (and its oracle, goal draws and distances the fixes of "
-          f"{FORMAT}/{FORMAT_VERSION}); regenerate with {GENERATOR_VERSION} for exact labels", file=sys.stderr)
+          f"{FORMAT}/{LABELS_VERSION}); regenerate with {GENERATOR_VERSION} for exact labels", file=sys.stderr)
 
 
 def _balance_problem(counts: dict[str, int], requested: list[str]) -> str | None:
@@ -245,9 +305,34 @@ def _balance_problem(counts: dict[str, int], requested: list[str]) -> str | None
     return None
 
 
-def check_manifest(m: dict, where: str | Path = MANIFEST_NAME) -> list[str]:
-    """Internal consistency of a loaded manifest: counts, balance, statistics, ids, time
-    ranges, scenes per split. Returns problems (empty if none), each naming what is wrong."""
+def _codes(column) -> tuple[np.ndarray, list[str]]:
+    """A string column -> (the code of each row (E,) int, the values the codes index)."""
+    arr = column.combine_chunks() if hasattr(column, "combine_chunks") else column
+    if not pa.types.is_dictionary(arr.type):
+        arr = arr.dictionary_encode()
+    return arr.indices.to_numpy(zero_copy_only=False).astype(np.int64), arr.dictionary.to_pylist()
+
+
+def _in_bin(difficulty: str, g: np.ndarray) -> np.ndarray:
+    """``Difficulty.contains`` over an array of l (E,) -> (E,) bool."""
+    lo, hi = Difficulty(difficulty).bounds
+    if difficulty == Difficulty.EASY:
+        return (lo < g) & (g < hi)
+    if difficulty == Difficulty.MEDIUM:
+        return (lo <= g) & (g < hi)
+    return (lo <= g) & (g <= hi)
+
+
+#: the columns ``check_manifest`` reads
+CHECKED = ("id", "split", "shard", "index", "log_time_start", "log_time_end", "scene", "difficulty", "geodesic",
+           "oracle_success", "path_length")
+
+
+def check_manifest(m: dict, where: str | Path = MANIFEST_NAME, table: EpisodeTable | None = None) -> list[str]:
+    """Internal consistency of a loaded manifest and its episode index (``table``; default its
+    inline rows): counts, balance, statistics, ids, time ranges, scenes per split. Returns problems
+    (empty if none), each naming what is wrong. Column by column, so 300,000 rows take well under
+    a second."""
     where = str(where)
     problems = []
 
@@ -259,61 +344,90 @@ def check_manifest(m: dict, where: str | Path = MANIFEST_NAME) -> list[str]:
     except (ConfigError, TypeError, KeyError) as e:
         bad(f"config.sim: {e}")
         return problems
+    t = (table if table is not None else EpisodeTable.inline(m["episodes"])).read(CHECKED)
+    ids = np.asarray(t["id"].to_numpy(zero_copy_only=False), dtype=object)
+    split_c, split_v = _codes(t["split"])
+    shard_c, shard_v = _codes(t["shard"])
+    scene_c, scene_v = _codes(t["scene"])
+    diff_c, diff_v = _codes(t["difficulty"])
+    index = t["index"].to_numpy()
+    start, end = t["log_time_start"].to_numpy(), t["log_time_end"].to_numpy()
+    geodesic = t["geodesic"].to_numpy()
+    success = t["oracle_success"].to_numpy(zero_copy_only=False).astype(bool)
+    path_length = t["path_length"].to_numpy()
+    difficulty = np.array(diff_v, dtype=object)[diff_c] if len(diff_c) else np.array([], dtype=object)
+    dcode = {d: diff_v.index(d) if d in diff_v else -1 for d in DIFFICULTIES}
+
+    def d_counts(rows: np.ndarray) -> dict[str, int]:
+        return {d: int((diff_c[rows] == c).sum()) if c >= 0 else 0 for d, c in dcode.items()}
+
     shards = {s["file"]: s for s in m["shards"]}
     if len(shards) != len(m["shards"]):
         bad("a shard is listed twice")
-    ids = [e["id"] for e in m["episodes"]]
-    if len(set(ids)) != len(ids):
+    if len(pc.unique(t["id"])) != len(ids):
         bad("an episode id is listed twice")
-    by_shard: dict[str, list[dict]] = {}
-    for e in m["episodes"]:
-        by_shard.setdefault(e["shard"], []).append(e)
-        if e["shard"] not in shards:
-            bad(f"episode {e['id']}: shard {e['shard']} is not listed")
+    listed = np.array([v in shards for v in shard_v], dtype=bool)
+    for i in np.flatnonzero(~listed[shard_c]) if len(shard_c) else ():
+        bad(f"episode {ids[i]}: shard {shard_v[shard_c[i]]} is not listed")
+    order = np.lexsort((index, shard_c))  # rows by (shard, index)
+    sorted_c = shard_c[order]
+    code_of = {v: c for c, v in enumerate(shard_v)}
     for file, row in shards.items():
-        rows = sorted(by_shard.get(file, []), key=lambda e: e["index"])
+        c = code_of.get(file)
+        rows = order[np.searchsorted(sorted_c, c):np.searchsorted(sorted_c, c, side="right")] if c is not None \
+            else np.array([], dtype=np.int64)
         if row["split"] not in m["splits"]:
             bad(f"shard {file}: split {row['split']!r} is not in the dataset")
         if file != shard_file(row["split"], row["index"]):
             bad(f"shard {file}: name is not {shard_file(row['split'], row['index'])}")
         if row["episodes"] != len(rows):
             bad(f"shard {file}: says {row['episodes']} episodes, the index has {len(rows)}")
-        if row["difficulty_counts"] != difficulty_counts(e["difficulty"] for e in rows):
+        if row["difficulty_counts"] != d_counts(rows):
             bad(f"shard {file}: difficulty counts {row['difficulty_counts']} disagree with the index")
-        if [e["index"] for e in rows] != list(range(len(rows))):
+        if not np.array_equal(index[rows], np.arange(len(rows))):
             bad(f"shard {file}: episode positions are not 0..{len(rows) - 1}")
-        last_end = -1
-        for e in rows:
-            if e["split"] != row["split"] or e["id"] != episode_id(row["split"], row["index"], e["index"]):
-                bad(f"episode {e['id']}: id or split does not match shard {file} position {e['index']}")
-            if not last_end < e["log_time_start"] <= e["log_time_end"]:
-                bad(f"episode {e['id']}: time range [{e['log_time_start']}, {e['log_time_end']}] "
-                    "overlaps the previous episode or is reversed")
-            last_end = e["log_time_end"]
+        own_split = split_v.index(row["split"]) if row["split"] in split_v else -1
+        want = np.array([episode_id(row["split"], row["index"], int(j)) for j in index[rows]], dtype=object)
+        for i in rows[(split_c[rows] != own_split) | (ids[rows] != want)]:
+            bad(f"episode {ids[i]}: id or split does not match shard {file} position {index[i]}")
+        prev_end = np.concatenate([[-1], end[rows][:-1]])
+        for i in rows[~((prev_end < start[rows]) & (start[rows] <= end[rows]))]:
+            bad(f"episode {ids[i]}: time range [{start[i]}, {end[i]}] overlaps the previous episode or is reversed")
     owner: dict[str, str] = {}
     for split, sp in m["splits"].items():
-        entries = [e for e in m["episodes"] if e["split"] == split]
+        rows = np.flatnonzero(split_c == split_v.index(split)) if split in split_v else np.array([], dtype=np.int64)
         scene_ids = {s["id"] for s in sp["scenes"]}
         for sid in sorted(scene_ids):
             if sid in owner:
                 bad(f"scene {sid!r} is in splits {owner[sid]} and {split}")
             owner[sid] = split
-        for e in entries:
-            if e["scene"] not in scene_ids:
-                bad(f"episode {e['id']}: scene {e['scene']!r} is not in split {split}'s scene list")
-            if e["difficulty"] not in sp["difficulties"]:
-                bad(f"episode {e['id']}: difficulty {e['difficulty']} was not requested")
-            if not Difficulty(e["difficulty"]).contains(e["geodesic"]):
-                bad(f"episode {e['id']}: geodesic {e['geodesic']} m is not {e['difficulty']}")
-        counts = difficulty_counts(e["difficulty"] for e in entries)
+        known_scene = np.array([v in scene_ids for v in scene_v], dtype=bool)
+        asked = np.array([v in sp["difficulties"] for v in diff_v], dtype=bool)
+        in_bin = np.ones(len(rows), dtype=bool)
+        for c, d in enumerate(diff_v):
+            mine = diff_c[rows] == c
+            if d in DIFFICULTIES:
+                in_bin[mine] = _in_bin(d, geodesic[rows][mine])
+        for i, ok_scene, ok_asked, ok_bin in zip(rows, known_scene[scene_c[rows]] if len(rows) else (),
+                                                 asked[diff_c[rows]] if len(rows) else (), in_bin):
+            if ok_scene and ok_asked and ok_bin:
+                continue
+            e_id, d = ids[i], diff_v[diff_c[i]]
+            if not ok_scene:
+                bad(f"episode {e_id}: scene {scene_v[scene_c[i]]!r} is not in split {split}'s scene list")
+            if not ok_asked:
+                bad(f"episode {e_id}: difficulty {d} was not requested")
+            if not ok_bin:
+                bad(f"episode {e_id}: geodesic {geodesic[i]} m is not {d}")
+        counts = d_counts(rows)
         n_shards = sum(1 for s in shards.values() if s["split"] == split)
-        if (sp["episodes"], sp["shards"], sp["difficulty_counts"]) != (len(entries), n_shards, counts):
+        if (sp["episodes"], sp["shards"], sp["difficulty_counts"]) != (len(rows), n_shards, counts):
             bad(f"split {split}: says {sp['episodes']} episodes in {sp['shards']} shards {sp['difficulty_counts']}, "
-                f"the index has {len(entries)} in {n_shards} {counts}")
+                f"the index has {len(rows)} in {n_shards} {counts}")
         problem = _balance_problem(counts, sp["difficulties"])
         if problem:
             bad(f"split {split}: {problem}")
-        stats = split_statistics(entries, cfg, sp["statistics"]["rejections"])
+        stats = statistics_of(difficulty[rows], success[rows], path_length[rows], cfg, sp["statistics"]["rejections"])
         if canonical_json(stats) != canonical_json(sp["statistics"]):
             bad(f"split {split}: statistics disagree with the episode index")
     return problems

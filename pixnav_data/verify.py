@@ -9,8 +9,10 @@ every message decoded (Foxglove protobuf, JSON labels) and every episode rebuilt
 channel schemas as this format defines them; log times monotonic; each episode's
 time range disjoint from the others, made of its own chunks only, its message
 count and SHA-256 as indexed; the shard's own index equal to the manifest's rows.
-Per dataset: the manifest's self-hash, counts, balance, statistics and scene split
-(``manifest.check_manifest``), and no shard file the manifest does not list.
+Per dataset: the manifest's self-hash, its episode index (format 3: episodes.parquet's size,
+schema, rows and SHA-256 as the manifest records them), counts, balance, statistics and scene
+split (``manifest.check_manifest``), and no shard file the manifest does not list.
+``shards=False`` checks the manifest and its episode index alone (no shard is opened).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from pixnav_core.fileio import file_sha256
 
 from .errors import ManifestError, ShardError
-from .manifest import TOP_KEYS, check_manifest, load_manifest, manifest_path, shard_path
+from .manifest import check_manifest, episode_table, load_manifest, manifest_path, shard_path, top_keys
 from .shards import (CHANNELS, DECODE_ERRORS, INDEX_METADATA, MAGIC, RECORD_HEADER, RECORD_HEADER_FMT, SHARDS_DIR,
                      EpisodeEntry, ShardSummary, decode_episode, parse_chunk, read_index, read_summary,
                      schema_problems)
@@ -255,31 +257,45 @@ def _lenient_manifest(path: Path) -> dict | None:
         m = json.loads(path.read_bytes())
     except (OSError, ValueError):
         return None
-    return m if isinstance(m, dict) and set(m) == set(TOP_KEYS) else None
+    return m if isinstance(m, dict) and set(m) == set(top_keys(m.get("format_version"))) else None
 
 
-def verify_dataset(root: str | Path, deep: bool = True, stats: dict | None = None) -> list[str]:
+def verify_dataset(root: str | Path, deep: bool = True, stats: dict | None = None, shards: bool = True) -> list[str]:
     """Every problem of the dataset at ``root`` (empty if it is whole); ``deep=False``
-    skips reading the chunks (see ``verify_shard``, which adds to ``stats``)."""
+    skips reading the chunks (see ``verify_shard``, which adds to ``stats``); ``shards=False``
+    checks the manifest and its episode index only ("episodes" and "shards_listed" in ``stats``)."""
     root = Path(root)
     mpath = manifest_path(root)
+    stats = {} if stats is None else stats
     problems: list[str] = []
     try:
-        m = load_manifest(root)
+        m = load_manifest(root, episodes=False)
     except ManifestError as e:
         problems.append(str(e))
         m = _lenient_manifest(mpath)
         if m is None:
             return problems
     try:
-        problems += check_manifest(m, mpath)
+        table = episode_table(root, m)
+    except ManifestError as e:
+        return problems + [str(e)] if str(e) not in problems else problems
+    edited = table.check_sha256(m["episode_index"]) if "episode_index" in m else None
+    if edited:  # the rows are not the ones the manifest hashed: nothing else can be checked against them
+        return problems + [edited]
+    try:
+        problems += check_manifest(m, mpath, table)
         rows = {s["file"]: s for s in m["shards"]}
-        entries = {f: [] for f in rows}
-        for row in m["episodes"]:
-            entries.setdefault(row["shard"], []).append(EpisodeEntry.from_dict(row))
+    except ManifestError as e:
+        return problems + [str(e)]
     except (KeyError, TypeError, AttributeError, ValueError) as e:
         problems.append(str(ManifestError(str(mpath), f"malformed ({type(e).__name__}: {e})")))
         return problems
+    if not shards:
+        stats["episodes"], stats["shards_listed"] = len(table), len(rows)
+        return problems
+    entries = {f: [] for f in rows}
+    for row in table.rows():
+        entries.setdefault(row["shard"], []).append(EpisodeEntry.from_dict(row))
     for file, row in sorted(rows.items()):
         problems += verify_shard(shard_path(root, file), entries.get(file, []), row["bytes"], row["sha256"], deep,
                                  stats)

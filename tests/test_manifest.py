@@ -22,7 +22,11 @@ EPISODE_FIELDS = {"id", "split", "shard", "index", "log_time_start", "log_time_e
 def test_manifest_records_config_scenes_shards_index_and_statistics(tmp_path):
     m, recs = make_dataset(tmp_path, shards=2, per_shard=3)
     loaded = load_manifest(tmp_path)
-    assert loaded == json.loads(manifest_path(tmp_path).read_text())
+    on_disk = json.loads(manifest_path(tmp_path).read_text())
+    assert {k: v for k, v in loaded.items() if k != "episodes"} == on_disk and "episodes" not in on_disk
+    index = (tmp_path / "episodes.parquet").read_bytes()
+    assert on_disk["episode_index"] == {"file": "episodes.parquet", "bytes": len(index), "rows": 6,
+                                        "sha256": hashlib.sha256(index).hexdigest()}
     assert (loaded["format_version"], loaded["generator_version"]) == (FORMAT_VERSION, GENERATOR_VERSION)
     assert loaded["config"]["sim"] == SMALL.to_dict() and loaded["config"]["rgb_codec"] == "png"
     sp = loaded["splits"]["train"]
@@ -54,7 +58,7 @@ def test_self_hash_is_over_canonical_json_and_catches_an_edit(tmp_path):
     m = json.loads(path.read_text())
     body = canonical_json({k: v for k, v in m.items() if k != "sha256"})
     assert m["sha256"] == hashlib.sha256(body).hexdigest()
-    m["episodes"][0]["geodesic"] += 0.5
+    m["splits"]["train"]["seed"] += 1
     path.write_text(json.dumps(m, indent=1))
     with pytest.raises(ManifestError, match="sha256"):
         load_manifest(tmp_path)
@@ -115,7 +119,7 @@ def test_write_replaces_atomically(tmp_path):
     m["generator_version"] = "other"
     write_manifest(tmp_path, m)
     assert load_manifest(tmp_path)["generator_version"] == "other"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["manifest.json", "shards"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["episodes.parquet", "manifest.json", "shards"]
 
 
 def test_path_length_histogram_bins():

@@ -10,7 +10,7 @@ import pytest
 
 from pixnav_data.dataset import PixNavDataset
 from pixnav_data.errors import ManifestError, ShardError
-from pixnav_data.manifest import manifest_path
+from pixnav_data.manifest import load_manifest, manifest_path
 from pixnav_data.shards import ShardReader, write_shard
 from pixnav_data.verify import verify_dataset, verify_shard
 from synthetic_episodes import SMALL, make_dataset, shard_records
@@ -27,8 +27,7 @@ def dataset(tmp_path):
 
 def chunk_of(root, episode: str):
     """(summary, chunk index) of the episode's first chunk."""
-    m = json.loads(manifest_path(root).read_text())
-    row = next(e for e in m["episodes"] if e["id"] == episode)
+    row = next(e for e in load_manifest(root)["episodes"] if e["id"] == episode)
     with ShardReader(root / "shards" / row["shard"]) as r:
         s = r.summary
     return s, next(c for c in s.chunk_indexes if c.message_start_time == row["log_time_start"])
