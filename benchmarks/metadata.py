@@ -10,8 +10,8 @@ into shards of ``--per-shard`` episodes, over 64 scene ids, through the library'
 ``manifest.json``) and format 3 (the rows in ``episodes.parquet``, ``pixnav_data.episode_index``).
 The shard files are not made: no measured command opens one.
 
-Each measurement is a fresh subprocess (``python -c``): its wall and CPU seconds and its peak RSS
-are the child's own (``os.wait4``) and include the interpreter's start and the command's imports,
+Each measurement is a fresh subprocess (``python -c``): its wall and CPU seconds (``os.wait4``)
+and its peak RSS (its VmHWM at exit) are the child's own and include the interpreter's start and the command's imports,
 so each command also runs on the same metadata of 6 episodes and the difference is the metadata's
 share (CPU seconds: on a loaded machine the wall clock mostly measures the others). ``--baseline REV`` (default ``main``) also runs the
 format-2 metadata through the code of that git revision (extracted to a temporary folder, put
@@ -66,6 +66,9 @@ SNIPPETS = {
     "loader worker": _WORKER,
     "verify --metadata-only": "from pixnav_data.cli import main; raise SystemExit(main(['verify', ROOT, '--metadata-only']))",
 }
+_HWM = ("import atexit\n"
+        "atexit.register(lambda: open({path!r}, 'w').write(next(l.split()[1] for l in open('/proc/self/status') "
+        "if l.startswith('VmHWM'))))")
 #: the baseline code has no --metadata-only: its verify's metadata part is the manifest's load and check
 BASELINE_VERIFY = ("from pixnav_data.manifest import load_manifest, check_manifest\n"
                    "p = check_manifest(load_manifest(ROOT), ROOT)\nraise SystemExit(1 if p else 0)")
@@ -120,15 +123,19 @@ def measure(snippet: str, root: Path, pythonpath: Path | None) -> dict:
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "OMP_NUM_THREADS": "1"}
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
-    code = f"ROOT = {str(root)!r}\n{snippet}"
-    t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
-    out = p.stdout.read()
-    _, status, usage = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t0
+    with tempfile.NamedTemporaryFile("r", suffix=".hwm") as hwm:
+        # the child's own high-water mark (VmHWM of its new address space), written at its exit:
+        # ru_maxrss would carry this process's peak over the fork
+        code = f"ROOT = {str(root)!r}\n{_HWM.format(path=hwm.name)}\n{snippet}"
+        t0 = time.perf_counter()
+        p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                             env=env)
+        out = p.stdout.read()
+        _, status, usage = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        peak_kb = int(hwm.read() or 0)
     p.returncode = os.waitstatus_to_exitcode(status)
-    res = {"seconds": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "peak_mb": usage.ru_maxrss / 1024,
-           "rc": p.returncode}
+    res = {"seconds": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "peak_mb": peak_kb / 1024, "rc": p.returncode}
     if out.startswith(b"{"):
         res.update(json.loads(out.splitlines()[-1]))
     return res

@@ -148,14 +148,25 @@ class EpisodeTable:
             for k, v in where.items():
                 t = t.filter(pc.equal(t[k], v))
             return t.select(list(columns))
-        filters = [(k, "=", v) for k, v in where.items()] or None
+        f = self._parquet()
         try:
-            if filters is None:
-                return self._parquet().read(columns=list(columns))
-            return pq.read_table(self.path, columns=list(columns), filters=filters,
-                                 page_checksum_verification=True, read_dictionary=list(_DICTIONARY))
+            groups = [g for g in range(f.num_row_groups) if self._may_hold(g, where)]
+            t = f.read_row_groups(groups, columns=list(columns) + [k for k in where if k not in columns])
+            for k, v in where.items():
+                t = t.filter(pc.equal(t[k], v))
+            # one dictionary per column (each row group has its own) and one chunk: group_by and row access
+            return t.select(list(columns)).unify_dictionaries().combine_chunks()
         except (OSError, pa.ArrowException) as e:
             raise ManifestError(str(self.path), f"unreadable ({_one_line(e)})") from None
+
+    def _may_hold(self, group: int, where: dict[str, str]) -> bool:
+        """Whether row group ``group`` may hold rows equal to ``where``, by its min/max statistics."""
+        meta = self._parquet().metadata.row_group(group)
+        for k, v in where.items():
+            st = meta.column(COLUMNS.index(k)).statistics
+            if st is not None and st.has_min_max and not st.min <= v <= st.max:
+                return False
+        return True
 
     def rows(self, **where: str) -> list[dict]:
         """The rows (``EpisodeEntry.to_dict`` form) whose columns equal ``where``, in index order."""
