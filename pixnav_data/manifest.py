@@ -279,9 +279,17 @@ def load_manifest(root: str | Path, episodes: bool = True) -> dict:
 def episode_table(root: str | Path, m: dict) -> EpisodeTable:
     """The episode index of the dataset at ``root`` whose manifest is ``m`` (either form of
     ``load_manifest``): the inline rows, or episodes.parquet opened lazily."""
-    if "episodes" in m:
-        return EpisodeTable.inline(m["episodes"])
-    return EpisodeTable.parquet(root, check_record(m["episode_index"], str(manifest_path(root))))
+    where = str(manifest_path(root))
+    if "episodes" not in m:
+        return EpisodeTable.parquet(root, check_record(m["episode_index"], where))
+    rows, fields = m["episodes"], set(EpisodeEntry.__dataclass_fields__)
+    bad = next((i for i, row in enumerate(rows) if not isinstance(row, dict) or row.keys() != fields), None)
+    if bad is not None:
+        raise ManifestError(where, f"episodes[{bad}]: not an index row of fields {sorted(fields)}")
+    try:
+        return EpisodeTable.inline(rows)
+    except (TypeError, ValueError) as e:  # pyarrow's ArrowInvalid and ArrowTypeError among them
+        raise ManifestError(where, f"episodes: a value of the wrong type ({' '.join(str(e).split())})") from None
 
 
 _WARNED: set[str] = set()

@@ -160,3 +160,18 @@ def test_table_rows_inverts_the_inline_table(layouts):
     new, _, _ = layouts
     rows = load_manifest(new)["episodes"]
     assert table_rows(EpisodeTable.inline(rows).read()) == rows
+
+
+def test_a_malformed_inline_row_is_a_manifest_error(layouts, tmp_path):
+    _, old, _ = layouts
+    root = tmp_path / "m"
+    shutil.copytree(old, root)
+    m = load_manifest(old)
+    m["episodes"] = [dict(r) for r in m["episodes"]]
+    del m["episodes"][2]["checksum"]
+    write_manifest(root, m)  # re-hashed: only the row itself is wrong
+    where = manifest_path(root)
+    assert verify_dataset(root, shards=False) == [
+        f"{where}: episodes[2]: not an index row of fields {sorted(EpisodeEntry.__dataclass_fields__)}"]
+    with pytest.raises(ManifestError, match=r"episodes\[2\]"):
+        PixNavDataset(root, "train")
