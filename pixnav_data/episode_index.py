@@ -153,11 +153,17 @@ class EpisodeTable:
             groups = [g for g in range(f.num_row_groups) if self._may_hold(g, where)]
             t = f.read_row_groups(groups, columns=list(columns) + [k for k in where if k not in columns])
             for k, v in where.items():
-                t = t.filter(pc.equal(t[k], v))
+                keep = pc.equal(t[k], v)
+                if not pc.all(keep).as_py():  # a copy only where rows drop out
+                    t = t.filter(keep)
             # one dictionary per column (each row group has its own) and one chunk: group_by and row access
-            return t.select(list(columns)).unify_dictionaries().combine_chunks()
+            t = t.select(list(columns)).unify_dictionaries().combine_chunks()
         except (OSError, pa.ArrowException) as e:
             raise ManifestError(str(self.path), f"unreadable ({_one_line(e)})") from None
+        # hand the decoded pages and intermediate copies back to the system: a loader worker keeps
+        # the table for its life, and mimalloc would keep their pages resident beside it
+        pa.default_memory_pool().release_unused()
+        return t
 
     def _may_hold(self, group: int, where: dict[str, str]) -> bool:
         """Whether row group ``group`` may hold rows equal to ``where``, by its min/max statistics."""
