@@ -3,6 +3,7 @@ held to a direct implementation of PixNav's rule, and version-1 datasets still r
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 from pathlib import Path
@@ -235,7 +236,7 @@ def test_a_version_1_dataset_reads_with_one_warning(tmp_path, capfd):
     assert err.count("predate exact visibility") == 1, err
 
 
-def test_a_new_dataset_is_version_2(tmp_path, capfd):
+def test_a_new_dataset_has_the_new_labels_and_format_3(tmp_path, capfd):
     from pixnav_data import generate as gen
     from pixnav_data.manifest import LABELS, load_manifest
     from pixnav_data.sim.scenes import resolve_scenes
@@ -245,7 +246,9 @@ def test_a_new_dataset_is_version_2(tmp_path, capfd):
                                                                           difficulties=("easy",)),
                  CFG.replace(height=60, width=80, max_steps=8), workers=1, progress=False)
     m = load_manifest(out)
-    assert (m["format"], m["format_version"], m["generator_version"]) == ("pixnav-dataset", 2, "pixnav-gen/0.3.0")
+    # format 3: the episode index in episodes.parquet (issue 29); labels of version 2 (exact masks, follower)
+    assert (m["format"], m["format_version"], m["generator_version"]) == ("pixnav-dataset", 3, "pixnav-gen/0.3.0")
+    assert (out / "episodes.parquet").is_file() and "episodes" not in json.loads((out / "manifest.json").read_text())
     assert m["splits"]["train"]["generation"]["sampler_stream"] == "lazy"  # the default stream, recorded
     assert m["config"]["labels"] == LABELS
     assert "predate" not in capfd.readouterr().err
