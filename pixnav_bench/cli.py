@@ -156,6 +156,7 @@ def format_sweep(model: str, sweep: str, rows: list[tuple[object, dict]]) -> str
 
 def cmd_eval(args) -> int:
     from .agents import AgentSpec, build_model, check_spec
+    from .batch_store import BatchStore
     from .evaluation import run_results
     from .results import write_result
     from .rollout import RolloutSettings, run_many
@@ -189,17 +190,20 @@ def cmd_eval(args) -> int:
     bench = _benchmark_for(args)
     _say(f"{name}: {len(bench.episodes)} episodes of {bench.id}, {len(items)} run(s), "
          f"{args.workers} worker(s)")
-    runs = run_many(bench, items, scenes_root=args.scenes_root, allow_untextured=args.allow_untextured,
-                    workers=args.workers, executor=args.executor, threads=args.threads, progress=True)
     outputs = []
-    for run, result in zip(runs, run_results(runs, bench, workers=args.workers, executor=args.executor,
-                                             scenes_root=args.scenes_root)):
-        path = write_result(args.out, result)
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        if args.save_trajectories:
-            tp = write_trajectories(path, doc, bench, run.trajectories)
-            _say(f"wrote {tp}")
-        outputs.append((run, doc, path))
+    with BatchStore(args.out, bench, items, resume=args.resume, command=f"{PROG} eval") as store:
+        runs = run_many(bench, items, scenes_root=args.scenes_root, allow_untextured=args.allow_untextured,
+                        workers=args.workers, executor=args.executor, threads=args.threads, progress=True,
+                        store=store)
+        for run, result in zip(runs, run_results(runs, bench, workers=args.workers, executor=args.executor,
+                                                 scenes_root=args.scenes_root)):
+            path = write_result(args.out, result)
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            if args.save_trajectories:
+                tp = write_trajectories(path, doc, bench, run.trajectories)
+                _say(f"wrote {tp}")
+            outputs.append((run, doc, path))
+        store.finish()
     if sweep is None:
         run, doc, path = outputs[0]
         if args.json:
@@ -401,12 +405,20 @@ COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``pixnav-bench``; returns the exit status (``pixnav_core/cli_run.py``)."""
-    return run_command(PROG, lambda: _dispatch(argv))
+    command = None
 
+    def dispatch() -> int:
+        nonlocal command
+        args = build_parser().parse_args(argv)
+        command = args.command
+        return COMMANDS[command](args)
 
-def _dispatch(argv: list[str] | None) -> int:
-    args = build_parser().parse_args(argv)
-    return COMMANDS[args.command](args)
+    def interrupted() -> str:
+        if command == "eval":
+            return "interrupted; finished batches are kept (rerun with --resume)"
+        return "interrupted"
+
+    return run_command(PROG, dispatch, interrupted=interrupted)
 
 
 if __name__ == "__main__":

@@ -136,6 +136,9 @@ def _add_eval(sub) -> None:
     p.add_argument("--k", type=_nonneg, default=None,
                    help="forward-stop: forward steps before stop (default: the best k on the benchmark)")
     p.add_argument("--out", default="results", metavar="DIR", help="results folder")
+    p.add_argument("--resume", action="store_true",
+                   help="continue a stopped evaluation of the same settings from the batches it finished "
+                        "(kept in DIR/.eval-KEY as they finish; pixnav_bench/batch_store.py)")
     p.add_argument("--json", action="store_true", help="metrics as JSON on stdout")
     p.add_argument("--save-trajectories", action="store_true",
                    help="save positions, actions and model outputs beside the result, for show")

@@ -178,8 +178,11 @@ def _cut_trajectory(traj: dict, k: int) -> dict:
 
 def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *,
              scenes_root=None, allow_untextured: bool = False, workers: int = 1, executor: str = "local",
-             threads: int | None = None, progress: bool = False) -> list[RolloutRun]:
+             threads: int | None = None, progress: bool = False, store=None) -> list[RolloutRun]:
     """Run several (agent, settings) pairs on one benchmark, sharing one pool of workers.
+
+    ``store`` (a ``batch_store.BatchStore``, open): batches it holds are taken from it, not run
+    again, and each batch run is put there as it finishes, so a killed run can be resumed.
 
     ``threads``: torch and Open3D threads per worker (default cores / W). torch's CPU
     matrix products split their sums by thread count, so a model's predicted floats can
@@ -206,14 +209,21 @@ def run_many(bench: Benchmark, items: list[tuple[AgentSpec, RolloutSettings]], *
     jobs.sort(key=lambda j: (j.batch, j.run, j.twin))
     ex = Executor(executor, workers, threads=threads)
     out: dict[tuple[int, int, bool], BatchResult] = {}
+    if store is not None:
+        wanted = {(j.run, j.batch, j.twin) for j in jobs}
+        out = {k: v for k, v in store.done().items() if k in wanted}
+    todo = [j for j in jobs if (j.run, j.batch, j.twin) not in out]
     t0 = time.perf_counter()
     bar = tqdm(total=sum(len(j.episodes) for j in jobs), unit="ep", desc="episodes", disable=not progress,
-               file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+               file=sys.stderr, dynamic_ncols=True, smoothing=0.1,
+               initial=sum(len(j.episodes) for j in jobs if (j.run, j.batch, j.twin) in out))
     try:
-        for _, res in ex.map(run_batch, [(j,) for j in jobs]):
+        for _, res in ex.map(run_batch, [(j,) for j in todo]):
             if isinstance(res, BatchFailure):
                 res.reraise()
             out[(res.run, res.batch, res.twin)] = res
+            if store is not None:
+                store.put(res)
             bar.update(len(res.records) or len(res.k_tables))
     finally:
         bar.close()

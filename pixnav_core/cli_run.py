@@ -12,7 +12,9 @@ Exit status (``run_command``):
 2     a usage error: argparse's own (argparse prints the usage and one ``PROG: error:`` line
       and exits 2 itself) or an impossible setting (a ``UsageError``: ``ConfigError``,
       ``BenchConfigError``, ...); one line, ``PROG: error: MESSAGE``
-130   Ctrl-C: one line, ``PROG: interrupted`` and what is kept / how to continue
+130   Ctrl-C (SIGINT): one line, ``PROG: interrupted`` and what is kept / how to continue
+143   SIGTERM (a cluster scheduler's stop): handled as Ctrl-C is (``pixnav_core.interrupts``);
+      one line, ``PROG: interrupted by SIGTERM`` and what is kept / how to continue
 1     stdout closed by its reader (``pixnav-gen info DIR | head``): quietly, no traceback
 ====  =====================================================================================
 
@@ -39,6 +41,7 @@ from collections.abc import Callable
 from pathlib import PurePath
 
 from .errors import PixNavError, UsageError
+from .interrupts import EXIT_TERMINATED, Terminated, sigterm_as_interrupt
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -47,10 +50,11 @@ def run_command(prog: str, command: Callable[[], int], *,
                 interrupted: str | Callable[[], str] = "interrupted") -> int:
     """Run ``command()`` (parse the arguments and dispatch) and map how it ends to the exit
     status above; returns the status. ``interrupted`` is the text after ``PROG: `` on Ctrl-C (a
-    callable is asked then, so it can name the run it stopped). argparse's ``SystemExit``
-    passes through untouched."""
+    callable is asked then, so it can name the run it stopped); SIGTERM ends the command the same
+    way (``Terminated``), with exit 143. argparse's ``SystemExit`` passes through untouched."""
     try:
-        return command()
+        with sigterm_as_interrupt():
+            return command()
     except BrokenPipeError:
         return quiet_broken_pipe()
     except UsageError as exc:
@@ -62,9 +66,12 @@ def run_command(prog: str, command: Callable[[], int], *,
     except OSError as exc:
         error_line(prog, os_error_message(exc))
         return EXIT_FAILURE
-    except KeyboardInterrupt:
-        print(f"{prog}: {interrupted() if callable(interrupted) else interrupted}", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        text = interrupted() if callable(interrupted) else interrupted
+        if isinstance(exc, Terminated):
+            text = text.replace("interrupted", "interrupted by SIGTERM", 1)
+        print(f"{prog}: {text}", file=sys.stderr, flush=True)
+        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
 
 
 def error_line(prog: str, message: str) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import signal
 import sys
 
 from .errors import PixNavError, UsageError, WorkerError, one_line
@@ -82,8 +83,10 @@ def return_freed_memory() -> bool:
 
 def _init_worker(threads: int, queue) -> None:
     """Pool initializer: thread counts before any heavy import, freed memory returned to the
-    system, and the progress queue."""
+    system, and the progress queue. Ctrl-C at a terminal reaches the whole process group: the
+    workers leave it to the parent, which stops them (``Executor._stop_pool``)."""
     global _WORKER_QUEUE
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     set_threads(threads, env=True)
     return_freed_memory()
     _WORKER_QUEUE = queue
@@ -172,6 +175,26 @@ class Executor:
         finally:
             for f in pending:
                 f.cancel()
+            if any(not f.done() for f in pending):
+                self._stop_pool()
+
+    def _stop_pool(self) -> None:
+        """Stop the pool's workers now, abandoning the units they run: the caller stopped taking
+        results (an error, Ctrl-C, SIGTERM), and nobody would take theirs. A unit writes under a
+        temporary name until it is complete (``fileio``), so what it leaves is a temporary file
+        the next run removes. The next ``map`` starts a fresh pool."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        if hasattr(pool, "terminate_workers"):  # Python 3.14
+            pool.terminate_workers()
+        else:
+            for p in list((getattr(pool, "_processes", None) or {}).values()):
+                p.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        if self._queue is not None:
+            self._queue.close()
+            self._queue = None
 
     def _map_ray(self, fn, arglists, on_progress):
         ray = self._ray

@@ -30,8 +30,18 @@ from .sim.errors import ConfigError, PixNavDataError
 DRY_RUN_ROWS = 12
 
 
+def writing(args):
+    """The lock of the dataset folder a run writes into (``pixnav_core.lock``); a dry run writes nothing."""
+    from contextlib import nullcontext
+
+    from pixnav_core.lock import folder_lock
+
+    return nullcontext() if args.dry_run else folder_lock(args.out, f"{PROG} {args.command}")
+
+
 def cmd_generate(args) -> int:
-    res = run_generate(args)
+    with writing(args):
+        res = run_generate(args)
     if args.json:
         print_json(res)
     else:
@@ -152,13 +162,14 @@ def cmd_spec(args) -> int:
     run_opts += [flag for flag, on in (("--resume", args.resume), ("--dry-run", args.dry_run),
                                        ("--quiet", args.quiet)) if on]
     results = {}
-    for sp in spec.splits:
-        if sp["split"] not in wanted:
-            continue
-        split_args = build_parser().parse_args(["generate", *generate_argv(sp, args.scenes_root), *run_opts])
-        results[sp["split"]] = res = run_generate(split_args)
-        if not args.json:
-            print(report_generate(split_args, res))
+    with writing(args):
+        for sp in spec.splits:
+            if sp["split"] not in wanted:
+                continue
+            split_args = build_parser().parse_args(["generate", *generate_argv(sp, args.scenes_root), *run_opts])
+            results[sp["split"]] = res = run_generate(split_args)
+            if not args.json:
+                print(report_generate(split_args, res))
     if args.json:
         print_json({"spec": spec.id, "file": str(spec.path), "splits": results})
     return 1 if args.dry_run and any(r.get("fits") is False for r in results.values()) else 0
@@ -450,6 +461,15 @@ def record_frames(rec, cfg: SimConfig):
 
 
 def cmd_export(args) -> int:
+    from contextlib import nullcontext
+
+    from pixnav_core.lock import target_lock
+
+    with target_lock(args.out, f"{PROG} export") or nullcontext():
+        return _export(args)
+
+
+def _export(args) -> int:
     if args.format == "lerobot":
         from .lerobot_export import export_lerobot
 

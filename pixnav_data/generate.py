@@ -565,6 +565,7 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
         raise GenerationError("no scenes to generate from")
     manifest = _check_dataset(out, settings, cfg, refs, resume)
     if manifest is not None and settings.split in manifest["splits"]:
+        _tidy(out, work_dir(out, settings.split), True)  # a run stopped between its manifest and this
         _say(f"{out}: split {settings.split!r} is already complete")
         return {"complete": True, "episodes": manifest["splits"][settings.split]["episodes"],
                 "difficulty_counts": manifest["splits"][settings.split]["difficulty_counts"]}

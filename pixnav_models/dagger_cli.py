@@ -78,7 +78,10 @@ def dagger_main(argv: list[str], stopped: dict) -> int:
     except ConfigError as exc:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
     stopped["out"] = settings.out
-    doc = run_dagger(settings, resume=args.resume)
+    from pixnav_models.cli import run_lock
+
+    with run_lock(settings.out, "pixnav-train dagger"):
+        doc = run_dagger(settings, resume=args.resume)
     if args.json:
         print_json(doc)
     else:

@@ -36,7 +36,10 @@ RNG state. A run killed at any moment resumes from its last save, truncates the 
 rows written after it, and replays the same batches with the same dropout draws, so
 its steps.csv equals an uninterrupted run's row for row (same thread count and device
 assumed: floating-point reductions depend on both; on CUDA, cuDNN's nondeterministic
-kernels make the curve equal only to within rounding).
+kernels make the curve equal only to within rounding). Ctrl-C and SIGTERM (exit 130 / 143) lose
+no step: each optimiser step and its log rows run with both signals held
+(``pixnav_core.interrupts``), and a signal between two steps saves the state at the last
+completed one before the command ends.
 
 CPU budget (``cpu_budget``, issue 24's equal-compute control): the run's process CPU time,
 user + system of this process and of its finished DataLoader workers (``cpu_now``), is summed
@@ -62,6 +65,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from pixnav_core.executor import available_cores, set_threads as set_process_threads, threads_per_worker
 from pixnav_core.fileio import atomic_path
+from pixnav_core.interrupts import deferred_signals
 from pixnav_models.errors import TrainError
 from pixnav_models.checkpoint import (STATE_FORMAT, RngState, TrainState, load_state,  # noqa: F401 (re-exported)
                                       resume_settings, save_state, seed_everything)
@@ -611,15 +615,24 @@ def _loop(run: _Run) -> TrainSummary:
         # a with-block: an error from the loader (a damaged shard) clears the bar before it is printed
         with tqdm(total=run.steps_per_epoch, initial=run.batch, desc=f"epoch {run.epoch + 1}/{s.epochs}",
                   file=sys.stderr, disable=not env.is_main, dynamic_ncols=True, leave=False) as bar:
-            for indices, batch in loader:
-                sums = run.train_step(batch, indices)
-                bar.update(1)
-                bar.set_postfix(loss=f"{sums.means()['total']:.4f}", lr=f"{run.lr:.2e}")
-                if run.at_limit:
-                    stopped = run.batch < run.steps_per_epoch
-                    break
-                if run.step % s.save_every == 0 and run.batch < run.steps_per_epoch:
-                    run.save(t0)
+            try:
+                for indices, batch in loader:
+                    with deferred_signals():  # a step and its log rows land whole: a resume replays none twice
+                        sums = run.train_step(batch, indices)
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{sums.means()['total']:.4f}", lr=f"{run.lr:.2e}")
+                    if run.at_limit:
+                        stopped = run.batch < run.steps_per_epoch
+                        break
+                    if run.step % s.save_every == 0 and run.batch < run.steps_per_epoch:
+                        run.save(t0)
+            except KeyboardInterrupt:
+                # Ctrl-C or SIGTERM between two steps: keep the last completed step (a save like
+                # --save-every's); under torchrun the ranks stop apart, so only the last save stands
+                if not env.distributed and run.batch < run.steps_per_epoch:
+                    with deferred_signals():
+                        run.save(t0)
+                raise
         train_means, val_means, score = run.end_epoch(t0)
         if stopped:  # max_steps or the CPU budget mid-epoch: metrics row for the partial epoch, resumable position
             run.save(t0)
