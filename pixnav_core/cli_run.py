@@ -36,12 +36,13 @@ import enum
 import json
 import math
 import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import PurePath
 
 from .errors import PixNavError, UsageError
-from .interrupts import EXIT_TERMINATED, Terminated, sigterm_as_interrupt
+from .interrupts import EXIT_TERMINATED, sigterm_as_interrupt, signal_of
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -51,7 +52,7 @@ def run_command(prog: str, command: Callable[[], int], *,
     """Run ``command()`` (parse the arguments and dispatch) and map how it ends to the exit
     status above; returns the status. ``interrupted`` is the text after ``PROG: `` on Ctrl-C (a
     callable is asked then, so it can name the run it stopped); SIGTERM ends the command the same
-    way (``Terminated``), with exit 143. argparse's ``SystemExit`` passes through untouched."""
+    way (``interrupts``), with exit 143. argparse's ``SystemExit`` passes through untouched."""
     try:
         with sigterm_as_interrupt():
             return command()
@@ -68,10 +69,11 @@ def run_command(prog: str, command: Callable[[], int], *,
         return EXIT_FAILURE
     except KeyboardInterrupt as exc:
         text = interrupted() if callable(interrupted) else interrupted
-        if isinstance(exc, Terminated):
+        sigterm = signal_of(exc) == signal.SIGTERM
+        if sigterm:
             text = text.replace("interrupted", "interrupted by SIGTERM", 1)
         print(f"{prog}: {text}", file=sys.stderr, flush=True)
-        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+        return EXIT_TERMINATED if sigterm else EXIT_INTERRUPTED
 
 
 def error_line(prog: str, message: str) -> None:

@@ -2,8 +2,8 @@
 
 A cluster scheduler stops a job with SIGTERM (then SIGKILL after a grace period); a user with
 Ctrl-C (SIGINT). ``sigterm_as_interrupt`` (installed by ``cli_run.run_command`` around every
-command) raises ``Terminated``, a ``KeyboardInterrupt``, in the main thread on SIGTERM, so both
-signals unwind the same way: work in flight is abandoned (temporary files removed or left under
+command) raises a ``KeyboardInterrupt`` in the main thread on SIGTERM too (``signal_of`` tells
+them apart), so both signals unwind the same way: work in flight is abandoned (temporary files removed or left under
 temporary names, worker processes stopped: ``executor``), locks released, finished work kept,
 and the command exits 130 (SIGINT) or 143 (SIGTERM, 128 + 15).
 
@@ -22,12 +22,17 @@ from contextlib import contextmanager
 EXIT_TERMINATED = 128 + signal.SIGTERM
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread as Ctrl-C's KeyboardInterrupt is (exit 143)."""
-
-
 def _raise_terminated(signum, frame) -> None:
-    raise Terminated()
+    # a KeyboardInterrupt, not a class of our own: every handler of Ctrl-C handles it, and no
+    # ``except Exception`` (nor the toolkit's PixNavError) swallows it
+    exc = KeyboardInterrupt("SIGTERM")
+    exc.signum = signal.SIGTERM
+    raise exc
+
+
+def signal_of(exc: KeyboardInterrupt) -> int:
+    """The signal behind a KeyboardInterrupt: SIGTERM (from ``sigterm_as_interrupt``) or SIGINT."""
+    return getattr(exc, "signum", signal.SIGINT)
 
 
 def _main_thread() -> bool:
@@ -36,7 +41,7 @@ def _main_thread() -> bool:
 
 @contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises ``Terminated`` in the main thread; the previous handler
+    """Within the block, SIGTERM raises a KeyboardInterrupt in the main thread; the previous handler
     is restored after. Left alone where SIGTERM is ignored (``nohup``-style launchers) or
     already handled by the program, and outside the main thread (signals are the main thread's)."""
     if not _main_thread() or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
@@ -52,8 +57,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
 @contextmanager
 def deferred_signals() -> Iterator[None]:
     """Hold SIGINT and SIGTERM while the block runs and deliver the first that came when it ends
-    (to the handler that was in place: ``KeyboardInterrupt``, ``Terminated`` or the default
-    action). A block that raises is left to its own exception. No-op outside the main thread."""
+    (to the handler that was in place: a KeyboardInterrupt, or the default action). A block that raises is left to its own exception. No-op outside the main thread."""
     if not _main_thread():
         yield
         return

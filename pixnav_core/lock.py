@@ -261,3 +261,12 @@ def target_lock(target: str | os.PathLike, command: str) -> WriterLock | None:
     if not target.parent.is_dir():
         return None
     return WriterLock(target.parent / f".{target.name}.lock", command, folder=target)
+
+
+def run_folder_lock(folder: str | os.PathLike, command: str):
+    """``folder_lock`` for a training run folder, taken by the process of rank 0 only (a context
+    manager either way): under torchrun every process runs the command on the same folder, and
+    only rank 0 writes there."""
+    from contextlib import nullcontext
+
+    return folder_lock(folder, command) if int(os.environ.get("RANK", 0)) == 0 else nullcontext()

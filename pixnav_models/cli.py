@@ -24,6 +24,7 @@ from pathlib import Path
 
 from pixnav_core.cli_args import HelpFormatter, Parser, add_version, nonneg_int, positive_int
 from pixnav_core.cli_run import print_json, run_command
+from pixnav_core.lock import run_folder_lock
 from pixnav_models.errors import ConfigError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
@@ -193,7 +194,7 @@ def train_main(argv: list[str], stopped: dict) -> int:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
     stopped["out"] = settings.out
     tensorboard = None if args.tensorboard is None else args.tensorboard or str(Path(settings.out) / "tensorboard")
-    with run_lock(settings.out, PROG):
+    with run_folder_lock(settings.out, PROG):
         summary = train(settings, resume=args.resume, tensorboard=tensorboard)
     doc = {"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch, "best": summary.best,
            "cpu_seconds": summary.cpu_seconds, "train": summary.last_train, "val": summary.last_val}
@@ -202,17 +203,6 @@ def train_main(argv: list[str], stopped: dict) -> int:
     else:
         print(format_summary(doc))
     return 0
-
-
-def run_lock(out, command: str):
-    """The lock of a run folder (``pixnav_core.lock``), taken by rank 0 only: under torchrun every
-    process runs this command on the same folder, and only rank 0 writes there."""
-    import os
-    from contextlib import nullcontext
-
-    from pixnav_core.lock import folder_lock
-
-    return folder_lock(out, command) if int(os.environ.get("RANK", 0)) == 0 else nullcontext()
 
 
 def format_summary(doc: dict) -> str:

@@ -7,6 +7,7 @@ import argparse
 
 from pixnav_core.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
 from pixnav_core.cli_run import print_json
+from pixnav_core.lock import run_folder_lock
 from pixnav_models.errors import ConfigError
 from pixnav_models.dagger import DaggerSettings, resume_dagger_settings, run_dagger
 from pixnav_models.train_settings import PRESETS
@@ -78,9 +79,7 @@ def dagger_main(argv: list[str], stopped: dict) -> int:
     except ConfigError as exc:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
     stopped["out"] = settings.out
-    from pixnav_models.cli import run_lock
-
-    with run_lock(settings.out, "pixnav-train dagger"):
+    with run_folder_lock(settings.out, "pixnav-train dagger"):
         doc = run_dagger(settings, resume=args.resume)
     if args.json:
         print_json(doc)
