@@ -13,7 +13,8 @@ validation, latency, the model table, episode figures and the leaderboard.
 The parser is ``pixnav_bench/cli_parser.py``; this module holds the subcommands and ``main``.
 The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 success, 1 a
 failure (the toolkit's error or an OSError: one line on stderr), 2 a usage error or an
-impossible setting (``BenchConfigError``), 130 Ctrl-C. Results (tables, reports, ``--json``)
+impossible setting (``BenchConfigError``), 130 Ctrl-C, 143 SIGTERM (``eval`` keeps its finished
+batches: ``--resume`` continues it, ``pixnav_bench/batch_store.py``). Results (tables, reports, ``--json``)
 on stdout; progress, notes of the files written and warnings on stderr.
 """
 

@@ -6,9 +6,10 @@ Their parser is ``pixnav_data/cli_parser.py``; this module holds the subcommands
 
 The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 success,
 1 a failure (the toolkit's error or an OSError: one line on stderr naming the file or
-setting), 2 a usage error or an impossible setting, 130 Ctrl-C. Results (reports, tables,
+setting), 2 a usage error or an impossible setting, 130 Ctrl-C, 143 SIGTERM. Results (reports, tables,
 ``verify``'s verdict, ``--json``) go to stdout; progress, notes of the files written and
-warnings to stderr. ``export`` prints what it wrote as JSON on stdout.
+warnings to stderr. ``export`` prints what it wrote as JSON on stdout. ``generate``, ``spec``
+and ``export`` hold their output's lock (``pixnav_core.lock``): one writer at a time.
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@
 The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 done, 1 a
 failure (one line on stderr: missing data, a run folder that already holds a run, a state
 that does not match, an OSError), 2 a usage error or an impossible setting (a bad setting
-is named by its flag, with the usage), 130 Ctrl-C (the run continues with --resume).
+is named by its flag, with the usage), 130 Ctrl-C or 143 SIGTERM (the last completed step is
+saved; the run continues with --resume). One run writes a run folder at a time (``pixnav_core.lock``).
 Progress goes to stderr (tqdm); the final summary to stdout, readable, or with --json as one
 JSON object (``print_json``). ``export`` prints the files it wrote as JSON on stdout.
 """
