@@ -6,9 +6,10 @@ Their parser is ``pixnav_data/cli_parser.py``; this module holds the subcommands
 
 The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 success,
 1 a failure (the toolkit's error or an OSError: one line on stderr naming the file or
-setting), 2 a usage error or an impossible setting, 130 Ctrl-C. Results (reports, tables,
+setting), 2 a usage error or an impossible setting, 130 Ctrl-C, 143 SIGTERM. Results (reports, tables,
 ``verify``'s verdict, ``--json``) go to stdout; progress, notes of the files written and
-warnings to stderr. ``export`` prints what it wrote as JSON on stdout.
+warnings to stderr. ``export`` prints what it wrote as JSON on stdout. ``generate``, ``spec``
+and ``export`` hold their output's lock (``pixnav_core.lock``): one writer at a time.
 """
 
 from __future__ import annotations
@@ -31,8 +32,18 @@ from .sim.errors import ConfigError, PixNavDataError
 DRY_RUN_ROWS = 12
 
 
+def writing(args):
+    """The lock of the dataset folder a run writes into (``pixnav_core.lock``); a dry run writes nothing."""
+    from contextlib import nullcontext
+
+    from pixnav_core.lock import folder_lock
+
+    return nullcontext() if args.dry_run else folder_lock(args.out, f"{PROG} {args.command}")
+
+
 def cmd_generate(args) -> int:
-    res = run_generate(args)
+    with writing(args):
+        res = run_generate(args)
     if args.json:
         print_json(res)
     else:
@@ -171,10 +182,11 @@ def cmd_spec(args) -> int:
         check_output(args.out, folder=True, need_bytes=sum(n.get("need_bytes", 0) for n in needs),
                      estimate="; ".join(n["estimate"] for n in needs if n))
     results = {}
-    for split_args in runs:
-        results[split_args.split] = res = run_generate(split_args)
-        if not args.json:
-            print(report_generate(split_args, res))
+    with writing(args):
+        for split_args in runs:
+            results[split_args.split] = res = run_generate(split_args)
+            if not args.json:
+                print(report_generate(split_args, res))
     if args.json:
         print_json({"spec": spec.id, "file": str(spec.path), "splits": results})
     return 1 if args.dry_run and any(r.get("fits") is False for r in results.values()) else 0
@@ -482,7 +494,16 @@ def record_frames(rec, cfg: SimConfig):
 
 
 def cmd_export(args) -> int:
+    from contextlib import nullcontext
+
+    from pixnav_core.lock import target_lock
+
     check_output(args.out, folder=True)
+    with target_lock(args.out, f"{PROG} export") or nullcontext():
+        return _export(args)
+
+
+def _export(args) -> int:
     if args.format == "lerobot":
         from .lerobot_export import export_lerobot
 

@@ -10,7 +10,8 @@
 The toolkit's one command-line convention (``pixnav_core/cli_run.py``): exit 0 done, 1 a
 failure (one line on stderr: missing data, a run folder that already holds a run, a state
 that does not match, an OSError), 2 a usage error or an impossible setting (a bad setting
-is named by its flag, with the usage), 130 Ctrl-C (the run continues with --resume).
+is named by its flag, with the usage), 130 Ctrl-C or 143 SIGTERM (the last completed step is
+saved; the run continues with --resume). One run writes a run folder at a time (``pixnav_core.lock``).
 Progress goes to stderr (tqdm); the final summary to stdout, readable, or with --json as one
 JSON object (``print_json``). ``export`` prints the files it wrote as JSON on stdout.
 """
@@ -25,6 +26,7 @@ from pathlib import Path
 from pixnav_core.cli_args import HelpFormatter, Parser, add_version, nonneg_int, positive_int
 from pixnav_core.cli_run import print_json, run_command
 from pixnav_core.outputs import check_output
+from pixnav_core.lock import run_folder_lock
 from pixnav_models.errors import ConfigError
 from pixnav_models.mamba import SCANS
 from pixnav_models.train import (CPU_SMALL_PRESET, DEVICES, OPTIMIZERS, PAPER_PRESETS, PRESETS, SCHEDULERS,
@@ -200,7 +202,8 @@ def train_main(argv: list[str], stopped: dict) -> int:
         parser.error(f"--{exc.field.replace('_', '-')}: {str(exc).split(': ', 1)[-1]}")
     stopped["out"] = settings.out
     tensorboard = None if args.tensorboard is None else args.tensorboard or str(Path(settings.out) / "tensorboard")
-    summary = train(settings, resume=args.resume, tensorboard=tensorboard)
+    with run_folder_lock(settings.out, PROG):
+        summary = train(settings, resume=args.resume, tensorboard=tensorboard)
     doc = {"out": str(summary.out), "step": summary.step, "epochs_done": summary.epoch, "best": summary.best,
            "cpu_seconds": summary.cpu_seconds, "train": summary.last_train, "val": summary.last_val}
     if args.json:

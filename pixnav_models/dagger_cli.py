@@ -8,6 +8,7 @@ import argparse
 from pixnav_core.cli_args import HelpFormatter, Parser, nonneg_int, positive_int
 from pixnav_core.cli_run import print_json
 from pixnav_core.outputs import check_output
+from pixnav_core.lock import run_folder_lock
 from pixnav_models.errors import ConfigError
 from pixnav_models.dagger import DaggerSettings, read_rounds, resume_dagger_settings, run_dagger
 from pixnav_models.run_disk import dagger_need
@@ -82,7 +83,8 @@ def dagger_main(argv: list[str], stopped: dict) -> int:
     done = len(read_rounds(settings.out)) if args.resume else 0
     check_output(settings.out, folder=True, **dagger_need(settings, done))
     stopped["out"] = settings.out
-    doc = run_dagger(settings, resume=args.resume)
+    with run_folder_lock(settings.out, "pixnav-train dagger"):
+        doc = run_dagger(settings, resume=args.resume)
     if args.json:
         print_json(doc)
     else:
