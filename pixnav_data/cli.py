@@ -63,7 +63,7 @@ def run_generate(args) -> dict:
                     max_steps=args.max_steps)
     settings = GenSettings(episodes=args.episodes, split=split, seed=args.seed,
                            episodes_per_shard=args.episodes_per_shard, difficulties=args.difficulties,
-                           rgb_codec=args.rgb_codec)
+                           rgb_codec=args.rgb_codec, plan_version=args.plan_version)
     t0 = time.perf_counter()
     res = generate(args.out, refs, settings, cfg, workers=args.workers, executor=args.executor,
                    ray_address=args.ray_address, resume=args.resume, dry_run=args.dry_run,

@@ -11,7 +11,7 @@ from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, add_versio
 from pixnav_core.executor import available_cores
 
 from .codecs import RGB_CODECS
-from .planning import GenSettings
+from .planning import PLAN_VERSIONS, GenSettings
 from .sim.config import DIFFICULTIES, SimConfig
 
 PROG = "pixnav-gen"
@@ -69,6 +69,10 @@ def _add_generate(sub) -> None:
     add_setting(g, SimConfig, "camera_height", type=float, help="camera height above the floor, metres")
     add_setting(g, SimConfig, "max_steps", type=positive_int, help="oracle steps per episode")
     add_setting(g, GenSettings, "rgb_codec", choices=RGB_CODECS, help="RGB compression (png is lossless)")
+    add_setting(g, GenSettings, "plan_version", type=int, choices=PLAN_VERSIONS,
+                help="how shards are dealt to scenes: 2 uses every scene when there are at least as many "
+                     "episodes; 1 (datasets before it, the shipped specs) gives ceil(episodes / "
+                     "episodes-per-shard) shards to the first scenes only")
     _add_scene_options(g)
     _add_run_options(g)
 

@@ -15,6 +15,11 @@ relative to the scenes root given on the command line (``--scenes-root``), so a 
 scenes the way benchmark files do and runs wherever the scans are. Without ``--scenes-root``
 files, folders and globs are found under the repository's ``scenes/`` (the real scenes it
 ships); scan roots have no default.
+
+``plan_version`` (``pixnav-gen generate --plan-version``) fixes how the episodes are dealt to the
+scenes, so a spec makes the same bytes after the generator's default changes: a spec without it
+gets the current plan (2, every scene used); the shipped specs pin 1, the plan their datasets
+were made with.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ SPEC_FORMAT = "pixnav-dataset-spec/1"
 #: a split's keys and their JSON types (bool is not an int here)
 SPLIT_KEYS = {"split": str, "episodes": int, "seed": int, "scenes": list, "episodes_per_shard": int,
               "difficulties": list, "resolution": list, "hfov": float, "camera_height": float, "max_steps": int,
-              "rgb_codec": str, "up": str, "allow_untextured": bool}
+              "rgb_codec": str, "up": str, "allow_untextured": bool, "plan_version": int}
 REQUIRED = ("split", "episodes", "scenes")
 _AT_LEAST = {"episodes": 1, "seed": 0, "episodes_per_shard": 1, "max_steps": 1}
 _PREFIXED = ("hm3d:", "mp3d:")

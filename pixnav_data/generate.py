@@ -11,7 +11,9 @@ A run writes one split of a dataset folder::
       .work/<split>/probes/*.json   capacity probes per scene (cached for resume)
 
 ``.work/<split>`` is removed once the manifest holds the split, so a finished
-dataset is exactly the manifest plus its shards.
+dataset is exactly the manifest plus its shards. ``--resume`` keeps every shard whose
+sidecar matches its file, and a shard without one (finished while a Ctrl-C shut the run
+down) when ``shard_recovery`` recognises it by its own contents.
 
 Determinism: every random choice flows from ``numpy.random.SeedSequence(seed,
 spawn_key=(split key, shard, attempt))`` (and ``("probe", scene hash)`` for the
@@ -51,8 +53,10 @@ from pixnav_core.executor import Executor, available_cores, set_threads
 
 from .sim.config import Difficulty, SimConfig
 from .errors import GenerationError
-from .planning import (ATTEMPT_CAP, ATTEMPT_MARGIN, MIN_CAPACITY, PROBE_ATTEMPTS, PROBE_STEP,  # noqa: F401
-                       GenSettings, Plan, ShardPlan, capacities, difficulty_totals, make_plan, probe_needed)
+from .planning import (ATTEMPT_CAP, ATTEMPT_MARGIN, MIN_CAPACITY, PLAN_VERSION, PLAN_VERSIONS,  # noqa: F401
+                       PROBE_ATTEMPTS, PROBE_STEP, GenSettings, Plan, ShardPlan, capacities, difficulty_totals,
+                       make_plan, probe_needed, shard_count)
+from .scene_use import unused_note, unused_scenes
 from .sim.scenes import SceneRef, load_scene
 
 if TYPE_CHECKING:
@@ -580,10 +584,17 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
         plan = plan_split(ex, refs, settings, cfg, saved=plan_file if resume else None,
                           cache=None if dry_run else wdir / "probes", progress=progress)
         results = _finished_shards(out, settings.split, plan) if resume else {}
+        if resume and not dry_run:
+            from .shard_recovery import recover_shards
+
+            note = recover_shards(ex, out, plan, results, settings, cfg).note(len(plan.shards))
+            if note:
+                _say(note)
         todo = [s for s in plan.shards if s.index not in results]
         summary = _budget(ex, out, plan, todo, settings, cfg, len(refs))
         if dry_run:
-            return {"dry_run": True, **summary, "plan_detail": plan}
+            _say_unused(plan)
+            return {"dry_run": True, **summary, "plan_detail": plan, "unused_scenes": unused_scenes(plan)}
         if not (wdir / "projection.json").is_file():  # a resumed run keeps the projection of its start
             _write_json(wdir / "projection.json", summary["projection"])
         if not summary["fits"]:
@@ -607,11 +618,20 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
     shutil.rmtree(wdir, ignore_errors=True)
     if (out / ".work").is_dir() and not any((out / ".work").iterdir()):
         (out / ".work").rmdir()
+    _say_unused(plan)
     sp = m["splits"][settings.split]
     measured = {**sp["generation"]["measured"], "wall_seconds": t_run,
                 "worker_seconds": sum(r.seconds for r in results.values())}
     return {"complete": True, "episodes": sp["episodes"], "difficulty_counts": sp["difficulty_counts"],
-            "attempts": sp["generation"]["attempts"], **summary, "projection": projected, "measured": measured}
+            "attempts": sp["generation"]["attempts"], **summary, "projection": projected, "measured": measured,
+            "unused_scenes": unused_scenes(plan)}
+
+
+def _say_unused(plan: Plan) -> None:
+    """The run's closing note on the scenes asked for that got no episodes (``scene_use``)."""
+    note = unused_note(plan)
+    if note:
+        _say(note)
 
 
 def plan_split(ex: Executor, refs: list[SceneRef], settings: GenSettings, cfg: SimConfig, *,
@@ -622,6 +642,9 @@ def plan_split(ex: Executor, refs: list[SceneRef], settings: GenSettings, cfg: S
     if saved is not None and saved.is_file():
         plan = Plan.from_json(saved.read_text())
         asked = json.loads(json.dumps([settings.to_dict(), cfg.to_dict(), [r.to_dict() for r in refs]]))
+        if plan.settings["plan_version"] != settings.plan_version:
+            raise GenerationError(f"{saved}: the run was planned with --plan-version {plan.settings['plan_version']}; "
+                                  f"repeat the original command with it and --resume")
         if [plan.settings, plan.config, plan.scenes] != asked:
             raise GenerationError(f"{saved}: --resume with other settings or scenes than the run it "
                                   f"continues; repeat the original command with --resume")
@@ -721,6 +744,8 @@ def _finish_split(out: Path, plan: Plan, results: dict[int, ShardResult], settin
                   "attempts": sum(r.attempts for r in results.values()),
                   "capacity": plan.capacity, "probe_attempts": PROBE_ATTEMPTS,
                   "quotas": {f"{s.index:05d}": s.quotas for s in plan.shards}}
+    if settings.plan_version != 1:  # plan 1 datasets (all before issue 30) keep their bytes: no key
+        generation["plan_version"] = settings.plan_version
     if projected is not None:
         # what the run projected at its start and what it measured (issue 14; datasets before it lack
         # both): bytes, frames and draws only, which the seed fixes; times would make the manifest

@@ -38,6 +38,12 @@ ATTEMPT_CAP = 50
 #: ... or, for a difficulty its scene supplies rarely, this many times the attempts the plain
 #: rule needs on average (1 / capacity an episode): exact draws keep 1 % capacity = 100 attempts
 ATTEMPT_MARGIN = 5.0
+#: how a plan deals shards to scenes (``shard_count``): 1 gives ceil(N / E) shards to the first
+#: scenes only, so a run with fewer shards than scenes leaves the rest unused (every dataset made
+#: before issue 30, and the shipped specs, which pin it); 2 gives every scene a shard when N >= scenes
+PLAN_VERSIONS = (1, 2)
+#: the plan version of a new run
+PLAN_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,9 @@ class GenSettings:
     """difficulties to generate (names are taken too), stored in easy/medium/hard order"""
     rgb_codec: RgbCodec = RgbCodec.PNG
     """png (lossless) or jpeg (a name is taken too)"""
+    plan_version: int = PLAN_VERSION
+    """how shards are dealt to scenes (PLAN_VERSIONS): 1 leaves scenes beyond ceil(N / E) unused,
+    2 uses every scene when N >= scenes; the same seed gives other episodes under each"""
 
     def __post_init__(self):
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
@@ -74,6 +83,9 @@ class GenSettings:
         if self.rgb_codec not in RGB_CODECS:
             raise ConfigError("--rgb-codec", f"must be {' or '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
         object.__setattr__(self, "rgb_codec", RgbCodec(self.rgb_codec))
+        if self.plan_version not in PLAN_VERSIONS or isinstance(self.plan_version, bool):
+            raise ConfigError("--plan-version", f"must be one of {', '.join(map(str, PLAN_VERSIONS))}, "
+                                                f"got {self.plan_version!r}")
 
     def to_dict(self) -> dict:
         """The settings as the plan and the manifest record them (enums by their names)."""
@@ -82,7 +94,8 @@ class GenSettings:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GenSettings":
-        return cls(**{**d, "difficulties": tuple(d["difficulties"])})
+        """From ``to_dict``'s form; a plan saved before plan versions existed is plan 1."""
+        return cls(**{"plan_version": 1, **d, "difficulties": tuple(d["difficulties"])})
 
 
 @dataclass(frozen=True)
@@ -157,8 +170,9 @@ class Plan:
 
     @classmethod
     def from_json(cls, text: str) -> "Plan":
+        """A saved plan; one saved before plan versions existed is plan 1 (what made it)."""
         d = json.loads(text)
-        return cls(settings=d["settings"], config=d["config"], scenes=d["scenes"], capacity=d["capacity"],
+        return cls(settings={"plan_version": 1, **d["settings"]}, config=d["config"], scenes=d["scenes"], capacity=d["capacity"],
                    shards=[ShardPlan.from_dict(s) for s in d["shards"]])
 
 
@@ -185,11 +199,22 @@ class _Draft:
         return sum(self.quotas.values())
 
 
+def shard_count(settings: GenSettings, n_scenes: int) -> int:
+    """Shards of a plan over ``n_scenes`` listed scenes: ceil(N / episodes_per_shard), and under
+    plan 2 at least one a scene while the episodes go round (min(scenes, N)), so no scene asked for
+    is left out because the shards ran out first."""
+    n = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
+    if settings.plan_version >= 2:
+        n = max(n, min(n_scenes, settings.episodes))
+    return n
+
+
 def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probes: dict[str, dict]) -> Plan:
-    """ceil(N / episodes_per_shard) shards dealt over the scenes as evenly as possible, a
+    """``shard_count`` shards dealt over the scenes as evenly as possible, a
     scene's shards consecutive (so a worker loads each scene about once); each difficulty's
     total spread over the shards whose scene can supply it (capacity >= MIN_CAPACITY), the
-    remainders to the shards with the fewest episodes so far. Raises GenerationError, naming
+    remainders to the shards with the fewest episodes so far (plan 2: ``_dealing_order``,
+    ``_remainder_rank``, so a scene gets episodes whenever the totals allow). Raises GenerationError, naming
     the scenes and the difficulty, when no scene can supply a difficulty asked for."""
     totals = difficulty_totals(settings.episodes, settings.difficulties)
     listed = refs
@@ -204,11 +229,11 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
                 f"episodes: {Difficulty(d).interval} in {best:.2%} of the start/goal pairs of {PROBE_ATTEMPTS} "
                 f"probe views{' at best' if len(refs) > 1 else ''}, under the {MIN_CAPACITY:.0%} needed; "
                 f"add larger scenes or drop {d} from --difficulties")
-    n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
+    n_shards = shard_count(settings, len(listed))
     per_scene = [n_shards // len(refs) + (1 if i < n_shards % len(refs) else 0) for i in range(len(refs))]
     zeros = lambda: {str(d): 0 for d in settings.difficulties}  # noqa: E731
     drafts = [_Draft(r, zeros()) for r, k in zip(refs, per_scene) for _ in range(k)]
-    for d in settings.difficulties:
+    for d in _dealing_order(settings, capacity, drafts):
         able = [s for s in drafts if capacity[s.ref.id][d] >= MIN_CAPACITY]
         if not able:  # fewer shards than scenes, and none of the scenes that got one supplies d
             capable = [r for r in refs if capacity[r.id][d] >= MIN_CAPACITY]
@@ -216,7 +241,7 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
                     for i in range(_extra_shards(totals[d], settings.episodes_per_shard))]
             drafts.extend(able)
         q, rem = divmod(totals[d], len(able))
-        extra = set(sorted(range(len(able)), key=lambda i: (able[i].total, i))[:rem])
+        extra = set(sorted(range(len(able)), key=_remainder_rank(settings, capacity, drafts, able))[:rem])
         for i, s in enumerate(able):
             s.quotas[d] += q + (1 if i in extra else 0)
     order = {r.id: i for i, r in enumerate(refs)}
@@ -225,6 +250,29 @@ def make_plan(settings: GenSettings, cfg: SimConfig, refs: list[SceneRef], probe
               for i, s in enumerate(drafts)]
     return Plan(settings=settings.to_dict(), config=cfg.to_dict(), scenes=[r.to_dict() for r in listed],
                 capacity=capacity, shards=shards)
+
+
+def _dealing_order(settings: GenSettings, capacity: dict, drafts: list[_Draft]) -> list[str]:
+    """The order the difficulties are dealt in: the settings' under plan 1; under plan 2 the one
+    the fewest shards can supply first, so the scenes that supply it get it before their
+    remainders go to the others."""
+    if settings.plan_version == 1:
+        return list(settings.difficulties)
+    return sorted(settings.difficulties, key=lambda d: sum(capacity[s.ref.id][d] >= MIN_CAPACITY for s in drafts))
+
+
+def _remainder_rank(settings: GenSettings, capacity: dict, drafts: list[_Draft], able: list[_Draft]):
+    """Sort key over positions in ``able`` of the shards that get a difficulty's remainder first:
+    the fewest episodes so far; under plan 2, among those, a shard whose scene has none yet, then
+    one whose scene supplies the fewest difficulties (it has the fewest other chances), so every
+    scene gets episodes whenever the totals allow it."""
+    if settings.plan_version == 1:
+        return lambda i: (able[i].total, i)
+    scene_total: dict[str, int] = {}
+    for s in drafts:
+        scene_total[s.ref.id] = scene_total.get(s.ref.id, 0) + s.total
+    supplies = {sid: sum(c[d] >= MIN_CAPACITY for d in settings.difficulties) for sid, c in capacity.items()}
+    return lambda i: (able[i].total, scene_total[able[i].ref.id] > 0, supplies[able[i].ref.id], i)
 
 
 def _extra_shards(total: int, episodes_per_shard: int) -> int:
@@ -236,11 +284,11 @@ def _extra_shards(total: int, episodes_per_shard: int) -> int:
 def probe_needed(settings: GenSettings, refs: list[SceneRef], probes: dict[str, dict]) -> int:
     """How many leading scenes the plan needs probed, given the probes so far (0: enough).
 
-    With fewer shards than scenes only the first ceil(N / E) scenes get shards, so probing
+    With fewer shards than scenes (``shard_count``) only the first scenes get shards, so probing
     the rest would change nothing; more are probed only while some difficulty asked for has
     no capable scene among those and fewer capable ones probed than the extra shards it needs
     (``_extra_shards``). The plan is the one probing every scene would give."""
-    n_shards = max(1, math.ceil(settings.episodes / settings.episodes_per_shard))
+    n_shards = shard_count(settings, len(refs))
     have = 0
     while have < len(refs) and refs[have].id in probes:
         have += 1

@@ -22,9 +22,10 @@ BENCH_PROC=manifests/benchmarks/transfer-procedural-$PROCGEN-150.json
 BENCH_REAL=manifests/benchmarks/transfer-real-val-150.json
 
 if [[ $STEP == all || $STEP == data ]]; then
-  # train: 48 apartments; val (checkpoint selection): 8 other apartments, procedural too
-  pixnav-gen --episodes "$EPISODES" --scenes $PROC:48:0 --out "$DATA" --split train --seed 12 --workers 1 --resume
-  pixnav-gen --episodes 300 --scenes $PROC:8:100000 --out "$DATA" --split val --seed 12 --workers 1 --resume
+  # train: 48 apartments; val (checkpoint selection): 8 other apartments, procedural too; plan 1 as
+  # the study was made (30 and 3 shards: the first 30 and 3 apartments hold episodes)
+  pixnav-gen --episodes "$EPISODES" --scenes $PROC:48:0 --out "$DATA" --split train --seed 12 --workers 1 --plan-version 1 --resume
+  pixnav-gen --episodes 300 --scenes $PROC:8:100000 --out "$DATA" --split val --seed 12 --workers 1 --plan-version 1 --resume
 fi
 
 if [[ $STEP == all || $STEP == bench ]]; then

@@ -83,7 +83,8 @@ def test_plan_fails_naming_scene_and_difficulty():
 def test_plan_adds_a_shard_when_the_round_robin_misses_every_able_scene():
     refs = [_ref("room"), _ref("big")]
     probes = {"room": _probe(0.6, 0.1, 0.0), "big": _probe(0.5, 0.2, 0.1)}
-    plan = gen.make_plan(gen.GenSettings(episodes=3, episodes_per_shard=10), CFG, refs, probes)
+    # plan 1 (the shipped specs'): one shard for 3 episodes, on the room, which has no hard pairs
+    plan = gen.make_plan(gen.GenSettings(episodes=3, episodes_per_shard=10, plan_version=1), CFG, refs, probes)
     assert [(s.scene["id"], s.quotas) for s in plan.shards] == [
         ("room", {"easy": 1, "medium": 1, "hard": 0}), ("big", {"easy": 0, "medium": 0, "hard": 1})]
 
@@ -91,7 +92,7 @@ def test_plan_adds_a_shard_when_the_round_robin_misses_every_able_scene():
 def test_extra_shards_cycle_over_the_able_scenes_and_probing_reaches_all_of_them():
     refs = [_ref(f"s{i:02d}") for i in range(30)]
     everything = {r.id: _probe(0.5, 0.2, 0.1 if i in (20, 27) else 0.0) for i, r in enumerate(refs)}
-    settings = gen.GenSettings(episodes=150, episodes_per_shard=10)  # 15 shards; 50 hard need 5 extra
+    settings = gen.GenSettings(episodes=150, episodes_per_shard=10, plan_version=1)  # 15 shards; 50 hard: 5 extra
     probes: dict = {}
     while (k := gen.probe_needed(settings, refs, probes)):
         probes = {r.id: everything[r.id] for r in refs[:k]}
@@ -105,7 +106,7 @@ def test_extra_shards_cycle_over_the_able_scenes_and_probing_reaches_all_of_them
 def test_only_the_scenes_that_get_shards_are_probed_and_the_plan_is_unchanged():
     refs = [_ref(f"s{i:02d}") for i in range(40)]
     everything = {r.id: _probe(0.5, 0.2, 0.0 if i < 15 else 0.1) for i, r in enumerate(refs)}
-    settings = gen.GenSettings(episodes=300, episodes_per_shard=25)  # 12 shards
+    settings = gen.GenSettings(episodes=300, episodes_per_shard=25, plan_version=1)  # 12 shards
     probes: dict = {}
     asked = []
     while (k := gen.probe_needed(settings, refs, probes)):
@@ -121,7 +122,7 @@ def test_only_the_scenes_that_get_shards_are_probed_and_the_plan_is_unchanged():
     hard = [(s.scene["id"], s.quotas) for s in lazy.shards if s.quotas["hard"]]
     assert hard == [(f"s{i}", {"easy": 0, "medium": 0, "hard": 25}) for i in (15, 16, 17, 18)]
     assert max(s.total for s in lazy.shards) <= 25 and len(lazy.shards) == 16
-    assert gen.probe_needed(gen.GenSettings(episodes=3000, episodes_per_shard=25), refs, {}) == 40
+    assert gen.probe_needed(gen.GenSettings(episodes=3000, episodes_per_shard=25, plan_version=1), refs, {}) == 40
 
 
 def test_difficulty_totals_and_settings_validation():
