@@ -3,7 +3,9 @@
 Per split, and within it per difficulty and per scene: episodes, the oracle success rate
 (DESIGN §4 step 7, the paper's dataset-quality metric), histograms of l, of the episode
 length and of the path/geodesic ratio, the goal's height above the start's floor and the
-kind of surface it lies on, the fraction of steps whose goal is visible per distance bin,
+kind of surface it lies on, the share of goals whose nearest navigable point (any island, as
+Habitat's ``findNearestPoly`` snaps it) lies on another island than the start (a goal on a
+table top or a shelf), the fraction of steps whose goal is visible per distance bin,
 the action histogram and collisions per episode; per split the rejections by reason (from
 the manifest). ``--recheck N`` re-derives the visibility of N sampled steps with a ray cast
 of its own and reports the agreement with the stored ``tracked_visible``.
@@ -13,7 +15,7 @@ found by its time range through ``ShardReader``, episode checksum checked); imag
 undecoded, so auditing costs a fraction of reading the dataset (``pixnav-gen verify``
 decodes everything).
 
-Scenes are needed for the goal surfaces and for ``--recheck``: procedural scenes are
+Scenes are needed for the goal surfaces and islands and for ``--recheck``: procedural scenes are
 rebuilt from their spec, file scenes are found under ``--scenes-root`` (SceneError when
 one is missing or its hash differs). Without ``--scenes-root`` the surfaces of file scenes
 are counted as ``unknown``, and ``--recheck`` on them is an error.
@@ -182,8 +184,13 @@ def _hist(values, edges) -> dict:
     return out
 
 
-def group_stats(eps: list[EpisodeLabels], surfaces: dict[str, str], cfg: SimConfig) -> dict:
-    """The audit's numbers over one group of episodes (a split, a difficulty, a scene)."""
+def group_stats(eps: list[EpisodeLabels], surfaces: dict[str, str], cfg: SimConfig,
+                off_island: dict[str, bool] | None = None) -> dict:
+    """The audit's numbers over one group of episodes (a split, a difficulty, a scene);
+    ``off_island`` ({episode id: goal off the start's island}, ``goal_off_island``) covers the
+    episodes whose scene was loaded."""
+    off_island = off_island or {}
+    known = [off_island[e.id] for e in eps if e.id in off_island]
     n = len(eps)
     k = sum(e.oracle_success for e in eps)
     step_edges = tuple(range(0, cfg.max_steps + 1, 4)) if cfg.max_steps >= 8 else (0, cfg.max_steps)
@@ -211,6 +218,8 @@ def group_stats(eps: list[EpisodeLabels], surfaces: dict[str, str], cfg: SimConf
         "path_ratio": _hist([e.path_length / e.geodesic for e in eps], RATIO_EDGES),
         "goal_height": _hist([e.goal_point[1] - e.start_position[1] for e in eps], HEIGHT_EDGES),
         "goal_surface": surf,
+        "goal_off_island": {"episodes": len(known), "off": int(sum(known)),
+                            "share": sum(known) / len(known) if known else None},
         "visibility": {"bins": list(DISTANCE_BINS), "steps": vis_steps.tolist(), "visible": vis_hits.tolist(),
                        "fraction": [h / s if s else None for h, s in zip(vis_hits.tolist(), vis_steps.tolist())]},
         "actions": {"counts": {a: int(c) for a, c in zip(ACTION_NAMES, actions)},
@@ -250,6 +259,12 @@ def goal_surfaces(scene, mesh, eps: list[EpisodeLabels], cfg: SimConfig) -> dict
     """Episode id -> kind of surface its goal point lies on (``surface_kind`` of the closest triangle)."""
     normals = goal_normals(scene, mesh, np.array([e.goal_point for e in eps]).reshape(-1, 3))
     return {e.id: surface_kind(n, float(e.goal_point[1] - e.start_position[1]), cfg) for e, n in zip(eps, normals)}
+
+
+def goal_off_island(nm, eps: list[EpisodeLabels]) -> dict[str, bool]:
+    """{episode id: whether the goal point's nearest navigable point, searched on every island as
+    Habitat's ``findNearestPoly`` does, lies on another island than the start} on navmesh ``nm``."""
+    return {e.id: nm.island_of(nm.snap(e.goal_point)) != nm.island_of(e.start_position) for e in eps}
 
 
 def ray_visibility(scene, eyes: np.ndarray, yaws: np.ndarray, pitches: np.ndarray, goals: np.ndarray,
@@ -364,14 +379,14 @@ def audit_dataset(root: str | Path, split: str | None = None, scenes_root: str |
     flat = [e for s in names for e in eps[s]]
     sample = recheck_sample(flat, recheck) if recheck else []
     scene_rows = {s["id"]: s for sp in (m["splits"][n] for n in names) for s in sp["scenes"]}
-    surfaces, derived = _scan_scenes(flat, sample, scene_rows, scenes_root, cfg, progress)
+    surfaces, off_island, derived = _scan_scenes(flat, sample, scene_rows, scenes_root, cfg, progress)
 
     out_splits = {}
     offset = 0
     for name in names:
         mine = eps[name]
         picks = [(i, t) for i, t in sample if offset <= i < offset + len(mine)]
-        out_splits[name] = _split_audit(m["splits"][name], mine, surfaces, cfg)
+        out_splits[name] = _split_audit(m["splits"][name], mine, surfaces, cfg, off_island)
         if recheck:
             out_splits[name]["recheck"] = _recheck_of(flat, picks, derived)
         offset += len(mine)
@@ -405,10 +420,13 @@ def _read_labels(root: Path, m: dict, names: list[str], progress: bool) -> dict[
 
 
 def _scan_scenes(flat: list[EpisodeLabels], sample: list[tuple[int, int]], scene_rows: dict, scenes_root,
-                 cfg: SimConfig, progress: bool) -> tuple[dict[str, str], dict[tuple[int, int], bool]]:
+                 cfg: SimConfig, progress: bool) -> tuple[dict[str, str], dict[str, bool],
+                                                          dict[tuple[int, int], bool]]:
     """Each scene the episodes use, loaded once (procedural ones rebuilt, file scenes when
-    ``scenes_root`` is given): the goal surfaces of its episodes and the ray-cast visibility of
-    the sampled steps in it. Returns (surfaces by episode, {(episode, step): visible})."""
+    ``scenes_root`` is given): the goal surfaces and islands of its episodes and the ray-cast
+    visibility of the sampled steps in it. Returns (surfaces by episode, goal off the start's
+    island by episode, {(episode, step): visible})."""
+    from .sim.navmesh import NavMesh
     from .sim.scenes import find_scene, load_scene
 
     by_scene_sample: dict[str, list[tuple[int, int]]] = {}
@@ -416,6 +434,7 @@ def _scan_scenes(flat: list[EpisodeLabels], sample: list[tuple[int, int]], scene
         by_scene_sample.setdefault(flat[i].scene, []).append((i, t))
     used = sorted({e.scene for e in flat})
     surfaces: dict[str, str] = {}
+    off_island: dict[str, bool] = {}
     derived: dict[tuple[int, int], bool] = {}
     for sid in used:
         if not _is_procedural(sid) and scenes_root is None:
@@ -432,7 +451,9 @@ def _scan_scenes(flat: list[EpisodeLabels], sample: list[tuple[int, int]], scene
                     warnings.simplefilter("ignore", UserWarning)
                     mesh = load_scene(ref)
                 scene = _raycaster(mesh)
-                surfaces.update(goal_surfaces(scene, mesh, [e for e in flat if e.scene == sid], cfg))
+                mine = [e for e in flat if e.scene == sid]
+                surfaces.update(goal_surfaces(scene, mesh, mine, cfg))
+                off_island.update(goal_off_island(NavMesh.build(mesh, cfg), mine))
                 picks = by_scene_sample.get(sid, [])
                 if picks:
                     eyes = np.array([flat[i].position[t] for i, t in picks]) + np.array([0.0, cfg.camera_height, 0.0])
@@ -442,19 +463,21 @@ def _scan_scenes(flat: list[EpisodeLabels], sample: list[tuple[int, int]], scene
                     derived.update({p: bool(v) for p, v in zip(picks, vis)})
                 del scene, mesh
             bar.update()
-    return surfaces, derived
+    return surfaces, off_island, derived
 
 
-def _split_audit(sp: dict, mine: list[EpisodeLabels], surfaces: dict[str, str], cfg: SimConfig) -> dict:
+def _split_audit(sp: dict, mine: list[EpisodeLabels], surfaces: dict[str, str], cfg: SimConfig,
+                 off_island: dict[str, bool] | None = None) -> dict:
     """One split's part of the audit (its ``recheck`` left None for the caller to fill)."""
     rej = {k: int(v) for k, v in sp["statistics"]["rejections"].items()}
     return {"episodes": len(mine), "steps": int(sum(e.num_steps for e in mine)),
             "scenes": sorted({e.scene for e in mine}),
             "rejections": rej, "attempts": len(mine) + sum(rej.values()),
-            "all": group_stats(mine, surfaces, cfg),
-            "by_difficulty": {d.value: group_stats([e for e in mine if e.difficulty == d.value], surfaces, cfg)
+            "all": group_stats(mine, surfaces, cfg, off_island),
+            "by_difficulty": {d.value: group_stats([e for e in mine if e.difficulty == d.value], surfaces, cfg,
+                                                   off_island)
                               for d in Difficulty},
-            "by_scene": {s: group_stats([e for e in mine if e.scene == s], surfaces, cfg)
+            "by_scene": {s: group_stats([e for e in mine if e.scene == s], surfaces, cfg, off_island)
                          for s in sorted({e.scene for e in mine})},
             "recheck": None}
 
@@ -502,6 +525,10 @@ def report_audit(res: dict) -> str:
         v = sp["all"]["visibility"]
         lines.append("  goal visible by distance label: " + ", ".join(
             f"{b} m {_pct(f).strip()} of {n}" for b, f, n in zip(v["bins"], v["fraction"], v["steps"]) if n))
+        o = sp["all"]["goal_off_island"]
+        lines.append(f"  goals whose nearest navigable point is on another island than the start: "
+                     + (f"{_pct(o['share']).strip()} ({o['off']} of {o['episodes']})" if o["episodes"] else
+                        "unknown (no scene loaded: --scenes-root DIR for file scenes)"))
         a = sp["all"]["actions"]["fraction"]
         lines.append("  actions: " + ", ".join(f"{k} {_pct(f).strip()}" for k, f in a.items() if f))
         if sp["recheck"] is not None:

@@ -13,12 +13,14 @@ a split file beside ``content/`` turns on per-scene loading)::
     DIR/<split>/content/<scene>.json.gz    {"episodes": [...]} of one scene
 
 with ``<scene>`` habitat-lab's ``Dataset.scene_from_scene_path(scene_id)`` (file name less its
-extension), so ``content_scenes: [<scene>]`` selects it.
+extension), so ``content_scenes: [<scene>]`` selects it; made portable (``portable_name``: a
+procedural apartment's ``procedural-v2:1:3`` is ``procedural-v2_1_3``, as Windows and many archive
+tools refuse a colon in a file name), the scene id kept as it is inside each episode.
 
 Coordinates. Our world is Habitat's (Y up, the agent looking along -Z at yaw 0; DESIGN §2), so
 positions are exported as they are. MP3D ``.glb`` files are stored Z-up; we rotate them on load
 by (x, y, z) -> (x, z, -y) (``sim.meshload.Z_UP_TO_Y_UP``), and habitat-sim does the same: its
-``SceneAttributesManager::initNewAttribsInternal`` gives a ``.glb`` stage (``AssetType::MP3D_MESH``,
+``StageAttributesManager::initNewAttribsInternal`` gives a ``.glb`` stage (``AssetType::MP3D_MESH``,
 "assumes MP3D glb with gravity = -Z") ``setOrientUp({0, 0, 1})`` and ``setOrientFront({0, 1, 0})``
 against its default frame up (0, 1, 0), front (0, 0, -1) — the rotation taking file +Z to world +Y
 and file +Y to world -Z, which is that same map. So an ``mp3d:`` scene's positions land where
@@ -51,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from .sim.config import SimConfig
+from .sim.errors import PixNavDataError
 
 #: habitat-lab's NavigationEpisode as JSON: field -> the JSON types its value may take. Written from
 #: habitat-lab's source (facebookresearch/habitat-lab):
@@ -123,6 +126,16 @@ def scene_name(habitat_scene_id: str) -> str:
     return os.path.splitext(os.path.basename(habitat_scene_id))[0]
 
 
+#: characters a file name may not hold on every file system and archive tool (Windows' reserved set)
+_NOT_PORTABLE = re.compile(r'[<>:"/\\|?*\x00-\x1f]')
+
+
+def portable_name(scene: str) -> str:
+    """A content file's name stem for ``scene`` (``scene_name``'s result): every character Windows
+    refuses in a file name (the colons of a procedural spec above all) as ``_``."""
+    return _NOT_PORTABLE.sub("_", scene)
+
+
 def mask_window(goal_pixel, height: int, width: int) -> list[int]:
     """[r0, r1, c0, c1]: the 8 x 8 goal mask's rows r0..r1-1 and columns c0..c1-1 (``episodes.goal_mask``)."""
     from .episodes import MASK_HALF
@@ -156,9 +169,17 @@ def habitat_episode(*, episode_id: str, scene_id: str, up: str, scene_hash: str,
 
 def shortest_path(positions, yaws, actions) -> list[dict]:
     """habitat-lab's ShortestPathPoint list: the pose before each oracle action, and the action
-    (our action ids are Habitat's: ``sim.config.Action``)."""
-    return [{"position": [float(v) for v in p], "rotation": yaw_quaternion(float(y)), "action": int(a)}
-            for p, y, a in zip(positions, yaws, actions)]
+    (our action ids are Habitat's: ``sim.config.Action``), ending before the final STOP as
+    habitat-lab's ``get_action_shortest_path`` (``habitat/datasets/utils.py``) does: its loop
+    appends a point only while the follower's action is not STOP. A run cut at max_steps has no STOP
+    and keeps every point."""
+    from .sim.config import Action
+
+    points = [{"position": [float(v) for v in p], "rotation": yaw_quaternion(float(y)), "action": int(a)}
+              for p, y, a in zip(positions, yaws, actions)]
+    if points and points[-1]["action"] == Action.STOP:
+        points.pop()
+    return points
 
 
 def write_json_gz(path: str | Path, doc: dict) -> Path:
@@ -212,7 +233,13 @@ def export_dataset(root: str | Path, out: str | Path, splits: list[str] | None =
         for r in readers.values():
             r.close()
     for split, scenes in by_split.items():
+        names: dict[str, str] = {}
+        for scene in scenes:
+            other = names.setdefault(portable_name(scene), scene)
+            if other != scene:
+                raise PixNavDataError(f"{out}: scenes {other!r} and {scene!r} of split {split!r} would share the "
+                                      f"content file {portable_name(scene)}.json.gz")
         write_json_gz(out / split / f"{split}.json.gz", {"episodes": []})
         for scene, eps in scenes.items():
-            write_json_gz(out / split / "content" / f"{scene}.json.gz", {"episodes": eps})
+            write_json_gz(out / split / "content" / f"{portable_name(scene)}.json.gz", {"episodes": eps})
     return {split: {s: len(e) for s, e in scenes.items()} for split, scenes in by_split.items()}

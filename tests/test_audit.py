@@ -259,6 +259,37 @@ def test_ray_visibility_on_a_floor_and_behind_a_wall():
     assert audit.surface_kind(normals[0], 0.6, CFG) == "other"  # horizontal, but a table top
 
 
+def test_a_goal_on_a_table_top_is_off_the_start_island():
+    """Habitat snaps a goal to its nearest navigable point on any island: on a table top that is the
+    table's own island, not the start's floor."""
+    from types import SimpleNamespace
+
+    from pixnav_data.sim.navmesh import NavMesh
+
+    v = np.array([[-4, 0, -4], [4, 0, -4], [4, 0, 4], [-4, 0, 4],
+                  [-1, 0.7, -1], [1, 0.7, -1], [1, 0.7, 1], [-1, 0.7, 1]], np.float32)
+    f = np.array([[0, 3, 2], [0, 2, 1], [4, 7, 6], [4, 6, 5]], np.int32)
+    nm = NavMesh.build(SceneMesh(vertices=v, faces=f, corner_colors=np.full((4, 3, 3), 0.5),
+                                 face_texture=np.full(4, -1)), CFG)
+    start = np.array([-3.0, 0.0, -3.0])
+    assert nm.island_of(start) != nm.island_of([0.0, 0.7, 0.0]) >= 0
+    eps = [SimpleNamespace(id="floor", goal_point=np.array([3.0, 0.0, 3.0]), start_position=start),
+           SimpleNamespace(id="table", goal_point=np.array([0.2, 0.7, -0.3]), start_position=start),
+           SimpleNamespace(id="wall", goal_point=np.array([3.0, 0.4, 4.05]), start_position=start)]
+    assert audit.goal_off_island(nm, eps) == {"floor": False, "table": True, "wall": False}
+
+
+def test_goals_off_the_start_island_are_counted_per_group(result, dataset):
+    blind = audit.audit_dataset(dataset, progress=False)  # file scenes not loaded: not counted
+    assert blind["splits"]["train"]["all"]["goal_off_island"] == {"episodes": 0, "off": 0, "share": None}
+    assert blind["splits"]["val"]["all"]["goal_off_island"] == result["splits"]["val"]["all"]["goal_off_island"]
+    for sp in result["splits"].values():
+        g = sp["all"]["goal_off_island"]
+        assert g["episodes"] == sp["episodes"] and g["share"] == g["off"] / g["episodes"]
+        assert sum(s["goal_off_island"]["off"] for s in sp["by_scene"].values()) == g["off"]
+    assert "goals whose nearest navigable point is on another island than the start: " in audit.report_audit(result)
+
+
 # --------------------------------------------------------------------------- the command
 
 
@@ -291,7 +322,7 @@ def test_json_keys_are_the_documented_ones_and_the_plot_is_written(dataset, scen
             assert set(g) == doc["a group"]
             for h in ("geodesic", "episode_steps", "path_ratio", "goal_height"):
                 assert set(g[h]) == doc["a histogram"]
-            for k in ("goal_surface", "visibility", "actions", "collisions"):
+            for k in ("goal_surface", "goal_off_island", "visibility", "actions", "collisions"):
                 assert set(g[k]) == doc[k], k
         assert set(sp["recheck"]) == doc["recheck"]
     assert set(res["recheck"]) == doc["recheck"]

@@ -200,12 +200,32 @@ def test_dataset_export_layout_and_shortest_paths(tmp_path):
     for i, ep in enumerate(eps):
         _check_episode(ep)
         rec = ds.read_record(i)
-        assert ep["episode_id"] == rec.episode_id and content.name == ep["scene_id"] + ".json.gz"
+        # a portable file name (no colon), the scene id kept inside
+        assert ep["scene_id"] == "procedural-v2:1:7" and ep["info"]["pixnav"]["scene"] == "procedural-v2:1:7"
+        assert ep["episode_id"] == rec.episode_id and content.name == "procedural-v2_1_7.json.gz"
         (path,) = ep["shortest_paths"]
-        assert [p["action"] for p in path] == [int(a) for a in rec.action]
-        assert path[-1]["action"] == Action.STOP or not rec.oracle_success
-        np.testing.assert_allclose([p["position"] for p in path], rec.position)
+        # habitat-lab's get_action_shortest_path: the points before the final STOP (none: cut at max_steps)
+        stopped = int(rec.action[-1]) == Action.STOP
+        assert len(path) == len(rec.action) - stopped and Action.STOP not in [p["action"] for p in path]
+        assert [p["action"] for p in path] == [int(a) for a in rec.action[:len(path)]]
+        assert stopped or not rec.oracle_success
+        np.testing.assert_allclose([p["position"] for p in path], rec.position[:len(path)])
         for p, yaw in zip(path, rec.yaw):
             np.testing.assert_allclose(rotate_by_quaternion(p["rotation"], [0, 0, -1]), heading_vector(yaw), atol=1e-12)
         assert ep["info"]["goal_view"]["pitch"] == float(rec.pitch[0])
         assert math.isfinite(ep["info"]["geodesic_distance"])
+
+
+def test_shortest_path_ends_before_the_final_stop_as_habitat_lab():
+    from pixnav_data.habitat import portable_name, shortest_path
+    from pixnav_data.sim.config import Action
+
+    pos = [[0.0, 0.0, 0.0], [0.0, 0.0, -0.25], [0.0, 0.0, -0.5]]
+    stopped = shortest_path(pos, [0.0, 0.0, 0.0], [Action.MOVE_FORWARD, Action.MOVE_FORWARD, Action.STOP])
+    assert [p["action"] for p in stopped] == [Action.MOVE_FORWARD] * 2
+    assert [p["position"] for p in stopped] == pos[:2]
+    cut = shortest_path(pos, [0.0, 0.0, 0.0], [Action.TURN_LEFT, Action.MOVE_FORWARD, Action.MOVE_FORWARD])
+    assert [p["action"] for p in cut] == [Action.TURN_LEFT, Action.MOVE_FORWARD, Action.MOVE_FORWARD]
+    assert shortest_path(pos[:1], [0.0], [Action.STOP]) == []  # stop at the start: habitat-lab's empty path
+    assert portable_name("procedural-v2:1:3") == "procedural-v2_1_3"
+    assert portable_name("TEEsavR23oF.basis") == "TEEsavR23oF.basis"

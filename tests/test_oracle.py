@@ -163,3 +163,31 @@ def test_oracle_on_shared_scenes(scenes_dir, name):
     sr, spl, problems = _evaluate(mesh, nm, 12)
     assert sr >= 0.98 and spl >= 0.95, (sr, spl)
     assert not problems, problems[:5]
+
+
+def test_good_enough_break_comes_after_each_left_right_pair():
+    """GreedyFollower.cpp checks its 0.99 break after scoring both turns of an angle: a left turn
+    above 0.99 still loses to a better right turn of the same angle."""
+    from pixnav_data.sim.oracle import GOOD_ENOUGH, choose_primitive
+
+    #          left 0, right 0 (both [forward]), left 1, right 1, left 2, right 2
+    pair = [0.5, 0.5, 0.995, 0.998, 2.0, 2.0]
+    assert GOOD_ENOUGH == 0.99 and choose_primitive(pair) == 3  # right 1; the search stops before n = 2
+    assert choose_primitive([0.995, 0.995, 2.0, 2.0]) == 0  # forward is good enough; ties keep the first
+    assert choose_primitive([0.5, 0.5, 0.7, 0.9, 0.8, 0.6]) == 3  # nothing good enough: the best
+    assert choose_primitive([-0.3, -0.3, -0.25, -0.25]) == -1  # nothing above -0.25
+
+
+def test_run_oracle_counts_a_stop_on_a_path_error_as_a_stop(room, monkeypatch):
+    """As record_episode (and habitat-lab's follower, stop_on_error): a STOP the follower calls on a
+    path error within the success distance is a success; the error is still counted."""
+    from pixnav_data.sim import oracle
+
+    class GivesUp(oracle.ShortestPathFollower):
+        def _best_primitive(self, state, node, d_before):  # no useful move once within 0.9 m
+            return None if d_before < 0.9 else super()._best_primitive(state, node, d_before)
+
+    monkeypatch.setattr(oracle, "ShortestPathFollower", GivesUp)
+    tr = oracle.run_oracle(room, CFG, AgentState(np.array([-3.0, 0.0, 3.0]), yaw=1.0), np.array([2.5, 0.0, -2.5]), 500)
+    assert tr.actions[-1] == Action.STOP and tr.errors == 1
+    assert CFG.goal_radius <= tr.final_distance < CFG.success_distance and tr.success and tr.spl > 0

@@ -4,12 +4,13 @@ helper that drives it through one episode.
 At each step it scores the primitives ``[left]*n + [forward]`` and
 ``[right]*n + [forward]`` for n = 0, 1, ... as long as Habitat's loop
 ``for (float angle = 0; angle < M_PI; angle += turnAmount_)`` runs (float32 sums
-against a double pi: n = 0 ... 6 at 30 deg, a 180 deg turn included), each simulated
+against pi: n = 0 ... 6 at 30 deg, a 180 deg turn included), each simulated
 with the real collision filter, by
 ``(d_before - d_after) / forward_step - 0.0125 n - 0.25 collided
 - 0.05 [clearance after < 0.2 m]``; the best (strictly above -0.25, left
-before right at equal n, search stops once a score exceeds 0.99) gives the
-action. It never uses the pitch actions (pitch stays as it is, 0 for the
+before right at equal n, the search stopping once the best exceeds 0.99 after a
+left/right pair, as ``GreedyFollower.cpp`` checks it: ``choose_primitive``) gives
+the action. It never uses the pitch actions (pitch stays as it is, 0 for the
 generator's starts).
 Shapes: positions (3,) float64; a trajectory of K actions has K + 1 states.
 """
@@ -42,7 +43,9 @@ BAND_MARGIN = 1.0
 def habitat_turn_count(turn: float) -> int:
     """Primitives per side Habitat's follower scores for a turn of ``turn`` radians: the
     iterations of ``for (float angle = 0; angle < M_PI; angle += turnAmount_)`` with
-    ``turnAmount_`` and the sum in float32 and pi in double (7 at 30 deg, 13 at 15, 19 at 10)."""
+    ``turnAmount_`` and the sum in float32 (7 at 30 deg, 13 at 15, 19 at 10). Pi is taken in
+    double here; Magnum's pi (``Mn::Constants::pi()``) is a float constant, and the count is the
+    same against either for every turn of 1 to 90 deg tried."""
     step = np.float32(turn)
     if not step > 0:
         raise ConfigError("turn_deg", f"must be > 0, got {math.degrees(turn)}")
@@ -81,6 +84,21 @@ def _simulate(node, px, py, pz, yaw, turn, n_turns, fstep, T, clear, x0, z0, c, 
     return d_after, collided, clr, known
 
 
+def choose_primitive(scores) -> int:
+    """Position k of the primitive Habitat's follower takes from ``scores`` (2 n_turns,), left n and
+    right n interleaved by n: the first best strictly above INITIAL_BEST, the search stopping once
+    the best so far exceeds GOOD_ENOUGH after a left/right pair (``GreedyFollower.cpp`` checks its
+    break after scoring both turns of an angle, so a better right turn at that angle still wins);
+    -1 when no score beats INITIAL_BEST."""
+    best, best_k = INITIAL_BEST, -1
+    for k, score in enumerate(scores):
+        if score > best:
+            best, best_k = float(score), k
+        if k % 2 == 1 and best > GOOD_ENOUGH:
+            break
+    return best_k
+
+
 class ShortestPathFollower:
     """Greedy geodesic follower towards ``goal`` (3,) on ``navmesh``; reuse one per episode."""
 
@@ -110,19 +128,18 @@ class ShortestPathFollower:
             if known or self.field.complete:
                 break
             self.field.extend()  # a field still being marched: march on until the reads are final
-        best, best_k = INITIAL_BEST, -1
-        for k in range(2 * self.n_turns):
-            n = k // 2
-            score = ((d_before - d_after[k]) / cfg.forward_step - TURN_PENALTY * n
-                     - COLLISION_PENALTY * collided[k] - CLOSE_PENALTY * (clr[k] < CLOSE_DISTANCE))
-            if score > best:
-                best, best_k = score, k
-                if best > GOOD_ENOUGH:
-                    break
+        n = np.arange(2 * self.n_turns) // 2
+        scores = ((d_before - d_after) / cfg.forward_step - TURN_PENALTY * n
+                  - COLLISION_PENALTY * collided - CLOSE_PENALTY * (clr < CLOSE_DISTANCE))
+        best_k = self._choose(scores)
         if best_k < 0:
             return None
         turn = Action.TURN_LEFT if best_k % 2 == 0 else Action.TURN_RIGHT
         return [turn] * (best_k // 2) + [Action.MOVE_FORWARD]
+
+    def _choose(self, scores: np.ndarray) -> int:
+        """The primitive picked from ``scores`` (``choose_primitive``)."""
+        return choose_primitive(scores)
 
     def _thrashing(self) -> bool:
         last = self.history[-THRASH_WINDOW:]
@@ -180,7 +197,8 @@ class OracleTrajectory:
     actions: list[Action]
     collisions: list[bool]
     success: bool
-    """stopped (not on error) within the success distance"""
+    """stopped within the success distance; a stop the follower called on a path error counts as a
+    stop, as in ``episodes.record_episode`` and habitat-lab's follower (``stop_on_error``)"""
     path_length: float
     """sum of 3-D Euclidean steps, metres"""
     spl: float
@@ -189,6 +207,7 @@ class OracleTrajectory:
     final_distance: float
     """geodesic distance to the goal at the end, metres"""
     errors: int = 0
+    """stops called on a path error (unreachable goal or no useful move)"""
     distances: list[float] = dc_field(default_factory=list)
     """geodesic distance to the goal at each state (K + 1)"""
 
@@ -211,7 +230,7 @@ def run_oracle(navmesh: NavMesh, cfg: SimConfig, start_state: AgentState, goal, 
         actions.append(a)
         if a == Action.STOP:
             errors += follower.error
-            stopped = not follower.error
+            stopped = True  # an error's stop is a stop (record_episode, habitat-lab's stop_on_error)
             collisions.append(False)
             states.append(state)
             dists.append(dists[-1])
