@@ -585,11 +585,7 @@ def generate(out: str | Path, refs: list[SceneRef], settings: GenSettings, cfg: 
                           cache=None if dry_run else wdir / "probes", progress=progress)
         results = _finished_shards(out, settings.split, plan) if resume else {}
         if resume and not dry_run:
-            from .shard_recovery import recover_shards
-
-            note = recover_shards(ex, out, plan, results, settings, cfg).note(len(plan.shards))
-            if note:
-                _say(note)
+            _recover(ex, out, plan, results, settings, cfg)
         todo = [s for s in plan.shards if s.index not in results]
         summary = _budget(ex, out, plan, todo, settings, cfg, len(refs))
         if dry_run:
@@ -653,6 +649,37 @@ def plan_split(ex: Executor, refs: list[SceneRef], settings: GenSettings, cfg: S
     while (k := probe_needed(settings, refs, probes)):
         probes = _probe_all(ex, refs[:k], cfg, settings, cache, progress, done=probes)
     return make_plan(settings, cfg, refs, probes)
+
+
+def _recover(ex: Executor, out: Path, plan: Plan, results: dict[int, ShardResult], settings: GenSettings,
+             cfg: SimConfig) -> None:
+    """``--resume``: add to ``results`` the shards that finished without their sidecar (a Ctrl-C's
+    shutdown) and that ``shard_recovery`` recognises, writing their sidecars; say what was kept."""
+    from .shard_recovery import Recovery, recover_shards
+
+    kept, remade = recover_shards(ex, out, plan, set(results), settings, cfg, replay_shard)
+    for r in kept:
+        res = ShardResult(index=r.index, info=r.info, rejections=r.rejections, attempts=r.attempts,
+                          seconds=r.seconds, load_seconds=r.load_seconds)
+        _write_json(work_dir(out, settings.split) / f"{r.index:05d}.json", res.to_dict())
+        results[r.index] = res
+    note = Recovery(kept=len(results), recognised=len(kept), remade=remade).note(len(plan.shards))
+    if note:
+        _say(note)
+
+
+def replay_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, threads: int = 1):
+    """A shard's draws as ``run_shard`` makes them, without recording: ([(attempt, difficulty, l)
+    of each kept draw], {rejection reason: attempts}, seconds loading the scene)."""
+    from .episodes import Rejection
+
+    t0 = time.perf_counter()
+    ctx = scene_context(shard.ref, cfg, threads)
+    t_load = time.perf_counter() - t0
+    rejections = {r.value: 0 for r in Rejection}
+    drawn = [(attempt, draft.difficulty.value, draft.geodesic)
+             for attempt, draft in shard_draws(ctx, shard, settings, rejections)]
+    return drawn, rejections, t_load
 
 
 def _finished_shards(out: Path, split: str, plan: Plan) -> dict[int, ShardResult]:

@@ -172,8 +172,8 @@ class Plan:
     def from_json(cls, text: str) -> "Plan":
         """A saved plan; one saved before plan versions existed is plan 1 (what made it)."""
         d = json.loads(text)
-        return cls(settings={"plan_version": 1, **d["settings"]}, config=d["config"], scenes=d["scenes"], capacity=d["capacity"],
-                   shards=[ShardPlan.from_dict(s) for s in d["shards"]])
+        return cls(settings={"plan_version": 1, **d["settings"]}, config=d["config"], scenes=d["scenes"],
+                   capacity=d["capacity"], shards=[ShardPlan.from_dict(s) for s in d["shards"]])
 
 
 def difficulty_totals(n: int, difficulties: tuple[str, ...]) -> dict[str, int]:

@@ -6,7 +6,7 @@ they hold (and the one queued next), which are renamed into place with no sideca
 ``.work/<split>/NNNNN.json`` (generate.py's layout). Such a shard is recognised by its own
 contents: ``verify_shard`` against its own index (structure, CRCs, every message decoded, each
 episode's checksum), its index against the plan's shard (split, scene, quotas, episode ids), and
-its draws replayed from the shard's random streams (``shard_draws``: no oracle, no rendering) to
+its draws replayed from the shard's random streams (``generate.replay_shard``: no oracle, no rendering) to
 the recorded (attempt, difficulty, geodesic) of each episode; the replay also gives the rejection
 counts the manifest records, so the kept shard's sidecar is the one an uninterrupted run writes.
 A shard that fails any check (damaged, partial, from another plan) is removed and made again.
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,14 +24,31 @@ from pixnav_core.executor import Executor, set_threads
 from pixnav_core.fileio import file_sha256
 
 from . import GENERATOR_VERSION
-from .generate import ShardResult, scene_context, shard_draws, work_dir, _write_json
 from .planning import GenSettings, Plan, ShardPlan
+from .shard_format import ShardInfo
 from .sim.config import SimConfig
+
+#: ``replay(shard, settings, cfg, threads)``: a shard's draws without recording them, as
+#: ([(attempt, difficulty, l) of each kept draw], {rejection reason: attempts}, seconds loading
+#: the scene) -- ``generate.replay_shard``, passed in so that this module needs nothing of generate's
+Replay = Callable[[ShardPlan, GenSettings, SimConfig, int], tuple[list, dict, float]]
+
+
+@dataclass(frozen=True)
+class Recovered:
+    """A finished shard read back from its file: what its sidecar would have held."""
+
+    index: int
+    info: ShardInfo
+    rejections: dict[str, int]
+    attempts: int
+    seconds: float
+    load_seconds: float
 
 
 @dataclass(frozen=True)
 class Recovery:
-    """What ``recover_shards`` made of the shard files a stopped run left."""
+    """What a resume kept of the shard files a stopped run left, and what it removed (its note)."""
 
     kept: int
     """shards kept, with or without their bookkeeping"""
@@ -53,13 +71,12 @@ class Recovery:
         return text
 
 
-def recover_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: str, threads: int = 1,
-                  progress=None) -> ShardResult | None:
-    """The result of a finished shard of the plan read back from its file alone, or None when the
-    file is not that shard whole (see the module docstring). A work unit (``Executor.map``);
-    ``progress`` is unused."""
-    from .episodes import Rejection
-    from .shards import ShardInfo, ShardReader, difficulty_counts, shard_file
+def recover_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_dir: str, replay: Replay,
+                  threads: int = 1, progress=None) -> Recovered | None:
+    """A finished shard of the plan read back from its file alone, or None when the file is not
+    that shard whole (see the module docstring). A work unit (``Executor.map``); ``progress`` is
+    unused."""
+    from .shards import ShardReader, difficulty_counts, shard_file
     from .verify import verify_shard
 
     set_threads(threads, env=False)
@@ -78,39 +95,30 @@ def recover_shard(shard: ShardPlan, settings: GenSettings, cfg: SimConfig, out_d
                    or m["rgb_codec"] != settings.rgb_codec.value or m["generator_version"] != GENERATOR_VERSION
                    for m in metas)):
         return None
-    t1 = time.perf_counter()
-    ctx = scene_context(shard.ref, cfg, threads)
-    t_load = time.perf_counter() - t1
-    rejections = {r.value: 0 for r in Rejection}
-    drawn = [(attempt, draft.difficulty.value, draft.geodesic)
-             for attempt, draft in shard_draws(ctx, shard, settings, rejections)]
+    drawn, rejections, t_load = replay(shard, settings, cfg, threads)
     if drawn != [(m["attempt"], m["difficulty"], m["geodesic"]) for m in metas]:
         return None
     info = ShardInfo(file=path.name, split=settings.split, index=shard.index, bytes=path.stat().st_size,
                      sha256=file_sha256(path), episodes=len(entries), difficulty_counts=counts, entries=entries)
-    return ShardResult(index=shard.index, info=info, rejections=rejections,
-                       attempts=sum(rejections.values()) + len(entries), seconds=time.perf_counter() - t0,
-                       load_seconds=t_load)
+    return Recovered(index=shard.index, info=info, rejections=rejections,
+                     attempts=sum(rejections.values()) + len(entries), seconds=time.perf_counter() - t0,
+                     load_seconds=t_load)
 
 
-def recover_shards(ex: Executor, out: Path, plan: Plan, results: dict[int, ShardResult], settings: GenSettings,
-                   cfg: SimConfig) -> Recovery:
-    """Add to ``results`` (the shards whose sidecar matches their file) every other shard file of
-    the plan that ``recover_shard`` recognises, writing its sidecar; remove the rest of the plan's
-    shard files so they are made again."""
+def recover_shards(ex: Executor, out: Path, plan: Plan, done: set[int], settings: GenSettings, cfg: SimConfig,
+                   replay: Replay) -> tuple[list[Recovered], list[str]]:
+    """Every shard file of the plan not in ``done`` (the shards whose sidecar matches their file)
+    that ``recover_shard`` recognises, and the names of the rest, which are removed to be made again."""
     from .shards import shard_file
 
     shards_dir = out / "shards"
-    found = [s for s in plan.shards if s.index not in results
+    found = [s for s in plan.shards if s.index not in done
              and (shards_dir / shard_file(settings.split, s.index)).is_file()]
-    before = len(results)
-    remade = []
-    for pos, res in ex.map(recover_shard, [(s, settings, cfg, str(out)) for s in found]):
-        shard = found[pos]
+    kept, remade = [], []
+    for pos, res in ex.map(recover_shard, [(s, settings, cfg, str(out), replay) for s in found]):
         if res is None:
-            remade.append(shard_file(settings.split, shard.index))
+            remade.append(shard_file(settings.split, found[pos].index))
             (shards_dir / remade[-1]).unlink()
         else:
-            _write_json(work_dir(out, settings.split) / f"{shard.index:05d}.json", res.to_dict())
-            results[shard.index] = res
-    return Recovery(kept=len(results), recognised=len(results) - before, remade=sorted(remade))
+            kept.append(res)
+    return sorted(kept, key=lambda r: r.index), sorted(remade)

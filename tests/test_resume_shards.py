@@ -21,7 +21,7 @@ from pixnav_data.sim.scenes import resolve_scenes
 
 CFG = SimConfig(height=48, width=64)
 SCENES = ["procedural:2:0"]
-SETTINGS = dict(episodes=6, episodes_per_shard=2, seed=5)  # 3 shards
+SETTINGS = dict(episodes=6, episodes_per_shard=1, seed=5)  # 6 shards: a SIGINT finds some still running
 
 
 def _run(out: Path, resume: bool = False, workers: int = 1) -> dict:
@@ -44,14 +44,14 @@ def ref(tmp_path_factory) -> dict[str, bytes]:
     out = tmp_path_factory.mktemp("ref") / "ds"
     _run(out)
     files = _files(out)
-    assert len([k for k in files if k.startswith("shards/")]) == 3
+    assert len([k for k in files if k.startswith("shards/")]) == 6
     return files
 
 
 @pytest.fixture(scope="module")
 def stopped(tmp_path_factory) -> Path:
     """A run stopped the way Ctrl-C leaves it: shard 1 renamed into place, its sidecar never written
-    (the main process stopped reading results), shard 2 not started."""
+    (the main process stopped reading results), shards 2 to 5 not started."""
     out = tmp_path_factory.mktemp("stopped") / "ds"
     real = gen._write_json
 
@@ -79,7 +79,7 @@ def test_a_shard_without_bookkeeping_is_kept_and_the_dataset_is_identical(stoppe
     kept = (out / "shards" / "train-00001.mcap").read_bytes()
     assert _run(out, resume=True)["complete"]
     err = capsys.readouterr().err
-    assert ("resume: kept 2 of 3 shards finished before the stop (1 of them finished during the shutdown, "
+    assert ("resume: kept 2 of 6 shards finished before the stop (1 of them finished during the shutdown, "
             "without bookkeeping: recognised by their own index, checksums and replayed draws)\n") in err
     assert (out / "shards" / "train-00001.mcap").read_bytes() == kept
     _same(out, ref)
@@ -98,7 +98,7 @@ def test_a_damaged_shard_without_bookkeeping_is_made_again(stopped, ref, tmp_pat
     shard.write_bytes(bytes(data))
     assert _run(out, resume=True)["complete"]
     err = capsys.readouterr().err
-    assert ("resume: kept 1 of 3 shards finished before the stop; 1 damaged or partial shard file removed to be "
+    assert ("resume: kept 1 of 6 shards finished before the stop; 1 damaged or partial shard file removed to be "
             "made again: train-00001.mcap\n") in err
     _same(out, ref)
 
@@ -107,13 +107,14 @@ def test_a_whole_shard_that_is_not_the_plans_is_not_kept(stopped, tmp_path):
     """The shard's own checks pass, but it is not the plan's shard: other draws, another shard's file."""
     plan = gen.Plan.from_json((gen.work_dir(stopped, "train") / "plan.json").read_text())
     settings = gen.GenSettings(**SETTINGS)
-    assert recover_shard(plan.shards[1], settings, CFG, str(stopped)) is not None
-    assert recover_shard(plan.shards[1], gen.GenSettings(**{**SETTINGS, "seed": 6}), CFG, str(stopped)) is None
-    assert recover_shard(plan.shards[2], settings, CFG, str(stopped)) is None  # no file
+    assert recover_shard(plan.shards[1], settings, CFG, str(stopped), gen.replay_shard) is not None
+    other_seed = gen.GenSettings(**{**SETTINGS, "seed": 6})
+    assert recover_shard(plan.shards[1], other_seed, CFG, str(stopped), gen.replay_shard) is None
+    assert recover_shard(plan.shards[2], settings, CFG, str(stopped), gen.replay_shard) is None  # no file
     out = tmp_path / "ds"
     shutil.copytree(stopped, out)
     shutil.copy(out / "shards" / "train-00000.mcap", out / "shards" / "train-00001.mcap")
-    assert recover_shard(plan.shards[1], settings, CFG, str(out)) is None  # shard 0's episodes
+    assert recover_shard(plan.shards[1], settings, CFG, str(out), gen.replay_shard) is None  # shard 0's episodes
 
 
 def test_sigint_to_a_running_pixnav_gen_then_resume_keeps_the_shards_finished_in_the_shutdown(ref, tmp_path,
@@ -124,13 +125,18 @@ def test_sigint_to_a_running_pixnav_gen_then_resume_keeps_the_shards_finished_in
     cmd = [sys.executable, "-m", "pixnav_data.cli", "generate", "--scenes", *SCENES, "--out", str(out),
            "--episodes", str(SETTINGS["episodes"]), "--episodes-per-shard", str(SETTINGS["episodes_per_shard"]),
            "--seed", str(SETTINGS["seed"]), "--resolution", "48x64", "--workers", "2", "--quiet"]
+    # SIGINT as a terminal leaves it, even when the test runs in the background (which ignores it)
     proc = subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     work = gen.work_dir(out, "train")
+    shards = out / "shards"
     try:
+        # stop once a worker writes a shard (its temporary file): the run's other shards are still to come
         deadline = time.monotonic() + 600
-        while time.monotonic() < deadline and proc.poll() is None and not list(work.glob("0*.json")):
-            time.sleep(0.02)
+        while time.monotonic() < deadline and proc.poll() is None and not (
+                shards.is_dir() and (list(shards.glob(".train-*.tmp")) or list(shards.glob("train-*.mcap")))):
+            time.sleep(0.01)
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=600)
@@ -143,10 +149,10 @@ def test_sigint_to_a_running_pixnav_gen_then_resume_keeps_the_shards_finished_in
     files = sorted(p.name for p in (out / "shards").glob("*.mcap"))
     sidecars = sorted(p.stem for p in work.glob("0*.json"))
     without = [f for f in files if f.split("-")[1].split(".")[0] not in sidecars]
-    assert sidecars and without, (files, sidecars)  # the stop left a shard without its bookkeeping
+    assert without and len(files) < 6, (files, sidecars)  # the stop left a shard without its bookkeeping
     capsys.readouterr()
     assert _run(out, resume=True)["complete"]
     err = capsys.readouterr().err
-    assert (f"resume: kept {len(files)} of 3 shards finished before the stop ({len(without)} of them finished "
+    assert (f"resume: kept {len(files)} of 6 shards finished before the stop ({len(without)} of them finished "
             f"during the shutdown") in err
     _same(out, ref)
