@@ -78,7 +78,8 @@ def run_generate(args) -> dict:
                     max_steps=args.max_steps)
     settings = GenSettings(episodes=args.episodes, split=split, seed=args.seed,
                            episodes_per_shard=args.episodes_per_shard, difficulties=args.difficulties,
-                           rgb_codec=args.rgb_codec, sampler_stream=args.sampler_stream)
+                           rgb_codec=args.rgb_codec, sampler_stream=args.sampler_stream,
+                           plan_version=args.plan_version)
     t0 = time.perf_counter()
     res = generate(args.out, refs, settings, cfg, workers=args.workers, executor=args.executor,
                    ray_address=args.ray_address, ray_retries=args.ray_retries, resume=args.resume,

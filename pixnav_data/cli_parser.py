@@ -11,8 +11,8 @@ from pixnav_core.cli_args import (HelpFormatter, Parser, add_setting, add_versio
 from pixnav_core.executor import DEFAULT_RAY_RETRIES, available_cores
 
 from .codecs import RGB_CODECS
+from .planning import PLAN_VERSIONS, GenSettings
 from .sampler_stream import SAMPLER_STREAMS
-from .planning import GenSettings
 from .sim.config import DIFFICULTIES, SimConfig
 
 PROG = "pixnav-gen"
@@ -76,6 +76,10 @@ def _add_generate(sub) -> None:
     add_setting(g, GenSettings, "sampler_stream", choices=SAMPLER_STREAMS,
                 help="the goal draw's random stream: lazy casts only the pixels it tests; full-view is "
                      "pixnav-gen/0.2.0's, which the shipped specs pin (the same distribution, other bytes)")
+    add_setting(g, GenSettings, "plan_version", type=int, choices=PLAN_VERSIONS,
+                help="how shards are dealt to scenes: 2 uses every scene when there are at least as many "
+                     "episodes; 1 (datasets before it, the shipped specs) gives ceil(episodes / "
+                     "episodes-per-shard) shards to the first scenes only")
     _add_scene_options(g)
     _add_run_options(g)
 
