@@ -343,100 +343,119 @@ def check_manifest(m: dict, where: str | Path = MANIFEST_NAME, table: EpisodeTab
     (empty if none), each naming what is wrong. Column by column, so 300,000 rows take well under
     a second."""
     where = str(where)
-    problems = []
-
-    def bad(text: str):
-        problems.append(f"{where}: {text}")
-
     try:
         cfg = SimConfig.from_dict(m["config"]["sim"])
     except (ConfigError, TypeError, KeyError) as e:
-        bad(f"config.sim: {e}")
-        return problems
-    t = (table if table is not None else EpisodeTable.inline(m["episodes"])).read(CHECKED)
-    ids = np.asarray(t["id"].to_numpy(zero_copy_only=False), dtype=object)
-    split_c, split_v = _codes(t["split"])
-    shard_c, shard_v = _codes(t["shard"])
-    scene_c, scene_v = _codes(t["scene"])
-    diff_c, diff_v = _codes(t["difficulty"])
-    index = t["index"].to_numpy()
-    start, end = t["log_time_start"].to_numpy(), t["log_time_end"].to_numpy()
-    geodesic = t["geodesic"].to_numpy()
-    success = t["oracle_success"].to_numpy(zero_copy_only=False).astype(bool)
-    path_length = t["path_length"].to_numpy()
-    difficulty = np.array(diff_v, dtype=object)[diff_c] if len(diff_c) else np.array([], dtype=object)
-    dcode = {d: diff_v.index(d) if d in diff_v else -1 for d in DIFFICULTIES}
-
-    def d_counts(rows: np.ndarray) -> dict[str, int]:
-        return {d: int((diff_c[rows] == c).sum()) if c >= 0 else 0 for d, c in dcode.items()}
-
+        return [f"{where}: config.sim: {e}"]
+    cols = _Columns((table if table is not None else EpisodeTable.inline(m["episodes"])).read(CHECKED))
     shards = {s["file"]: s for s in m["shards"]}
+    problems = []
     if len(shards) != len(m["shards"]):
-        bad("a shard is listed twice")
-    if len(pc.unique(t["id"])) != len(ids):
-        bad("an episode id is listed twice")
-    listed = np.array([v in shards for v in shard_v], dtype=bool)
-    for i in np.flatnonzero(~listed[shard_c]) if len(shard_c) else ():
-        bad(f"episode {ids[i]}: shard {shard_v[shard_c[i]]} is not listed")
-    order = np.lexsort((index, shard_c))  # rows by (shard, index)
-    sorted_c = shard_c[order]
-    code_of = {v: c for c, v in enumerate(shard_v)}
+        problems.append("a shard is listed twice")
+    if len(pc.unique(cols.t["id"])) != len(cols.ids):
+        problems.append("an episode id is listed twice")
+    problems += _shard_problems(m, cols, shards) + _split_problems(m, cols, shards, cfg)
+    return [f"{where}: {text}" for text in problems]
+
+
+class _Columns:
+    """The columns ``check_manifest`` reads, as numpy arrays; strings as codes into their values."""
+
+    def __init__(self, t):
+        self.t = t
+        self.ids = np.asarray(t["id"].to_numpy(zero_copy_only=False), dtype=object)
+        self.split_c, self.split_v = _codes(t["split"])
+        self.shard_c, self.shard_v = _codes(t["shard"])
+        self.scene_c, self.scene_v = _codes(t["scene"])
+        self.diff_c, self.diff_v = _codes(t["difficulty"])
+        self.index = t["index"].to_numpy()
+        self.start, self.end = t["log_time_start"].to_numpy(), t["log_time_end"].to_numpy()
+        self.geodesic = t["geodesic"].to_numpy()
+        self.success = t["oracle_success"].to_numpy(zero_copy_only=False).astype(bool)
+        self.path_length = t["path_length"].to_numpy()
+        self.difficulty = (np.array(self.diff_v, dtype=object)[self.diff_c] if len(self.diff_c)
+                           else np.array([], dtype=object))
+        self.dcode = {d: self.diff_v.index(d) if d in self.diff_v else -1 for d in DIFFICULTIES}
+
+    def d_counts(self, rows: np.ndarray) -> dict[str, int]:
+        return {d: int((self.diff_c[rows] == c).sum()) if c >= 0 else 0 for d, c in self.dcode.items()}
+
+
+def _shard_problems(m: dict, c: _Columns, shards: dict) -> list[str]:
+    """Each listed shard against its rows of the index: name, counts, positions, ids, time ranges."""
+    out = []
+    listed = np.array([v in shards for v in c.shard_v], dtype=bool)
+    for i in np.flatnonzero(~listed[c.shard_c]) if len(c.shard_c) else ():
+        out.append(f"episode {c.ids[i]}: shard {c.shard_v[c.shard_c[i]]} is not listed")
+    order = np.lexsort((c.index, c.shard_c))  # rows by (shard, index)
+    sorted_c = c.shard_c[order]
+    code_of = {v: k for k, v in enumerate(c.shard_v)}
     for file, row in shards.items():
-        c = code_of.get(file)
-        rows = order[np.searchsorted(sorted_c, c):np.searchsorted(sorted_c, c, side="right")] if c is not None \
+        k = code_of.get(file)
+        rows = order[np.searchsorted(sorted_c, k):np.searchsorted(sorted_c, k, side="right")] if k is not None \
             else np.array([], dtype=np.int64)
         if row["split"] not in m["splits"]:
-            bad(f"shard {file}: split {row['split']!r} is not in the dataset")
+            out.append(f"shard {file}: split {row['split']!r} is not in the dataset")
         if file != shard_file(row["split"], row["index"]):
-            bad(f"shard {file}: name is not {shard_file(row['split'], row['index'])}")
+            out.append(f"shard {file}: name is not {shard_file(row['split'], row['index'])}")
         if row["episodes"] != len(rows):
-            bad(f"shard {file}: says {row['episodes']} episodes, the index has {len(rows)}")
-        if row["difficulty_counts"] != d_counts(rows):
-            bad(f"shard {file}: difficulty counts {row['difficulty_counts']} disagree with the index")
-        if not np.array_equal(index[rows], np.arange(len(rows))):
-            bad(f"shard {file}: episode positions are not 0..{len(rows) - 1}")
-        own_split = split_v.index(row["split"]) if row["split"] in split_v else -1
-        want = np.array([episode_id(row["split"], row["index"], int(j)) for j in index[rows]], dtype=object)
-        for i in rows[(split_c[rows] != own_split) | (ids[rows] != want)]:
-            bad(f"episode {ids[i]}: id or split does not match shard {file} position {index[i]}")
-        prev_end = np.concatenate([[-1], end[rows][:-1]])
-        for i in rows[~((prev_end < start[rows]) & (start[rows] <= end[rows]))]:
-            bad(f"episode {ids[i]}: time range [{start[i]}, {end[i]}] overlaps the previous episode or is reversed")
+            out.append(f"shard {file}: says {row['episodes']} episodes, the index has {len(rows)}")
+        if row["difficulty_counts"] != c.d_counts(rows):
+            out.append(f"shard {file}: difficulty counts {row['difficulty_counts']} disagree with the index")
+        if not np.array_equal(c.index[rows], np.arange(len(rows))):
+            out.append(f"shard {file}: episode positions are not 0..{len(rows) - 1}")
+        own_split = c.split_v.index(row["split"]) if row["split"] in c.split_v else -1
+        want = np.array([episode_id(row["split"], row["index"], int(j)) for j in c.index[rows]], dtype=object)
+        for i in rows[(c.split_c[rows] != own_split) | (c.ids[rows] != want)]:
+            out.append(f"episode {c.ids[i]}: id or split does not match shard {file} position {c.index[i]}")
+        prev_end = np.concatenate([[-1], c.end[rows][:-1]])
+        for i in rows[~((prev_end < c.start[rows]) & (c.start[rows] <= c.end[rows]))]:
+            out.append(f"episode {c.ids[i]}: time range [{c.start[i]}, {c.end[i]}] overlaps the previous episode "
+                       f"or is reversed")
+    return out
+
+
+def _split_problems(m: dict, c: _Columns, shards: dict, cfg: SimConfig) -> list[str]:
+    """Each split against its rows: scenes owned once, asked difficulties in their bins, counts,
+    balance and statistics."""
+    out = []
     owner: dict[str, str] = {}
     for split, sp in m["splits"].items():
-        rows = np.flatnonzero(split_c == split_v.index(split)) if split in split_v else np.array([], dtype=np.int64)
+        rows = (np.flatnonzero(c.split_c == c.split_v.index(split)) if split in c.split_v
+                else np.array([], dtype=np.int64))
         scene_ids = {s["id"] for s in sp["scenes"]}
         for sid in sorted(scene_ids):
             if sid in owner:
-                bad(f"scene {sid!r} is in splits {owner[sid]} and {split}")
+                out.append(f"scene {sid!r} is in splits {owner[sid]} and {split}")
             owner[sid] = split
-        known_scene = np.array([v in scene_ids for v in scene_v], dtype=bool)
-        asked = np.array([v in sp["difficulties"] for v in diff_v], dtype=bool)
+        known_scene = np.array([v in scene_ids for v in c.scene_v], dtype=bool)
+        asked = np.array([v in sp["difficulties"] for v in c.diff_v], dtype=bool)
         in_bin = np.ones(len(rows), dtype=bool)
-        for c, d in enumerate(diff_v):
-            mine = diff_c[rows] == c
+        for k, d in enumerate(c.diff_v):
+            mine = c.diff_c[rows] == k
             if d in DIFFICULTIES:
-                in_bin[mine] = _in_bin(d, geodesic[rows][mine])
-        for i, ok_scene, ok_asked, ok_bin in zip(rows, known_scene[scene_c[rows]] if len(rows) else (),
-                                                 asked[diff_c[rows]] if len(rows) else (), in_bin):
+                in_bin[mine] = _in_bin(d, c.geodesic[rows][mine])
+        for i, ok_scene, ok_asked, ok_bin in zip(rows, known_scene[c.scene_c[rows]] if len(rows) else (),
+                                                 asked[c.diff_c[rows]] if len(rows) else (), in_bin):
             if ok_scene and ok_asked and ok_bin:
                 continue
-            e_id, d = ids[i], diff_v[diff_c[i]]
+            e_id, d = c.ids[i], c.diff_v[c.diff_c[i]]
             if not ok_scene:
-                bad(f"episode {e_id}: scene {scene_v[scene_c[i]]!r} is not in split {split}'s scene list")
+                out.append(f"episode {e_id}: scene {c.scene_v[c.scene_c[i]]!r} is not in split {split}'s scene list")
             if not ok_asked:
-                bad(f"episode {e_id}: difficulty {d} was not requested")
+                out.append(f"episode {e_id}: difficulty {d} was not requested")
             if not ok_bin:
-                bad(f"episode {e_id}: geodesic {geodesic[i]} m is not {d}")
-        counts = d_counts(rows)
+                out.append(f"episode {e_id}: geodesic {c.geodesic[i]} m is not {d}")
+        counts = c.d_counts(rows)
         n_shards = sum(1 for s in shards.values() if s["split"] == split)
         if (sp["episodes"], sp["shards"], sp["difficulty_counts"]) != (len(rows), n_shards, counts):
-            bad(f"split {split}: says {sp['episodes']} episodes in {sp['shards']} shards {sp['difficulty_counts']}, "
-                f"the index has {len(rows)} in {n_shards} {counts}")
+            out.append(f"split {split}: says {sp['episodes']} episodes in {sp['shards']} shards "
+                       f"{sp['difficulty_counts']}, the index has {len(rows)} in {n_shards} {counts}")
         problem = _balance_problem(counts, sp["difficulties"])
         if problem:
-            bad(f"split {split}: {problem}")
-        stats = statistics_of(difficulty[rows], success[rows], path_length[rows], cfg, sp["statistics"]["rejections"])
+            out.append(f"split {split}: {problem}")
+        stats = statistics_of(c.difficulty[rows], c.success[rows], c.path_length[rows], cfg,
+                              sp["statistics"]["rejections"])
         if canonical_json(stats) != canonical_json(sp["statistics"]):
-            bad(f"split {split}: statistics disagree with the episode index")
-    return problems
+            out.append(f"split {split}: statistics disagree with the episode index")
+    return out

@@ -119,8 +119,9 @@ def test_a_whole_shard_that_is_not_the_plans_is_not_kept(stopped, tmp_path):
 
 def test_sigint_to_a_running_pixnav_gen_then_resume_keeps_the_shards_finished_in_the_shutdown(ref, tmp_path,
                                                                                             capsys):
-    """A real Ctrl-C to the command (SIGINT to its main process): the workers finish the shards
-    they hold while it shuts down, and --resume keeps them."""
+    """A real Ctrl-C to the command (SIGINT to its main process): the workers are stopped (their
+    in-flight shards abandoned as temporaries, issue 26), a shard renamed into place before its
+    bookkeeping is recognised by its own index, and --resume keeps every finished shard."""
     out = tmp_path / "ds"
     cmd = [sys.executable, "-m", "pixnav_data.cli", "generate", "--scenes", *SCENES, "--out", str(out),
            "--episodes", str(SETTINGS["episodes"]), "--episodes-per-shard", str(SETTINGS["episodes_per_shard"]),
@@ -149,10 +150,12 @@ def test_sigint_to_a_running_pixnav_gen_then_resume_keeps_the_shards_finished_in
     files = sorted(p.name for p in (out / "shards").glob("*.mcap"))
     sidecars = sorted(p.stem for p in work.glob("0*.json"))
     without = [f for f in files if f.split("-")[1].split(".")[0] not in sidecars]
-    assert without and len(files) < 6, (files, sidecars)  # the stop left a shard without its bookkeeping
+    assert len(files) < 6, (files, sidecars)  # stopped part-way (a killed worker's temporary may be left)
     capsys.readouterr()
     assert _run(out, resume=True)["complete"]
     err = capsys.readouterr().err
-    assert (f"resume: kept {len(files)} of 6 shards finished before the stop ({len(without)} of them finished "
-            f"during the shutdown") in err
+    if files:
+        assert f"resume: kept {len(files)} of 6 shards finished before the stop" in err, err
+    if without:
+        assert f"({len(without)} of them finished during the shutdown" in err, err
     _same(out, ref)
