@@ -101,7 +101,8 @@ class EpisodeTable:
     @classmethod
     def parquet(cls, root: str | Path, record: dict) -> "EpisodeTable":
         """Open ``root/episodes.parquet`` as the manifest's ``record`` describes it (size, rows and
-        schema checked here, the SHA-256 by ``check_sha256``); ManifestError naming the file."""
+        schema and SHA-256 checked here, so no reader, the loader included, takes rows the manifest
+        did not hash: about 2 ms a MB, a 300,000-episode index is one); ManifestError naming the file."""
         path = Path(root) / INDEX_NAME
         try:
             size = path.stat().st_size
@@ -110,6 +111,9 @@ class EpisodeTable:
         if size != record["bytes"]:
             raise ManifestError(str(path), f"{size} bytes, the manifest says {record['bytes']} (edited or replaced?)")
         table = cls(path=path, rows=record["rows"])
+        edited = table.check_sha256(record)
+        if edited:
+            raise ManifestError(str(path), "SHA-256 differs from the manifest's episode_index (edited?)")
         try:
             f = table._parquet()
             schema, n = f.schema_arrow, f.metadata.num_rows

@@ -250,7 +250,7 @@ def load_manifest(root: str | Path, episodes: bool = True) -> dict:
     except (OSError, ValueError) as e:
         raise ManifestError(str(path), f"unreadable ({e})") from None
     if isinstance(m, dict) and m.get("format") == FORMAT and m.get("format_version") not in READABLE_VERSIONS:
-        raise ManifestError(str(path), f"format {m['format']!r} version {m['format_version']!r}, "
+        raise ManifestError(str(path), f"format {m['format']!r} version {m.get('format_version')!r}, "
                                        f"this reader reads {FORMAT} versions {', '.join(map(str, READABLE_VERSIONS))}")
     keys = top_keys(m.get("format_version")) if isinstance(m, dict) else TOP_KEYS
     if not isinstance(m, dict) or set(m) != set(keys):

@@ -31,6 +31,7 @@ from mcap.opcode import Opcode
 from mcap.records import Chunk, Metadata
 
 from pixnav_data.dataset import PixNavDataset
+from pixnav_data.episode_index import INDEX_NAME
 from pixnav_data.errors import ManifestError, ShardError
 from pixnav_data.manifest import load_manifest, manifest_path, shard_path
 from pixnav_data.shards import MAGIC, RECORD_HEADER, RECORD_HEADER_FMT, EpisodeEntry
@@ -91,9 +92,9 @@ def loader_outcomes(root: Path, split: str, truth: dict[str, str]) -> Counter:
     out: Counter = Counter()
     try:
         ds = PixNavDataset(root, split, history=1)
-    except ManifestError as e:
-        out["refused"] += len(truth) if str(manifest_path(root)) in str(e) else 0
-        out["misnamed"] += 0 if str(manifest_path(root)) in str(e) else len(truth)
+    except ManifestError as e:  # named: the manifest or its episode index (format 3)
+        named = str(manifest_path(root)) in str(e) or str(Path(root) / INDEX_NAME) in str(e)
+        out["refused" if named else "misnamed"] += len(truth)
         return out
     except Exception:  # noqa: BLE001  (counted: the test requires none)
         out["traceback"] += len(truth)
@@ -137,6 +138,8 @@ class Campaign:
         self.entries = [EpisodeEntry.from_dict(e) for e in self.manifest["episodes"] if e["shard"] == self.shard]
         self.shard_bytes = shard_path(self.root, self.shard).read_bytes()
         self.manifest_bytes = manifest_path(self.root).read_bytes()
+        index = self.root / INDEX_NAME  # format 3: the episode rows live here, hashed by the manifest
+        self.index_bytes = index.read_bytes() if index.is_file() else None
         self.parts = regions(self.shard_bytes)
         ds = PixNavDataset(self.root, self.split, history=1)
         self.truth = {row["id"]: fingerprint(ds.read_record(i)) for i, row in enumerate(ds.entries)}
@@ -146,10 +149,26 @@ class Campaign:
         shutil.copytree(self.root, self.work)
         self.copy_shard = shard_path(self.work, self.shard)
         self.copy_manifest = manifest_path(self.work)
+        self.copy_index = self.work / INDEX_NAME
 
     def restore(self) -> None:
         self.copy_shard.write_bytes(self.shard_bytes)
         self.copy_manifest.write_bytes(self.manifest_bytes)
+        if self.index_bytes is not None:
+            self.copy_index.write_bytes(self.index_bytes)
+
+    def index_trial(self, damaged: bytes, where: str) -> dict:
+        """One damaged copy of the episode index (episodes.parquet) through verify (shallow) and
+        the loader: the manifest's SHA-256 of it must catch every change."""
+        self.copy_index.write_bytes(damaged)
+        problems, raised = _verify(verify_dataset, self.work, deep=False)
+        loader = loader_outcomes(self.work, self.split, self.truth)
+        self.restore()
+        named = problems is not None and all(p.startswith((str(self.copy_index), str(self.copy_manifest)))
+                                             for p in problems)
+        return {"where": where or "index bytes", "verify": bool(problems), "verify_named": named,
+                "same_content": False, "tracebacks": raised + loader["traceback"], "loader": loader,
+                "first": problems[0] if problems else None}
 
     def shard_trial(self, damaged: bytes, where: str) -> dict:
         """One damaged copy of the shard through verify, verify of the shard alone, and the loader."""
@@ -177,20 +196,21 @@ class Campaign:
         problems, raised = _verify(verify_dataset, self.work, deep=False)
         loader = loader_outcomes(self.work, self.split, self.truth)
         self.restore()
-        named = problems is not None and all(p.startswith(str(self.copy_manifest)) or
+        named = problems is not None and all(p.startswith((str(self.copy_manifest), str(self.copy_index))) or
                                              p.split(" ")[0].rstrip(":").endswith(".mcap") for p in problems)
         return {"where": where, "verify": bool(problems), "verify_named": named, "same_content": same,
                 "tracebacks": raised + loader["traceback"], "loader": loader,
                 "first": problems[0] if problems else None}
 
-    def run(self, flips: int, truncations: int, seed: int = 0, targets=("shard", "manifest")) -> dict:
+    def run(self, flips: int, truncations: int, seed: int = 0, targets=("shard", "manifest", "index")) -> dict:
         """``flips`` random byte flips (a random nonzero XOR at a uniform offset) and ``truncations``
         (to a uniform length) of the shard, and as many of the manifest (each target its own
         random stream); {target: the trials}."""
         trials = {}
         for k, (target, data, trial) in enumerate((("shard", self.shard_bytes, self.shard_trial),
-                                                   ("manifest", self.manifest_bytes, self.manifest_trial))):
-            if target not in targets:
+                                                   ("manifest", self.manifest_bytes, self.manifest_trial),
+                                                   ("index", self.index_bytes, self.index_trial))):
+            if target not in targets or data is None:
                 continue
             rng = np.random.default_rng([seed, k])
             trials[target] = []

@@ -19,7 +19,8 @@ import pytest
 
 import damage
 from pixnav_data import generate as gen
-from pixnav_data.manifest import manifest_path, manifest_sha256
+from pixnav_data.episode_index import INDEX_NAME, write_index
+from pixnav_data.manifest import load_manifest, manifest_path, write_manifest
 from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import resolve_scenes
 from pixnav_data.verify import verify_dataset
@@ -103,6 +104,7 @@ def _assert_caught(root: Path, truth: dict, words: str, refused: set[str]) -> li
     problems = verify_dataset(root)
     assert any(words in p for p in problems), problems
     assert all(p.split(" ")[0].rstrip(":").endswith(".mcap") or p.startswith(str(manifest_path(root)))
+               or p.startswith(str(root / INDEX_NAME))
                for p in problems), problems
     got = damage.loader_outcomes(root, "train", truth)
     assert got["DAMAGED"] == got["misnamed"] == got["traceback"] == 0, got
@@ -111,8 +113,7 @@ def _assert_caught(root: Path, truth: dict, words: str, refused: set[str]) -> li
 
 
 def _episodes_of(root: Path, shard: str) -> set[str]:
-    m = json.loads(manifest_path(root).read_text())
-    return {e["id"] for e in m["episodes"] if e["shard"] == shard}
+    return {e["id"] for e in load_manifest(root)["episodes"] if e["shard"] == shard}
 
 
 def test_a_shard_swapped_for_another_runs_is_caught(runs, tmp_path):
@@ -138,12 +139,23 @@ def test_a_missing_shard_is_caught(runs, tmp_path):
 
 
 def _edit(root: Path, change, rehash: bool = True) -> None:
-    """Edit the manifest by hand; with ``rehash`` the editor also recomputes its self-hash."""
+    """Edit the manifest by hand. With ``rehash`` the editor is thorough: it rewrites the episode
+    index (format 3) and the manifest's hashes of it and of itself; without, it edits the JSON only."""
+    if rehash:
+        m = load_manifest(root)  # the rows inline, whatever the layout
+        change(m)
+        write_manifest(root, m)
+        return
     m = json.loads(manifest_path(root).read_text())
     change(m)
-    if rehash:
-        m["sha256"] = manifest_sha256(m)
     manifest_path(root).write_text(json.dumps(m, indent=1, sort_keys=True) + "\n")
+
+
+def _edit_index(root: Path, change) -> None:
+    """Rewrite the episode index with edited rows, leaving the manifest's record of it as it was."""
+    m = load_manifest(root)
+    change(m)
+    write_index(root, m["episodes"])
 
 
 def _set_checksum(m):
@@ -168,8 +180,12 @@ def _longer(m):
     m["episodes"][2]["length"] += 1
 
 
+def _bigger_shard(m):
+    m["shards"][0]["bytes"] += 1
+
+
 EDITS = {  # name: (edit, rehash, words verify reports, positions of the episodes the loader refuses)
-    "plain edit of a value": (_longer, False, "sha256 does not match its content (edited?)", {0, 1, 2, 3}),
+    "plain edit of a value": (_bigger_shard, False, "sha256 does not match its content (edited?)", {0, 1, 2, 3}),
     "an episode's checksum": (_set_checksum, True, "episode checksum mismatch", {1}),
     "two episodes' time ranges swapped": (_swap_time_ranges, True, "overlaps the previous episode", {0, 1}),
     "an episode's row deleted": (_drop_episode, True, "says 2 episodes, the index has 1", set()),
@@ -182,11 +198,28 @@ EDITS = {  # name: (edit, rehash, words verify reports, positions of the episode
 def test_a_manifest_edited_by_hand_is_caught(runs, tmp_path, name):
     edit, rehash, words, refused = EDITS[name]
     root, truth = _copy(runs, tmp_path)
-    ids = [e["id"] for e in json.loads(manifest_path(root).read_text())["episodes"]]
+    ids = [e["id"] for e in load_manifest(root)["episodes"]]
     _edit(root, edit, rehash)
     if name == "an episode's row deleted":
         truth = {k: v for k, v in truth.items() if k != ids[3]}  # the loader no longer lists it
     _assert_caught(root, truth, words, {ids[i] for i in refused})
+
+
+def test_the_episode_index_edited_behind_the_manifests_back_is_caught(runs, tmp_path):
+    """Format 3: rows rewritten in episodes.parquet (a valid file) without the manifest's record
+    of it: its SHA-256 names the file, and the loader takes none of its rows."""
+    root, truth = _copy(runs, tmp_path)
+    _edit_index(root, _longer)
+    _assert_caught(root, truth, "SHA-256 differs from the manifest's episode_index (edited?)", set(truth))
+
+
+def test_every_random_flip_and_truncation_of_the_episode_index_is_caught(campaign):
+    camp, trials, _ = campaign
+    rows = trials["index"]
+    assert len(rows) == FLIPS + TRUNCATIONS
+    assert sum(t["tracebacks"] for t in rows) == 0
+    for t in rows:  # the manifest hashes the file: no change to it goes unseen, none reaches the loader
+        assert t["verify"] and t["verify_named"] and t["loader"]["refused"] == len(camp.truth), t
 
 
 # --------------------------------------------------------------------------- the command
@@ -210,7 +243,7 @@ def test_pixnav_gen_verify_names_each_damage_on_one_line_and_exits_1(runs, tmp_p
     cases["truncation"] = (root, f"{OTHER}: ")
     cases["truncation, the shard alone"] = (root / "shards" / OTHER, f"{OTHER} offset")
     root, _ = _copy(runs, tmp_path / "edit")
-    _edit(root, _longer, rehash=False)
+    _edit(root, _bigger_shard, rehash=False)
     cases["edited manifest"] = (root, "manifest.json: sha256 does not match its content (edited?)")
     for name, (target, words) in cases.items():
         p = _verify_cli(target)
