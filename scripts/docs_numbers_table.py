@@ -365,7 +365,7 @@ _ORACLE = result(BUILTIN, "procedural-val-v2-90", "oracle")
 README_BUILTIN = [builtin_row(a) for a in ("oracle", "random", "forward", "stop", "forward-stop")] + [
     Line("README.md", "The built-in agents on the default benchmark, `procedural-val-v2-90` ({} episodes per",
          ((J(_ORACLE, "metrics.easy.episodes"), "d"),)),
-    Line("README.md", "exactly {}. These are `pixnav-dataset/2` datasets",
+    Line("README.md", "exactly {}. These are `pixnav-dataset/2` and `/3` datasets",
          ((J(result(BUILTIN, "procedural-val-v2-90", "stop"), "metrics.overall.soft_spl.mean"), "g"),)),
     Line("README.md", "and its SPL is 1 (Soft SPL {}, mean distance to goal {} m).",
          ((J(_ORACLE, "metrics.overall.soft_spl.mean"), f3), (J(_ORACLE, "metrics.overall.dtg.mean"), f2))),

@@ -98,3 +98,16 @@ def test_a_benchmark_record_holds_the_machine_line_and_the_figures(tmp_path, mon
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", machine["date"])
     assert machine["versions"]["torch"] and machine["versions"]["open3d"]
     assert list(tmp_path.rglob("*.tmp")) == []
+
+
+def test_the_closed_loop_tables_are_the_ones_their_script_prints_from_the_result_files():
+    """docs/results.md's DAgger tables (issue 24) hold exactly what scripts/dagger_tables.py
+    recomputes from the stored per-episode records, CSVs and cpu.json files."""
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "dagger_tables.py")], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+    page = (ROOT / "docs" / "results.md").read_text()
+    rows = [ln for ln in p.stdout.splitlines() if ln.startswith("| ") and not ln.startswith("|---")]
+    assert len(rows) >= 12, p.stdout
+    missing = [ln for ln in rows if ln not in page]
+    assert not missing, missing
