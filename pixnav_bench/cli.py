@@ -24,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from pixnav_core.cli_run import print_json, run_command
+from pixnav_core.cli_run import print_json, run_subcommands
 from pixnav_core.outputs import check_output
 
 from .cli_parser import PROG, build_parser
@@ -426,20 +426,8 @@ COMMANDS = {"eval": cmd_eval, "make-benchmark": cmd_make_benchmark, "validate": 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``pixnav-bench``; returns the exit status (``pixnav_core/cli_run.py``)."""
-    command = None
-
-    def dispatch() -> int:
-        nonlocal command
-        args = build_parser().parse_args(argv)
-        command = args.command
-        return COMMANDS[command](args)
-
-    def interrupted() -> str:
-        if command == "eval":
-            return "interrupted; finished batches are kept (rerun with --resume)"
-        return "interrupted"
-
-    return run_command(PROG, dispatch, interrupted=interrupted)
+    return run_subcommands(PROG, build_parser, COMMANDS, argv,
+                           {"eval": "interrupted; finished batches are kept (rerun with --resume)"})
 
 
 if __name__ == "__main__":

@@ -140,3 +140,19 @@ def to_json(obj, indent: int | None = 1) -> str:
 def print_json(obj, file=None) -> None:
     """``to_json(obj)`` and a newline on stdout (or ``file``): the form behind every ``--json``."""
     print(to_json(obj), file=sys.stdout if file is None else file)
+
+
+def run_subcommands(prog: str, build_parser: Callable, commands: dict[str, Callable], argv: list[str] | None,
+                    notes: dict[str, str] | None = None) -> int:
+    """``run_command`` for a command of subcommands: parse ``argv`` with ``build_parser()`` and run
+    ``commands[args.command](args)``; on Ctrl-C or SIGTERM the text is ``notes[command]`` (what the
+    stopped subcommand kept), else "interrupted"."""
+    ran: dict[str, str] = {}
+
+    def dispatch() -> int:
+        args = build_parser().parse_args(argv)
+        ran["command"] = args.command
+        return commands[args.command](args)
+
+    return run_command(prog, dispatch, interrupted=lambda: (notes or {}).get(ran.get("command"), "interrupted"))
+

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from pixnav_core.cli_args import natural_key
-from pixnav_core.cli_run import print_json, run_command
+from pixnav_core.cli_run import print_json, run_subcommands
 from pixnav_core.outputs import check_output, episodes_need
 
 from .cli_parser import PROG, build_parser
@@ -536,20 +536,8 @@ def main(argv: list[str] | None = None) -> int:
     # left to argparse, which says "invalid choice" instead of asking for --episodes
     if argv and argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["generate"] + argv
-    command = None
-
-    def dispatch() -> int:
-        nonlocal command
-        args = build_parser().parse_args(argv)
-        command = args.command
-        return COMMANDS[command](args)
-
-    def interrupted() -> str:
-        if command in ("generate", "spec"):
-            return "interrupted; finished shards are kept (rerun with --resume)"
-        return "interrupted"
-
-    return run_command(PROG, dispatch, interrupted=interrupted)
+    kept = "interrupted; finished shards are kept (rerun with --resume)"
+    return run_subcommands(PROG, build_parser, COMMANDS, argv, {"generate": kept, "spec": kept})
 
 
 if __name__ == "__main__":
