@@ -186,8 +186,8 @@ class StageTimer:
             setattr(owner, name, self.wrap(getattr(owner, name), stage))
         init, timer = HashingFile.__init__, self
 
-        def hashing_init(hf, f):
-            init(hf, f)
+        def hashing_init(hf, f, *names):
+            init(hf, f, *names)
             hf._hash = _TimedHash(hf._hash, timer)
 
         self._saved.append((HashingFile, "__init__", init))

@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .errors import FileError
+from .fileio import named_os_error
 
 LOCK_NAME = ".pixnav.lock"
 #: errors of ``os.link`` on a file system without hard links (then O_CREAT | O_EXCL)
@@ -190,8 +191,11 @@ def _create(path: Path, text: bytes) -> bool:
     try:
         os.write(fd, text)
         os.fsync(fd)
-    finally:
+    except OSError as exc:  # a full disk: the one line names the lock file
         os.close(fd)
+        tmp.unlink(missing_ok=True)
+        raise named_os_error(exc, path) from None
+    os.close(fd)
     try:
         os.link(tmp, path)
         return True

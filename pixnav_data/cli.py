@@ -42,6 +42,8 @@ def writing(args):
 
 
 def cmd_generate(args) -> int:
+    if not args.dry_run:  # the output path before the lock, which would create the folder
+        check_output(args.out, folder=True)
     with writing(args):
         res = run_generate(args)
     if args.json:

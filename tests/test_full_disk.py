@@ -252,11 +252,13 @@ def test_evaluation_on_a_full_disk_stops_with_one_line_and_leaves_no_result(benc
         out = disk / "res"
         p = run("pixnav_bench.cli", *EVAL, "--benchmark", bench_file, "--out", out)
         line = error_line(p, "pixnav-bench")
-        suffix = ".trajectories.json.gz" if fills_at == "trajectories" else ".json"
-        assert line.endswith(f"{suffix}: {NO_SPACE}") and str(out) in line, line
-        assert not out.is_dir() or not list(out.iterdir())  # no result without its trajectories, no temporary
+        # the file that met the full disk: a kept batch, the run's lock, the result or its trajectories
+        assert line.endswith(f": {NO_SPACE}") and str(out) in line, line
+        left = [q for q in out.rglob("*")] if out.is_dir() else []
+        assert not [q for q in left if q.name.endswith(".tmp")], left  # no temporary
+        assert not list(out.glob("*.json")) and not list(out.glob("*.json.gz")), left  # no result looks complete
         grow(disk, 4096)
-        done = run("pixnav_bench.cli", *EVAL, "--benchmark", bench_file, "--out", out)
+        done = run("pixnav_bench.cli", *EVAL, "--benchmark", bench_file, "--out", out, "--resume")
         assert done.returncode == 0, done.stderr[-1500:]
         (got,) = sorted(out.glob("*.json"))
         assert _result_without_run(got) == _result_without_run(ref_result)
