@@ -333,8 +333,8 @@ def test_sigkill_then_resume_ends_identical(small, tmp_path):
     for shard in at_kill:  # a final name is only ever given to a complete shard
         assert verify_shard(shard) == [], shard.name
     assert _run(out, workers=1, resume=True)["complete"]
-    got = _files(out)
-    assert sorted(got) == sorted(ref) and all(got[k] == ref[k] for k in ref)
+    got = {k: v for k, v in _files(out).items() if not k.endswith(".pixnav.lock")}  # the killed command's lock:
+    assert sorted(got) == sorted(ref) and all(got[k] == ref[k] for k in ref)  # the API takes none, a command would
 
 
 def test_a_finished_split_is_not_generated_twice(small, tmp_path):

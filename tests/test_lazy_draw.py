@@ -166,8 +166,10 @@ DRAFT_DIGESTS = {
     ("bench", 13): "d60b93828e897ecd38d88a90625b1203e36ecd942d8fccd2045bc9c57e13f9a9",
 }
 #: a 3-episode dataset (procedural:1:7, 60 x 80, 8 steps, seed 13) with the full-view stream, before it
-DATASET_DIGESTS = {"manifest.json": "a23eca39b336d642b4069db9129ba9eae9c696f218f11bea0f5193553ea45e48",
-                   "shards/train-00000.mcap": "90b826bd6cce5106f7a409b2457b59b3c0b903f3dc96ccdbd391887f3f60dca1"}
+DATASET_DIGESTS = {"shards/train-00000.mcap": "90b826bd6cce5106f7a409b2457b59b3c0b903f3dc96ccdbd391887f3f60dca1"}
+#: SHA-256 of its manifest's episode rows (canonical JSON), the same inline (format 2, as then) or in
+#: episodes.parquet (format 3, which moved the index only)
+EPISODE_ROWS_SHA256 = "c06bd9041b8cec8c3d39c847b6a7a45bf4f938c36f4591d6339be7f9e1f47d9a"
 #: make_benchmark(procedural:1:100003, 3 episodes, seed 5) with the full-view stream, before it
 BENCH_SHA256 = "8ba423a012431516fcdac2ba8890622f5a85ac3bbe2f7f669c8b11e6dfb5410c"
 
@@ -233,13 +235,16 @@ def test_the_full_view_stream_draws_the_shipped_specs_and_benchmarks_drafts_as_b
 def test_the_full_view_stream_writes_a_dataset_and_a_benchmark_as_before(tmp_path):
     from pixnav_bench.episode_sets import load_benchmark, make_benchmark, write_benchmark
     from pixnav_data import generate as gen
+    from pixnav_data.manifest import load_manifest
 
     out = tmp_path / "d"
     gen.generate(out, resolve_scenes(["procedural:1:7"]),
-                 gen.GenSettings(episodes=3, episodes_per_shard=3, seed=13, sampler_stream="full-view"),
+                 gen.GenSettings(episodes=3, episodes_per_shard=3, seed=13, sampler_stream="full-view", plan_version=1),
                  CFG.replace(height=60, width=80, max_steps=8), workers=1, progress=False)
-    got = {str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*") if p.is_file()}
+    got = {str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*.mcap")}
     assert got == DATASET_DIGESTS
+    rows = json.dumps(load_manifest(out)["episodes"], sort_keys=True).encode()
+    assert hashlib.sha256(rows).hexdigest() == EPISODE_ROWS_SHA256
     b = make_benchmark(resolve_scenes(["procedural:1:100003"]), CFG, 3, 5, bench_id="tiny", stream="full-view")
     assert b.sha256 == BENCH_SHA256 and b.generator_version == "pixnav-gen/0.2.0"
     lazy = make_benchmark(resolve_scenes(["procedural:1:100003"]), CFG, 3, 5, bench_id="tiny")
