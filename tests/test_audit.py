@@ -35,10 +35,11 @@ RECHECK = 300
 def dataset(scenes_dir, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("audit") / "ds"
     refs = resolve_scenes([str(scenes_dir / n) for n in SHARED_SCENES], root=scenes_dir)
-    gen.generate(out, refs, gen.GenSettings(episodes=18, episodes_per_shard=6, seed=3), CFG, workers=1,
+    pinned = {"sampler_stream": "full-view", "plan_version": 1}  # the episodes this test was written on
+    gen.generate(out, refs, gen.GenSettings(episodes=18, episodes_per_shard=6, seed=3, **pinned), CFG, workers=1,
                  progress=False)
     gen.generate(out, resolve_scenes(["procedural:1:100000"]),
-                 gen.GenSettings(episodes=6, episodes_per_shard=6, seed=3, split="val"), CFG, workers=1,
+                 gen.GenSettings(episodes=6, episodes_per_shard=6, seed=3, split="val", **pinned), CFG, workers=1,
                  progress=False)
     return out
 

@@ -44,7 +44,7 @@ def evaluated(tmp_path_factory):
     """A 3-episode benchmark, a cpu-small policy's run (predicted pixels) and forward-stop's (all fail)."""
     d = tmp_path_factory.mktemp("video")
     assert run("pixnav_bench.cli", "make-benchmark", "--scenes", "procedural:1:100002", "--episodes", "3",
-               "--seed", "2", "--out", d / "b.json").returncode == 0
+               "--sampler-stream", "full-view", "--seed", "2", "--out", d / "b.json").returncode == 0
     out = {}
     for name, extra in (("policy", ["--model", "causal-ssm-rgb-pixnav", "--preset", "cpu-small", "--max-steps", "6",
                                     "--threads", "1"]),
