@@ -54,11 +54,13 @@ runs: RGB order, `pixnav_data.batch` preprocessing, plain arg-max, no forced sto
 | 4 | after a step that collided (`collide = env.sim.previous_step_collided`), sets the forward logit to **-1** (not -inf) before the arg-max, so forward still wins when every other logit is below -1 | l. 31-35 (`action_pred[0][self.predict_length][1] = -1`) | plain arg-max |
 | 5 | forces **STOP** from the 33rd action on: `predict_length` counts calls and is incremented before `if early_stop and self.predict_length > 32: return_action = 0` | l. 43-45 | the policy's own action up to `--max-steps` |
 | 6 | re-runs the whole zero-padded 64-frame window at every step and reads the output at the current index | l. 17, l. 28-30 | the same outputs: the causal mask keeps the padding out of them (`streaming=True` caches the frames' features) |
+| 7 | the goal mask is a **10 x 10** window at rows r-5 .. r+4, columns c-5 .. c+4 of its **480 x 640** sensor (1/3072 of the frame; ours, 8 x 8 at 120 x 160, is 1/300), resized as in row 2 | `evaluate_policy.py` l. 53-58, `config_utils.py` l. 89-108 (`image_height=480, image_width=640`) | our 8 x 8 mask; under `--protocol authors` it is redrawn at 480 x 640 around the sensor pixel (floor((r + 0.5) 480 / H0), floor((c + 0.5) 640 / W0)) = (4r + 2, 4c + 2) at 120 x 160, so the window (rows 4r - 3 .. 4r + 6) is centred on our pixel's centre, then resized as theirs (`pixnav_bench/authors_mask.py`) |
 
 Not part of the agent, so not reproduced by the option (the benchmark's definitions apply, DESIGN §7):
-`evaluate_policy.py` draws its own goals (a 10 x 10 mask, depth 1-3 m "easy" / 3-5 m "medium"),
-renders 640 x 480 frames, counts success as the **Euclidean** distance from the agent to the goal
-point < 1 m without requiring stop, and SPL as `clip(success * l / (path + 1e-6), 0, 1)`. Depth is
+`evaluate_policy.py` draws its own goals (depth 1-3 m "easy" / 3-5 m "medium"; `make-benchmark
+--sampler pixnav` draws them so), renders 640 x 480 frames, counts success as the **Euclidean**
+distance from the agent to the goal point < 1 m without requiring stop, and SPL as
+`clip(success * l / (path + 1e-6), 0, 1)` (`eval --success-rule pixnav`; docs/results.md). Depth is
 never read (the network is RGB only); the option takes no observation noise.
 """
 
