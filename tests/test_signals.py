@@ -22,6 +22,15 @@ def _signal_soon(sig: int, delay: float = 0.05) -> None:
     threading.Timer(delay, os.kill, (os.getpid(), sig)).start()
 
 
+
+@pytest.fixture(autouse=True)
+def default_sigterm():
+    """SIGTERM at its default action, as a command starts: a test before these in the same process
+    may have left a handler (``ray.init`` installs one), which ``sigterm_as_interrupt`` respects."""
+    before = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    yield
+    signal.signal(signal.SIGTERM, before)
+
 def test_sigterm_ends_a_command_as_ctrl_c_does_with_exit_143(capsys):
     before = signal.getsignal(signal.SIGTERM)
 
