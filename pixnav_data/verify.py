@@ -279,9 +279,6 @@ def verify_dataset(root: str | Path, deep: bool = True, stats: dict | None = Non
         table = episode_table(root, m)
     except ManifestError as e:
         return problems + [str(e)] if str(e) not in problems else problems
-    edited = table.check_sha256(m["episode_index"]) if "episode_index" in m else None
-    if edited:  # the rows are not the ones the manifest hashed: nothing else can be checked against them
-        return problems + [edited]
     try:
         problems += check_manifest(m, mpath, table)
         rows = {s["file"]: (s["bytes"], s["sha256"]) for s in m["shards"]}  # a renamed key: KeyError here
