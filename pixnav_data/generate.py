@@ -715,8 +715,9 @@ def run_split(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], result
     def advance(n: int) -> None:  # a retried Ray task reports its episodes again: never past the total
         bar.update(max(0, min(n, plan.episodes - bar.n)))
 
+    results_in = ex.map(run_shard, [(s, settings, cfg, str(out)) for s in todo], on_progress=advance)
     try:
-        for pos, res in ex.map(run_shard, [(s, settings, cfg, str(out)) for s in todo], on_progress=advance):
+        for pos, res in results_in:
             shard = todo[pos]
             _write_json(wdir / f"{shard.index:05d}.json", res.to_dict())
             results[shard.index] = res
@@ -735,8 +736,10 @@ def run_split(ex: Executor, out: Path, plan: Plan, todo: list[ShardPlan], result
         raise GenerationError(f"{out}: {e}; {len(results)} of {len(plan.shards)} shards are done — "
                               f"rerun with --resume") from None
     finally:
+        results_in.close()  # stops the workers still running (an error, Ctrl-C): none writes after this
         bar.close()
-    _remove_temporaries(out, settings.split)  # those of attempts lost with their Ray worker or node
+        # what attempts left: cut short by that stop, or lost with their Ray worker or node
+        _remove_temporaries(out, settings.split)
 
 
 def _remove_temporaries(out: Path, split: str) -> None:
