@@ -24,6 +24,7 @@ import ctypes
 import os
 import signal
 import sys
+import threading
 
 from .errors import PixNavError, UsageError, WorkerError, one_line
 
@@ -140,10 +141,16 @@ class Executor:
                 self.threads = 1  # a cluster schedules one task per CPU it has
             if not ray.is_initialized():
                 kw = {"address": ray_address} if ray_address else {"num_cpus": self.workers * self.threads}
+                # ray.init installs a SIGTERM handler of its own (sys.exit(15)): the command's
+                # (``interrupts.sigterm_as_interrupt``: exit 143, work unwound as on Ctrl-C) is put back
+                on_term = signal.getsignal(signal.SIGTERM)
                 try:
                     ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR", **kw)
                 except (ConnectionError, RuntimeError, ValueError) as e:
                     raise UsageError("--ray-address", f"{ray_address}: cannot connect to Ray ({one_line(e)})") from None
+                finally:
+                    if on_term is not None and threading.current_thread() is threading.main_thread():
+                        signal.signal(signal.SIGTERM, on_term)
                 self._started_ray = True
             self._ray = ray
 

@@ -111,3 +111,21 @@ def test_workers_are_stopped_when_the_caller_stops_taking_results(tmp_path):
 
 def _double(x: int, threads: int, progress=None) -> int:
     return 2 * x
+
+
+def test_starting_ray_keeps_the_commands_sigterm_handler():
+    """ray.init installs its own SIGTERM handler (sys.exit(15), no 143, no interrupted line): the
+    executor puts the command's back, so ``--executor ray`` ends on SIGTERM as the others do."""
+    import importlib.util
+
+    from conftest import require
+
+    require(importlib.util.find_spec("ray") is not None, "ray (pip install '.[ray]')")
+    with sigterm_as_interrupt():
+        ours = signal.getsignal(signal.SIGTERM)
+        assert ours is not signal.SIG_DFL
+        ex = Executor("ray", 1, threads=1)
+        try:
+            assert signal.getsignal(signal.SIGTERM) is ours
+        finally:
+            ex.close()
