@@ -41,7 +41,10 @@ MODELS=(causal-ssm-rgb-pixnav causal-ssm-rgbd-pixnav-gate)
 cache=(); [[ -n ${NO_CACHE:-} ]] && cache=(--no-cache)
 
 rounds_of() { [[ $1 == *rgbd* ]] && echo "${ROUNDS_RGBD:-3}" || echo "${ROUNDS:-4}"; }
-epoch_s_of() { [[ $1 == *rgbd* ]] && echo 1050 || echo 650; }
+# CPU-s of one epoch on the original 4,500 episodes, cached (the control's schedule is sized by it):
+# RGB measured by the first control (800 CPU-s for 4 epochs, 2026-12-24); RGB-D gate scaled from it
+# by study v2's gate / RGB epoch times (1,050 / 650 s). The first estimates (650, 1,050) were 3.4 x too high.
+epoch_s_of() { [[ $1 == *rgbd* ]] && echo 323 || echo 200; }
 
 for m in "${MODELS[@]}"; do
   run=$RUNS/$m
