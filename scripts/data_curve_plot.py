@@ -5,8 +5,9 @@
 
 Points are read from result files (a size whose result is missing is left out and named on stderr):
 BC 1,500 and 13,500 from ``docs/results/data-curve/``, BC 4,500 from study v2's shipped plain run,
-DAgger from ``docs/results/dagger/dagger/`` (its x is the original 4,500 plus every round's episodes,
-from the run's ``rounds.csv`` in ``docs/results/dagger/causal-ssm-rgb-pixnav/``)."""
+DAgger from ``docs/results/dagger/dagger/`` (its x is the original 4,500 plus the episodes of every
+round up to the one whose weights it is, the lowest val loss, from the run's ``rounds.csv`` in
+``docs/results/dagger/causal-ssm-rgb-pixnav/``)."""
 
 from __future__ import annotations
 
@@ -62,7 +63,10 @@ def collect(repo: Path = REPO) -> dict:
         out["missing"].append(f"DAgger: no plain test-v2 result in {DAGGER_DIR}")
     else:
         rounds = repo / DAGGER_ROUNDS
-        extra = sum(int(row["episodes"]) for row in csv.DictReader(rounds.open())) if rounds.is_file() else 0
+        rows = list(csv.DictReader(rounds.open())) if rounds.is_file() else []
+        # the weights are those of the round with the lowest val loss: they saw its rounds' episodes
+        best = min(range(len(rows)), key=lambda i: float(rows[i]["val_total"])) if rows else -1
+        extra = sum(int(row["episodes"]) for row in rows[:best + 1])
         out["dagger"] = {"episodes": 4500 + extra, **_row(r)}
     return out
 
@@ -84,7 +88,7 @@ def plot(data: dict, path: Path) -> None:
             d = data["dagger"]
             err = [[d[g]["sr"] - d[g]["ci95"][0]], [d[g]["ci95"][1] - d[g]["sr"]]]
             ax.errorbar([d["episodes"]], [d[g]["sr"]], yerr=err, marker="*", markersize=12, color="C3", capsize=3,
-                        linestyle="none", label="DAgger (4,500 + rounds)")
+                        linestyle="none", label="DAgger (4,500 + its rounds)")
         ax.set_xscale("log")
         ax.minorticks_off()
         ax.set_xlim(1100, 25000)

@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "docs_numbers.py"
 DOCS = ("README.md", "docs/results.md", "docs/procedural.md")
@@ -100,14 +102,15 @@ def test_a_benchmark_record_holds_the_machine_line_and_the_figures(tmp_path, mon
     assert list(tmp_path.rglob("*.tmp")) == []
 
 
-def test_the_closed_loop_tables_are_the_ones_their_script_prints_from_the_result_files():
-    """docs/results.md's DAgger tables (issue 24) hold exactly what scripts/dagger_tables.py
-    recomputes from the stored per-episode records, CSVs and cpu.json files."""
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "dagger_tables.py")], capture_output=True, text=True,
-                       cwd=ROOT)
+@pytest.mark.parametrize("script, least", [("dagger_tables.py", 12), ("pixnav_protocol_tables.py", 15)])
+def test_the_results_tables_are_the_ones_their_script_prints_from_the_result_files(script, least):
+    """docs/results.md's DAgger tables (issue 24) and its side-by-side table of PixNav's protocol
+    (issue 25) hold exactly what their scripts recompute from the stored per-episode records, CSVs
+    and cpu.json files."""
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / script)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr[-2000:]
     page = (ROOT / "docs" / "results.md").read_text()
     rows = [ln for ln in p.stdout.splitlines() if ln.startswith("| ") and not ln.startswith("|---")]
-    assert len(rows) >= 12, p.stdout
+    assert len(rows) >= least, p.stdout
     missing = [ln for ln in rows if ln not in page]
     assert not missing, missing
