@@ -32,6 +32,7 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -299,6 +300,21 @@ def draw_twin(ctx, ep: BenchEpisode, depth: np.ndarray, rng: np.random.Generator
     return None
 
 
+def fill_shortfall(samplers: list, short: dict[str, int], cannot: Callable[[str], Exception]) -> None:
+    """The second round of a balanced draw: each kind's shortfall in ``short`` (in its order) goes,
+    one episode at a time, to the scenes still able to give it (``fill``; not in their ``gave_up``);
+    ``cannot(kind)`` is raised when no scene is."""
+    for d in short:
+        while short[d] > 0:
+            able = [s for s in samplers if d not in s.gave_up]
+            if not able:
+                raise cannot(d)
+            for s in able:
+                if short[d] == 0:
+                    break
+                short[d] -= 1 - s.fill({d: 1}).get(d, 0)
+
+
 def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, threads: int = 1,
                     progress: bool = False, difficulties=DIFFICULTIES, twins: bool = False,
                     stream: SamplerStream | str = DEFAULT_STREAM) -> tuple[list[BenchEpisode], dict[str, list[str]]]:
@@ -331,20 +347,15 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
         for d, missing in s.fill(q).items():
             short[d] += missing
         samplers.append(s)
-    # second round: a difficulty's shortfall goes, one episode at a time, to the scenes still able to give it
-    for d in difficulties:
-        while short[d] > 0:
-            able = [s for s in samplers if d not in s.gave_up]
-            if not able:
-                found = sum(x.difficulty.value == d for s in samplers for _, x in s.found)
-                tried = sum(s.attempt for s in samplers)
-                raise BenchConfigError("--scenes", f"the scenes cannot supply {d} episodes ({Difficulty(d).interval}): "
-                                                   f"found {found} of {totals[d]} asked after {tried} attempts "
-                                                   f"(each scene gave up after {GIVE_UP} attempts in a row without one)")
-            for s in able:
-                if short[d] == 0:
-                    break
-                short[d] -= 1 - s.fill({d: 1}).get(d, 0)
+
+    def cannot(d: str) -> BenchConfigError:
+        found = sum(x.difficulty.value == d for s in samplers for _, x in s.found)
+        tried = sum(s.attempt for s in samplers)
+        return BenchConfigError("--scenes", f"the scenes cannot supply {d} episodes ({Difficulty(d).interval}): "
+                                            f"found {found} of {totals[d]} asked after {tried} attempts "
+                                            f"(each scene gave up after {GIVE_UP} attempts in a row without one)")
+
+    fill_shortfall(samplers, short, cannot)
     episodes = []
     for s in samplers:
         if progress and twins:

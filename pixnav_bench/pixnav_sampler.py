@@ -243,7 +243,7 @@ def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: b
     from pixnav_data.planning import difficulty_totals
     from pixnav_data.sim.scenes import load_scene
 
-    from .episode_sets import spread_quotas
+    from .episode_sets import fill_shortfall, spread_quotas
 
     totals = difficulty_totals(n, tuple(bands))
     scenes, short = [], {b: 0 for b in bands}
@@ -254,17 +254,10 @@ def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: b
         for b, m in s.fill(q).items():
             short[b] += m
         scenes.append(s)
-    for b in bands:
-        while short[b] > 0:
-            able = [s for s in scenes if b not in s.gave_up]
-            if not able:
-                raise BenchConfigError("--scenes", f"the scenes cannot supply {b} episodes (camera depth "
-                                                   f"{DEPTH_BANDS[b][0]:g}-{DEPTH_BANDS[b][1]:g} m) by PixNav's rule: "
-                                                   f"each gave up after {GIVE_UP} attempts in a row without one")
-            for s in able:
-                if short[b] == 0:
-                    break
-                short[b] -= 1 - s.fill({b: 1}).get(b, 0)
+    fill_shortfall(scenes, short, lambda b: BenchConfigError(
+        "--scenes", f"the scenes cannot supply {b} episodes (camera depth {DEPTH_BANDS[b][0]:g}-"
+                    f"{DEPTH_BANDS[b][1]:g} m) by PixNav's rule: each gave up after {GIVE_UP} attempts in a row "
+                    f"without one"))
     drawn = {b: {d: 0 for d in DIFFICULTIES} for b in bands}
     for s in scenes:
         for x in s.found:
