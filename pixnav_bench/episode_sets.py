@@ -404,15 +404,22 @@ def make_benchmark(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, b
     sampler = {"specs": list(specs or [r.id for r in refs]), "seed": seed, "episodes": n, "difficulties": counts,
                **stream_entry(stream)}
     if twins:
-        made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
-        sampler["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
-        lines.append(f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
-                     f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
+        sampler["twins"], line = twins_entry(episodes, counts)
+        lines.append(line)
     bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
                       scenes=[scene_entry(r) for r in refs], sampler=sampler, notes=" ".join(lines),
                       refs={r.id: r for r in refs}, generator_version=generator_version(stream))
     bench.sha256 = self_hash(bench.to_doc())
     return bench
+
+
+def twins_entry(episodes: list[BenchEpisode], counts: dict[str, int]) -> tuple[dict, str]:
+    """A benchmark's twins as its sampler records them ({"min_separation", "tries", "made": {difficulty:
+    n}}) and the notes' line on them; ``counts``: episodes per difficulty."""
+    made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
+    line = (f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
+            f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
+    return {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}, line
 
 
 def write_benchmark(path: str | os.PathLike, bench: Benchmark) -> Path:

@@ -276,8 +276,7 @@ def make_pixnav_benchmark(refs, cfg, n: int, seed: int, *, bench_id: str, versio
                           difficulties=DIFFICULTIES, twins: bool = False):
     """A benchmark (``episode_sets.Benchmark``) of PixNav's rule: the file's sampler says so, with its skip
     counts; the notes say what was skipped (and, with ``twins``, how many episodes got a twin)."""
-    from .benchmark_format import TWIN_MIN_SEPARATION
-    from .episode_sets import TWIN_TRIES, BenchEpisode, Benchmark, check_difficulties, scene_entry
+    from .episode_sets import BenchEpisode, Benchmark, check_difficulties, scene_entry, twins_entry
     from .results import self_hash
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
@@ -304,10 +303,8 @@ def make_pixnav_benchmark(refs, cfg, n: int, seed: int, *, bench_id: str, versio
     meta = {"name": PIXNAV_SAMPLER, "binning": PIXNAV_SAMPLER, "specs": list(specs or [r.id for r in refs]),
             "seed": seed, "episodes": n, "difficulties": counts, **record}
     if twins:
-        made = {d: sum(e.difficulty == d and e.twin is not None for e in episodes) for d in DIFFICULTIES}
-        meta["twins"] = {"min_separation": TWIN_MIN_SEPARATION, "tries": TWIN_TRIES, "made": made}
-        lines.append(f"twins: {sum(made.values())} of {len(episodes)} episodes have one "
-                     f"({', '.join(f'{d} {made[d]}/{counts[d]}' for d in DIFFICULTIES if counts[d])}).")
+        meta["twins"], line = twins_entry(episodes, counts)
+        lines.append(line)
     bench = Benchmark(id=bench_id, version=version, sim_config=cfg, episodes=episodes,
                       scenes=[scene_entry(r) for r in refs], sampler=meta, notes=" ".join(lines),
                       refs={r.id: r for r in refs})
