@@ -35,13 +35,24 @@ times the code before a change with the same script (wrappers the older code lac
 
 ``--out FILE`` also writes the summary rows and stage shares as JSON with the machine line
 (``benchmarks/record.py``).
+
+``--baseline CHECKOUT`` times the code before a change and after it in one run: scene by scene,
+each in a fresh process, first with ``PYTHONPATH=CHECKOUT`` (its ``pixnav_data``), then with
+this tree's, so both see the same load; the tables are printed per version, then after over
+before per scene and for all (frames/s/core, gen/render, attempts per episode), for the last
+stream of ``--streams``.
+
+    OMP_NUM_THREADS=1 python benchmarks/generate.py --baseline /tmp/main-checkout --clock cpu --streams lazy
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -280,6 +291,9 @@ def main() -> None:
     ap.add_argument("--streams", default="full-view,lazy",
                     help="goal-draw streams to time, comma-separated (issue 29; an older pixnav_data: 'default')")
     ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
+    ap.add_argument("--baseline", type=Path, default=None, metavar="CHECKOUT",
+                    help="time this checkout's pixnav_data too, before this tree's, scene by scene (see above)")
+    ap.add_argument("--rows", type=Path, default=None, help=argparse.SUPPRESS)  # a --baseline child's shard rows
     args = ap.parse_args()
     streams = tuple(None if s == "default" else s for s in args.streams.split(",") if s)
     rec = Recorder(args.out)
@@ -297,6 +311,8 @@ def main() -> None:
             specs += [str(p) for p in sorted(SCENES_DIR.glob("*.glb"))]
         else:
             print(f"({SCENES_DIR} not found: procedural scene only)")
+    if args.baseline is not None:
+        return compare_versions(args, specs, streams[-1], rec)
     by_stream: dict = {s: {} for s in streams}
     with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
         tmp = Path(tmp)
@@ -309,6 +325,9 @@ def main() -> None:
             for stream, rows in got.items():
                 by_stream[stream][ref.id] = rows
                 _print_row(_label(ref.id, stream, streams), rows)
+        if args.rows is not None:
+            args.rows.write_text(json.dumps({str(s): rows for s, rows in by_stream.items()}))
+            return
         for stream in streams:
             _print_row(_label("all scenes", stream, streams), [r for rows in by_stream[stream].values() for r in rows])
         if len(streams) > 1:
@@ -343,6 +362,50 @@ def main() -> None:
                       for s in streams}
         rec.write({"clock": args.clock, "repeats": args.repeats, "per_difficulty": args.per_difficulty,
                    "scenes": summary, "stage_shares": stages, "stream": str(streams[-1]), "streams": per_stream})
+
+
+def compare_versions(args, specs: list[str], stream, rec: Recorder) -> None:
+    """``--baseline``: each scene timed by a fresh process of this script with the baseline's
+    ``pixnav_data``, then by one with this tree's; the tables per version and after over before."""
+    versions = {"before": str(args.baseline.resolve()), "after": str(Path(__file__).resolve().parents[1])}
+    rows: dict[str, dict] = {v: {} for v in versions}
+    with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
+        for spec in specs:
+            for version, root in versions.items():
+                out = Path(tmp) / f"{version}.json"
+                cmd = [sys.executable, __file__, "--scenes", spec, "--streams", str(stream or "default"),
+                       "--repeats", str(args.repeats), "--per-difficulty", str(args.per_difficulty),
+                       "--clock", args.clock, "--no-loader", "--rows", str(out)]
+                env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+                subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+                (scene, got), = json.loads(out.read_text())[str(stream)].items()
+                rows[version][scene] = got
+                _print_row(f"{scene[:23]} [{version}]", got)
+    print(f"\nafter over before (stream {stream}; each scene's two versions timed one after the other):")
+    print(f"{'scene':32s} {'frames/s/core':>19s} {'x':>6s} {'gen/render':>13s} {'attempts/ep':>13s}")
+    summary: dict[str, dict] = {v: {} for v in versions}
+    for name in [*rows["after"], "all scenes"]:
+        got = {v: ([r for scene_rows in rows[v].values() for r in scene_rows] if name == "all scenes"
+                   else rows[v][name]) for v in versions}
+        m = {v: _summary(got[v]) for v in versions}
+        for v in versions:
+            summary[v][name] = m[v]
+        b, a = m["before"], m["after"]
+        print(f"{name[:32]:32s} {b['frames_per_s']:9.1f} {a['frames_per_s']:9.1f} "
+              f"{a['frames_per_s'] / b['frames_per_s']:6.2f} {b['gen_over_render']:6.2f} {a['gen_over_render']:6.2f} "
+              f"{b['attempts_per_episode']:6.2f} {a['attempts_per_episode']:6.2f}", flush=True)
+    stages = {}
+    for v in versions:
+        print(f"\nshare of a shard's time per stage, {v} ({GOAL_TEXT}):")
+        print(f"{'scene':32s} " + " ".join(f"{h:>6s}" for h in STAGE_HEADS))
+        named = [*rows[v].items(), ("all scenes", [r for scene_rows in rows[v].values() for r in scene_rows])]
+        for name, got in named:
+            _print_stages(name, got)
+        stages[v] = {name: {st: sum(r["stages"][st] for r in got) / sum(r["seconds"] for r in got) for st in STAGES}
+                     for name, got in named}
+    print("  " + "; ".join(f"{h}: {s}" for h, s in zip(STAGE_HEADS, STAGES)))
+    rec.write({"clock": args.clock, "repeats": args.repeats, "per_difficulty": args.per_difficulty,
+               "stream": str(stream), "baseline": versions["before"], "versions": summary, "stage_shares": stages})
 
 
 #: the issue-14 goal, printed beside the figures

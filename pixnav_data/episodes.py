@@ -422,6 +422,32 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Diff
                  geodesic=float(l), difficulty=diff, goal_rgb=view.rgb(), goal_depth=view.depth, field=field), None
 
 
+def render_frames(ctx: SceneContext, draft: Draft, positions: np.ndarray, yaws: np.ndarray,
+                  pitches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The recorded frames of an episode, rgb (S, H, W, 3) uint8 and depth (S, H, W) float32: the
+    same pixels as ``Simulator.render_poses`` of the S poses (``render_frames_reference``).
+
+    Why frame 0 is not rendered: it is the draft's goal view, the same pose (the start, its yaw,
+    pitch 0) cast and shaded the same way (``Renderer.cast_view``; Open3D casts each ray alone),
+    so only the later frames are rendered."""
+    S = len(positions)
+    same = np.array_equal(positions[0], draft.start) and yaws[0] == draft.yaw and pitches[0] == 0.0
+    if not same:
+        return render_frames_reference(ctx, positions, yaws, pitches)
+    cfg = ctx.cfg
+    rgb = np.empty((S, cfg.height, cfg.width, 3), dtype=np.uint8)
+    depth = np.empty((S, cfg.height, cfg.width), dtype=np.float32)
+    rgb[0], depth[0] = draft.goal_rgb, draft.goal_depth
+    if S > 1:
+        rgb[1:], depth[1:] = ctx.sim.render_poses(positions[1:], yaws[1:], pitches[1:])
+    return rgb, depth
+
+
+def render_frames_reference(ctx: SceneContext, positions: np.ndarray, yaws: np.ndarray, pitches: np.ndarray):
+    """``render_frames`` with every pose rendered (the readable reference)."""
+    return ctx.sim.render_poses(positions, yaws, pitches)
+
+
 def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, index: int,
                    attempt: int) -> EpisodeRecord:
     """Drive the SPF oracle from the draft's start for at most max_steps and record every step.
@@ -451,7 +477,7 @@ def record_episode(ctx: SceneContext, draft: Draft, *, split: str, shard: int, i
     state = sim.agent_state
     positions_a = np.array(positions)
     yaws_a, pitches_a = np.array(yaws), np.array(pitches)
-    rgb, depth = sim.render_poses(positions_a, yaws_a, pitches_a)
+    rgb, depth = render_frames(ctx, draft, positions_a, yaws_a, pitches_a)
     pixels, visible, masks = track_goal(ctx, draft.goal_point, positions_a, yaws_a, pitches_a)
     distance = field.distances(positions_a).astype(np.float32)
     d_end = field.distance(np.asarray(state.position))

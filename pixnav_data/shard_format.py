@@ -211,9 +211,9 @@ def episode_checksum(messages) -> str:
     """SHA-256 (hex) over (topic, log_time, payload) of each message, in file order."""
     h = hashlib.sha256()
     for topic, t, data in messages:
-        h.update(struct.pack("<H", len(topic)))
-        h.update(topic.encode())
-        h.update(struct.pack("<QQ", t, len(data)))
+        name = topic.encode()
+        # one update of the message's header (the same bytes as four: SHA-256 is over the concatenation)
+        h.update(struct.pack("<H", len(topic)) + name + struct.pack("<QQ", t, len(data)))
         h.update(data)
     return h.hexdigest()
 

@@ -71,8 +71,10 @@ def _encode_rgb(img: np.ndarray, codec: RgbCodec) -> bytes:
     return buf.tobytes()
 
 
-def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec) -> bytes:
-    return _stamp(CompressedImage(frame_id=OPTICAL, format=codec.value, data=_encode_rgb(img, codec)),
+def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec, encoded: bytes | None = None) -> bytes:
+    """One frame (H, W, 3) as a CompressedImage; ``encoded``, when given, is its ``_encode_rgb`` already."""
+    data = _encode_rgb(img, codec) if encoded is None else encoded
+    return _stamp(CompressedImage(frame_id=OPTICAL, format=codec.value, data=data),
                   t).SerializeToString(deterministic=True)
 
 
@@ -228,7 +230,8 @@ def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int, camera_height: 
     msgs += _pose_msgs(t0, rec.start_position, rec.start_yaw, float(rec.pitch[0]), camera_height)
     # Optical frame (X right, Y down, Z forward) from the Habitat camera frame (X right, Y up, -Z forward).
     msgs.append(("/tf", t0, _tf_msg(t0, CAMERA, OPTICAL, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))))
-    msgs += [("/goal/rgb", t0, _rgb_msg(t0, rec.goal_rgb, codec)),
+    goal_image = _encode_rgb(rec.goal_rgb, codec)
+    msgs += [("/goal/rgb", t0, _rgb_msg(t0, rec.goal_rgb, codec, goal_image)),
              ("/goal/depth", t0, _depth_msg(t0, depth_mm(rec.goal_depth))),
              ("/goal/mask", t0, _mask_msg(t0, mask_255(rec.goal_mask)))]
     h, w = rec.goal_mask.shape
@@ -242,7 +245,9 @@ def encode_episode(rec: EpisodeRecord, codec: RgbCodec, t0: int, camera_height: 
         t = t0 + (s + 1) * STEP_NS
         label = {"step": s, **{name: json_value(schema, getattr(rec, name)[s])
                                for name, schema in (*STEP_FIELDS.items(), *optional.items()) if name != "step"}}
-        msgs += [("/camera/rgb", t, _rgb_msg(t, rec.rgb[s], codec)),
+        # the first frame is the goal view itself (the generator's episodes): encoded once
+        again = s == 0 and np.array_equal(rec.rgb[0], rec.goal_rgb)
+        msgs += [("/camera/rgb", t, _rgb_msg(t, rec.rgb[s], codec, goal_image if again else None)),
                  ("/camera/depth", t, _depth_msg(t, mm[s])),
                  ("/goal/tracked_mask", t, _mask_msg(t, masks[s]))]
         msgs += _pose_msgs(t, rec.position[s], float(rec.yaw[s]), float(rec.pitch[s]), camera_height)

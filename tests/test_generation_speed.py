@@ -1,0 +1,76 @@
+"""The generator's fast paths (issue 29, item 2) against their readable references: each gives
+the same frames, messages and checksums, so a shard's bytes do not change."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import struct
+
+import numpy as np
+
+from pixnav_data import generate as gen
+from pixnav_data import shard_writer
+from pixnav_data.episodes import record_episode, render_frames, render_frames_reference
+from pixnav_data.shard_format import RgbCodec, episode_checksum
+from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.scenes import resolve_scenes
+from synthetic_episodes import SMALL, make_record
+
+CFG = SimConfig(height=60, width=80, max_steps=16)
+
+
+def _drafts(n: int):
+    """The first ``n`` kept drafts of a procedural shard (the lazy stream) and their context."""
+    ref = resolve_scenes(["procedural:1:7"])[0]
+    settings = gen.GenSettings(episodes=n, episodes_per_shard=n, difficulties=("easy",), seed=3)
+    ctx = gen.scene_context(ref, CFG, 1)
+    shard = gen.ShardPlan(index=0, ref=ref, quotas={"easy": n})
+    return ctx, [d for _, d in gen.shard_draws(ctx, shard, settings)]
+
+
+def test_an_episodes_frames_are_every_pose_rendered_with_the_first_from_its_goal_view():
+    ctx, drafts = _drafts(2)
+    for draft in drafts:
+        rec = record_episode(ctx, draft, split="train", shard=0, index=0, attempt=0)
+        assert rec.num_steps > 1
+        rgb, depth = render_frames_reference(ctx, rec.position, rec.yaw, rec.pitch)
+        assert np.array_equal(rec.rgb, rgb) and np.array_equal(rec.depth, depth)
+        assert np.array_equal(rec.rgb[0], rec.goal_rgb) and np.array_equal(rec.depth[0], rec.goal_depth)
+        # a pose other than the goal view's is rendered, not copied
+        moved = rec.position.copy()
+        moved[0] = rec.position[1]
+        got = render_frames(ctx, draft, moved, rec.yaw, rec.pitch)
+        want = render_frames_reference(ctx, moved, rec.yaw, rec.pitch)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))
+
+
+def _reference_checksum(messages) -> str:
+    h = hashlib.sha256()
+    for topic, t, data in messages:
+        h.update(struct.pack("<H", len(topic)))
+        h.update(topic.encode())
+        h.update(struct.pack("<QQ", t, len(data)))
+        h.update(data)
+    return h.hexdigest()
+
+
+def _frame_png(msgs, topic: str, k: int = 0) -> bytes:
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    data = [d for name, _, d in msgs if name == topic][k]
+    return CompressedImage.FromString(data).data
+
+
+def test_the_goal_views_image_is_encoded_once_only_when_it_is_the_first_frame():
+    rec = make_record(SMALL, "train", 0, 0, "easy", seed=2)
+    same = dataclasses.replace(rec, rgb=np.concatenate([rec.goal_rgb[None], rec.rgb[1:]]))
+    msgs = shard_writer.encode_episode(same, RgbCodec.PNG, 0, SMALL.camera_height)
+    assert _frame_png(msgs, "/camera/rgb") == _frame_png(msgs, "/goal/rgb") == \
+        shard_writer._encode_rgb(same.goal_rgb, RgbCodec.PNG)
+    other = same.rgb.copy()
+    other[0, 0, 0, 0] ^= 1  # one value off the goal view: its own encoding
+    msgs = shard_writer.encode_episode(dataclasses.replace(same, rgb=other), RgbCodec.PNG, 0, SMALL.camera_height)
+    assert _frame_png(msgs, "/camera/rgb") == shard_writer._encode_rgb(other[0], RgbCodec.PNG)
+    assert _frame_png(msgs, "/camera/rgb") != _frame_png(msgs, "/goal/rgb")
+    assert episode_checksum(msgs) == _reference_checksum(msgs)
