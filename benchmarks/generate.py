@@ -36,9 +36,10 @@ times the code before a change with the same script (wrappers the older code lac
 ``--out FILE`` also writes the summary rows and stage shares as JSON with the machine line
 (``benchmarks/record.py``).
 
-``--baseline CHECKOUT`` times the code before a change and after it in one run: scene by scene,
-each in a fresh process, first with ``PYTHONPATH=CHECKOUT`` (its ``pixnav_data``), then with
-this tree's, so both see the same load; the tables are printed per version, then after over
+``--baseline CHECKOUT`` times the code before a change and after it in one run: per scene two
+processes load it, one with ``PYTHONPATH=CHECKOUT`` (its ``pixnav_data``), one with this tree's,
+and generate ``--repeats`` shards each, shard by shard in turn (the order alternating), so both
+see the same load; the tables are printed per version, then after over
 before per scene and for all (frames/s/core, gen/render, attempts per episode), for the last
 stream of ``--streams``.
 
@@ -221,30 +222,53 @@ def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficul
     each run first to warm the compiled kernels and caches), the streams interleaved shard by
     shard; {stream: one row per timed shard}. Stream None: the settings' default (an older
     ``pixnav_data`` has no streams)."""
-    base = dict(episodes=len(difficulties) * per_difficulty * (repeats + 1),
-                episodes_per_shard=len(difficulties) * per_difficulty, difficulties=difficulties)
-    settings = {s: gen.GenSettings(**base, **({} if s is None else {"sampler_stream": s})) for s in streams}
+    settings = {s: _settings(per_difficulty, difficulties, repeats + 1, s) for s in streams}
     gen.scene_context(ref, cfg, 1)
     rows: dict = {s: [] for s in streams}
     for k in range(repeats + 1):
         for stream in streams:
-            sub = out / str(stream)
-            (sub / "shards").mkdir(parents=True, exist_ok=True)
-            shard = gen.ShardPlan(index=k, ref=ref, quotas={d: per_difficulty for d in difficulties})
-            with StageTimer() as st:
-                t0 = _clock()
-                res = gen.run_shard(shard, settings[stream], cfg, str(sub), threads=1)
-                total = _clock() - t0  # the scene is loaded already (res.load_seconds ~ 0)
-            st.close_out(total)
-            info = res.info
-            if k == 0:
-                continue  # the warm-up shard
-            rows[stream].append({"seconds": total, "render": st.render_seconds, "cast": st.seconds["ray casting"],
-                                 "stages": dict(st.seconds), "episodes": info.episodes,
-                                 "frames": sum(e.length for e in info.entries), "rendered": st.frames,
-                                 "bytes": info.bytes, "attempts": res.attempts,
-                                 "draw_rays": st.rays - sum(e.length for e in info.entries) * cfg.height * cfg.width})
+            row = time_shard(ref, cfg, settings[stream], per_difficulty, k, out / str(stream))
+            if k > 0:  # not the warm-up shard
+                rows[stream].append(row)
     return rows
+
+
+def _settings(per_difficulty: int, difficulties: tuple[str, ...], shards: int, stream) -> "gen.GenSettings":
+    """The settings of ``shards`` benchmark shards of ``per_difficulty`` episodes per difficulty."""
+    return gen.GenSettings(episodes=len(difficulties) * per_difficulty * shards,
+                           episodes_per_shard=len(difficulties) * per_difficulty, difficulties=difficulties,
+                           **({} if stream is None else {"sampler_stream": stream}))
+
+
+def time_shard(ref, cfg: SimConfig, settings, per_difficulty: int, index: int, out: Path) -> dict:
+    """Generate shard ``index`` of a loaded scene into ``out/shards`` under a StageTimer; its row."""
+    (out / "shards").mkdir(parents=True, exist_ok=True)
+    shard = gen.ShardPlan(index=index, ref=ref, quotas={d: per_difficulty for d in settings.difficulties})
+    with StageTimer() as st:
+        t0 = _clock()
+        res = gen.run_shard(shard, settings, cfg, str(out), threads=1)
+        total = _clock() - t0  # the scene is loaded already (res.load_seconds ~ 0)
+    st.close_out(total)
+    info = res.info
+    return {"seconds": total, "render": st.render_seconds, "cast": st.seconds["ray casting"],
+            "stages": dict(st.seconds), "episodes": info.episodes,
+            "frames": sum(e.length for e in info.entries), "rendered": st.frames,
+            "bytes": info.bytes, "attempts": res.attempts,
+            "draw_rays": st.rays - sum(e.length for e in info.entries) * cfg.height * cfg.width}
+
+
+def serve_scene(spec: str, stream, per_difficulty: int, shards: int) -> None:
+    """``--serve SPEC`` (a ``--baseline`` child): load the scene, then for each line on stdin
+    generate the next shard and print ``ROW`` and its row as JSON (the first is the warm-up)."""
+    cfg = SimConfig()
+    ref = resolve_scenes([spec])[0]
+    difficulties = _able(ref, cfg)
+    settings = _settings(per_difficulty, difficulties, shards, stream)
+    gen.scene_context(ref, cfg, 1)
+    with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
+        for k, _ in enumerate(sys.stdin):
+            row = time_shard(ref, cfg, settings, per_difficulty, k, Path(tmp))
+            print("ROW " + json.dumps({"scene": ref.id, **row}), flush=True)
 
 
 def bench_loader(cfg: SimConfig, tmp: Path, episodes: int) -> dict[int, float]:
@@ -293,7 +317,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     ap.add_argument("--baseline", type=Path, default=None, metavar="CHECKOUT",
                     help="time this checkout's pixnav_data too, before this tree's, scene by scene (see above)")
-    ap.add_argument("--rows", type=Path, default=None, help=argparse.SUPPRESS)  # a --baseline child's shard rows
+    ap.add_argument("--serve", metavar="SPEC", default=None, help=argparse.SUPPRESS)  # a --baseline child
     args = ap.parse_args()
     streams = tuple(None if s == "default" else s for s in args.streams.split(",") if s)
     rec = Recorder(args.out)
@@ -301,6 +325,8 @@ def main() -> None:
         args.repeats, args.per_difficulty, args.no_shared, args.no_loader = 1, 1, True, True
     global _clock
     _clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    if args.serve is not None:
+        return serve_scene(args.serve, streams[-1], args.per_difficulty, args.repeats + 1)
     print(f"clock: {'process CPU time' if args.clock == 'cpu' else 'wall time'}; one thread")
     cfg = SimConfig()
     specs = ["procedural:1:0"]
@@ -325,9 +351,6 @@ def main() -> None:
             for stream, rows in got.items():
                 by_stream[stream][ref.id] = rows
                 _print_row(_label(ref.id, stream, streams), rows)
-        if args.rows is not None:
-            args.rows.write_text(json.dumps({str(s): rows for s, rows in by_stream.items()}))
-            return
         for stream in streams:
             _print_row(_label("all scenes", stream, streams), [r for rows in by_stream[stream].values() for r in rows])
         if len(streams) > 1:
@@ -364,24 +387,45 @@ def main() -> None:
                    "scenes": summary, "stage_shares": stages, "stream": str(streams[-1]), "streams": per_stream})
 
 
+def _next_row(proc, version: str) -> dict:
+    """Ask a ``--serve`` process for its next shard and read back the row."""
+    proc.stdin.write("next\n")
+    proc.stdin.flush()
+    for line in proc.stdout:
+        if line.startswith("ROW "):
+            return json.loads(line[4:])
+    raise RuntimeError(f"the {version} benchmark process ended early (exit {proc.wait()})")
+
+
 def compare_versions(args, specs: list[str], stream, rec: Recorder) -> None:
-    """``--baseline``: each scene timed by a fresh process of this script with the baseline's
-    ``pixnav_data``, then by one with this tree's; the tables per version and after over before."""
+    """``--baseline``: per scene, a ``--serve`` process with the baseline's ``pixnav_data`` and one
+    with this tree's, asked for a shard in turn (before, after, after, before, ...); the tables per
+    version and after over before."""
     versions = {"before": str(args.baseline.resolve()), "after": str(Path(__file__).resolve().parents[1])}
     rows: dict[str, dict] = {v: {} for v in versions}
-    with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
-        for spec in specs:
-            for version, root in versions.items():
-                out = Path(tmp) / f"{version}.json"
-                cmd = [sys.executable, __file__, "--scenes", spec, "--streams", str(stream or "default"),
-                       "--repeats", str(args.repeats), "--per-difficulty", str(args.per_difficulty),
-                       "--clock", args.clock, "--no-loader", "--rows", str(out)]
-                env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
-                subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-                (scene, got), = json.loads(out.read_text())[str(stream)].items()
-                rows[version][scene] = got
-                _print_row(f"{scene[:23]} [{version}]", got)
-    print(f"\nafter over before (stream {stream}; each scene's two versions timed one after the other):")
+    for spec in specs:
+        procs = {}
+        for version, root in versions.items():
+            cmd = [sys.executable, __file__, "--serve", spec, "--streams", str(stream or "default"),
+                   "--per-difficulty", str(args.per_difficulty), "--repeats", str(args.repeats), "--clock", args.clock]
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+            procs[version] = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        try:
+            for version in versions:  # the warm-up shards (after each process's scene load), not kept
+                _next_row(procs[version], version)
+            for k in range(2 * args.repeats):  # shard by shard, the order alternating
+                version = list(versions)[(k + k // 2) % 2]
+                row = _next_row(procs[version], version)
+                rows[version].setdefault(row.pop("scene"), []).append(row)
+        finally:
+            for p in procs.values():
+                p.stdin.close()
+                p.wait()
+        for version in versions:
+            scene, got = list(rows[version].items())[-1]
+            _print_row(f"{scene[:23]} [{version}]", got)
+    print(f"\nafter over before (stream {stream}; {args.repeats} shards per scene and version, the two versions' "
+          f"shards alternating):")
     print(f"{'scene':32s} {'frames/s/core':>19s} {'x':>6s} {'gen/render':>13s} {'attempts/ep':>13s}")
     summary: dict[str, dict] = {v: {} for v in versions}
     for name in [*rows["after"], "all scenes"]:
