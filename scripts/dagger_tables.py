@@ -3,7 +3,7 @@ each model of the DAgger study: its rounds (β, the policy's share of steps, agr
 oracle, val loss, CPU seconds); test-v2 SR per difficulty with 95 % CIs and on its real-scene
 subset for BC, DAgger and the BC-extended controls (and, for the RGB model, the data curve's BC
 points), with the CPU seconds each spent beyond BC; the paired comparisons (McNemar) of DAgger
-against BC and the controls; and the RGB model's closed-loop selection on the val scenes. Every
+against BC and the controls; and the closed-loop selection on the val scenes (each round's weights). Every
 number is recomputed from per-episode records (pixnav_bench.metrics) and CSVs, so the page can be
 checked.
 
@@ -26,6 +26,7 @@ D = REPO / "docs/results/dagger"
 STUDIES = {
     "causal-ssm-rgb-pixnav": {
         "run": D / "causal-ssm-rgb-pixnav",
+        "val": D / "val-selection",
         "rows": {"BC (study v2)": ("docs/results/study-v2", 0.0, "checkpoints/study-v2/causal-ssm-rgb-pixnav.pt"),
                  "BC, 1,500 episodes": ("docs/results/data-curve", None, "causal-ssm-rgb-pixnav-1k5.pt"),
                  "BC, 13,500 episodes": ("docs/results/data-curve", None, "causal-ssm-rgb-pixnav-13k5.pt"),
@@ -37,6 +38,7 @@ STUDIES = {
     },
     "causal-ssm-rgbd-pixnav-gate": {
         "run": D / "causal-ssm-rgbd-pixnav-gate",
+        "val": D / "val-selection-gate",
         "rows": {"BC (study v2)": ("docs/results/study-v2", 0.0,
                                    "checkpoints/study-v2/causal-ssm-rgbd-pixnav-gate.pt"),
                  "DAGGER": ("docs/results/dagger/dagger-gate", "rounds", None),
@@ -128,14 +130,19 @@ def test_tables(model: str, study: dict, real: set[str]) -> None:
               f"{dr['sr']['mean']:+.3f} ({dr['mcnemar_p']:.2f}) |")
 
 
-def val_selection_table() -> None:
-    print("\n| weights | procedural val (90) | real val (150) | both (240) | hard, both |")
+def val_selection_table(model: str, folder: Path, rounds: list[dict]) -> None:
+    """SR on the val scenes of the weights before each round and after the last (``folder``/WEIGHTS)."""
+    print(f"\n{model}:\n")
+    print("| weights | procedural val (90) | real val (150) | both (240) | hard, both |")
     print("|---|---|---|---|---|")
-    names = {"policy-r00": "BC checkpoint", "policy-r01": "after round 0", "policy-r02": "after round 1 (model-best)",
-             "policy-r03": "after round 2", "model-last": "after round 3"}
+    best = _selected(rounds)
+    names = {"policy-r00": "BC checkpoint"}
+    for r in range(len(rounds)):
+        w = f"policy-r{r + 1:02d}" if r + 1 < len(rounds) else "model-last"
+        names[w] = f"after round {r}" + (" (model-best)" if r == best else "")
     for w, label in names.items():
         eps = {}
-        for p in sorted((D / "val-selection" / w).glob("*.json")):
+        for p in sorted((folder / w).glob("*.json")):
             r = json.loads(p.read_text())
             b = r["benchmark_id"]  # ids repeat across the two benchmarks: pooled under their benchmark's name
             eps[b] = [{**e, "episode_id": f"{b}/{e['episode_id']}"} for e in r["episodes"]]
@@ -153,7 +160,8 @@ def main() -> int:
         rounds_table(model, _rounds(study["run"]))
     for model, study in STUDIES.items():
         test_tables(model, study, real)
-    val_selection_table()
+    for model, study in STUDIES.items():
+        val_selection_table(model, study["val"], _rounds(study["run"]))
     return 0
 
 
