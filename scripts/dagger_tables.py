@@ -88,6 +88,10 @@ def _cpu(how, rounds: list[dict]) -> str:
     return f"{cpu['cpu_seconds']:,.0f}"
 
 
+def _p(p: float) -> str:
+    return f"{p:.1e}" if p < 0.01 else f"{p:.2f}"
+
+
 def _ci(g: dict) -> str:
     return f"{g['sr']['mean']:.3f} [{g['sr']['ci95'][0]:.2f}, {g['sr']['ci95'][1]:.2f}]" if g.get("episodes") else "—"
 
@@ -126,8 +130,8 @@ def test_tables(model: str, study: dict, real: set[str]) -> None:
         dr = paired_difference(keep(dagger), keep(runs[b]))["overall"]
         o, h = d["overall"], d["hard"]
         print(f"| DAgger | {b} | {o['sr']['mean']:+.3f} [{o['sr']['ci95'][0]:+.2f}, {o['sr']['ci95'][1]:+.2f}] | "
-              f"{o['a_only']} / {o['b_only']} | {o['mcnemar_p']:.2f} | {h['sr']['mean']:+.3f} ({h['mcnemar_p']:.2f}) | "
-              f"{dr['sr']['mean']:+.3f} ({dr['mcnemar_p']:.2f}) |")
+              f"{o['a_only']} / {o['b_only']} | {_p(o['mcnemar_p'])} | {h['sr']['mean']:+.3f} ({_p(h['mcnemar_p'])}) | "
+              f"{dr['sr']['mean']:+.3f} ({_p(dr['mcnemar_p'])}) |")
 
 
 def val_selection_table(model: str, folder: Path, rounds: list[dict]) -> None:
