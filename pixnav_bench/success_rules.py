@@ -18,7 +18,6 @@ recomputed from the records of any result that has it. Soft SPL and DTG stay our
 from __future__ import annotations
 
 import enum
-import math
 
 import numpy as np
 
@@ -56,11 +55,3 @@ def pixnav_success_spl(l: float, path_length: float, dtg_euclid: float, success_
     spl = min(max(float(success) * l / (path_length + PIXNAV_SPL_EPS), 0.0), 1.0)
     return success, spl
 
-
-def rule_of(settings) -> SuccessRule:
-    """The success rule a result's settings recorded (ours when they say none: files made before the option)."""
-    return SuccessRule(settings.get("success_rule", SuccessRule.TOOLKIT.value))
-
-
-def is_finite_distance(v) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v >= 0

@@ -9,10 +9,11 @@ much the rule. Every number is recomputed from stored per-episode records
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
-from pixnav_bench.metrics import GROUPS, aggregate
+from pixnav_bench.metrics import GROUPS, aggregate, episode_metrics
 from pixnav_bench.results import goal_control_of, load_results
 
 REPO = Path(__file__).resolve().parents[1]
@@ -37,13 +38,13 @@ def _plain(folder: Path, benchmark: str, rule: str | None) -> dict[str, dict]:
 
 
 def _ours(records: list[dict], distance: float) -> list[dict]:
-    """The records rescored by our rule: success when the geodesic d_T ≤ ``distance`` (None:
-    another island); SPL S · l / max(l, p). Difficulty bins stay the file's."""
+    """The records rescored by our rule (``episode_metrics``: the geodesic d_T, None for another
+    island, within ``distance``; our SPL). Difficulty bins stay the file's."""
     out = []
     for e in records:
-        ok = e["dtg"] is not None and e["dtg"] <= distance
-        spl = e["l"] / max(e["l"], e["path_length"]) if ok else 0.0
-        out.append({**e, "success": ok, "spl": spl})
+        m = episode_metrics(e["l"], e["path_length"], math.inf if e["dtg"] is None else e["dtg"], e["stop_called"],
+                            distance)
+        out.append({**e, "success": m["success"], "spl": m["spl"]})
     return out
 
 
