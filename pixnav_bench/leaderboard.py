@@ -55,9 +55,12 @@ _SETTING_LABELS = (("noise_std", lambda v: f"noise {v:g}" if v else None),
 _CONTROL_SETTINGS = ("noise_std", "history", "require_stop", "success_rule", "streaming")
 
 
-def _is_control(settings: Mapping) -> bool:
+def is_control(settings: Mapping, ignore: tuple[str, ...] = ()) -> bool:
+    """Whether a run is a control of its plain run (a goal control, or a control setting away
+    from its default), the settings in ``ignore`` aside (a study of one of them compares those)."""
     return goal_control_of(settings) != "none" or any(
-        fmt(settings[k]) for k, fmt in _SETTING_LABELS if k in settings and k in _CONTROL_SETTINGS)
+        fmt(settings[k]) for k, fmt in _SETTING_LABELS
+        if k in settings and k in _CONTROL_SETTINGS and k not in ignore)
 
 
 #: settings a sweep varies (the paper's Tables 5 and 6): a run with one of them set is a sweep point
@@ -110,7 +113,7 @@ def _measured_row(r: Mapping) -> dict:
            "dtg_infinite": o["dtg"]["infinite"], "parameters": r.get("parameters"),
            "step_latency_ms": None if lat is None else 1000.0 * lat["mean_s"],
            "latency_device": None if lat is None else lat["device"],
-           "settings": settings_summary(r["settings"]), "control": _is_control(r["settings"])}
+           "settings": settings_summary(r["settings"]), "control": is_control(r["settings"])}
     row["mask_following"], row["mask_following_ci95"] = _mask_following(r)
     row.update(success_rates_by_rule(r["episodes"], r["settings"].get("success_distance")))
     for d in DIFFICULTIES:
@@ -170,7 +173,7 @@ def build_leaderboard(results: Sequence[Mapping], benchmark: str | None = None,
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in results:
         sweep = is_sweep(r["settings"])
-        if not sweeps and sweep or not controls and not sweep and _is_control(r["settings"]):
+        if not sweeps and sweep or not controls and not sweep and is_control(r["settings"]):
             continue
         groups.setdefault((r["benchmark_id"], r["benchmark_sha256"]), []).append(_measured_row(r))
     if benchmark is not None:

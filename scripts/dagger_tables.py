@@ -18,6 +18,8 @@ from pathlib import Path
 
 from pixnav_bench.metrics import GROUPS, aggregate, paired_difference
 
+from data_curve_plot import plain_result  # scripts/, beside this one
+
 REPO = Path(__file__).resolve().parents[1]
 D = REPO / "docs/results/dagger"
 #: model -> its DAgger run's CSVs, and the rows of its test-v2 table:
@@ -62,18 +64,11 @@ def _dagger_label(rounds: list[dict]) -> str:
 
 
 def _plain(folder: Path, model: str, ckpt: str | None) -> dict:
-    """The first plain (no goal control, no noise) test-v2 result of ``model`` in ``folder``."""
-    for p in sorted(folder.glob(f"test-v2__{model}__*.json")):
-        if p.name.endswith(".trajectories.json.gz"):
-            continue
-        r = json.loads(p.read_text())
-        s = r["settings"]
-        if s.get("goal_control") not in (None, "none") or s.get("noise_std"):
-            continue
-        if ckpt and not str(r.get("checkpoint", "")).endswith(ckpt):
-            continue
-        return r
-    raise SystemExit(f"no plain test-v2 result of {model} in {folder}")
+    """The plain test-v2 result of ``model`` in ``folder`` (``data_curve_plot.plain_result``)."""
+    r = plain_result(folder, model, ckpt)
+    if r is None:
+        raise SystemExit(f"no plain test-v2 result of {model} in {folder}")
+    return r
 
 
 def _cpu(how, rounds: list[dict]) -> str:

@@ -28,15 +28,17 @@ DAGGER_DIR = "docs/results/dagger/dagger"
 DAGGER_ROUNDS = "docs/results/dagger/causal-ssm-rgb-pixnav/rounds.csv"
 
 
-def _plain_result(folder: Path, checkpoint_suffix: str | None) -> dict | None:
-    """The newest plain (no goal control, default rule, no noise) test-v2 result of MODEL in ``folder``."""
+def plain_result(folder: Path, model: str, checkpoint_suffix: str | None) -> dict | None:
+    """The newest plain test-v2 result of ``model`` in ``folder`` (no goal control, noise, other
+    history or rule: ``leaderboard.is_control``) whose checkpoint ends with ``checkpoint_suffix``."""
+    from pixnav_bench.leaderboard import is_control
+
     found = []
-    for p in sorted(folder.glob(f"test-v2__{MODEL}__*.json")):
+    for p in sorted(folder.glob(f"test-v2__{model}__*.json")):
         if p.name.endswith(".trajectories.json.gz"):
             continue
         r = json.loads(p.read_text())
-        s = r.get("settings", {})
-        if s.get("goal_control") not in (None, "none") or s.get("noise_std", 0) or s.get("require_stop"):
+        if is_control(r.get("settings", {})):
             continue
         if checkpoint_suffix and not str(r.get("checkpoint", "")).endswith(checkpoint_suffix):
             continue
@@ -53,12 +55,12 @@ def collect(repo: Path = REPO) -> dict:
     """{"bc": {episodes: row}, "dagger": {"episodes": n, **row} or None, "missing": [...]}"""
     out: dict = {"bc": {}, "dagger": None, "missing": []}
     for n, (folder, ckpt) in BC_POINTS.items():
-        r = _plain_result(repo / folder, ckpt)
+        r = plain_result(repo / folder, MODEL, ckpt)
         if r is None:
             out["missing"].append(f"BC {n}: no plain test-v2 result in {folder}")
         else:
             out["bc"][n] = _row(r)
-    r = _plain_result(repo / DAGGER_DIR, None)
+    r = plain_result(repo / DAGGER_DIR, MODEL, None)
     if r is None:
         out["missing"].append(f"DAgger: no plain test-v2 result in {DAGGER_DIR}")
     else:

@@ -14,7 +14,8 @@ import sys
 from pathlib import Path
 
 from pixnav_bench.metrics import GROUPS, aggregate, episode_metrics
-from pixnav_bench.results import goal_control_of, load_results
+from pixnav_bench.leaderboard import is_control
+from pixnav_bench.results import load_results
 
 REPO = Path(__file__).resolve().parents[1]
 BUILTINS = ("oracle", "random", "forward", "stop", "forward-stop")
@@ -22,15 +23,14 @@ BUILTINS = ("oracle", "random", "forward", "stop", "forward-stop")
 
 def _plain(folder: Path, benchmark: str, rule: str | None) -> dict[str, dict]:
     """model -> its latest plain result on ``benchmark`` under ``rule`` (None: ours) in ``folder``:
-    no goal control, no noise, the full history, no stop required."""
+    no control but the rule (``leaderboard.is_control``)."""
     results, problems = load_results(folder)
     if problems:
         raise SystemExit(f"{folder}: damaged results: {problems}")
     out = {}
     for r in sorted(results, key=lambda r: r["created_utc"]):
         s = r["settings"]
-        if (r["benchmark_id"] != benchmark or goal_control_of(s) != "none" or s.get("noise_std")
-                or s.get("history", 64) not in (64, None) or s.get("require_stop")
+        if (r["benchmark_id"] != benchmark or is_control(s, ignore=("success_rule",))
                 or s.get("success_rule") not in ((None, "toolkit") if rule is None else (rule,))):
             continue
         out[r["model"]] = r
