@@ -300,19 +300,36 @@ def draw_twin(ctx, ep: BenchEpisode, depth: np.ndarray, rng: np.random.Generator
     return None
 
 
-def fill_shortfall(samplers: list, short: dict[str, int], cannot: Callable[[str], Exception]) -> None:
-    """The second round of a balanced draw: each kind's shortfall in ``short`` (in its order) goes,
-    one episode at a time, to the scenes still able to give it (``fill``; not in their ``gave_up``);
-    ``cannot(kind)`` is raised when no scene is."""
-    for d in short:
-        while short[d] > 0:
-            able = [s for s in samplers if d not in s.gave_up]
+def balanced_draw(refs: list[SceneRef], cfg: SimConfig, totals: dict[str, int], make: Callable,
+                  cannot: Callable[[str, list], Exception], *, threads: int = 1, progress: bool = False,
+                  rule: str = "") -> list:
+    """A balanced draw over the scenes, in two rounds: each scene's share of ``totals``
+    (``spread_quotas``) from its sampler ``make(ref, SceneContext)`` (``fill(quotas)`` returns what
+    it missed, ``gave_up`` the kinds it cannot give); then each kind's shortfall, in ``totals``'
+    order, one episode at a time from the scenes still able to give it. ``cannot(kind, samplers)``
+    is raised when no scene is. Returns the samplers in scene order (``rule``: the progress lines'
+    name of the draw rule)."""
+    from pixnav_data.episodes import SceneContext
+    from pixnav_data.sim.scenes import load_scene
+
+    samplers, short = [], {k: 0 for k in totals}
+    for ref, q in zip(refs, spread_quotas(totals, len(refs))):
+        if progress:
+            print(f"sampling {sum(q.values())} episodes in {ref.id}{rule}", file=sys.stderr, flush=True)
+        s = make(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads))
+        for k, missing in s.fill(q).items():
+            short[k] += missing
+        samplers.append(s)
+    for k in short:
+        while short[k] > 0:
+            able = [s for s in samplers if k not in s.gave_up]
             if not able:
-                raise cannot(d)
+                raise cannot(k, samplers)
             for s in able:
-                if short[d] == 0:
+                if short[k] == 0:
                     break
-                short[d] -= 1 - s.fill({d: 1}).get(d, 0)
+                short[k] -= 1 - s.fill({k: 1}).get(k, 0)
+    return samplers
 
 
 def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, threads: int = 1,
@@ -326,9 +343,7 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     Returns (episodes grouped by scene in sampling order, {scene id: difficulties it gave up}).
     Raises BenchConfigError when no scene can supply a difficulty's share.
     """
-    from pixnav_data.episodes import SceneContext
     from pixnav_data.generate import difficulty_totals
-    from pixnav_data.sim.scenes import load_scene
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise BenchConfigError("--episodes", f"must be an integer >= 1, got {n!r}")
@@ -337,25 +352,16 @@ def sample_episodes(refs: list[SceneRef], cfg: SimConfig, n: int, seed: int, *, 
     difficulties = check_difficulties(difficulties)
     stream = SamplerStream(stream)
     totals = difficulty_totals(n, difficulties)
-    quotas = spread_quotas(totals, len(refs))
-    samplers: list[_SceneSampler] = []
-    short = {d: 0 for d in difficulties}
-    for ref, q in zip(refs, quotas):
-        if progress:
-            print(f"sampling {sum(q.values())} episodes in {ref.id}", file=sys.stderr, flush=True)
-        s = _SceneSampler(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed, stream)
-        for d, missing in s.fill(q).items():
-            short[d] += missing
-        samplers.append(s)
 
-    def cannot(d: str) -> BenchConfigError:
+    def cannot(d: str, samplers: list) -> BenchConfigError:
         found = sum(x.difficulty.value == d for s in samplers for _, x in s.found)
         tried = sum(s.attempt for s in samplers)
         return BenchConfigError("--scenes", f"the scenes cannot supply {d} episodes ({Difficulty(d).interval}): "
                                             f"found {found} of {totals[d]} asked after {tried} attempts "
                                             f"(each scene gave up after {GIVE_UP} attempts in a row without one)")
 
-    fill_shortfall(samplers, short, cannot)
+    samplers = balanced_draw(refs, cfg, totals, lambda ref, ctx: _SceneSampler(ref, ctx, seed, stream), cannot,
+                             threads=threads, progress=progress)
     episodes = []
     for s in samplers:
         if progress and twins:

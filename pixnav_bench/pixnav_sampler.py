@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -239,25 +238,16 @@ def sample_pixnav(refs, cfg, n: int, seed: int, *, threads: int = 1, progress: b
     Returns ([(scene ref, draft)] grouped by scene in sampling order, the sampler's record:
     {"attempts", "skipped" {reason: count}, "drawn" {band: {bin: count}}, "gave_up" {scene: [bands]}}).
     BenchConfigError when the scenes cannot supply a band's share."""
-    from pixnav_data.episodes import SceneContext
     from pixnav_data.planning import difficulty_totals
-    from pixnav_data.sim.scenes import load_scene
 
-    from .episode_sets import fill_shortfall, spread_quotas
+    from .episode_sets import balanced_draw
 
-    totals = difficulty_totals(n, tuple(bands))
-    scenes, short = [], {b: 0 for b in bands}
-    for ref, q in zip(refs, spread_quotas(totals, len(refs))):
-        if progress:
-            print(f"sampling {sum(q.values())} episodes in {ref.id} (PixNav's rule)", file=sys.stderr, flush=True)
-        s = _Scene(ref, SceneContext.build(load_scene(ref), cfg, n_threads=threads), seed, twins)
-        for b, m in s.fill(q).items():
-            short[b] += m
-        scenes.append(s)
-    fill_shortfall(scenes, short, lambda b: BenchConfigError(
-        "--scenes", f"the scenes cannot supply {b} episodes (camera depth {DEPTH_BANDS[b][0]:g}-"
-                    f"{DEPTH_BANDS[b][1]:g} m) by PixNav's rule: each gave up after {GIVE_UP} attempts in a row "
-                    f"without one"))
+    scenes = balanced_draw(
+        refs, cfg, difficulty_totals(n, tuple(bands)), lambda ref, ctx: _Scene(ref, ctx, seed, twins),
+        lambda b, _: BenchConfigError("--scenes", f"the scenes cannot supply {b} episodes (camera depth "
+                                                  f"{DEPTH_BANDS[b][0]:g}-{DEPTH_BANDS[b][1]:g} m) by PixNav's rule: "
+                                                  f"each gave up after {GIVE_UP} attempts in a row without one"),
+        threads=threads, progress=progress, rule=" (PixNav's rule)")
     drawn = {b: {d: 0 for d in DIFFICULTIES} for b in bands}
     for s in scenes:
         for x in s.found:
