@@ -17,6 +17,14 @@ SHARED_SCENES = ("aws_small_house_nodoors.glb", "aws_hospital_partial.glb", "ren
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
+def without_keys(doc, keys: set[str]):
+    """A JSON document less the ``keys`` at any depth (what differs between two runs of one command)."""
+    if isinstance(doc, dict):
+        return {k: without_keys(v, keys) for k, v in doc.items() if k not in keys}
+    if isinstance(doc, list):
+        return [without_keys(v, keys) for v in doc]
+    return doc
+
 def require(condition: bool, reason: str) -> None:
     """Skip the calling test when ``condition`` is false, except in CI, where it fails."""
     if condition:

@@ -20,6 +20,8 @@ import pytest
 from pixnav_core.cli_run import os_error_message
 from pixnav_core.fileio import AtomicFile, atomic_path, atomic_save, atomic_write_bytes
 
+from conftest import without_keys
+
 REPO = Path(__file__).resolve().parents[1]
 NO_SPACE = "No space left on device"
 
@@ -213,17 +215,9 @@ def bench_file(tmp_path_factory):
 RUN_FIELDS = {"run_id", "sha256", "created_utc", "software", "step_latency", "step_time_s", "step_times_s", "timing"}
 
 
-def _without_run(doc):
-    if isinstance(doc, dict):
-        return {k: _without_run(v) for k, v in doc.items() if k not in RUN_FIELDS}
-    if isinstance(doc, list):
-        return [_without_run(v) for v in doc]
-    return doc
-
-
 def _result_without_run(path: Path) -> dict:
     """A result file's content less what differs from run to run (``RUN_FIELDS``, at any depth)."""
-    return _without_run(json.loads(path.read_text()))
+    return without_keys(json.loads(path.read_text()), RUN_FIELDS)
 
 
 EVAL = ["eval", "--model", "oracle", "--save-trajectories", "--json"]

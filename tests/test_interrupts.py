@@ -28,6 +28,7 @@ from pixnav_data.sim.config import SimConfig
 from pixnav_data.sim.scenes import resolve_scenes
 from pixnav_data.verify import verify_dataset, verify_shard
 
+from conftest import without_keys
 from test_train import RUN_ARGS, write_tiny_dataset
 
 pytestmark = pytest.mark.slow
@@ -209,11 +210,7 @@ TIMES = {"run_id", "created_utc", "sha256", "timing", "step_latency", "step_time
 
 
 def _content(doc):
-    if isinstance(doc, dict):
-        return {k: _content(v) for k, v in doc.items() if k not in TIMES}
-    if isinstance(doc, list):
-        return [_content(v) for v in doc]
-    return doc
+    return without_keys(doc, TIMES)
 
 
 def _batches(out: Path) -> list[Path]:
