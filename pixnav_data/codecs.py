@@ -9,10 +9,13 @@ from .sim.errors import ConfigError
 
 
 class RgbCodec(enum.StrEnum):
-    """How RGB frames are compressed inside ``foxglove.CompressedImage``."""
+    """How RGB frames are stored: ``raw`` as ``foxglove.RawImage`` rgb8 (lossless; the chunk's
+    zstd compresses it as well as PNG level 1 does, at a fifth of PNG's encode time and no decode),
+    ``png`` / ``jpeg`` inside ``foxglove.CompressedImage``."""
 
     PNG = "png"
     JPEG = "jpeg"
+    RAW = "raw"
 
     @classmethod
     def parse(cls, value: "str | RgbCodec") -> "RgbCodec":
@@ -21,6 +24,13 @@ class RgbCodec(enum.StrEnum):
         except ValueError:
             raise ConfigError("rgb_codec", f"{value!r} is not one of {list(RGB_CODECS)}") from None
 
+    @property
+    def schema(self) -> str:
+        """The Foxglove schema of the RGB topics (/goal/rgb, /camera/rgb) under this codec."""
+        return "foxglove.RawImage" if self is RgbCodec.RAW else "foxglove.CompressedImage"
 
-#: the codec names, for a command line's choices
+
+#: the codec names, for a command line's choices (in this order: format 2's schema lists the first two)
 RGB_CODECS = tuple(c.value for c in RgbCodec)
+#: the codec of new datasets (the shipped specs pin ``png``, their bytes)
+DEFAULT_RGB_CODEC = RgbCodec.RAW

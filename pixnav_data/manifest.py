@@ -16,7 +16,7 @@ On-disk layout of a dataset::
                                 not part of the dataset, ignored by the loader and by verify
 
 Each split's ``generation`` entry records how it was made: the settings, the plan's capacities
-and quotas, and (since issue 14, optional: older datasets lack them) ``rgb_encoding`` (the PNG
+and quotas, and (since issue 14, optional: older datasets lack them) ``rgb_encoding`` (raw rgb8, the PNG
 level and row filter, or the JPEG quality), ``projection`` (what the run projected at its start:
 bytes with its interval, frames and draws, per difficulty, from which calibration) and
 ``measured`` (what it wrote), which ``pixnav-gen info`` shows side by side. Only what the seed
@@ -56,6 +56,7 @@ from .episode_index import EpisodeTable, check_record, write_index
 from .errors import ManifestError
 from .sim.errors import ConfigError
 from .records import episode_id
+from .codecs import DEFAULT_RGB_CODEC
 from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_counts, shard_file
 
 MANIFEST_NAME = "manifest.json"
@@ -106,7 +107,7 @@ def manifest_sha256(manifest: dict) -> str:
     return hashlib.sha256(canonical_json({k: v for k, v in manifest.items() if k != "sha256"})).hexdigest()
 
 
-def new_manifest(cfg: SimConfig, rgb_codec: str = RgbCodec.PNG, generator: str = GENERATOR_VERSION) -> dict:
+def new_manifest(cfg: SimConfig, rgb_codec: str = DEFAULT_RGB_CODEC, generator: str = GENERATOR_VERSION) -> dict:
     """An empty manifest (no splits) for datasets made with ``cfg`` by ``generator`` (the version the
     sampler stream's bytes are: ``sampler_stream.generator_version``)."""
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "generator_version": generator,

@@ -19,7 +19,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
-from .codecs import RGB_CODECS, RgbCodec
+from .codecs import DEFAULT_RGB_CODEC, RGB_CODECS, RgbCodec
 from .errors import GenerationError
 from .sampler_stream import DEFAULT_STREAM, UNRECORDED, SamplerStream, parse_stream, stream_entry
 from .sim.config import DIFFICULTIES, Difficulty, SimConfig
@@ -61,8 +61,9 @@ class GenSettings:
     """shard size; the plan has ceil(episodes / episodes_per_shard) shards"""
     difficulties: tuple[Difficulty, ...] = tuple(Difficulty)
     """difficulties to generate (names are taken too), stored in easy/medium/hard order"""
-    rgb_codec: RgbCodec = RgbCodec.PNG
-    """png (lossless) or jpeg (a name is taken too)"""
+    rgb_codec: RgbCodec = DEFAULT_RGB_CODEC
+    """raw (lossless RawImage rgb8, the fastest to write and read), png (lossless, pixnav-gen/0.3.0's
+    default and the shipped specs') or jpeg (a name is taken too)"""
     sampler_stream: SamplerStream = DEFAULT_STREAM
     """the goal draw's random stream (``sampler_stream``): lazy (casts only the pixels it tests) or
     full-view (pixnav-gen/0.2.0's bytes, pinned by the shipped specs); the same distribution"""
@@ -85,7 +86,7 @@ class GenSettings:
                                                 f"got {','.join(diffs)}")
         object.__setattr__(self, "difficulties", tuple(d for d in Difficulty if d in diffs))
         if self.rgb_codec not in RGB_CODECS:
-            raise ConfigError("--rgb-codec", f"must be {' or '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
+            raise ConfigError("--rgb-codec", f"must be one of {', '.join(RGB_CODECS)}, got {self.rgb_codec!r}")
         object.__setattr__(self, "rgb_codec", RgbCodec(self.rgb_codec))
         object.__setattr__(self, "sampler_stream", parse_stream(self.sampler_stream))
         if self.plan_version not in PLAN_VERSIONS or isinstance(self.plan_version, bool):

@@ -18,8 +18,9 @@ Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
              /camera/calibration foxglove.CameraCalibration  K, P from SimConfig
              /tf                 foxglove.FrameTransform     world->base_link, base_link->camera,
                                                              camera->camera_optical
-             /goal/rgb           foxglove.CompressedImage    PNG (lossless; zlib level PNG_LEVEL,
-                                                             row filter PNG_FILTER) or JPEG
+             /goal/rgb           foxglove.RawImage           rgb8, lossless (format 3: codec raw), or
+                                 foxglove.CompressedImage    PNG (lossless; zlib level PNG_LEVEL,
+                                                             row filter PNG_FILTER) or JPEG (format 2)
              /goal/depth         foxglove.RawImage           16UC1, millimetres
              /goal/mask          foxglove.RawImage           mono8, 0/255
              /tf_static          foxglove.FrameTransform     map->world (format 2)
@@ -40,7 +41,13 @@ Topics, per episode (Foxglove well-known schemas, protobuf; labels JSON):
 Frames: ``world`` is Habitat's (Y up, -Z forward). ``map`` is a Z-up root (REP-103,
 so Foxglove's 3-D panel shows the floor flat): map->world is +90 degrees about X,
 (x, y, z)_world -> (x, -z, y)_map. Format 1 shards (no map frame, no annotations or
-scene, times from 0) stay readable; the writer writes format 2.
+scene, times from 0) stay readable. The writer writes format 2 for the codecs png and jpeg
+(their bytes are pinned by the shipped specs) and format 3 for raw: format 2 with the RGB
+topics as RawImage rgb8 and ``raw`` among the /episode schema's codecs (``channels_of``).
+
+RGB under the codec raw (issue 29) is stored as the rendered pixels: the chunk's zstd
+compresses a frame to within a few percent of PNG level 1's size (smaller on some scenes) at
+a fifth of its encode time, and the reader copies it instead of inflating it.
 
 Depth is stored as RawImage ``16UC1`` in millimetres (rounded, so within 0.5 mm;
 beyond 65.535 m clipped): zstd on the chunk compresses it about as well as a
@@ -80,10 +87,12 @@ STEP_NS = 100_000_000
 SHARDS_DIR = "shards"
 #: name of the MCAP metadata record holding the shard's own episode index
 INDEX_METADATA = "pixnav.index"
-#: format written; 2 added the map frame, annotations, the scene and EPOCH_NS times
+#: format written for png and jpeg; 2 added the map frame, annotations, the scene and EPOCH_NS times
 SHARD_FORMAT_VERSION = 2
+#: format written for raw RGB (``shard_format_version``): format 2 with RawImage rgb8 RGB topics
+RAW_SHARD_FORMAT_VERSION = 3
 #: formats the reader and ``verify`` read
-READABLE_SHARD_VERSIONS = (1, 2)
+READABLE_SHARD_VERSIONS = (1, 2, 3)
 #: log_time of a format-2 shard's first message: 2024-01-01T00:00:00Z in ns since the Unix epoch
 EPOCH_NS = 1_704_067_200 * 1_000_000_000
 #: zlib level of PNG frames: on 120 x 160 frames level 1 is within 3 % of level 3's size at
@@ -134,7 +143,7 @@ EPISODE_FIELDS: dict[str, dict] = {
     "scene_hash": _STR, "difficulty": {"enum": list(DIFFICULTIES)}, "attempt": _INT,
     "start_position": _VEC3, "start_yaw": _NUM, "goal_pixel": _PIX, "goal_point": _VEC3, "nav_goal": _VEC3,
     "geodesic": _NUM, "oracle_success": _BOOL, "path_length": _NUM, "num_steps": _INT,
-    "rgb_codec": {"enum": list(RGB_CODECS)}, "generator_version": _STR}
+    "rgb_codec": {"enum": list(RGB_CODECS[:2])}, "generator_version": _STR}
 #: /episode fields that describe the shard's encoding rather than copy the record
 EPISODE_EXTRA = ("num_steps", "rgb_codec", "generator_version")
 #: the /step message (pixnav.Step): field -> JSON schema. Every field but ``step`` (the step index)
@@ -147,6 +156,8 @@ STEP_FIELDS: dict[str, dict] = {
 #: every shard keeps the one schema and readers that do not know a field ignore it
 OPTIONAL_STEP_FIELDS: dict[str, dict] = {"executed_action": _INT}
 EPISODE_SCHEMA = _json_schema("pixnav.Episode", EPISODE_FIELDS)
+#: format 3's /episode schema: format 2's with every codec (raw included) in the enum
+EPISODE_SCHEMA_V3 = _json_schema("pixnav.Episode", {**EPISODE_FIELDS, "rgb_codec": {"enum": list(RGB_CODECS)}})
 STEP_SCHEMA = _json_schema("pixnav.Step", STEP_FIELDS)
 
 
@@ -191,14 +202,28 @@ FOXGLOVE_CHANNELS: dict[str, str] = {
     "/camera/annotations": "foxglove.ImageAnnotations",
     "/scene": "foxglove.SceneUpdate",
 }
-#: topic -> schema name of the format written
+#: topic -> schema name of format 2 (the Foxglove topics' order is the registration order)
 CHANNELS: dict[str, str] = {**CHANNELS_V1, **FOXGLOVE_CHANNELS}
+#: the topics whose schema the RGB codec decides
+RGB_TOPICS = ("/goal/rgb", "/camera/rgb")
 
 
-def expected_schema(name: str) -> tuple[str, bytes, str]:
-    """(schema encoding, schema data, message encoding) this format uses for a schema name."""
+def shard_format_version(codec: RgbCodec) -> int:
+    """The shard format a writer with this codec writes: 3 for raw, 2 for png and jpeg."""
+    return RAW_SHARD_FORMAT_VERSION if codec is RgbCodec.RAW else SHARD_FORMAT_VERSION
+
+
+def channels_of(codec: RgbCodec) -> dict[str, str]:
+    """Topic -> schema name of the shards written with ``codec`` (format 2's or format 3's)."""
+    return {t: codec.schema if t in RGB_TOPICS else name for t, name in CHANNELS.items()}
+
+
+def expected_schema(name: str, version: int = SHARD_FORMAT_VERSION) -> tuple[str, bytes, str]:
+    """(schema encoding, schema data, message encoding) shard format ``version`` uses for a schema name."""
     if name in PROTOBUF_TYPES:
         return "protobuf", build_file_descriptor_set(PROTOBUF_TYPES[name]).SerializeToString(), "protobuf"
+    if name == "pixnav.Episode" and version >= RAW_SHARD_FORMAT_VERSION:
+        return "jsonschema", EPISODE_SCHEMA_V3, "json"
     return "jsonschema", _JSON_SCHEMAS[name], "json"
 
 

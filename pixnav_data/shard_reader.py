@@ -37,8 +37,9 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from .errors import ShardError
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (CHANNELS, CHANNELS_V1, EPISODE_EXTRA, EPISODE_FIELDS, FOOTER_LEN, FOXGLOVE_CHANNELS,
-                           INDEX_METADATA, MAGIC, OPTIONAL_STEP_FIELDS, PROTOBUF_TYPES, READABLE_SHARD_VERSIONS, RECORD_HEADER,
-                           RECORD_HEADER_FMT, STEP_FIELDS, EpisodeEntry, episode_checksum, expected_schema)
+                           INDEX_METADATA, MAGIC, OPTIONAL_STEP_FIELDS, PROTOBUF_TYPES, RAW_SHARD_FORMAT_VERSION,
+                           READABLE_SHARD_VERSIONS, RECORD_HEADER, RECORD_HEADER_FMT, SHARD_FORMAT_VERSION, STEP_FIELDS,
+                           EpisodeEntry, RgbCodec, channels_of, episode_checksum, expected_schema)
 
 # Errors the decoding of damaged bytes may raise; each becomes a ShardError.
 DECODE_ERRORS = (McapError, struct.error, zstandard.ZstdError, DecodeError, ValueError,
@@ -102,11 +103,24 @@ def read_summary(f, size: int, name: str) -> ShardSummary:
     return out
 
 
+def format_channels(summary: ShardSummary) -> tuple[dict[str, str], int]:
+    """(topic -> schema name, shard format) a summary's channels claim: format 1 by its topics,
+    format 3 (raw RGB) by a RawImage schema on /camera/rgb, format 2 otherwise."""
+    topics = {ch.topic: ch for ch in summary.channels.values()}
+    if set(topics) == set(CHANNELS_V1):
+        return CHANNELS_V1, 1
+    rgb = topics.get("/camera/rgb")
+    schema = summary.schemas.get(rgb.schema_id) if rgb is not None else None
+    if schema is not None and schema.name == RgbCodec.RAW.schema:
+        return channels_of(RgbCodec.RAW), RAW_SHARD_FORMAT_VERSION
+    return CHANNELS, SHARD_FORMAT_VERSION
+
+
 def schema_problems(summary: ShardSummary) -> list[str]:
     """Channels whose topic, schema or encodings differ from this format's (empty if none)."""
     problems = []
     topics = {ch.topic: ch for ch in summary.channels.values()}
-    channels = CHANNELS_V1 if set(topics) == set(CHANNELS_V1) else CHANNELS  # format 1 or format 2
+    channels, version = format_channels(summary)
     if set(topics) != set(channels):
         problems.append(f"channels {sorted(set(topics) ^ set(channels))} missing or unexpected")
     for topic, ch in sorted(topics.items()):
@@ -114,7 +128,7 @@ def schema_problems(summary: ShardSummary) -> list[str]:
             continue
         name = channels[topic]
         schema = summary.schemas.get(ch.schema_id)
-        encoding, data, msg_encoding = expected_schema(name)
+        encoding, data, msg_encoding = expected_schema(name, version)
         if schema is None:
             problems.append(f"channel {topic}: no schema {ch.schema_id}")
         elif (schema.name, schema.encoding, schema.data) != (name, encoding, data):
@@ -180,7 +194,16 @@ def _image_dims(msg, h: int, w: int, what: str) -> None:
         raise ValueError(f"{what} is {msg.height} x {msg.width}, calibration says {h} x {w}")
 
 
-def _rgb(msg: CompressedImage, h: int, w: int, what: str) -> np.ndarray:
+def _rgb(data: bytes, codec: str, h: int, w: int, what: str) -> np.ndarray:
+    """One RGB message's payload -> (H, W, 3) uint8: a RawImage rgb8 (codec raw) or a CompressedImage."""
+    if codec == RgbCodec.RAW:
+        msg = _decode_proto(RawImage, data)
+        _image_dims(msg, h, w, what)
+        if msg.encoding != "rgb8" or msg.step != 3 * w or len(msg.data) != 3 * h * w:
+            raise ValueError(f"{what}: {msg.encoding} (step {msg.step}) with {len(msg.data)} bytes "
+                             f"is not rgb8 {h} x {w}")
+        return np.frombuffer(msg.data, np.uint8).reshape(h, w, 3).copy()
+    msg = _decode_proto(CompressedImage, data)
     img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
     if img is None or img.shape != (h, w, 3):
         raise ValueError(f"{what} ({msg.format}) does not decode to {h} x {w} x 3")
@@ -242,9 +265,9 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
             if len(by_topic[topic]) != n:
                 raise ValueError(f"{len(by_topic[topic])} messages on {topic}, expected {n} for {S} steps")
             for data in by_topic[topic]:
-                _decode_proto(PROTOBUF_TYPES[CHANNELS[topic]], data)
-    rgb = np.stack([_rgb(_decode_proto(CompressedImage, d), h, w, f"/camera/rgb {s}")
-                    for s, d in enumerate(by_topic["/camera/rgb"])])
+                _decode_proto(PROTOBUF_TYPES[FOXGLOVE_CHANNELS[topic]], data)
+    codec = meta.get("rgb_codec", RgbCodec.PNG)  # format 1 has no codec field: its frames are PNG
+    rgb = np.stack([_rgb(d, codec, h, w, f"/camera/rgb {s}") for s, d in enumerate(by_topic["/camera/rgb"])])
     depth = np.stack([_depth(_decode_proto(RawImage, d), h, w, f"/camera/depth {s}")
                       for s, d in enumerate(by_topic["/camera/depth"])])
     tracked_mask = np.stack([_mask(_decode_proto(RawImage, d), h, w, f"/goal/tracked_mask {s}")
@@ -252,7 +275,7 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
     return EpisodeRecord(
         **{name: meta[name] for name in EPISODE_FIELDS if name not in EPISODE_EXTRA},
         **{name: [st[name] for st in steps] for name in STEP_FIELDS if name != "step"},
-        goal_rgb=_rgb(_decode_proto(CompressedImage, by_topic["/goal/rgb"][0]), h, w, "/goal/rgb"),
+        goal_rgb=_rgb(by_topic["/goal/rgb"][0], codec, h, w, "/goal/rgb"),
         goal_depth=_depth(_decode_proto(RawImage, by_topic["/goal/depth"][0]), h, w, "/goal/depth"),
         goal_mask=_mask(_decode_proto(RawImage, by_topic["/goal/mask"][0]), h, w, "/goal/mask"),
         rgb=rgb, depth=depth, tracked_mask=tracked_mask, intrinsics=intrinsics, **optional)

@@ -30,12 +30,14 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from pixnav_core.fileio import AtomicFile
 
 from . import GENERATOR_VERSION
+from .codecs import DEFAULT_RGB_CODEC
 from .errors import ShardError
 from .records import CameraIntrinsics, EpisodeRecord
-from .shard_format import (BASE, CAMERA, CHANNELS, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
+from .shard_format import (BASE, CAMERA, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
                            JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, OPTIONAL_STEP_FIELDS,
-                           PNG_FILTER, PNG_LEVEL, SHARD_FORMAT_VERSION, STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
-                           canonical_json, difficulty_counts, episode_checksum, expected_schema, json_value, shard_file)
+                           PNG_FILTER, PNG_LEVEL, STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
+                           canonical_json, channels_of, difficulty_counts, episode_checksum, expected_schema, json_value,
+                           shard_file, shard_format_version)
 from .sim.config import SimConfig
 
 #: the writer closes a chunk past this many uncompressed bytes (and always at an episode's end)
@@ -53,13 +55,18 @@ PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL,
 
 
 def rgb_encoding(codec: RgbCodec) -> dict:
-    """How this writer compresses RGB frames, as a split's manifest entry records it."""
+    """How this writer stores RGB frames, as a split's manifest entry records it."""
+    if codec is RgbCodec.RAW:
+        return {"codec": codec.value, "encoding": "rgb8"}
     if codec is RgbCodec.PNG:
         return {"codec": codec.value, "png_level": PNG_LEVEL, "png_filter": PNG_FILTER}
     return {"codec": codec.value, "jpeg_quality": JPEG_QUALITY}
 
 
 def _encode_rgb(img: np.ndarray, codec: RgbCodec) -> bytes:
+    """A frame (H, W, 3) uint8 as the codec stores it: its rgb8 rows (raw) or a PNG / JPEG file."""
+    if codec is RgbCodec.RAW:
+        return np.ascontiguousarray(img, np.uint8).tobytes()
     # cvtColor gives the same BGR pixels as a reversed-channel copy (img[..., ::-1]) in a tenth of its time
     bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     if codec is RgbCodec.PNG:
@@ -72,10 +79,15 @@ def _encode_rgb(img: np.ndarray, codec: RgbCodec) -> bytes:
 
 
 def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec, encoded: bytes | None = None) -> bytes:
-    """One frame (H, W, 3) as a CompressedImage; ``encoded``, when given, is its ``_encode_rgb`` already."""
+    """One frame (H, W, 3) as a RawImage rgb8 (raw) or a CompressedImage; ``encoded``, when given,
+    is its ``_encode_rgb`` already."""
     data = _encode_rgb(img, codec) if encoded is None else encoded
-    return _stamp(CompressedImage(frame_id=OPTICAL, format=codec.value, data=data),
-                  t).SerializeToString(deterministic=True)
+    if codec is RgbCodec.RAW:
+        h, w = img.shape[:2]
+        msg = RawImage(frame_id=OPTICAL, width=w, height=h, encoding="rgb8", step=3 * w, data=data)
+    else:
+        msg = CompressedImage(frame_id=OPTICAL, format=codec.value, data=data)
+    return _stamp(msg, t).SerializeToString(deterministic=True)
 
 
 def depth_mm(depth: np.ndarray) -> np.ndarray:
@@ -267,7 +279,7 @@ class ShardWriter:
     The same records, config and codec always give the same bytes. ``add`` raises
     ShardError (naming the episode) for a record that does not fit ``cfg`` or its place."""
 
-    def __init__(self, path: str | Path, cfg: SimConfig, rgb_codec: str | RgbCodec = RgbCodec.PNG,
+    def __init__(self, path: str | Path, cfg: SimConfig, rgb_codec: str | RgbCodec = DEFAULT_RGB_CODEC,
                  generator: str = GENERATOR_VERSION):
         self.path, self.cfg, self.generator = Path(path), cfg, generator
         self.codec = RgbCodec.parse(rgb_codec)
@@ -282,8 +294,9 @@ class ShardWriter:
         self._w.start(profile="", library=f"{generator} {LIBRARY_IDENTIFIER}")
         schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        for topic, schema_name in CHANNELS.items():
-            encoding, data, msg_encoding = expected_schema(schema_name)
+        self.format_version = shard_format_version(self.codec)
+        for topic, schema_name in channels_of(self.codec).items():
+            encoding, data, msg_encoding = expected_schema(schema_name, self.format_version)
             if schema_name not in schema_ids:
                 schema_ids[schema_name] = self._w.register_schema(schema_name, encoding, data)
             self._channels[topic] = self._w.register_channel(topic, msg_encoding, schema_ids[schema_name])
@@ -337,7 +350,7 @@ class ShardWriter:
             self.abort()
             raise ShardError(self.path.name, "no episodes to write")
         try:
-            self._w.add_metadata(INDEX_METADATA, {"format_version": str(SHARD_FORMAT_VERSION),
+            self._w.add_metadata(INDEX_METADATA, {"format_version": str(self.format_version),
                                                   "episodes": canonical_json([e.to_dict() for e in self.entries]).decode()})
             self._w.finish()
             self._file.commit()
@@ -365,7 +378,7 @@ class ShardWriter:
 
 
 def write_shard(path: str | Path, records: Iterable[EpisodeRecord], cfg: SimConfig,
-                rgb_codec: str | RgbCodec = RgbCodec.PNG) -> ShardInfo:
+                rgb_codec: str | RgbCodec = DEFAULT_RGB_CODEC) -> ShardInfo:
     """Write one shard's episodes, in order, to ``path`` atomically (see ShardWriter)."""
     with ShardWriter(path, cfg, rgb_codec) as w:
         for rec in records:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pixnav_data.codecs import DEFAULT_RGB_CODEC
 from pixnav_data.sim.config import Difficulty, SimConfig
 from pixnav_data.manifest import add_split, new_manifest, write_manifest
 from pixnav_data.records import CameraIntrinsics, EpisodeRecord, episode_id
@@ -76,7 +77,7 @@ def shard_records(cfg: SimConfig, split: str, shard: int, n: int, seed: int = 0,
 
 def make_dataset(root: Path, cfg: SimConfig = SMALL, split: str = "train", shards: int = 2, per_shard: int = 3,
                  seed: int = 0, manifest: dict | None = None, scene: str | None = None,
-                 rgb_codec: str = "png") -> tuple[dict, dict[str, EpisodeRecord]]:
+                 rgb_codec: str = DEFAULT_RGB_CODEC) -> tuple[dict, dict[str, EpisodeRecord]]:
     """Write a small dataset (or add a split to ``manifest``); returns (manifest, records by id)."""
     (root / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
     scene = scene or f"procedural:1:{seed}"

@@ -4,6 +4,7 @@ record validation, and atomic writes under SIGKILL."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import signal
@@ -35,14 +36,16 @@ FOXGLOVE = {"/camera/calibration": CameraCalibration, "/tf": FrameTransform, "/g
             "/camera/rgb": CompressedImage, "/goal/depth": RawImage, "/goal/mask": RawImage,
             "/camera/depth": RawImage, "/goal/tracked_mask": RawImage, "/tf_static": FrameTransform,
             "/goal/annotations": ImageAnnotations, "/camera/annotations": ImageAnnotations, "/scene": SceneUpdate}
+#: format 3 (codec raw): the RGB topics are RawImage rgb8
+FOXGLOVE_RAW = {**FOXGLOVE, "/goal/rgb": RawImage, "/camera/rgb": RawImage}
 
 
-@pytest.fixture
-def written(tmp_path):
+@pytest.fixture(params=["raw", "png"])
+def written(tmp_path, request):
     recs = shard_records(SMALL, "train", 3, 4, seed=1)
     recs[1].depth[0, 5, 5] = 70.0  # beyond 16-bit millimetres: clipped
     path = tmp_path / shard_file("train", 3)
-    return path, recs, write_shard(path, recs, SMALL)
+    return path, recs, write_shard(path, recs, SMALL, rgb_codec=request.param)
 
 
 def assert_same(got: EpisodeRecord, want: EpisodeRecord) -> None:
@@ -89,19 +92,21 @@ def test_jpeg_on_request_and_unknown_codec(tmp_path):
 def test_every_image_calibration_and_pose_decodes_with_foxglove_schemas(written):
     path, recs, info = written
     seen: dict[str, int] = {}
+    raw = read_summary_codec(path) == "raw"
+    foxglove = FOXGLOVE_RAW if raw else FOXGLOVE
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
         for schema, channel, message in reader.iter_messages():
             seen[channel.topic] = seen.get(channel.topic, 0) + 1
-            if channel.topic in FOXGLOVE:
-                cls = FOXGLOVE[channel.topic]
+            if channel.topic in foxglove:
+                cls = foxglove[channel.topic]
                 assert (schema.name, schema.encoding, channel.message_encoding) == \
                        (cls.DESCRIPTOR.full_name, "protobuf", "protobuf")
                 cls.FromString(message.data)  # the Foxglove library's own class parses it
             else:
                 assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
-        decoded = {c.topic: d for _, c, _, d in reader.iter_decoded_messages(topics=list(FOXGLOVE))
-                   if c.topic in ("/camera/calibration", "/goal/depth", "/goal/mask")}
+        decoded = {c.topic: d for _, c, _, d in reader.iter_decoded_messages(topics=list(foxglove))
+                   if c.topic in ("/camera/calibration", "/goal/depth", "/goal/mask", "/goal/rgb")}
     steps = sum(r.num_steps for r in recs)
     assert seen["/camera/rgb"] == seen["/camera/depth"] == seen["/step"] == seen["/goal/tracked_mask"] == steps
     assert seen["/tf"] == 3 * len(recs) + 2 * steps and seen["/goal/rgb"] == seen["/episode"] == len(recs)
@@ -111,6 +116,42 @@ def test_every_image_calibration_and_pose_decodes_with_foxglove_schemas(written)
     assert (cal.width, cal.height) == (SMALL.width, SMALL.height)
     assert list(cal.K) == pytest.approx([fx, 0, (SMALL.width - 1) / 2, 0, fx, (SMALL.height - 1) / 2, 0, 0, 1])
     assert (decoded["/goal/depth"].encoding, decoded["/goal/mask"].encoding) == ("16UC1", "mono8")
+    goal = decoded["/goal/rgb"]
+    if raw:  # Foxglove's own RawImage rgb8: the rendered pixels, row by row
+        assert (goal.encoding, goal.width, goal.height, goal.step) == ("rgb8", SMALL.width, SMALL.height, 3 * SMALL.width)
+        assert np.array_equal(np.frombuffer(goal.data, np.uint8).reshape(SMALL.height, SMALL.width, 3),
+                              recs[-1].goal_rgb)
+    else:
+        assert goal.format == "png"
+
+
+def read_summary_codec(path: Path) -> str:
+    """The codec a shard's index names for its episodes (each /episode carries it too)."""
+    with open(path, "rb") as f:
+        return {json.loads(m.data)["rgb_codec"] for _, _, m in make_reader(f).iter_messages(topics=["/episode"])}.pop()
+
+
+def test_raw_shards_are_format_3_and_png_shards_keep_format_2s_schemas(tmp_path):
+    """png keeps format 2's bytes (the shipped specs pin them): its /episode schema lists png and jpeg
+    only; raw writes format 3, whose schema adds raw and whose RGB topics are RawImage."""
+    recs = shard_records(SMALL, "train", 0, 2, seed=4)
+    found = {}
+    for codec in ("png", "raw"):
+        path = tmp_path / codec / shard_file("train", 0)
+        path.parent.mkdir()
+        write_shard(path, recs, SMALL, rgb_codec=codec)
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            meta = {m.name: m.metadata for m in reader.iter_metadata()}[shards.INDEX_METADATA]
+        schema_of = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
+        enum = json.loads(schema_of["/episode"].data)["properties"]["rgb_codec"]["enum"]
+        found[codec] = (meta["format_version"], schema_of["/camera/rgb"].name, schema_of["/goal/rgb"].name, enum)
+        with ShardReader(path) as r:
+            assert not shards.schema_problems(r.summary)
+            assert_same(r.read_episode(r.index()[1]), recs[1])
+    assert found["png"] == ("2", "foxglove.CompressedImage", "foxglove.CompressedImage", ["png", "jpeg"])
+    assert found["raw"] == ("3", "foxglove.RawImage", "foxglove.RawImage", ["png", "jpeg", "raw"])
 
 
 def test_tf_carries_the_pose(written):

@@ -229,7 +229,8 @@ def _make(out, monkeypatch, params):
     with monkeypatch.context() as mp:
         mp.setattr(shard_writer, "PNG_PARAMS", params)
         gen.generate(out, resolve_scenes(["procedural:1:3"]),
-                     gen.GenSettings(episodes=3, episodes_per_shard=2, seed=4), CFG, workers=1, progress=False)
+                     gen.GenSettings(episodes=3, episodes_per_shard=2, seed=4, rgb_codec="png"), CFG, workers=1,
+                     progress=False)
 
 
 def _episodes(root):
