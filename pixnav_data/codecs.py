@@ -10,7 +10,7 @@ from .sim.errors import ConfigError
 
 class RgbCodec(enum.StrEnum):
     """How RGB frames are stored: ``raw`` as ``foxglove.RawImage`` rgb8 (lossless; the chunk's
-    zstd compresses it as well as PNG level 1 does, at a fifth of PNG's encode time and no decode),
+    zstd compresses it as well as PNG level 1 does, at about a third of PNG's encode time and no decode),
     ``png`` / ``jpeg`` inside ``foxglove.CompressedImage``."""
 
     PNG = "png"

@@ -237,9 +237,13 @@ def test_the_full_view_stream_writes_a_dataset_and_a_benchmark_as_before(tmp_pat
     from pixnav_data import generate as gen
     from pixnav_data.manifest import load_manifest
 
+    # the shipped specs pin the stream, the plan and the codec of their bytes
+    assert all({"sampler_stream": "full-view", "plan_version": 1, "rgb_codec": "png"}.items() <= doc["defaults"].items()
+               for doc in _shipped("datasets"))
     out = tmp_path / "d"
     gen.generate(out, resolve_scenes(["procedural:1:7"]),
-                 gen.GenSettings(episodes=3, episodes_per_shard=3, seed=13, sampler_stream="full-view", plan_version=1),
+                 gen.GenSettings(episodes=3, episodes_per_shard=3, seed=13, sampler_stream="full-view", plan_version=1,
+                                 rgb_codec="png"),
                  CFG.replace(height=60, width=80, max_steps=8), workers=1, progress=False)
     got = {str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest() for p in out.rglob("*.mcap")}
     assert got == DATASET_DIGESTS
