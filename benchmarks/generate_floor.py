@@ -1,14 +1,16 @@
-"""What a shard's byte-pinned codecs cost beside the rendering its frames need (issue 29, item 2).
+"""What a shard's codecs cost beside the rendering its frames need (issue 29, item 2).
 
-A shard's bytes are pinned (the shipped specs' digests, per-episode checksums), so three of its
-stages run C code whose output may not change: the PNG deflate of every RGB frame (OpenCV, zlib
-level ``PNG_LEVEL``, filter ``PNG_FILTER``), the zstd compression of every episode's chunk and the
-SHA-256 of the chunks and of every message (the per-episode checksums). Per scene (a procedural
-apartment and the given scene files), a few episodes are drawn and recorded once; then, in one
-process with one thread, their frames are rendered again, encoded, their chunks compressed and
-hashed, and each is printed as microseconds per recorded frame and as a multiple of the
-rendering. Generation / rendering cannot fall below 1 + the pinned share (the draws, the oracle
-and the messages' Python come on top).
+Three of a shard's stages run C code whose output the format fixes: the RGB codec of every
+frame, the zstd compression of every episode's chunk and the SHA-256 of the chunks and of every
+message (the per-episode checksums). Under ``png`` (the shipped specs' codec, bytes pinned) the
+codec is OpenCV's PNG deflate (zlib level ``PNG_LEVEL``, filter ``PNG_FILTER``); under ``raw``
+(the default since issue 29) it is a copy of the rendered rows, and the chunk's zstd compresses
+them with depth and masks. Per scene (a procedural apartment and the given scene files), a few
+episodes are drawn and recorded once; then, in one process with one thread, their frames are
+rendered again and, per codec, encoded, their chunks compressed and hashed, each printed as
+microseconds per recorded frame and as a multiple of the rendering, with the chunk bytes per
+frame. Generation / rendering cannot fall below 1 + the codec's share (the draws, the oracle and
+the messages' Python come on top).
 
     OMP_NUM_THREADS=1 python benchmarks/generate_floor.py [SCENE ...] [--clock cpu] [--out FILE]
 """
@@ -41,7 +43,8 @@ REPEATS = 4
 
 
 def floor_of_scene(spec: str, cfg: SimConfig, clock) -> dict:
-    """Microseconds per recorded frame of rendering, PNG deflate, zstd and SHA-256 on one scene."""
+    """Microseconds per recorded frame of rendering, and per codec (png, raw) of the RGB encoding,
+    zstd and SHA-256 on one scene, with the compressed bytes per frame."""
     ref = resolve_scenes([spec])[0]
     settings = gen.GenSettings(episodes=2 * PER_DIFFICULTY, episodes_per_shard=2 * PER_DIFFICULTY,
                                difficulties=("easy", "medium"))
@@ -50,9 +53,6 @@ def floor_of_scene(spec: str, cfg: SimConfig, clock) -> dict:
     recs = [record_episode(ctx, d, split="train", shard=0, index=i, attempt=a)
             for i, (a, d) in enumerate(gen.shard_draws(ctx, shard, settings))]
     frames = sum(r.num_steps for r in recs)
-    msgs = [shard_writer.encode_episode(r, shard_writer.RgbCodec.PNG, 0, cfg.camera_height) for r in recs]
-    chunks = [b"".join(data for _, _, data in m) for m in msgs]
-    packed = [zstandard.compress(c) for c in chunks]
 
     def per_frame(fn) -> float:
         t0 = clock()
@@ -60,13 +60,21 @@ def floor_of_scene(spec: str, cfg: SimConfig, clock) -> dict:
             fn()
         return (clock() - t0) / REPEATS / frames * 1e6
 
-    return {"scene": ref.id, "frames": frames,
-            "render_us": per_frame(lambda: [ctx.sim.render_poses(r.position, r.yaw, r.pitch) for r in recs]),
-            "png_us": per_frame(lambda: [shard_writer._encode_rgb(f, shard_writer.RgbCodec.PNG)
-                                         for r in recs for f in r.rgb]),
-            "zstd_us": per_frame(lambda: [zstandard.compress(c) for c in chunks]),
-            "sha256_us": per_frame(lambda: [hashlib.sha256(c).digest() for c in packed]
-                                   + [shard_writer.episode_checksum(m) for m in msgs])}
+    row = {"scene": ref.id, "frames": frames,
+           "render_us": per_frame(lambda: [ctx.sim.render_poses(r.position, r.yaw, r.pitch) for r in recs])}
+    for codec in (shard_writer.RgbCodec.PNG, shard_writer.RgbCodec.RAW):
+        msgs = [shard_writer.encode_episode(r, codec, 0, cfg.camera_height) for r in recs]
+        chunks = [b"".join(data for _, _, data in m) for m in msgs]
+        packed = [zstandard.compress(c) for c in chunks]
+        key = "" if codec is shard_writer.RgbCodec.PNG else "raw_"  # png's keys as issue 29's first run named them
+        row.update({
+            f"{key}{'png' if not key else 'encode'}_us": per_frame(
+                lambda: [shard_writer._encode_rgb(f, codec) for r in recs for f in r.rgb]),
+            f"{key}zstd_us": per_frame(lambda: [zstandard.compress(c) for c in chunks]),
+            f"{key}sha256_us": per_frame(lambda: [hashlib.sha256(c).digest() for c in packed]
+                                         + [shard_writer.episode_checksum(m) for m in msgs]),
+            f"{key}chunk_bytes_per_frame": sum(map(len, packed)) / frames})
+    return row
 
 
 def main() -> None:
@@ -81,18 +89,25 @@ def main() -> None:
     specs = args.scenes or ["procedural:1:0", *map(str, sorted(SCENES_DIR.glob("*.glb")))]
     cfg = SimConfig()
     print(f"clock: {'process CPU time' if args.clock == 'cpu' else 'wall time'}; one thread; "
-          f"microseconds per recorded frame (x the rendering)")
-    print(f"{'scene':30s} {'render':>7s} {'PNG deflate':>15s} {'zstd':>13s} {'SHA-256':>13s} {'pinned':>7s}")
+          f"microseconds per recorded frame (x the rendering); KB: zstd chunk bytes per frame")
+    print(f"{'':30s} {'':>7s} {'png':-^47s} {'raw':-^47s}")
+    print(f"{'scene':30s} {'render':>7s}" + f" {'encode':>12s} {'zstd':>12s} {'SHA-256':>12s} {'x':>4s} {'KB':>4s}" * 2)
     rows = []
     for spec in specs:
         r = floor_of_scene(spec, cfg, clock)
         rows.append(r)
         ren = r["render_us"]
-        pinned = (r["png_us"] + r["zstd_us"] + r["sha256_us"]) / ren
-        print(f"{r['scene'][:30]:30s} {ren:7.0f} {r['png_us']:7.0f} ({r['png_us'] / ren:4.2f}) "
-              f"{r['zstd_us']:5.0f} ({r['zstd_us'] / ren:4.2f}) {r['sha256_us']:5.0f} ({r['sha256_us'] / ren:4.2f}) "
-              f"{pinned:7.2f}", flush=True)
-    print("  pinned: (PNG + zstd + SHA-256) / rendering; generation / rendering >= 1 + pinned")
+        cells = []
+        for enc, k in (("png_us", ""), ("raw_encode_us", "raw_")):
+            parts = (r[enc], r[f"{k}zstd_us"], r[f"{k}sha256_us"])
+            cells.append(" ".join(f"{v:5.0f} ({v / ren:4.2f})" for v in parts)
+                         + f" {sum(parts) / ren:4.2f} {r[f'{k}chunk_bytes_per_frame'] / 1e3:4.1f}")
+        print(f"{r['scene'][:30]:30s} {ren:7.0f} " + " ".join(cells), flush=True)
+    for k, name in (("", "png"), ("raw_", "raw")):
+        enc = "png_us" if not k else "raw_encode_us"
+        share = sum(r[enc] + r[f"{k}zstd_us"] + r[f"{k}sha256_us"] for r in rows) / sum(r["render_us"] for r in rows)
+        print(f"  {name}: (encode + zstd + SHA-256) / rendering over all scenes {share:.2f}; "
+              f"generation / rendering >= {1 + share:.2f}")
     rec.write({"clock": args.clock, "rows": rows})
 
 
