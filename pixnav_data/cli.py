@@ -347,7 +347,7 @@ def cmd_info(args) -> int:
     if args.json:
         print_json(info)
         return 0
-    print(f"dataset {info['root']} ({info['generator_version']})")
+    print(f"dataset {info['root']} ({info['generator_version']}, RGB {info['config']['rgb_codec']})")
     for name, sp in info["splits"].items():
         dc = {d.value: sp["difficulty_counts"][d.value] for d in Difficulty}
         print(f"split {name}: {sp['episodes']} episodes in {sp['shards']} shards, {len(sp['scenes'])} scenes used "
