@@ -55,10 +55,11 @@ WORKERS = (0, 2)
 GOAL_RATIO = 1.2
 
 
-def make_data(tmp: Path, episodes: int) -> Path:
+def make_data(tmp: Path, episodes: int, rgb_codec: str) -> Path:
     root = tmp / "data"
     gen.generate(root, resolve_scenes(["procedural:1:0"]),
-                 gen.GenSettings(episodes=episodes, episodes_per_shard=24), SimConfig(), workers=1, progress=False)
+                 gen.GenSettings(episodes=episodes, episodes_per_shard=24, rgb_codec=rgb_codec), SimConfig(), workers=1,
+                 progress=False)
     return root
 
 
@@ -172,6 +173,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=96, help="episodes of the generated dataset (default 96)")
     ap.add_argument("--data", type=Path, default=None, help="read this dataset's train split instead")
+    ap.add_argument("--rgb-codec", default="raw", choices=("raw", "png", "jpeg"),
+                    help="RGB codec of the generated dataset (default raw, the generator's)")
     ap.add_argument("--epochs", type=int, default=3, help="timed epochs per loader (default 3)")
     ap.add_argument("--model", default="causal-ssm-rgb-pixnav", help="registry model (default causal-ssm-rgb-pixnav)")
     ap.add_argument("--preset", default="paper", help="its preset: image size, modalities, T, batch (default paper)")
@@ -193,13 +196,14 @@ def main(argv=None) -> int:
     kw = dict(modalities=tuple(cfg.modalities), history=int(cfg.max_len), image_size=tuple(cfg.image_size))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        root = args.data or make_data(Path(tmp), args.episodes)
+        root = args.data or make_data(Path(tmp), args.episodes, args.rgb_codec)
         made = time.perf_counter() - t0
         torch.set_num_threads(args.threads)  # (generation sets its own)
         datasets = {c: PixNavDataset(root, "train", compact=c, **kw) for c in (False, True)}
         ds = datasets[True]
         per_episode = statistics.mean(min(e["length"], ds.history) + 1 for e in ds.entries)
-        print(f"{len(ds)} episodes ({'generated in %.0f s' % made if args.data is None else root}), "
+        made_how = f"generated in {made:.0f} s, RGB {args.rgb_codec}" if args.data is None else str(root)
+        print(f"{len(ds)} episodes ({made_how}), "
               f"{per_episode:.1f} frames each; {args.model} {args.preset}: {kw['modalities']}, "
               f"T={ds.history}, {cfg.image_size[0]}x{cfg.image_size[1]}, batch {batch_size}; "
               f"torch threads {torch.get_num_threads()}")
