@@ -74,3 +74,28 @@ def test_the_goal_views_image_is_encoded_once_only_when_it_is_the_first_frame():
     assert _frame_png(msgs, "/camera/rgb") == shard_writer._encode_rgb(other[0], RgbCodec.PNG)
     assert _frame_png(msgs, "/camera/rgb") != _frame_png(msgs, "/goal/rgb")
     assert episode_checksum(msgs) == _reference_checksum(msgs)
+
+
+def test_the_heaps_hole_sifts_leave_the_arrays_of_the_swap_sifts():
+    from pixnav_data.sim import geodesic as G
+
+    rng = np.random.default_rng(5)
+    cap = 600
+    heaps = [(np.zeros(cap), np.zeros(cap, np.int32)) for _ in range(2)]
+    sizes = [0, 0]
+    keys = np.round(rng.uniform(0, 4, 2000), 1)  # many equal keys: ties must break the same way
+    for k, key in enumerate(keys):
+        pop = sizes[0] > 0 and rng.random() < 0.45
+        got = []
+        for j, (push_fn, pop_fn) in enumerate([(G._push, G._pop), (G._push_reference, G._pop_reference)]):
+            hk, hv = heaps[j]
+            if pop:
+                out = pop_fn(hk, hv, sizes[j])
+                sizes[j] = out[2]
+                got.append(out[:2])
+            else:
+                sizes[j] = push_fn(hk, hv, sizes[j], key, k)
+        assert sizes[0] == sizes[1] and (not pop or got[0] == got[1])
+        assert np.array_equal(heaps[0][0], heaps[1][0]) and np.array_equal(heaps[0][1], heaps[1][1])
+    assert max(sizes) > 50
+

@@ -32,8 +32,52 @@ DIRS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int32)
 
 # ---------------------------------------------------------------- binary heap
 
+#
+# ``_push`` and ``_pop`` move a hole instead of swapping: the entry sifted is compared with the
+# same entries as a swap would compare it with (it is what a swap would hold at that slot), so
+# the arrays end the same, slot for slot, as ``_push_reference`` / ``_pop_reference`` leave them
+# (a test holds them together), with half the writes.
+
 @njit(cache=True)
 def _push(hk, hv, size, key, val):
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if hk[p] <= key:
+            break
+        hk[i] = hk[p]
+        hv[i] = hv[p]
+        i = p
+    hk[i] = key
+    hv[i] = val
+    return size + 1
+
+
+@njit(cache=True)
+def _pop(hk, hv, size):
+    key, val = hk[0], hv[0]
+    size -= 1
+    x, xv = hk[size], hv[size]
+    i = 0
+    while True:
+        l = 2 * i + 1
+        if l >= size:
+            break
+        r = l + 1
+        m = l if (r >= size or hk[l] <= hk[r]) else r
+        if x <= hk[m]:
+            break
+        hk[i] = hk[m]
+        hv[i] = hv[m]
+        i = m
+    hk[i] = x
+    hv[i] = xv
+    return key, val, size
+
+
+@njit(cache=True)
+def _push_reference(hk, hv, size, key, val):
+    """``_push`` by swaps (the readable reference)."""
     i = size
     hk[i] = key
     hv[i] = val
@@ -48,7 +92,8 @@ def _push(hk, hv, size, key, val):
 
 
 @njit(cache=True)
-def _pop(hk, hv, size):
+def _pop_reference(hk, hv, size):
+    """``_pop`` by swaps (the readable reference)."""
     key, val = hk[0], hv[0]
     size -= 1
     hk[0] = hk[size]
