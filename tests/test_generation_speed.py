@@ -14,6 +14,7 @@ from pixnav_data import shard_writer
 from pixnav_data.episodes import record_episode, render_frames, render_frames_reference
 from pixnav_data.shard_format import RgbCodec, episode_checksum
 from pixnav_data.sim.config import SimConfig
+from pixnav_data.sim.oracle import ShortestPathFollower, choose_primitive
 from pixnav_data.sim.scenes import resolve_scenes
 from synthetic_episodes import SMALL, make_record
 
@@ -99,3 +100,42 @@ def test_the_heaps_hole_sifts_leave_the_arrays_of_the_swap_sifts():
         assert np.array_equal(heaps[0][0], heaps[1][0]) and np.array_equal(heaps[0][1], heaps[1][1])
     assert max(sizes) > 50
 
+
+class _Scoring(ShortestPathFollower):
+    """The follower on its scoring path (``_choose`` overridden, here with the plain rule itself)."""
+
+    def _choose(self, scores):
+        return choose_primitive(scores)
+
+
+def test_the_compiled_choice_is_the_scores_choice_at_every_state_of_oracle_episodes():
+    from pixnav_data.sim import oracle as O
+    from pixnav_data.sim.agent import AgentState, step
+    from pixnav_data.sim.config import Action, Tol
+
+    ctx, drafts = _drafts(4)
+    nm, cfg = ctx.navmesh, CFG
+    checked = 0
+    for draft in drafts:
+        plain = ShortestPathFollower(nm, cfg, draft.nav_goal, field=draft.field)
+        scoring = _Scoring(nm, cfg, draft.nav_goal, field=draft.field)
+        state, rng = AgentState(draft.start, draft.yaw, 0.0), np.random.default_rng(1)
+        for _ in range(cfg.max_steps):
+            a = plain.next_action(state)
+            assert a == scoring.next_action(state)
+            # the kernel against the scores at this state and at a few random yaws (incomplete field too)
+            node = nm.node_of(state.position)
+            d = plain.field.node_distance(node, state.position[0], state.position[2])
+            p = state.position
+            for yaw in (state.yaw, *rng.uniform(-np.pi, np.pi, 3)):
+                args = (node, p[0], p[1], p[2], yaw, cfg.turn, plain.n_turns, cfg.forward_step, plain.field.values,
+                        nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz, nm.h, cfg.sliding,
+                        Tol.COLLISION_EPS)
+                d_after, collided, clr, known = O._simulate(*args)
+                want = choose_primitive(O.primitive_scores(d, d_after, collided, clr, cfg.forward_step))
+                assert O._simulate_choose(*args, d) == (want, known)
+                checked += 1
+            if a == Action.STOP:
+                break
+            state, _ = step(state, a, nm, cfg)
+    assert checked > 40

@@ -84,6 +84,36 @@ def _simulate(node, px, py, pz, yaw, turn, n_turns, fstep, T, clear, x0, z0, c, 
     return d_after, collided, clr, known
 
 
+def primitive_scores(d_before: float, d_after: np.ndarray, collided: np.ndarray, clr: np.ndarray,
+                     forward_step: float) -> np.ndarray:
+    """Habitat's score of each primitive (2 n_turns,) from ``_simulate``'s distances after,
+    collisions and clearances: the progress in forward steps less the turn, collision and
+    closeness penalties."""
+    n = np.arange(len(d_after)) // 2
+    return ((d_before - d_after) / forward_step - TURN_PENALTY * n
+            - COLLISION_PENALTY * collided - CLOSE_PENALTY * (clr < CLOSE_DISTANCE))
+
+
+@njit(cache=True)
+def _simulate_choose(node, px, py, pz, yaw, turn, n_turns, fstep, T, clear, x0, z0, c, nbr, ix, iz, h, sliding,
+                     eps, d_before):
+    """``choose_primitive(primitive_scores(d_before, *_simulate(...)[:3], fstep))`` and ``_simulate``'s
+    ``known`` in one compiled call: the same operations on the same float64 values, score by score
+    (a test holds it to the two), without the per-step arrays and Python loop."""
+    d_after, collided, clr, known = _simulate(node, px, py, pz, yaw, turn, n_turns, fstep, T, clear, x0, z0, c,
+                                              nbr, ix, iz, h, sliding, eps)
+    best, best_k = INITIAL_BEST, -1
+    for k in range(2 * n_turns):
+        hit = COLLISION_PENALTY * (1.0 if collided[k] else 0.0)
+        close = CLOSE_PENALTY * (1.0 if clr[k] < CLOSE_DISTANCE else 0.0)
+        score = (d_before - d_after[k]) / fstep - TURN_PENALTY * (k // 2) - hit - close
+        if score > best:
+            best, best_k = score, k
+        if k % 2 == 1 and best > GOOD_ENOUGH:
+            break
+    return best_k, known
+
+
 def choose_primitive(scores) -> int:
     """Position k of the primitive Habitat's follower takes from ``scores`` (2 n_turns,), left n and
     right n interleaved by n: the first best strictly above INITIAL_BEST, the search stopping once
@@ -120,18 +150,22 @@ class ShortestPathFollower:
     def _best_primitive(self, state: AgentState, node: int, d_before: float) -> list[Action] | None:
         nm, cfg = self.navmesh, self.cfg
         p = state.position
+        # the plain rule scores and chooses in one compiled call; a follower with a rule of its own
+        # (``_choose`` overridden) gets the scores
+        plain = type(self)._choose is ShortestPathFollower._choose
         while True:
-            d_after, collided, clr, known = _simulate(
-                node, p[0], p[1], p[2], state.yaw, cfg.turn, self.n_turns, cfg.forward_step, self.field.values,
-                nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz, nm.h, cfg.sliding,
-                Tol.COLLISION_EPS)
+            args = (node, p[0], p[1], p[2], state.yaw, cfg.turn, self.n_turns, cfg.forward_step, self.field.values,
+                    nm.clearance_values, nm.x0, nm.z0, nm.cell_size, nm.nbr, nm.ix, nm.iz, nm.h, cfg.sliding,
+                    Tol.COLLISION_EPS)
+            if plain:
+                best_k, known = _simulate_choose(*args, d_before)
+            else:
+                d_after, collided, clr, known = _simulate(*args)
             if known or self.field.complete:
                 break
             self.field.extend()  # a field still being marched: march on until the reads are final
-        n = np.arange(2 * self.n_turns) // 2
-        scores = ((d_before - d_after) / cfg.forward_step - TURN_PENALTY * n
-                  - COLLISION_PENALTY * collided - CLOSE_PENALTY * (clr < CLOSE_DISTANCE))
-        best_k = self._choose(scores)
+        if not plain:
+            best_k = self._choose(primitive_scores(d_before, d_after, collided, clr, cfg.forward_step))
         if best_k < 0:
             return None
         turn = Action.TURN_LEFT if best_k % 2 == 0 else Action.TURN_RIGHT
