@@ -31,6 +31,7 @@ from pixnav_core.fileio import AtomicFile
 
 from . import GENERATOR_VERSION
 from .errors import ShardError
+from .mcap_append import add_messages
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, CHANNELS, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
                            JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, OPTIONAL_STEP_FIELDS,
@@ -311,8 +312,8 @@ class ShardWriter:
             raise ShardError(self.path.name, "already closed")
         self._check(rec)
         msgs = encode_episode(rec, self.codec, self._t0, self.cfg.camera_height, self.generator)
-        for seq, (topic, t, data) in enumerate(msgs):
-            self._w.add_message(self._channels[topic], log_time=t, data=data, publish_time=t, sequence=seq)
+        channels = self._channels
+        add_messages(self._w, [(channels[topic], t, data, seq) for seq, (topic, t, data) in enumerate(msgs)])
         self._w.flush()  # closes the chunk: a chunk never holds two episodes
         t_end = msgs[-1][1]
         entry = EpisodeEntry(

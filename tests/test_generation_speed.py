@@ -139,3 +139,38 @@ def test_the_compiled_choice_is_the_scores_choice_at_every_state_of_oracle_episo
                 break
             state, _ = step(state, a, nm, cfg)
     assert checked > 40
+
+
+def _mcap_bytes(add, episodes, chunk_size: int) -> bytes:
+    """A whole MCAP file of ``episodes`` (lists of (channel, t, data, seq)) written through ``add``."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    out = io.BytesIO()
+    w = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
+    w.start(profile="", library="test")
+    schema = w.register_schema("s", "jsonschema", b"{}")
+    for topic in ("/a", "/b", "/c"):
+        w.register_channel(topic, "json", schema)
+    for msgs in episodes:
+        add(w, msgs)
+        w.flush()
+    w.finish()
+    return out.getvalue()
+
+
+def test_appending_an_episodes_messages_gives_mcaps_own_bytes():
+    from pixnav_data.mcap_append import add_messages, add_messages_reference
+
+    rng = np.random.default_rng(4)
+    episodes, t = [], 1_000
+    for _ in range(4):
+        msgs = []
+        for seq in range(int(rng.integers(1, 120))):
+            t += int(rng.integers(0, 3)) * 50  # several messages share a log time
+            msgs.append((int(rng.integers(1, 4)), t, rng.bytes(int(rng.integers(0, 3000))), seq))
+        episodes.append(msgs)
+    for chunk_size in (8 * 1024 * 1024, 20_000, 1):  # one chunk an episode, chunks closed mid-episode, one a message
+        want = _mcap_bytes(add_messages_reference, episodes, chunk_size)
+        assert _mcap_bytes(add_messages, episodes, chunk_size) == want
