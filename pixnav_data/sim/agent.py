@@ -45,7 +45,7 @@ class AgentState:
 
     def __post_init__(self):
         p = np.array(self.position, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not np.isfinite(p).all():
             raise ConfigError("position", f"must be a finite (3,) point, got {self.position!r}")
         p.setflags(write=False)
         object.__setattr__(self, "position", p)

@@ -62,9 +62,10 @@ def rotation(yaw, pitch) -> np.ndarray:
     """Camera-to-world rotation Ry(yaw) @ Rx(pitch), radians; (3, 3) float64, or (N, 3, 3) for (N,) angles."""
     yaw = np.asarray(yaw, dtype=np.float64)
     pitch = np.asarray(pitch, dtype=np.float64)
-    if not (np.all(np.isfinite(yaw)) and np.all(np.isfinite(pitch))):
+    if not (np.isfinite(yaw).all() and np.isfinite(pitch).all()):
         raise ConfigError("yaw/pitch", "must be finite")
-    yaw, pitch = np.broadcast_arrays(yaw, pitch)
+    if yaw.shape != pitch.shape:  # (equal shapes need no broadcast, which is slow for one pose)
+        yaw, pitch = np.broadcast_arrays(yaw, pitch)
     cy, sy = np.cos(yaw), np.sin(yaw)
     cp, sp = np.cos(pitch), np.sin(pitch)
     R = np.empty(yaw.shape + (3, 3))
@@ -97,14 +98,14 @@ def check_points(name: str, a, shape_tail: tuple[int, ...]) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
         raise ConfigError(name, f"must have shape (N, {', '.join(map(str, shape_tail))}), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ConfigError(name, "must be finite")
     return a
 
 
 def check_eye(eye) -> np.ndarray:
     eye = np.asarray(eye, dtype=np.float64)
-    if eye.shape != (3,) or not np.all(np.isfinite(eye)):
+    if eye.shape != (3,) or not np.isfinite(eye).all():
         raise ConfigError("eye", f"must be a finite (3,) camera position, got shape {eye.shape}")
     return eye
 
@@ -138,7 +139,7 @@ def unproject(rc, depth, eye, yaw: float, pitch: float, height: int, width: int,
     _check_image(height, width, hfov)
     rc = check_points("rc", rc, (2,))
     depth = np.asarray(depth, dtype=np.float64)
-    if depth.shape != (len(rc),) or not np.all(np.isfinite(depth)):
+    if depth.shape != (len(rc),) or not np.isfinite(depth).all():
         raise ConfigError("depth", f"must be a finite ({len(rc)},) array, got shape {depth.shape}")
     f = focal_length(width, hfov)
     cam = np.empty((len(rc), 3))

@@ -282,7 +282,7 @@ class DistanceField:
         """``distance`` for many points (K, 3): (K,) float64."""
         nm = self.navmesh
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if not np.all(np.isfinite(pts)):
+        if not np.isfinite(pts).all():
             raise NavmeshError(nm.scene_id, "points must be finite")
         args = (nm.x0, nm.z0, nm.cell_size, nm.nx, nm.nz, nm.col_start, nm.h, nm.nbr, nm.ix, nm.iz)
         while not self.complete and not _fields_known(self.values, pts, *args):
@@ -548,7 +548,7 @@ class NavMesh:
 
     def _point(self, p, what: str) -> np.ndarray:
         p = np.asarray(p, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not np.isfinite(p).all():
             raise NavmeshError(self.scene_id, f"{what} must be a finite (3,) point, got {p!r}")
         return p
 

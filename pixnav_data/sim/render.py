@@ -237,7 +237,7 @@ class Renderer:
             raise ConfigError("eyes", f"must have shape (N, 3) with N >= 1, got {eyes.shape}")
         if yaws.shape != (len(eyes),) or pitches.shape != (len(eyes),):
             raise ConfigError("yaws/pitches", f"must have shape ({len(eyes)},), got {yaws.shape} and {pitches.shape}")
-        if not np.all(np.isfinite(eyes)):
+        if not np.isfinite(eyes).all():
             raise ConfigError("eyes", "must be finite")
         return eyes, camera.rotation(yaws, pitches)
 
@@ -320,7 +320,7 @@ class Renderer:
         d = np.asarray(directions, dtype=np.float32)
         if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
             raise ConfigError("origins/directions", f"must both be (R, 3), got {o.shape} and {d.shape}")
-        if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d))):
+        if not (np.isfinite(o).all() and np.isfinite(d).all()):
             raise ConfigError("origins/directions", "must be finite")
         t_hit, face_id, _ = self.cast_rays(np.ascontiguousarray(np.concatenate([o, d], 1)))
         return t_hit, face_id
