@@ -178,7 +178,31 @@ def visibility_tolerance(distance) -> np.ndarray:
 def goal_in_view(goal_point: np.ndarray, eyes: np.ndarray, yaws: np.ndarray, pitches: np.ndarray,
                  cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     """The goal point's pixel in each camera: eyes (S, 3), yaws/pitches (S,). Returns
-    rc (S, 2) int (row, col) and inside (S,) bool: in front of the camera and inside the image."""
+    rc (S, 2) int (row, col) and inside (S,) bool: in front of the camera and inside the image.
+
+    ``camera.project`` of all S cameras at once: the S rotations in one call and each camera-frame
+    point by the same (1, 3) @ (3, 3) product (numpy's matmul runs that product per stacked
+    item), so the bits of ``goal_in_view_reference``, one projection a step (a test holds them)."""
+    S = len(eyes)
+    rc = np.full((S, 2), -1, dtype=np.int64)
+    inside = np.zeros(S, dtype=bool)
+    if S == 0:
+        return rc, inside
+    rot = camera.rotation(np.asarray(yaws, dtype=np.float64), np.asarray(pitches, dtype=np.float64))  # (S, 3, 3)
+    cam = ((goal_point[None] - np.asarray(eyes, dtype=np.float64))[:, None, :] @ rot)[:, 0]  # (S, 3)
+    z = -cam[:, 2]
+    f = camera.focal_length(cfg.width, cfg.hfov)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col = cfg.width / 2.0 + f * cam[:, 0] / z
+        row = cfg.height / 2.0 - f * cam[:, 1] / z
+        inside = (z > 0) & (0 <= row) & (row < cfg.height) & (0 <= col) & (col < cfg.width)
+    rc[inside, 0], rc[inside, 1] = row[inside].astype(np.int64), col[inside].astype(np.int64)
+    return rc, inside
+
+
+def goal_in_view_reference(goal_point: np.ndarray, eyes: np.ndarray, yaws: np.ndarray, pitches: np.ndarray,
+                           cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``goal_in_view`` by ``camera.project``, one camera at a time (the readable reference)."""
     S = len(eyes)
     rc = np.full((S, 2), -1, dtype=np.int64)
     inside = np.zeros(S, dtype=bool)

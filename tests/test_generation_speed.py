@@ -174,3 +174,42 @@ def test_appending_an_episodes_messages_gives_mcaps_own_bytes():
     for chunk_size in (8 * 1024 * 1024, 20_000, 1):  # one chunk an episode, chunks closed mid-episode, one a message
         want = _mcap_bytes(add_messages_reference, episodes, chunk_size)
         assert _mcap_bytes(add_messages, episodes, chunk_size) == want
+
+
+def test_the_goal_is_projected_into_all_cameras_at_once_as_into_each_alone():
+    from pixnav_data.episodes import goal_in_view, goal_in_view_reference
+
+    cfg = SimConfig()
+    rng = np.random.default_rng(8)
+    seen = 0
+    for _ in range(40):
+        goal = rng.uniform(-5, 5, 3)
+        S = int(rng.integers(1, 65))
+        eyes = goal + rng.normal(0, 3, (S, 3))
+        eyes[: S // 4] = goal + rng.normal(0, 1e-3, (S // 4, 3))  # near the goal: large pixel coordinates
+        yaws, pitches = rng.uniform(-np.pi, np.pi, S), rng.choice([0.0, 0.5236, -0.5236], S)
+        rc, inside = goal_in_view(goal, eyes, yaws, pitches, cfg)
+        want_rc, want_inside = goal_in_view_reference(goal, eyes, yaws, pitches, cfg)
+        assert np.array_equal(rc, want_rc) and np.array_equal(inside, want_inside)
+        seen += int(inside.sum())
+    assert seen > 40  # many cameras see it, more do not
+    rc, inside = goal_in_view(np.zeros(3), np.zeros((0, 3)), np.zeros(0), np.zeros(0), cfg)
+    assert rc.shape == (0, 2) and inside.shape == (0,)
+
+
+def test_a_records_image_checks_name_every_bad_value():
+    rec = make_record(SMALL, "train", 0, 0, "easy", seed=2)
+    assert rec.check(SMALL) == []
+    for field, value, problem in [("depth", np.nan, "depth: needs finite"), ("depth", np.inf, "depth: needs finite"),
+                                  ("depth", -0.5, "depth: needs finite"), ("goal_depth", np.nan, "goal_depth: needs"),
+                                  ("goal_depth", -np.inf, "goal_depth: needs"), ("goal_mask", 2, "goal_mask: values"),
+                                  ("tracked_mask", 255, "tracked_mask: values")]:
+        bad = getattr(rec, field).copy()
+        bad.flat[len(bad.flat) // 2] = value
+        assert any(p.startswith(problem) for p in dataclasses.replace(rec, **{field: bad}).check(SMALL)), field
+    hidden = np.flatnonzero(~rec.tracked_visible)
+    assert len(hidden)
+    masks = rec.tracked_mask.copy()
+    masks[hidden[-1], 3, 3] = 1
+    assert "tracked_mask: not empty where tracked_visible is false" in \
+        dataclasses.replace(rec, tracked_mask=masks).check(SMALL)
