@@ -206,12 +206,13 @@ class EpisodeRecord:
         for name in ("start_yaw", "geodesic", "path_length"):
             if not math.isfinite(getattr(self, name)):
                 problems.append(f"{name}: not finite")
+        # one reduction a test over the images, no temporary arrays: a NaN makes min NaN (not >= 0)
         for name in ("goal_depth", "depth"):
             d = getattr(self, name)
-            if not (np.isfinite(d).all() and (d >= 0).all()):
+            if not (d.min(initial=0.0) >= 0 and d.max(initial=0.0) < math.inf):
                 problems.append(f"{name}: needs finite metres >= 0 (0 where nothing was hit)")
         for name in ("goal_mask", "tracked_mask"):
-            if (getattr(self, name) > 1).any():
+            if getattr(self, name).max(initial=0) > 1:
                 problems.append(f"{name}: values other than 0/1")
         if ((self.action < 0) | (self.action >= NUM_ACTIONS)).any():
             problems.append(f"action: ids outside 0..{NUM_ACTIONS - 1}")
@@ -230,7 +231,7 @@ class EpisodeRecord:
             problems.append("tracked_pixel: not (-1, -1) where tracked_visible is false")
         if ((px[vis] < 0) | (px[vis] >= np.array([H, W]))).any():
             problems.append("tracked_pixel: visible pixel outside the image")
-        if self.tracked_mask[~vis].any():
+        if self.tracked_mask.reshape(S, -1).max(axis=1, initial=0)[~vis].any():
             problems.append("tracked_mask: not empty where tracked_visible is false")
         if (self.intrinsics.width, self.intrinsics.height) != (W, H):
             problems.append(f"intrinsics: {self.intrinsics.width} x {self.intrinsics.height}, images are {W} x {H}")
