@@ -29,7 +29,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from pixnav_core.fileio import AtomicFile
 
-from . import GENERATOR_VERSION
+from . import GENERATOR_VERSION, millimetres
 from .errors import ShardError
 from .mcap_append import add_messages
 from .records import CameraIntrinsics, EpisodeRecord
@@ -81,8 +81,9 @@ def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec, encoded: bytes | None = N
 
 def depth_mm(depth: np.ndarray) -> np.ndarray:
     """Metres (..., H, W) float32 to the stored millimetres, uint16 little-endian: rounded, clipped at
-    MAX_DEPTH_MM. Elementwise, so a whole episode's frames are converted at once."""
-    return np.rint(np.minimum(depth, MAX_DEPTH_MM / 1000.0) * 1000.0).astype("<u2")
+    MAX_DEPTH_MM. Elementwise, so a whole episode's frames are converted at once (in one compiled
+    pass: ``millimetres``)."""
+    return millimetres.depth_mm(depth)
 
 
 def mask_255(mask: np.ndarray) -> np.ndarray:

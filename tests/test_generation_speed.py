@@ -213,3 +213,20 @@ def test_a_records_image_checks_name_every_bad_value():
     masks[hidden[-1], 3, 3] = 1
     assert "tracked_mask: not empty where tracked_visible is false" in \
         dataclasses.replace(rec, tracked_mask=masks).check(SMALL)
+
+
+def test_depth_in_millimetres_is_the_references_on_every_rounding_boundary():
+    from pixnav_data.millimetres import depth_mm, depth_mm_reference
+
+    # each half millimetre (where rint rounds to even) and its float32 neighbours, up to past the clip
+    half = (np.arange(0, 2 * 65_600 + 1) / 2000.0).astype(np.float32)
+    values = np.concatenate([half, np.nextafter(half, np.float32(0)), np.nextafter(half, np.float32(100)),
+                             np.float32([0.0, 65.535, 65.5355, 70.0, 1e30, np.inf]),
+                             np.random.default_rng(0).uniform(0, 70, 200_000).astype(np.float32)])
+    assert np.array_equal(depth_mm(values), depth_mm_reference(values))
+    frames = values[: 6 * 40 * 50].reshape(6, 40, 50)[:, ::2]  # strided, several frames
+    got = depth_mm(frames)
+    assert got.dtype == np.dtype("<u2") and np.array_equal(got, depth_mm_reference(frames))
+    wide = values[:1000].astype(np.float64)  # another dtype: the reference itself
+    assert np.array_equal(depth_mm(wide), depth_mm_reference(wide))
+    assert shard_writer.depth_mm(frames).tobytes() == depth_mm_reference(frames).tobytes()
