@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .goal_band import GOAL_ABOVE_FLOOR, GOAL_BELOW_FLOOR, GOAL_SNAP_RADIUS, eye_of, snap_goals  # noqa: F401 (episodes' names)
+from .pcg_permutation import permutation
 from .records import CameraIntrinsics, EpisodeRecord, episode_id
 from .sampler_stream import SamplerStream, parse_stream
 from .sim import camera
@@ -343,7 +344,7 @@ def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.n
     band = np.flatnonzero(view.in_band)
     if len(band) == 0:
         return None
-    order = band[rng.permutation(len(band))]
+    order = band[permutation(rng, len(band))]  # rng.permutation, compiled
     for lo in range(0, len(order), DRAW_BATCH):
         chunk = order[lo:lo + DRAW_BATCH]
         pts = view.points(chunk)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .goal_band import GOAL_ABOVE_FLOOR, GOAL_BELOW_FLOOR, eye_of, snap_goals
+from .pcg_permutation import permutation
 from .sim import camera
 
 #: pixels cast in a lazy draw's first batch; each later batch is twice the one before ...
@@ -39,7 +40,7 @@ def draw_candidate_lazy(ctx, start: np.ndarray, yaw: float, island: int, rng: np
     its candidates, casting pixels in a random order until one is a candidate (see the module doc).
     Returns ((r, c), point (3,), nav_goal (3,)) as ``draw_candidate`` does, or None when the view
     has no candidate. ``ctx`` is an ``episodes.SceneContext``."""
-    order = rng.permutation(ctx.cfg.height * ctx.cfg.width)
+    order = permutation(rng, ctx.cfg.height * ctx.cfg.width)  # rng.permutation, compiled
     return next(candidates_in_order(ctx, start, yaw, island, order), None)
 
 

@@ -230,3 +230,24 @@ def test_depth_in_millimetres_is_the_references_on_every_rounding_boundary():
     wide = values[:1000].astype(np.float64)  # another dtype: the reference itself
     assert np.array_equal(depth_mm(wide), depth_mm_reference(wide))
     assert shard_writer.depth_mm(frames).tobytes() == depth_mm_reference(frames).tobytes()
+
+
+def test_the_compiled_permutation_is_numpys_and_leaves_the_generator_where_numpy_does():
+    from pixnav_data.pcg_permutation import permutation
+
+    buffered = 0
+    for seed in range(12):
+        for n in (2, 3, 17, 4096, 19_200, 70_000):
+            ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
+            for rng in (ours, theirs):
+                rng.integers(1000, size=seed % 3)
+            for _ in range(2):  # the second often starts on the 32-bit half the first left buffered
+                buffered += ours.bit_generator.state["has_uint32"]
+                got, want = permutation(ours, n), theirs.permutation(n)
+                assert got.dtype == want.dtype and np.array_equal(got, want), (seed, n)
+                assert ours.bit_generator.state == theirs.bit_generator.state
+            assert ours.random() == theirs.random()
+    assert buffered > 10
+    other = np.random.Generator(np.random.MT19937(3))  # another bit generator: numpy's own call
+    assert np.array_equal(permutation(other, 50), np.random.Generator(np.random.MT19937(3)).permutation(50))
+    assert np.array_equal(permutation(np.random.default_rng(1), 1), [0])
