@@ -29,9 +29,10 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from pixnav_core.fileio import AtomicFile
 
-from . import GENERATOR_VERSION, millimetres
+from . import GENERATOR_VERSION
 from .errors import ShardError
 from .mcap_append import add_messages
+from .millimetres import depth_mm as compiled_depth_mm
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, CHANNELS, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
                            JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, OPTIONAL_STEP_FIELDS,
@@ -82,8 +83,8 @@ def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec, encoded: bytes | None = N
 def depth_mm(depth: np.ndarray) -> np.ndarray:
     """Metres (..., H, W) float32 to the stored millimetres, uint16 little-endian: rounded, clipped at
     MAX_DEPTH_MM. Elementwise, so a whole episode's frames are converted at once (in one compiled
-    pass: ``millimetres``)."""
-    return millimetres.depth_mm(depth)
+    pass: ``millimetres.depth_mm``)."""
+    return compiled_depth_mm(depth)
 
 
 def mask_255(mask: np.ndarray) -> np.ndarray:
