@@ -430,12 +430,12 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Diff
     # the whole field up front, which ``navmesh.geodesic`` then ``distance_field`` did).
     march = ctx.navmesh.marcher(nav_goal, max_distance=max_l + FIELD_MARGIN)
     quick = march.geodesic_to(start, limit=max_l + 2 * ctx.cfg.cell_size)
-    if not any(bin_mask(d, np.array([quick]))[0] for d in wanted):
+    if not any(d.contains(quick) for d in wanted):  # bin_mask of one value
         march.release()
         return None, Rejection.OUTSIDE_BINS
     field = march.field()
     l = field.distance(start)  # the goal is on the start's island: inf only beyond the field's reach
-    diff = next((d for d in wanted if bin_mask(d, np.array([l]))[0]), None)
+    diff = next((d for d in wanted if d.contains(l)), None)
     if diff is None:
         march.release()
         return None, Rejection.OUTSIDE_BINS

@@ -251,3 +251,19 @@ def test_the_compiled_permutation_is_numpys_and_leaves_the_generator_where_numpy
     other = np.random.Generator(np.random.MT19937(3))  # another bit generator: numpy's own call
     assert np.array_equal(permutation(other, 50), np.random.Generator(np.random.MT19937(3)).permutation(50))
     assert np.array_equal(permutation(np.random.default_rng(1), 1), [0])
+
+
+def test_a_nodes_quad_and_a_bins_test_of_one_value_are_their_array_forms():
+    from pixnav_data.episodes import bin_mask
+    from pixnav_data.sim.config import Difficulty
+
+    ctx, _ = _drafts(1)
+    nm = ctx.navmesh
+    for n in range(0, nm.num_nodes, 7):
+        linked = [m for m in nm.nbr[n] if m >= 0]
+        want = np.unique([n, *linked, *(q for m in linked for q in nm.nbr[m] if q >= 0)])
+        got = nm._quad(n)
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+    values = [0.0, 1.0, 1.0000001, 2.9999, 3.0, 4.99, 5.0, 8.0, 8.0001, np.inf, np.nan, -1.0]
+    for d in Difficulty:
+        assert [d.contains(v) for v in values] == bin_mask(d, np.array(values)).tolist()

@@ -642,13 +642,12 @@ class NavMesh:
 
     def _quad(self, n: int) -> np.ndarray:
         """Node n and its linked neighbours (the nodes a bilinear lookup may use)."""
-        out = [n]
-        for d in range(4):
-            m = self.nbr[n, d]
+        out = {n}
+        for m in self.nbr[n].tolist():
             if m >= 0:
-                out.append(m)
-                out.extend(int(q) for q in self.nbr[m] if q >= 0)
-        return np.unique(out)
+                out.add(m)
+                out.update(q for q in self.nbr[m].tolist() if q >= 0)
+        return np.array(sorted(out), dtype=np.int64)  # what np.unique of the list gives
 
     def geodesic(self, a, b, max_distance: float | None = None) -> float:
         """Geodesic distance from a (3,) to b (3,): the field from b read at a, marched only until
