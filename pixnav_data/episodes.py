@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .goal_band import GOAL_ABOVE_FLOOR, GOAL_BELOW_FLOOR, GOAL_SNAP_RADIUS, eye_of, snap_goals  # noqa: F401 (episodes' names)
+from .pcg_permutation import permutation
 from .records import CameraIntrinsics, EpisodeRecord, episode_id
 from .sampler_stream import SamplerStream, parse_stream
 from .sim import camera
@@ -178,7 +179,31 @@ def visibility_tolerance(distance) -> np.ndarray:
 def goal_in_view(goal_point: np.ndarray, eyes: np.ndarray, yaws: np.ndarray, pitches: np.ndarray,
                  cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     """The goal point's pixel in each camera: eyes (S, 3), yaws/pitches (S,). Returns
-    rc (S, 2) int (row, col) and inside (S,) bool: in front of the camera and inside the image."""
+    rc (S, 2) int (row, col) and inside (S,) bool: in front of the camera and inside the image.
+
+    ``camera.project`` of all S cameras at once: the S rotations in one call and each camera-frame
+    point by the same (1, 3) @ (3, 3) product (numpy's matmul runs that product per stacked
+    item), so the bits of ``goal_in_view_reference``, one projection a step (a test holds them)."""
+    S = len(eyes)
+    rc = np.full((S, 2), -1, dtype=np.int64)
+    inside = np.zeros(S, dtype=bool)
+    if S == 0:
+        return rc, inside
+    rot = camera.rotation(np.asarray(yaws, dtype=np.float64), np.asarray(pitches, dtype=np.float64))  # (S, 3, 3)
+    cam = ((goal_point[None] - np.asarray(eyes, dtype=np.float64))[:, None, :] @ rot)[:, 0]  # (S, 3)
+    z = -cam[:, 2]
+    f = camera.focal_length(cfg.width, cfg.hfov)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col = cfg.width / 2.0 + f * cam[:, 0] / z
+        row = cfg.height / 2.0 - f * cam[:, 1] / z
+        inside = (z > 0) & (0 <= row) & (row < cfg.height) & (0 <= col) & (col < cfg.width)
+    rc[inside, 0], rc[inside, 1] = row[inside].astype(np.int64), col[inside].astype(np.int64)
+    return rc, inside
+
+
+def goal_in_view_reference(goal_point: np.ndarray, eyes: np.ndarray, yaws: np.ndarray, pitches: np.ndarray,
+                           cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``goal_in_view`` by ``camera.project``, one camera at a time (the readable reference)."""
     S = len(eyes)
     rc = np.full((S, 2), -1, dtype=np.int64)
     inside = np.zeros(S, dtype=bool)
@@ -319,7 +344,7 @@ def draw_candidate(ctx: SceneContext, start: np.ndarray, yaw: float, depth: np.n
     band = np.flatnonzero(view.in_band)
     if len(band) == 0:
         return None
-    order = band[rng.permutation(len(band))]
+    order = band[permutation(rng, len(band))]  # rng.permutation, compiled
     for lo in range(0, len(order), DRAW_BATCH):
         chunk = order[lo:lo + DRAW_BATCH]
         pts = view.points(chunk)
@@ -405,12 +430,12 @@ def draft_episode(ctx: SceneContext, rng: np.random.Generator, wanted: list[Diff
     # the whole field up front, which ``navmesh.geodesic`` then ``distance_field`` did).
     march = ctx.navmesh.marcher(nav_goal, max_distance=max_l + FIELD_MARGIN)
     quick = march.geodesic_to(start, limit=max_l + 2 * ctx.cfg.cell_size)
-    if not any(bin_mask(d, np.array([quick]))[0] for d in wanted):
+    if not any(d.contains(quick) for d in wanted):  # bin_mask of one value
         march.release()
         return None, Rejection.OUTSIDE_BINS
     field = march.field()
     l = field.distance(start)  # the goal is on the start's island: inf only beyond the field's reach
-    diff = next((d for d in wanted if bin_mask(d, np.array([l]))[0]), None)
+    diff = next((d for d in wanted if d.contains(l)), None)
     if diff is None:
         march.release()
         return None, Rejection.OUTSIDE_BINS

@@ -32,6 +32,8 @@ from pixnav_core.fileio import AtomicFile
 from . import GENERATOR_VERSION
 from .codecs import DEFAULT_RGB_CODEC
 from .errors import ShardError
+from .mcap_append import add_messages
+from .millimetres import depth_mm as compiled_depth_mm
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
                            JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, OPTIONAL_STEP_FIELDS,
@@ -92,8 +94,9 @@ def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec, encoded: bytes | None = N
 
 def depth_mm(depth: np.ndarray) -> np.ndarray:
     """Metres (..., H, W) float32 to the stored millimetres, uint16 little-endian: rounded, clipped at
-    MAX_DEPTH_MM. Elementwise, so a whole episode's frames are converted at once."""
-    return np.rint(np.minimum(depth, MAX_DEPTH_MM / 1000.0) * 1000.0).astype("<u2")
+    MAX_DEPTH_MM. Elementwise, so a whole episode's frames are converted at once (in one compiled
+    pass: ``millimetres.depth_mm``)."""
+    return compiled_depth_mm(depth)
 
 
 def mask_255(mask: np.ndarray) -> np.ndarray:
@@ -324,8 +327,8 @@ class ShardWriter:
             raise ShardError(self.path.name, "already closed")
         self._check(rec)
         msgs = encode_episode(rec, self.codec, self._t0, self.cfg.camera_height, self.generator)
-        for seq, (topic, t, data) in enumerate(msgs):
-            self._w.add_message(self._channels[topic], log_time=t, data=data, publish_time=t, sequence=seq)
+        channels = self._channels
+        add_messages(self._w, [(channels[topic], t, data, seq) for seq, (topic, t, data) in enumerate(msgs)])
         self._w.flush()  # closes the chunk: a chunk never holds two episodes
         t_end = msgs[-1][1]
         entry = EpisodeEntry(

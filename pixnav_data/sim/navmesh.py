@@ -282,7 +282,7 @@ class DistanceField:
         """``distance`` for many points (K, 3): (K,) float64."""
         nm = self.navmesh
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if not np.all(np.isfinite(pts)):
+        if not np.isfinite(pts).all():
             raise NavmeshError(nm.scene_id, "points must be finite")
         args = (nm.x0, nm.z0, nm.cell_size, nm.nx, nm.nz, nm.col_start, nm.h, nm.nbr, nm.ix, nm.iz)
         while not self.complete and not _fields_known(self.values, pts, *args):
@@ -548,7 +548,7 @@ class NavMesh:
 
     def _point(self, p, what: str) -> np.ndarray:
         p = np.asarray(p, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not np.isfinite(p).all():
             raise NavmeshError(self.scene_id, f"{what} must be a finite (3,) point, got {p!r}")
         return p
 
@@ -642,13 +642,12 @@ class NavMesh:
 
     def _quad(self, n: int) -> np.ndarray:
         """Node n and its linked neighbours (the nodes a bilinear lookup may use)."""
-        out = [n]
-        for d in range(4):
-            m = self.nbr[n, d]
+        out = {n}
+        for m in self.nbr[n].tolist():
             if m >= 0:
-                out.append(m)
-                out.extend(int(q) for q in self.nbr[m] if q >= 0)
-        return np.unique(out)
+                out.add(m)
+                out.update(q for q in self.nbr[m].tolist() if q >= 0)
+        return np.array(sorted(out), dtype=np.int64)  # what np.unique of the list gives
 
     def geodesic(self, a, b, max_distance: float | None = None) -> float:
         """Geodesic distance from a (3,) to b (3,): the field from b read at a, marched only until
