@@ -5,8 +5,9 @@ byte for byte (``add_messages_reference`` is that call in a loop; a test holds t
 Why: mcap builds each message record in a dozen calls (a dataclass, five packs, a seek back for
 the length) and each index entry in two; a shard has about nine messages a frame. This writes a
 record's header in one pack and a chunk's index entries in one. It reads the writer's chunk
-builder and statistics (mcap keeps them private), so a writer without them (another mcap
-layout, or no chunking) gets the reference loop.
+builder and statistics (mcap keeps them private), so it runs only on the mcap releases whose
+layout the test held it to (``FAST_MCAP``); any other release, or a writer without them (no
+chunking), gets the reference loop.
 """
 
 from __future__ import annotations
@@ -15,9 +16,16 @@ import itertools
 import struct
 from collections.abc import Sequence
 
+from importlib.metadata import version
+
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import Writer
+
+#: the mcap releases (major.minor) whose Writer internals ``add_messages`` was held to byte for byte
+FAST_MCAP = ("1.6",)
+#: whether the installed mcap is one of them
+MCAP_LAYOUT_KNOWN = ".".join(version("mcap").split(".")[:2]) in FAST_MCAP
 
 #: a Message record's header: opcode, record length, channel id, sequence, log time, publish time
 _HEADER = struct.Struct("<BQHIQQ")
@@ -47,7 +55,7 @@ def add_messages(writer: Writer, messages: Sequence[tuple[int, int, bytes, int]]
     chunk = getattr(writer, "_Writer__chunk_builder", None)
     limit = getattr(writer, "_Writer__chunk_size", None)
     finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
-    if stats is None or chunk is None or limit is None or finalize is None \
+    if not MCAP_LAYOUT_KNOWN or stats is None or chunk is None or limit is None or finalize is None \
             or not hasattr(chunk, "record_writer") or not hasattr(chunk.record_writer, "_buffer"):
         return add_messages_reference(writer, messages)
     counts, indices, pack = stats.channel_message_counts, chunk.message_indices, _HEADER.pack

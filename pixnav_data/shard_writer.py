@@ -36,7 +36,7 @@ from .mcap_append import add_messages
 from .millimetres import depth_mm as compiled_depth_mm
 from .records import CameraIntrinsics, EpisodeRecord
 from .shard_format import (BASE, CAMERA, EPISODE_EXTRA, EPISODE_FIELDS, EPOCH_NS, INDEX_METADATA,
-                           JPEG_QUALITY, MAP, MAP_FROM_WORLD, MAX_DEPTH_MM, OPTICAL, OPTIONAL_STEP_FIELDS,
+                           JPEG_QUALITY, MAP, MAP_FROM_WORLD, OPTICAL, OPTIONAL_STEP_FIELDS,
                            PNG_FILTER, PNG_LEVEL, STEP_FIELDS, STEP_NS, WORLD, EpisodeEntry, RgbCodec, ShardInfo,
                            canonical_json, channels_of, difficulty_counts, episode_checksum, expected_schema, json_value,
                            shard_file, shard_format_version)

@@ -160,8 +160,13 @@ def _mcap_bytes(add, episodes, chunk_size: int) -> bytes:
     return out.getvalue()
 
 
-def test_appending_an_episodes_messages_gives_mcaps_own_bytes():
+def test_appending_an_episodes_messages_gives_mcaps_own_bytes(monkeypatch):
+    """Forced on (whatever mcap is installed): a release whose layout differs fails here, and only
+    then is it left out of FAST_MCAP."""
+    from pixnav_data import mcap_append
     from pixnav_data.mcap_append import add_messages, add_messages_reference
+
+    monkeypatch.setattr(mcap_append, "MCAP_LAYOUT_KNOWN", True)
 
     rng = np.random.default_rng(4)
     episodes, t = [], 1_000
