@@ -9,9 +9,9 @@ from .sim.errors import ConfigError
 
 
 class RgbCodec(enum.StrEnum):
-    """How RGB frames are stored: ``raw`` as ``foxglove.RawImage`` rgb8 (lossless; the chunk's
-    zstd compresses it as well as PNG level 1 does, at about a third of PNG's encode time and no decode),
-    ``png`` / ``jpeg`` inside ``foxglove.CompressedImage``."""
+    """How RGB frames are stored: ``raw`` as ``foxglove.RawImage`` rgb8 (lossless; the chunk's zstd
+    compresses it to within 12 % of PNG level 1's size, at a quarter to a half of PNG's encode time
+    and no decode), ``png`` / ``jpeg`` inside ``foxglove.CompressedImage``."""
 
     PNG = "png"
     JPEG = "jpeg"

@@ -1,5 +1,5 @@
 """``Generator.permutation(n)`` of numpy's default generator (PCG64) compiled: the same
-permutation and the same generator state afterwards, in about a third of the time (the lazy
+permutation and the same generator state afterwards, in about 70 % of the time (the lazy
 goal draw permutes all H x W pixels of every attempt's start view; a test holds this to numpy).
 
 numpy shuffles ``arange(n)`` by Fisher-Yates from the end: for i = n-1 .. 1 it swaps item i

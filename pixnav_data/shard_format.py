@@ -46,8 +46,8 @@ scene, times from 0) stay readable. The writer writes format 2 for the codecs pn
 topics as RawImage rgb8 and ``raw`` among the /episode schema's codecs (``channels_of``).
 
 RGB under the codec raw (issue 29) is stored as the rendered pixels: the chunk's zstd
-compresses a frame to within a few percent of PNG level 1's size (smaller on some scenes) at
-about a third of its encode time, and the reader copies it instead of inflating it.
+compresses a frame to within 12 % of PNG level 1's size either way, at a quarter to a half of
+its encode time, and the reader copies it instead of inflating it.
 
 Depth is stored as RawImage ``16UC1`` in millimetres (rounded, so within 0.5 mm;
 beyond 65.535 m clipped): zstd on the chunk compresses it about as well as a

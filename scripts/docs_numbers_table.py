@@ -620,6 +620,70 @@ README_SPEED = [
           bench("onnx_latency", "rows.1.torch_median_ms", f2))),
 ]
 
+GEN_S11 = "generate-issue29-s11"
+GEN_S11_SCENES = (("rendu_fireplace_room.glb", "fireplace room"), ("aws_bookstore.glb", "bookstore"),
+                  ("aws_small_house_nodoors.glb", "small house"), ("aws_hospital_partial.glb", "hospital"),
+                  ("procedural-v2:1:0", "procedural"), ("pal_home.glb", "pal home"),
+                  ("willow_garage_office.glb", "willow"), ("tb3_house.glb", "tb3 house"))
+
+
+def _gen_after(path: str, fmt) -> tuple:
+    return bench(GEN_S11, f"versions.after.{path}", fmt)
+
+
+def _gen_scene(scene: str) -> tuple:
+    """gen / render after, of one scene (its id has dots: no dotted path)."""
+    return bench_calc(GEN_S11, f"versions.after[{scene}].gen_over_render",
+                      lambda f: f["versions"]["after"][scene]["gen_over_render"], f2)
+
+
+def _gen_range(agg) -> tuple:
+    return bench_calc(GEN_S11, f"{agg.__name__} over scenes of versions.after.*.gen_over_render",
+                      lambda f: agg(v["gen_over_render"] for k, v in f["versions"]["after"].items() if k != "all scenes"),
+                      f2)
+
+
+def _floor_range(agg, key: str) -> tuple:
+    """min / max over the floor run's scenes of a codec's (encode + zstd + SHA-256) / rendering."""
+    enc = "png_us" if key == "" else "raw_encode_us"
+    return bench_calc("generate-floor-issue29-s11", f"{agg.__name__} over rows of ({key or 'png'} codec + zstd + SHA) / render",
+                      lambda f: agg((r[enc] + r[f"{key}zstd_us"] + r[f"{key}sha256_us"]) / r["render_us"] for r in f["rows"]),
+                      f2)
+
+
+def _chunk_kb(agg, key: str) -> tuple:
+    return bench_calc("generate-floor-issue29-s11", f"{agg.__name__} over rows of {key}chunk_bytes_per_frame / 1000",
+                      lambda f: agg(r[f"{key}chunk_bytes_per_frame"] for r in f["rows"]) / 1e3, _one_decimal)
+
+
+README_SPEED_ISSUE29 = [
+    Line("README.md", "| generation vs the rendering it needs, issue 29's end: {*} | {} × → {} ×; {} → {} frames / s / core "
+         "({} ×), {} × on tb3 house; per scene {}–{} × after (" + ", ".join(f"{name} {{}}" for _, name in GEN_S11_SCENES)
+         + "). Goal ≤ 1.3 ×: not met (see below) | — |",
+         (bench(GEN_S11, "versions.before.all scenes.gen_over_render", f2), _gen_after("all scenes.gen_over_render", f2),
+          bench(GEN_S11, "versions.before.all scenes.frames_per_s", ".0f"), _gen_after("all scenes.frames_per_s", ".0f"),
+          bench_calc(GEN_S11, "after / before frames_per_s, all scenes",
+                     lambda f: f["versions"]["after"]["all scenes"]["frames_per_s"]
+                     / f["versions"]["before"]["all scenes"]["frames_per_s"], f2),
+          bench_calc(GEN_S11, "after / before frames_per_s, tb3 house",
+                     lambda f: f["versions"]["after"]["tb3_house.glb"]["frames_per_s"]
+                     / f["versions"]["before"]["tb3_house.glb"]["frames_per_s"], f2),
+          _gen_range(min), _gen_range(max),
+          *(_gen_scene(scene) for scene, _ in GEN_S11_SCENES))),
+    Line("README.md", "| loader, issue 29 item 4 on a quiet machine {*} | {} × on raw shards ({} → {} frames / s), {} × on "
+         "png shards ({} → {}) | — |",
+         (bench("loader-issue29-quiet", "compact_2_over_0", f2),
+          bench("loader-issue29-quiet", "frames_per_s.compact 0 workers", thousands, round),
+          bench("loader-issue29-quiet", "frames_per_s.compact 2 workers", thousands, round),
+          bench("loader-issue29-quiet-png", "compact_2_over_0", f2),
+          bench("loader-issue29-quiet-png", "frames_per_s.compact 0 workers", thousands, round),
+          bench("loader-issue29-quiet-png", "frames_per_s.compact 2 workers", thousands, round))),
+    Line("README.md", "chunk's zstd compresses to {}–{} KB a frame against PNG's {}–{} KB, so the codec with zstd",
+         (_chunk_kb(min, "raw_"), _chunk_kb(max, "raw_"), _chunk_kb(min, ""), _chunk_kb(max, ""))),
+    Line("README.md", "and SHA-256 costs {}–{} × the rendering per recorded frame instead of PNG's {}–{} ×",
+         (_floor_range(min, "raw_"), _floor_range(max, "raw_"), _floor_range(min, ""), _floor_range(max, ""))),
+]
+
 # ---------------------------------------------------------------- README: study v2 in brief
 
 def study(model: str, **settings) -> str:
@@ -726,4 +790,4 @@ README_AUDIT = [
 ]
 
 TABLE = (RESULTS_MD + PROCEDURAL_MD + README_AUDIT + README_TRANSFER + README_BUILTIN + README_STUDY
-         + README_SPEED)
+         + README_SPEED + README_SPEED_ISSUE29)
