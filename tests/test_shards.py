@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -324,3 +325,27 @@ def test_streaming_writer_and_abort(tmp_path):
             w.add(shard_records(SMALL, "train", 1, 1)[0])
             raise RuntimeError("generator failed")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["train-00000.mcap"]
+
+
+H, W = SMALL.height, SMALL.width
+
+
+@pytest.mark.parametrize("edit, problem", [
+    (dict(encoding="bgr8"), f"bgr8 (step {3 * W}) with {3 * H * W} bytes is not rgb8 {H} x {W}"),
+    (dict(data=b"\x00" * 100), f"rgb8 (step {3 * W}) with 100 bytes is not rgb8 {H} x {W}"),
+    (dict(width=8), f"is {H} x 8, calibration says {H} x {W}"),
+])
+def test_a_raw_frame_that_is_not_the_calibrations_rgb8_is_refused_by_name(edit, problem):
+    """The reader holds every raw frame to rgb8 at the calibration's size: a frame of another encoding,
+    length or width raises, naming the topic and step (the loader and verify turn it into a ShardError)."""
+    rec = shard_records(SMALL, "train", 0, 1, seed=2)[0]
+    msgs = shard_writer.encode_episode(rec, shards.RgbCodec.RAW, 0, SMALL.camera_height)
+    at = next(i for i, (topic, _, _) in enumerate(msgs) if topic == "/camera/rgb")
+    frame = RawImage.FromString(msgs[at][2])
+    for name, value in edit.items():
+        setattr(frame, name, value)
+    msgs[at] = (msgs[at][0], msgs[at][1], frame.SerializeToString())
+    with pytest.raises(ValueError, match=re.escape(f"/camera/rgb 0") + ".*" + re.escape(problem)):
+        shards.assemble_episode(msgs)
+    assert_same(shards.assemble_episode(shard_writer.encode_episode(rec, shards.RgbCodec.RAW, 0, SMALL.camera_height)),
+                rec)
