@@ -217,12 +217,12 @@ class StageTimer:
 
 
 def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficulties: tuple[str, ...],
-                out: Path, streams: tuple[str, ...] = (None,)) -> dict[str | None, list[dict]]:
+                out: Path, streams: tuple[str, ...] = (None,), codec: str | None = None) -> dict[str | None, list[dict]]:
     """Time ``repeats`` shards of one scene per goal-draw stream (loaded beforehand, one shard of
     each run first to warm the compiled kernels and caches), the streams interleaved shard by
     shard; {stream: one row per timed shard}. Stream None: the settings' default (an older
     ``pixnav_data`` has no streams)."""
-    settings = {s: _settings(per_difficulty, difficulties, repeats + 1, s) for s in streams}
+    settings = {s: _settings(per_difficulty, difficulties, repeats + 1, s, codec) for s in streams}
     gen.scene_context(ref, cfg, 1)
     rows: dict = {s: [] for s in streams}
     for k in range(repeats + 1):
@@ -233,11 +233,14 @@ def bench_scene(ref, cfg: SimConfig, repeats: int, per_difficulty: int, difficul
     return rows
 
 
-def _settings(per_difficulty: int, difficulties: tuple[str, ...], shards: int, stream) -> "gen.GenSettings":
-    """The settings of ``shards`` benchmark shards of ``per_difficulty`` episodes per difficulty."""
+def _settings(per_difficulty: int, difficulties: tuple[str, ...], shards: int, stream,
+              codec: str | None = None) -> "gen.GenSettings":
+    """The settings of ``shards`` benchmark shards of ``per_difficulty`` episodes per difficulty (the
+    generator's default RGB codec unless ``codec``)."""
     return gen.GenSettings(episodes=len(difficulties) * per_difficulty * shards,
                            episodes_per_shard=len(difficulties) * per_difficulty, difficulties=difficulties,
-                           **({} if stream is None else {"sampler_stream": stream}))
+                           **({} if stream is None else {"sampler_stream": stream}),
+                           **({} if codec is None else {"rgb_codec": codec}))
 
 
 def time_shard(ref, cfg: SimConfig, settings, per_difficulty: int, index: int, out: Path) -> dict:
@@ -257,13 +260,13 @@ def time_shard(ref, cfg: SimConfig, settings, per_difficulty: int, index: int, o
             "draw_rays": st.rays - sum(e.length for e in info.entries) * cfg.height * cfg.width}
 
 
-def serve_scene(spec: str, stream, per_difficulty: int, shards: int) -> None:
+def serve_scene(spec: str, stream, per_difficulty: int, shards: int, codec: str | None = None) -> None:
     """``--serve SPEC`` (a ``--baseline`` child): load the scene, then for each line on stdin
     generate the next shard and print ``ROW`` and its row as JSON (the first is the warm-up)."""
     cfg = SimConfig()
     ref = resolve_scenes([spec])[0]
     difficulties = _able(ref, cfg)
-    settings = _settings(per_difficulty, difficulties, shards, stream)
+    settings = _settings(per_difficulty, difficulties, shards, stream, codec)
     gen.scene_context(ref, cfg, 1)
     with tempfile.TemporaryDirectory(prefix="pixnav-bench-gen-") as tmp:
         for k, _ in enumerate(sys.stdin):
@@ -317,6 +320,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
     ap.add_argument("--baseline", type=Path, default=None, metavar="CHECKOUT",
                     help="time this checkout's pixnav_data too, before this tree's, scene by scene (see above)")
+    ap.add_argument("--rgb-codec", default=None, choices=("png", "jpeg", "raw"),
+                    help="RGB codec of this tree's shards (default: the generator's; a --baseline checkout "
+                         "always writes its own default)")
     ap.add_argument("--serve", metavar="SPEC", default=None, help=argparse.SUPPRESS)  # a --baseline child
     args = ap.parse_args()
     streams = tuple(None if s == "default" else s for s in args.streams.split(",") if s)
@@ -326,7 +332,7 @@ def main() -> None:
     global _clock
     _clock = time.process_time if args.clock == "cpu" else time.perf_counter
     if args.serve is not None:
-        return serve_scene(args.serve, streams[-1], args.per_difficulty, args.repeats + 1)
+        return serve_scene(args.serve, streams[-1], args.per_difficulty, args.repeats + 1, args.rgb_codec)
     print(f"clock: {'process CPU time' if args.clock == 'cpu' else 'wall time'}; one thread")
     cfg = SimConfig()
     specs = ["procedural:1:0"]
@@ -347,7 +353,7 @@ def main() -> None:
         for spec in specs:
             ref = resolve_scenes([spec])[0]
             got = bench_scene(ref, cfg, args.repeats, args.per_difficulty, _able(ref, cfg),
-                              tmp / ref.id.replace(":", "_"), streams)
+                              tmp / ref.id.replace(":", "_"), streams, args.rgb_codec)
             for stream, rows in got.items():
                 by_stream[stream][ref.id] = rows
                 _print_row(_label(ref.id, stream, streams), rows)
@@ -408,6 +414,8 @@ def compare_versions(args, specs: list[str], stream, rec: Recorder) -> None:
         for version, root in versions.items():
             cmd = [sys.executable, __file__, "--serve", spec, "--streams", str(stream or "default"),
                    "--per-difficulty", str(args.per_difficulty), "--repeats", str(args.repeats), "--clock", args.clock]
+            if version == "after" and args.rgb_codec is not None:  # the baseline writes its own default
+                cmd += ["--rgb-codec", args.rgb_codec]
             env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
             procs[version] = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         try:

@@ -4,7 +4,7 @@ Three of a shard's stages run C code whose output the format fixes: the RGB code
 frame, the zstd compression of every episode's chunk and the SHA-256 of the chunks and of every
 message (the per-episode checksums). Under ``png`` (the shipped specs' codec, bytes pinned) the
 codec is OpenCV's PNG deflate (zlib level ``PNG_LEVEL``, filter ``PNG_FILTER``); under ``raw``
-(the default since issue 29) it is a copy of the rendered rows, and the chunk's zstd compresses
+(on request since issue 29) it is a copy of the rendered rows, and the chunk's zstd compresses
 them with depth and masks. Per scene (a procedural apartment and the given scene files), a few
 episodes are drawn and recorded once; then, in one process with one thread, their frames are
 rendered again and, per codec, encoded, their chunks compressed and hashed, each printed as

@@ -173,8 +173,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=96, help="episodes of the generated dataset (default 96)")
     ap.add_argument("--data", type=Path, default=None, help="read this dataset's train split instead")
-    ap.add_argument("--rgb-codec", default="raw", choices=("raw", "png", "jpeg"),
-                    help="RGB codec of the generated dataset (default raw, the generator's)")
+    ap.add_argument("--rgb-codec", default="png", choices=("png", "raw", "jpeg"),
+                    help="RGB codec of the generated dataset (default png, the generator's)")
     ap.add_argument("--epochs", type=int, default=3, help="timed epochs per loader (default 3)")
     ap.add_argument("--model", default="causal-ssm-rgb-pixnav", help="registry model (default causal-ssm-rgb-pixnav)")
     ap.add_argument("--preset", default="paper", help="its preset: image size, modalities, T, batch (default paper)")

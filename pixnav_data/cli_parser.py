@@ -72,7 +72,7 @@ def _add_generate(sub) -> None:
     add_setting(g, SimConfig, "hfov_deg", "--hfov", type=float, metavar="HFOV", help="horizontal field of view, degrees")
     add_setting(g, SimConfig, "camera_height", type=float, help="camera height above the floor, metres")
     add_setting(g, SimConfig, "max_steps", type=positive_int, help="oracle steps per episode")
-    add_setting(g, GenSettings, "rgb_codec", choices=RGB_CODECS, help="RGB storage: raw (RawImage rgb8, the fastest) and png are lossless, jpeg is lossy")
+    add_setting(g, GenSettings, "rgb_codec", choices=RGB_CODECS, help="RGB storage: png (the default) and raw (RawImage rgb8, the fastest) are lossless, jpeg is lossy")
     add_setting(g, GenSettings, "sampler_stream", choices=SAMPLER_STREAMS,
                 help="the goal draw's random stream: lazy casts only the pixels it tests; full-view is "
                      "pixnav-gen/0.2.0's, which the shipped specs pin (the same distribution, other bytes)")

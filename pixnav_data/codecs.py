@@ -32,5 +32,6 @@ class RgbCodec(enum.StrEnum):
 
 #: the codec names, for a command line's choices (in this order: format 2's schema lists the first two)
 RGB_CODECS = tuple(c.value for c in RgbCodec)
-#: the codec of new datasets (the shipped specs pin ``png``, their bytes)
-DEFAULT_RGB_CODEC = RgbCodec.RAW
+#: the codec a dataset gets unless it asks for another: PNG, DESIGN §5's contract (raw is on request;
+#: the shipped specs pin ``png`` as well, their bytes)
+DEFAULT_RGB_CODEC = RgbCodec.PNG

@@ -62,8 +62,8 @@ class GenSettings:
     difficulties: tuple[Difficulty, ...] = tuple(Difficulty)
     """difficulties to generate (names are taken too), stored in easy/medium/hard order"""
     rgb_codec: RgbCodec = DEFAULT_RGB_CODEC
-    """raw (lossless RawImage rgb8, the fastest to write and read), png (lossless, pixnav-gen/0.3.0's
-    default and the shipped specs') or jpeg (a name is taken too)"""
+    """png (lossless, the default: DESIGN §5), raw (lossless RawImage rgb8, the fastest to write and
+    read) or jpeg (a name is taken too)"""
     sampler_stream: SamplerStream = DEFAULT_STREAM
     """the goal draw's random stream (``sampler_stream``): lazy (casts only the pixels it tests) or
     full-view (pixnav-gen/0.2.0's bytes, pinned by the shipped specs); the same distribution"""

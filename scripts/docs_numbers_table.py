@@ -620,27 +620,42 @@ README_SPEED = [
           bench("onnx_latency", "rows.1.torch_median_ms", f2))),
 ]
 
-GEN_S11 = "generate-issue29-s11"
+#: issue 29's end: the generation runs of this tree with raw RGB and with png (the default), each beside
+#: the code before the round in one run
+GEN_S11, GEN_S11_PNG = "generate-issue29-s11", "generate-issue29-s11-png"
 GEN_S11_SCENES = (("rendu_fireplace_room.glb", "fireplace room"), ("aws_bookstore.glb", "bookstore"),
                   ("aws_small_house_nodoors.glb", "small house"), ("aws_hospital_partial.glb", "hospital"),
                   ("procedural-v2:1:0", "procedural"), ("pal_home.glb", "pal home"),
                   ("willow_garage_office.glb", "willow"), ("tb3_house.glb", "tb3 house"))
 
 
-def _gen_after(path: str, fmt) -> tuple:
-    return bench(GEN_S11, f"versions.after.{path}", fmt)
+def _gen_scene(run: str, scene: str, version: str = "after", key: str = "gen_over_render", fmt=f2) -> tuple:
+    """A figure of one scene (or "all scenes") of a --baseline run (scene ids have dots: no dotted path)."""
+    return bench_calc(run, f"versions.{version}[{scene}].{key}", lambda f: f["versions"][version][scene][key], fmt)
 
 
-def _gen_scene(scene: str) -> tuple:
-    """gen / render after, of one scene (its id has dots: no dotted path)."""
-    return bench_calc(GEN_S11, f"versions.after[{scene}].gen_over_render",
-                      lambda f: f["versions"]["after"][scene]["gen_over_render"], f2)
+def _gen_ratio(run: str, scene: str) -> tuple:
+    return bench_calc(run, f"after / before frames_per_s of {scene}",
+                      lambda f: f["versions"]["after"][scene]["frames_per_s"]
+                      / f["versions"]["before"][scene]["frames_per_s"], f2)
 
 
-def _gen_range(agg) -> tuple:
-    return bench_calc(GEN_S11, f"{agg.__name__} over scenes of versions.after.*.gen_over_render",
+def _gen_range(run: str, agg) -> tuple:
+    return bench_calc(run, f"{agg.__name__} over scenes of versions.after.*.gen_over_render",
                       lambda f: agg(v["gen_over_render"] for k, v in f["versions"]["after"].items() if k != "all scenes"),
                       f2)
+
+
+def _gen_row(run: str, lead: str) -> Line:
+    """A README speed row of a --baseline run: all scenes before -> after, frames/s, the range and each scene."""
+    return Line("README.md", lead + " {*} | {} × → {} ×; {} → {} frames / s / core ({} ×), {} × on tb3 house; per "
+                "scene {}–{} × after (" + ", ".join(f"{name} {{}}" for _, name in GEN_S11_SCENES)
+                + "). Goal ≤ 1.3 ×: not met (see below) | — |",
+                (_gen_scene(run, "all scenes", "before"), _gen_scene(run, "all scenes"),
+                 _gen_scene(run, "all scenes", "before", "frames_per_s", ".0f"),
+                 _gen_scene(run, "all scenes", "after", "frames_per_s", ".0f"),
+                 _gen_ratio(run, "all scenes"), _gen_ratio(run, "tb3_house.glb"), _gen_range(run, min), _gen_range(run, max),
+                 *(_gen_scene(run, scene) for scene, _ in GEN_S11_SCENES)))
 
 
 def _floor_range(agg, key: str) -> tuple:
@@ -657,19 +672,8 @@ def _chunk_kb(agg, key: str) -> tuple:
 
 
 README_SPEED_ISSUE29 = [
-    Line("README.md", "| generation vs the rendering it needs, issue 29's end: {*} | {} × → {} ×; {} → {} frames / s / core "
-         "({} ×), {} × on tb3 house; per scene {}–{} × after (" + ", ".join(f"{name} {{}}" for _, name in GEN_S11_SCENES)
-         + "). Goal ≤ 1.3 ×: not met (see below) | — |",
-         (bench(GEN_S11, "versions.before.all scenes.gen_over_render", f2), _gen_after("all scenes.gen_over_render", f2),
-          bench(GEN_S11, "versions.before.all scenes.frames_per_s", ".0f"), _gen_after("all scenes.frames_per_s", ".0f"),
-          bench_calc(GEN_S11, "after / before frames_per_s, all scenes",
-                     lambda f: f["versions"]["after"]["all scenes"]["frames_per_s"]
-                     / f["versions"]["before"]["all scenes"]["frames_per_s"], f2),
-          bench_calc(GEN_S11, "after / before frames_per_s, tb3 house",
-                     lambda f: f["versions"]["after"]["tb3_house.glb"]["frames_per_s"]
-                     / f["versions"]["before"]["tb3_house.glb"]["frames_per_s"], f2),
-          _gen_range(min), _gen_range(max),
-          *(_gen_scene(scene) for scene, _ in GEN_S11_SCENES))),
+    _gen_row(GEN_S11_PNG, "| generation vs the rendering it needs, issue 29's end, png (the default codec):"),
+    _gen_row(GEN_S11, "| generation vs the rendering it needs, issue 29's end, raw RGB (`--rgb-codec raw`):"),
     Line("README.md", "| loader, issue 29 item 4 on a quiet machine {*} | {} × on raw shards ({} → {} frames / s), {} × on "
          "png shards ({} → {}) | — |",
          (bench("loader-issue29-quiet", "compact_2_over_0", f2),
@@ -678,6 +682,10 @@ README_SPEED_ISSUE29 = [
           bench("loader-issue29-quiet-png", "compact_2_over_0", f2),
           bench("loader-issue29-quiet-png", "frames_per_s.compact 0 workers", thousands, round),
           bench("loader-issue29-quiet-png", "frames_per_s.compact 2 workers", thousands, round))),
+    Line("README.md", "generation / rendering from {} to {} ×. And one on request: RGB as `foxglove.RawImage` rgb8",
+         (_gen_scene(GEN_S11_PNG, "all scenes", "before"), _gen_scene(GEN_S11_PNG, "all scenes"))),
+    Line("README.md", "(`benchmarks/generate_floor.py`): {} × with raw. What is left outside the rendering",
+         (_gen_scene(GEN_S11, "all scenes"),)),
     Line("README.md", "chunk's zstd compresses to {}–{} KB a frame against PNG's {}–{} KB, so the codec with zstd",
          (_chunk_kb(min, "raw_"), _chunk_kb(max, "raw_"), _chunk_kb(min, ""), _chunk_kb(max, ""))),
     Line("README.md", "and SHA-256 costs {}–{} × the rendering per recorded frame instead of PNG's {}–{} ×",

@@ -58,7 +58,7 @@ def test_loader_benchmark():
     episodes, _, codec, per_episode, _, batch = grab(text, "# episodes (generated in # s, RGB *), # frames each; "
                                                            "* batch #;")
     assert episodes == 8 and 1 < per_episode <= 65 and batch == 8  # --quick: 8 episodes; T = 64
-    assert codec == "raw"  # the generator's default codec
+    assert codec == "png"  # the generator's default codec
     rows = {}
     for name in ("float items (today, reference)", "compact items + to_float"):
         r0, r2, ratio, cpu0, main2, work2, bound = grab(text, name + " # f/s # f/s # # # # #")

@@ -28,7 +28,7 @@ def test_manifest_records_config_scenes_shards_index_and_statistics(tmp_path):
     assert on_disk["episode_index"] == {"file": "episodes.parquet", "bytes": len(index), "rows": 6,
                                         "sha256": hashlib.sha256(index).hexdigest()}
     assert (loaded["format_version"], loaded["generator_version"]) == (FORMAT_VERSION, GENERATOR_VERSION)
-    assert loaded["config"]["sim"] == SMALL.to_dict() and loaded["config"]["rgb_codec"] == "raw"
+    assert loaded["config"]["sim"] == SMALL.to_dict() and loaded["config"]["rgb_codec"] == "png"
     sp = loaded["splits"]["train"]
     assert (sp["seed"], sp["generation"], sp["episodes"], sp["shards"]) == (0, {"episodes": 6}, 6, 2)
     assert sp["scenes"] == [{"id": "procedural:1:0", "content_hash": "sha256:" + "ab" * 32, "up": "y"}]
