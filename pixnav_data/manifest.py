@@ -52,11 +52,11 @@ from pixnav_core.fileio import atomic_write_bytes
 
 from . import GENERATOR_VERSION
 from .sim.config import DIFFICULTIES, Difficulty, SimConfig
+from .codecs import DEFAULT_RGB_CODEC
 from .episode_index import EpisodeTable, check_record, write_index
 from .errors import ManifestError
 from .sim.errors import ConfigError
 from .records import episode_id
-from .codecs import DEFAULT_RGB_CODEC
 from .shards import SHARDS_DIR, EpisodeEntry, RgbCodec, ShardInfo, difficulty_counts, shard_file
 
 MANIFEST_NAME = "manifest.json"

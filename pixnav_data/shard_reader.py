@@ -194,15 +194,21 @@ def _image_dims(msg, h: int, w: int, what: str) -> None:
         raise ValueError(f"{what} is {msg.height} x {msg.width}, calibration says {h} x {w}")
 
 
+def _raw_pixels(msg: RawImage, encoding: str, dtype: str, channels: int, h: int, w: int, what: str) -> np.ndarray:
+    """A RawImage's pixels as a read-only (H, W) or (H, W, channels) view, held to ``encoding`` at the
+    calibration's size (rows of ``channels`` values of ``dtype``, no padding)."""
+    _image_dims(msg, h, w, what)
+    row = w * channels * np.dtype(dtype).itemsize
+    if msg.encoding != encoding or msg.step != row or len(msg.data) != h * row:
+        raise ValueError(f"{what}: {msg.encoding} (step {msg.step}) with {len(msg.data)} bytes "
+                         f"is not {encoding} {h} x {w}")
+    return np.frombuffer(msg.data, dtype).reshape((h, w, channels) if channels > 1 else (h, w))
+
+
 def _rgb(data: bytes, codec: str, h: int, w: int, what: str) -> np.ndarray:
     """One RGB message's payload -> (H, W, 3) uint8: a RawImage rgb8 (codec raw) or a CompressedImage."""
     if codec == RgbCodec.RAW:
-        msg = _decode_proto(RawImage, data)
-        _image_dims(msg, h, w, what)
-        if msg.encoding != "rgb8" or msg.step != 3 * w or len(msg.data) != 3 * h * w:
-            raise ValueError(f"{what}: {msg.encoding} (step {msg.step}) with {len(msg.data)} bytes "
-                             f"is not rgb8 {h} x {w}")
-        return np.frombuffer(msg.data, np.uint8).reshape(h, w, 3).copy()
+        return _raw_pixels(_decode_proto(RawImage, data), "rgb8", "u1", 3, h, w, what).copy()
     msg = _decode_proto(CompressedImage, data)
     img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
     if img is None or img.shape != (h, w, 3):
@@ -211,17 +217,11 @@ def _rgb(data: bytes, codec: str, h: int, w: int, what: str) -> np.ndarray:
 
 
 def _depth(msg: RawImage, h: int, w: int, what: str) -> np.ndarray:
-    _image_dims(msg, h, w, what)
-    if msg.encoding != "16UC1" or len(msg.data) != 2 * h * w:
-        raise ValueError(f"{what}: {msg.encoding} with {len(msg.data)} bytes is not 16UC1 {h} x {w}")
-    return np.frombuffer(msg.data, "<u2").reshape(h, w).astype(np.float32) / np.float32(1000.0)
+    return _raw_pixels(msg, "16UC1", "<u2", 1, h, w, what).astype(np.float32) / np.float32(1000.0)
 
 
 def _mask(msg: RawImage, h: int, w: int, what: str) -> np.ndarray:
-    _image_dims(msg, h, w, what)
-    if msg.encoding != "mono8" or len(msg.data) != h * w:
-        raise ValueError(f"{what}: {msg.encoding} with {len(msg.data)} bytes is not mono8 {h} x {w}")
-    return (np.frombuffer(msg.data, np.uint8).reshape(h, w) != 0).astype(np.uint8)
+    return (_raw_pixels(msg, "mono8", "u1", 1, h, w, what) != 0).astype(np.uint8)
 
 
 def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
@@ -266,7 +266,7 @@ def assemble_episode(messages: list[tuple[str, int, bytes]]) -> EpisodeRecord:
                 raise ValueError(f"{len(by_topic[topic])} messages on {topic}, expected {n} for {S} steps")
             for data in by_topic[topic]:
                 _decode_proto(PROTOBUF_TYPES[FOXGLOVE_CHANNELS[topic]], data)
-    codec = meta.get("rgb_codec", RgbCodec.PNG)  # format 1 has no codec field: its frames are PNG
+    codec = meta["rgb_codec"]  # every format's /episode names it (format 1's frames are PNG)
     rgb = np.stack([_rgb(d, codec, h, w, f"/camera/rgb {s}") for s, d in enumerate(by_topic["/camera/rgb"])])
     depth = np.stack([_depth(_decode_proto(RawImage, d), h, w, f"/camera/depth {s}")
                       for s, d in enumerate(by_topic["/camera/depth"])])

@@ -85,11 +85,16 @@ def _rgb_msg(t: int, img: np.ndarray, codec: RgbCodec, encoded: bytes | None = N
     is its ``_encode_rgb`` already."""
     data = _encode_rgb(img, codec) if encoded is None else encoded
     if codec is RgbCodec.RAW:
-        h, w = img.shape[:2]
-        msg = RawImage(frame_id=OPTICAL, width=w, height=h, encoding="rgb8", step=3 * w, data=data)
-    else:
-        msg = CompressedImage(frame_id=OPTICAL, format=codec.value, data=data)
-    return _stamp(msg, t).SerializeToString(deterministic=True)
+        return _raw_msg(t, "rgb8", img.shape, 3, data)
+    return _stamp(CompressedImage(frame_id=OPTICAL, format=codec.value, data=data),
+                  t).SerializeToString(deterministic=True)
+
+
+def _raw_msg(t: int, encoding: str, shape: tuple[int, ...], bytes_per_pixel: int, data: bytes) -> bytes:
+    """A RawImage of an (H, W[, C]) frame's rows, ``bytes_per_pixel`` bytes a pixel, no padding."""
+    h, w = shape[:2]
+    return _stamp(RawImage(frame_id=OPTICAL, width=w, height=h, encoding=encoding, step=bytes_per_pixel * w,
+                           data=data), t).SerializeToString(deterministic=True)
 
 
 def depth_mm(depth: np.ndarray) -> np.ndarray:
@@ -106,16 +111,12 @@ def mask_255(mask: np.ndarray) -> np.ndarray:
 
 def _depth_msg(t: int, mm: np.ndarray) -> bytes:
     """One frame's ``depth_mm`` (H, W) as a 16UC1 RawImage."""
-    h, w = mm.shape
-    return _stamp(RawImage(frame_id=OPTICAL, width=w, height=h, encoding="16UC1", step=2 * w,
-                           data=mm.tobytes()), t).SerializeToString(deterministic=True)
+    return _raw_msg(t, "16UC1", mm.shape, 2, mm.tobytes())
 
 
 def _mask_msg(t: int, m255: np.ndarray) -> bytes:
     """One frame's ``mask_255`` (H, W) as a mono8 RawImage."""
-    h, w = m255.shape
-    return _stamp(RawImage(frame_id=OPTICAL, width=w, height=h, encoding="mono8", step=w,
-                           data=m255.tobytes()), t).SerializeToString(deterministic=True)
+    return _raw_msg(t, "mono8", m255.shape, 1, m255.tobytes())
 
 
 def _tf_msg(t: int, parent: str, child: str, xyz, quat_xyzw) -> bytes:

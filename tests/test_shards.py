@@ -330,22 +330,25 @@ def test_streaming_writer_and_abort(tmp_path):
 H, W = SMALL.height, SMALL.width
 
 
-@pytest.mark.parametrize("edit, problem", [
-    (dict(encoding="bgr8"), f"bgr8 (step {3 * W}) with {3 * H * W} bytes is not rgb8 {H} x {W}"),
-    (dict(data=b"\x00" * 100), f"rgb8 (step {3 * W}) with 100 bytes is not rgb8 {H} x {W}"),
-    (dict(width=8), f"is {H} x 8, calibration says {H} x {W}"),
+@pytest.mark.parametrize("topic, edit, problem", [
+    ("/camera/rgb", dict(encoding="bgr8"), f"bgr8 (step {3 * W}) with {3 * H * W} bytes is not rgb8 {H} x {W}"),
+    ("/camera/rgb", dict(data=b"\x00" * 100), f"rgb8 (step {3 * W}) with 100 bytes is not rgb8 {H} x {W}"),
+    ("/camera/rgb", dict(width=8), f"is {H} x 8, calibration says {H} x {W}"),
+    ("/camera/depth", dict(encoding="mono16"), f"mono16 (step {2 * W}) with {2 * H * W} bytes is not 16UC1 {H} x {W}"),
+    ("/goal/tracked_mask", dict(step=W + 1), f"mono8 (step {W + 1}) with {H * W} bytes is not mono8 {H} x {W}"),
 ])
-def test_a_raw_frame_that_is_not_the_calibrations_rgb8_is_refused_by_name(edit, problem):
-    """The reader holds every raw frame to rgb8 at the calibration's size: a frame of another encoding,
-    length or width raises, naming the topic and step (the loader and verify turn it into a ShardError)."""
+def test_a_raw_frame_that_is_not_the_calibrations_rgb8_is_refused_by_name(topic, edit, problem):
+    """The reader holds every raw frame (RGB under raw, depth, masks) to its encoding at the calibration's
+    size: a frame of another encoding, row step, length or width raises, naming the topic and step (the
+    loader and verify turn it into a ShardError)."""
     rec = shard_records(SMALL, "train", 0, 1, seed=2)[0]
     msgs = shard_writer.encode_episode(rec, shards.RgbCodec.RAW, 0, SMALL.camera_height)
-    at = next(i for i, (topic, _, _) in enumerate(msgs) if topic == "/camera/rgb")
+    at = next(i for i, (name, _, _) in enumerate(msgs) if name == topic)
     frame = RawImage.FromString(msgs[at][2])
     for name, value in edit.items():
         setattr(frame, name, value)
     msgs[at] = (msgs[at][0], msgs[at][1], frame.SerializeToString())
-    with pytest.raises(ValueError, match=re.escape(f"/camera/rgb 0") + ".*" + re.escape(problem)):
+    with pytest.raises(ValueError, match=re.escape(f"{topic} 0") + ".*" + re.escape(problem)):
         shards.assemble_episode(msgs)
     assert_same(shards.assemble_episode(shard_writer.encode_episode(rec, shards.RgbCodec.RAW, 0, SMALL.camera_height)),
                 rec)
